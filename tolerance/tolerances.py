@@ -1,0 +1,165 @@
+"""Tolerances as random inputs: each toleranced parameter or drawing feature
+is one independent input x_j; the error vector of a robot is δ = Σ_j x_j C_j.
+
+Values are SI (m, rad). A parameter input moves one parameter with
+coefficient 1; a feature input moves several with its own coefficients
+(dimensionless between quantities of one kind, m/rad or rad/m across kinds).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.special import ndtri
+
+DISTRIBUTIONS = ("normal", "uniform")
+# Φ⁻¹ of 0 or 1 is infinite: keep unit samples this far inside (0, 1).
+_U_CLIP = 1e-12
+
+
+@dataclass(frozen=True)
+class ToleranceInput:
+    """One random input: a toleranced parameter or a drawing feature.
+
+    name : "link1.dalpha" for a parameter, the feature's name for a feature.
+    kind : "length" or "angle" — the kind of the tolerance itself.
+    distribution : "normal" (σ = (high − low) / (2k), mean at the middle)
+        or "uniform" on [low, high].
+    low, high : tolerance limits [m or rad]; ±t gives (−t, +t).
+    coefficients : parameter name → coefficient; δ_param += x · coefficient.
+    text : the tolerance as the design wrote it, for reports.
+    """
+
+    name: str
+    kind: str
+    distribution: str
+    low: float
+    high: float
+    k: float = 3.0
+    coefficients: dict = field(default_factory=dict)
+    feature: bool = False
+    text: str = ""
+
+    def __post_init__(self):
+        if self.distribution not in DISTRIBUTIONS:
+            raise ValueError(f"{self.name}: distribution must be one of {DISTRIBUTIONS}, "
+                             f"got {self.distribution!r}")
+        if not self.high > self.low:
+            raise ValueError(f"{self.name}: tolerance limits must satisfy low < high, "
+                             f"got [{self.low}, {self.high}]")
+        if not self.k > 0:
+            raise ValueError(f"{self.name}: k must be positive, got {self.k}")
+
+    @property
+    def mean(self) -> float:
+        return 0.5 * (self.low + self.high)
+
+    @property
+    def sigma(self) -> float:
+        width = self.high - self.low
+        if self.distribution == "normal":
+            return width / (2.0 * self.k)
+        return width / np.sqrt(12.0)
+
+    @property
+    def half_width(self) -> float:
+        """Half the tolerance band, t of ±t [m or rad]."""
+        return 0.5 * (self.high - self.low)
+
+    def ppf(self, u: np.ndarray) -> np.ndarray:
+        """Map unit samples u ∈ [0, 1] to this input (inverse CDF)."""
+        u = np.asarray(u, dtype=float)
+        if self.distribution == "uniform":
+            return self.low + u * (self.high - self.low)
+        return self.mean + self.sigma * ndtri(np.clip(u, _U_CLIP, 1.0 - _U_CLIP))
+
+
+@dataclass(frozen=True)
+class ToleranceSet:
+    """All random inputs of a design, over the model's parameter vector."""
+
+    inputs: tuple
+    param_names: tuple
+
+    def __post_init__(self):
+        index = {p: i for i, p in enumerate(self.param_names)}
+        for inp in self.inputs:
+            for p in inp.coefficients:
+                if p not in index:
+                    raise ValueError(f"{inp.name}: unknown parameter {p!r}")
+        object.__setattr__(self, "_index", index)
+
+    @property
+    def n_inputs(self) -> int:
+        return len(self.inputs)
+
+    @property
+    def n_params(self) -> int:
+        return len(self.param_names)
+
+    @property
+    def names(self) -> list:
+        return [inp.name for inp in self.inputs]
+
+    @property
+    def coefficient_matrix(self) -> np.ndarray:
+        """C, shape (n_inputs, n_params): δ = x @ C."""
+        C = np.zeros((self.n_inputs, self.n_params))
+        for j, inp in enumerate(self.inputs):
+            for p, c in inp.coefficients.items():
+                C[j, self._index[p]] += c
+        return C
+
+    @property
+    def input_mean(self) -> np.ndarray:
+        return np.array([inp.mean for inp in self.inputs], dtype=float)
+
+    @property
+    def input_sigma(self) -> np.ndarray:
+        return np.array([inp.sigma for inp in self.inputs], dtype=float)
+
+    @property
+    def delta_mean(self) -> np.ndarray:
+        """E[δ], shape (n_params,) [m, rad]."""
+        return self.input_mean @ self.coefficient_matrix if self.n_inputs else np.zeros(self.n_params)
+
+    @property
+    def delta_cov(self) -> np.ndarray:
+        """Cov[δ] = Cᵀ diag(σ²) C, shape (n_params, n_params)."""
+        C = self.coefficient_matrix
+        return (C.T * self.input_sigma**2) @ C if self.n_inputs else np.zeros((self.n_params,) * 2)
+
+    def sample_inputs(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """Draw n robots' inputs, shape (n, n_inputs).
+
+        Both a normal and a uniform array are drawn whole, so that a column's
+        values do not depend on the distributions of the other columns.
+        """
+        z = rng.standard_normal((n, self.n_inputs))
+        u = rng.random((n, self.n_inputs))
+        x = np.empty((n, self.n_inputs))
+        for j, inp in enumerate(self.inputs):
+            if inp.distribution == "normal":
+                x[:, j] = inp.mean + inp.sigma * z[:, j]
+            else:
+                x[:, j] = inp.low + (inp.high - inp.low) * u[:, j]
+        return x
+
+    def inputs_from_unit(self, u: np.ndarray) -> np.ndarray:
+        """Map unit-cube samples (n, n_inputs) through each input's inverse CDF."""
+        u = np.asarray(u, dtype=float)
+        return np.column_stack([inp.ppf(u[:, j]) for j, inp in enumerate(self.inputs)]) \
+            if self.n_inputs else np.zeros((u.shape[0], 0))
+
+    def to_deltas(self, x: np.ndarray) -> np.ndarray:
+        """Error vectors δ = x @ C, shape (n, n_params) [m, rad].
+
+        Accumulated column by column (not a GEMM) so that each robot's δ is
+        bit-identical whatever the number of rows in the batch.
+        """
+        x = np.asarray(x, dtype=float)
+        d = np.zeros(x.shape[:-1] + (self.n_params,))
+        for j, inp in enumerate(self.inputs):
+            for p, c in inp.coefficients.items():
+                d[..., self._index[p]] += x[..., j] * c
+        return d
