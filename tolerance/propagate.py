@@ -1,0 +1,156 @@
+"""Monte-Carlo propagation: a population of robots drawn from the tolerances,
+evaluated exactly over the workspace poses, reduced chunk by chunk.
+
+Reproducibility: robot i's inputs depend only on (seed, ROBOTS, i); its
+errors are computed element by element; sums over robots are taken per
+aligned group of SUM_BLOCK robots and the group sums added in one fixed
+order at the end, so every figure is identical whatever the chunk size.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+import pandas as pd
+
+from .linear import LinearResult, linear_propagation
+from .sampling import RNG_BLOCK, Stream, draw_inputs
+from .stats import Estimate, mean_estimate, quantile_estimate, robots_needed, wilson_interval
+
+METRICS = ("max", "rms", "p95")
+SUM_BLOCK = 256          # robots per partial sum (chunks are whole groups)
+_CHUNK_SAMPLE_POSES = 1 << 18   # about 6 MB per (S, P, 3) temporary
+
+
+def robot_metric(norms: np.ndarray, metric: str) -> np.ndarray:
+    """Robot-level metric over poses of |dp|, norms (S, P) → (S,) [m]."""
+    if metric == "max":
+        return norms.max(axis=1)
+    if metric == "rms":
+        return np.sqrt(np.mean(norms * norms, axis=1))
+    if metric == "p95":
+        return np.percentile(norms, 95, axis=1)
+    raise ValueError(f"metric must be one of {METRICS}, got {metric!r}")
+
+
+@dataclass(frozen=True)
+class PoseMap:
+    """Per-pose figures over the population (robots), SI.
+
+    mean_error : (P, 3) mean of dp [m];  mean_square : (P,) mean of |dp|² [m²]
+    mean_square_se : (P,) its standard error;  max : (P,) largest |dp| [m]
+    """
+    q: np.ndarray
+    mean_error: np.ndarray
+    mean_square: np.ndarray
+    mean_square_se: np.ndarray
+    max: np.ndarray
+
+    @property
+    def rms(self):
+        return np.sqrt(self.mean_square)
+
+
+@dataclass(frozen=True)
+class PropagationResult:
+    """Accuracy of a simulated population. Lengths in m."""
+    metric: str
+    metric_per_robot: np.ndarray      # (S,) [m]
+    mean: Estimate
+    p95: Estimate
+    p99_73: Estimate
+    max: float
+    accuracy_spec: float
+    yield_required: float
+    yield_fraction: Estimate
+    pose_map: PoseMap
+    analytic: LinearResult
+    seed: int
+    n_samples: int
+    rng_block: int = RNG_BLOCK
+    chunk: int = 0
+    extras: dict = field(default_factory=dict)
+
+    @property
+    def spec_met(self) -> bool:
+        return bool(self.yield_fraction.value >= self.yield_required)
+
+    @property
+    def yield_lower_clears(self) -> bool:
+        return bool(self.yield_fraction.low >= self.yield_required)
+
+    @property
+    def robots_needed(self) -> Optional[int]:
+        """Population at which the interval would clear the requirement at
+        the observed rate (None if the observed rate does not exceed it)."""
+        if self.yield_lower_clears:
+            return None
+        return robots_needed(self.yield_fraction.value, self.yield_required)
+
+    def to_frame(self) -> pd.DataFrame:
+        rows = {"mean_mm": self.mean, "p95_mm": self.p95, "p99_73_mm": self.p99_73}
+        df = pd.DataFrame({k: np.multiply(v, 1e3) for k, v in rows.items()},
+                          index=Estimate._fields).T
+        df.loc["max_mm"] = [self.max * 1e3, np.nan, np.nan]
+        df.loc["yield"] = list(self.yield_fraction)
+        return df
+
+
+def default_chunk(n_poses: int) -> int:
+    groups = max(1, _CHUNK_SAMPLE_POSES // max(1, n_poses) // SUM_BLOCK)
+    return groups * SUM_BLOCK
+
+
+def _group_sums(a: np.ndarray, start: int) -> np.ndarray:
+    """Sums of a (S, …) over aligned groups of SUM_BLOCK rows (start aligned)."""
+    assert start % SUM_BLOCK == 0
+    n = a.shape[0]
+    g = -(-n // SUM_BLOCK)
+    pad = g * SUM_BLOCK - n
+    if pad:
+        a = np.concatenate([a, np.zeros((pad,) + a.shape[1:])])
+    return a.reshape((g, SUM_BLOCK) + a.shape[1:]).sum(axis=1)
+
+
+def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str = "max",
+              accuracy: float, yield_required: float = 0.9973, chunk: Optional[int] = None,
+              progress: Optional[Callable[[int, int], None]] = None) -> PropagationResult:
+    """Monte-Carlo accuracy of `samples` robots over `poses` (P, n)."""
+    if samples < 1:
+        raise ValueError(f"samples must be at least 1, got {samples}")
+    if metric not in METRICS:
+        raise ValueError(f"metric must be one of {METRICS}, got {metric!r}")
+    poses = np.atleast_2d(np.asarray(poses, dtype=float))
+    P = poses.shape[0]
+    chunk = default_chunk(P) if chunk is None else max(SUM_BLOCK, -(-int(chunk) // SUM_BLOCK) * SUM_BLOCK)
+    p_nom = model.positions(poses, np.zeros((1, model.n_params)))
+    metric_all = np.empty(samples)
+    s1, s2, s4, mx = [], [], [], np.zeros(P)
+    for start in range(0, samples, chunk):
+        stop = min(samples, start + chunk)
+        x = draw_inputs(tolerances, seed=seed, start=start, stop=stop, stream=Stream.ROBOTS)
+        dp = model.positions(poses, tolerances.to_deltas(x)) - p_nom      # (S, P, 3)
+        sq = dp[..., 0] * dp[..., 0] + dp[..., 1] * dp[..., 1] + dp[..., 2] * dp[..., 2]
+        norms = np.sqrt(sq)
+        metric_all[start:stop] = robot_metric(norms, metric)
+        s1.append(_group_sums(dp, start))
+        s2.append(_group_sums(sq, start))
+        s4.append(_group_sums(sq * sq, start))
+        np.maximum(mx, norms.max(axis=0), out=mx)
+        if progress is not None:
+            progress(stop, samples)
+    mean_err = np.concatenate(s1).sum(axis=0) / samples
+    ms = np.concatenate(s2).sum(axis=0) / samples
+    m4 = np.concatenate(s4).sum(axis=0) / samples
+    se = np.sqrt(np.maximum(m4 - ms**2, 0.0) / max(samples - 1, 1))
+    k = int(np.count_nonzero(metric_all <= accuracy))
+    return PropagationResult(
+        metric=metric, metric_per_robot=metric_all,
+        mean=mean_estimate(metric_all), p95=quantile_estimate(metric_all, 0.95),
+        p99_73=quantile_estimate(metric_all, 0.9973), max=float(metric_all.max()),
+        accuracy_spec=float(accuracy), yield_required=float(yield_required),
+        yield_fraction=wilson_interval(k, samples),
+        pose_map=PoseMap(poses, mean_err, ms, se, mx),
+        analytic=linear_propagation(model, tolerances, poses),
+        seed=int(seed), n_samples=int(samples), chunk=chunk)
