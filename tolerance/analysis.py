@@ -1,0 +1,143 @@
+"""`analyse`: the forward mode of a design, and its result as JSON-ready data."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+
+from . import __version__
+from .propagate import PropagationResult, propagate
+from .sampling import RNG_BLOCK, Stream, workspace_poses
+
+SCHEMA_VERSION = 1
+
+
+def _mm(x):
+    return None if x is None or not np.isfinite(x) else float(x) * 1e3
+
+
+def _mm_list(a, digits=6):
+    return np.round(np.asarray(a, dtype=float) * 1e3, digits).tolist()
+
+
+def _interval_mm(e):
+    return [_mm(e.low), _mm(e.high)]
+
+
+def joint_values_for_humans(model, q):
+    """Joint values in deg (revolute) or mm (prismatic), and their unit names."""
+    q = np.asarray(q, dtype=float)
+    scale = np.where(model.prismatic, 1e3, 180.0 / np.pi)
+    units = ["mm" if p else "deg" for p in model.prismatic]
+    return q * scale, units
+
+
+@dataclass(frozen=True)
+class AnalysisResult:
+    design: object
+    accuracy: PropagationResult
+    poses: np.ndarray
+    timing: dict = field(default_factory=dict)
+    sensitivity: Optional[object] = None
+
+    @property
+    def spec_met(self) -> bool:
+        return self.accuracy.spec_met
+
+    def to_dict(self) -> dict:
+        d, acc, an = self.design, self.accuracy, self.accuracy.analytic
+        model = d.model
+        q_h, q_units = joint_values_for_humans(model, self.poses)
+        pm = acc.pose_map
+        analytic_rms = np.sqrt(an.mean_square)
+        mc_rms_all = float(np.sqrt(np.mean(pm.mean_square)))
+        an_rms_all = float(np.sqrt(np.mean(an.mean_square)))
+        z = (pm.mean_square - an.mean_square) / np.where(pm.mean_square_se > 0, pm.mean_square_se, np.inf)
+        order = np.argsort(-an.linear_share, kind="stable")
+        contributions = [{
+            "name": an.input_names[k],
+            "tolerance": d.tolerances.inputs[k].text,
+            "distribution": d.tolerances.inputs[k].distribution,
+            "linear_share": float(an.linear_share[k]),
+            "mean_offset_mm": _mm(an.mean_offset[k]),
+        } for k in order]
+        out = {
+            "schema_version": SCHEMA_VERSION,
+            "tool_version": __version__,
+            "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
+            "seed": acc.seed,
+            "settings": {
+                "samples": acc.n_samples, "poses": int(self.poses.shape[0]),
+                "sampling": d.workspace.sampling, "metric": acc.metric,
+                "rng_block": acc.rng_block, "chunk": acc.chunk,
+                "model": "exact six-parameter error model, float64",
+                "not_modelled": "random repeatability (backlash, friction); "
+                                "compliance and encoder quantisation arrive with calibration",
+            },
+            "accuracy": {
+                "metric": acc.metric,
+                "spec_accuracy_mm": _mm(acc.accuracy_spec),
+                "mean_mm": _mm(acc.mean.value), "mean_ci_mm": _interval_mm(acc.mean),
+                "p95_mm": _mm(acc.p95.value), "p95_ci_mm": _interval_mm(acc.p95),
+                "p99_73_mm": _mm(acc.p99_73.value), "p99_73_ci_mm": _interval_mm(acc.p99_73),
+                "max_mm": _mm(acc.max),
+                "yield": acc.yield_fraction.value,
+                "yield_ci": [acc.yield_fraction.low, acc.yield_fraction.high],
+                "yield_required": acc.yield_required,
+                "spec_met": acc.spec_met,
+                "yield_lower_bound_clears": acc.yield_lower_clears,
+                "robots_needed_for_confidence": acc.robots_needed,
+                "per_pose": {
+                    "q": np.round(q_h, 6).tolist(), "q_units": q_units,
+                    "rms_mm": _mm_list(pm.rms), "max_mm": _mm_list(pm.max),
+                    "mean_error_mm": _mm_list(pm.mean_error),
+                },
+                "analytic": {
+                    "method": "first order: mean J·μ, covariance J·Σ·Jᵀ (RSS)",
+                    "comparable_with": "per-pose Monte-Carlo mean square error E|dp|²",
+                    "rms_over_poses_mm": an_rms_all,
+                    "monte_carlo_rms_over_poses_mm": mc_rms_all,
+                    "max_abs_z_mean_square": float(np.max(np.abs(z))) if z.size else None,
+                    "worst_case_max_mm": _mm(float(an.worst_case.max())),
+                    "per_pose": {
+                        "rms_mm": _mm_list(analytic_rms),
+                        "mean_mm": _mm_list(an.mean),
+                        "rss_3sigma_mm": _mm_list(3.0 * an.rss_sigma),
+                        "worst_case_mm": _mm_list(an.worst_case),
+                        "worst_case_axis_mm": _mm_list(an.worst_case_axis),
+                    },
+                    "contributions": contributions,
+                },
+            },
+            "timing": {k: round(v, 4) for k, v in self.timing.items()},
+        }
+        if self.sensitivity is not None:
+            out["sensitivity"] = self.sensitivity.to_records()
+        return out
+
+
+def design_poses(design, seed: int) -> np.ndarray:
+    ws = design.workspace
+    return workspace_poses(ws.limits, ws.n_poses, ws.sampling, seed=seed, stream=Stream.POSES)
+
+
+def analyse(design, samples: Optional[int] = None, seed: Optional[int] = None, *,
+            chunk: Optional[int] = None,
+            progress: Optional[Callable[[int, int], None]] = None) -> AnalysisResult:
+    """Forward mode: tolerances → Monte-Carlo accuracy over the workspace.
+
+    samples, seed : override the design's `analysis` settings.
+    progress : called as progress(done, total) while robots are evaluated.
+    """
+    samples = design.analysis.samples if samples is None else int(samples)
+    seed = design.analysis.seed if seed is None else int(seed)
+    timing = {}
+    t0 = time.perf_counter()
+    poses = design_poses(design, seed)
+    acc = propagate(design.model, design.tolerances, poses, samples=samples, seed=seed,
+                    metric=design.spec.metric, accuracy=design.spec.accuracy,
+                    yield_required=design.spec.yield_required, chunk=chunk, progress=progress)
+    timing["propagation_s"] = time.perf_counter() - t0
+    return AnalysisResult(design=design, accuracy=acc, poses=poses, timing=timing)

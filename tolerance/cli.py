@@ -1,0 +1,207 @@
+"""Command line: the only module that prints or exits.
+
+Exit codes: 0 done and spec met, 1 done and spec not met, 2 invalid input or
+usage, 3 internal error (a bug; traceback only with --debug).
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import traceback
+from importlib import resources
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+EXIT_MET, EXIT_NOT_MET, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
+ISSUES_URL = "the project's issue tracker"
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Tolerance analysis of robot arms with simulated calibration.")
+out = Console(highlight=False)
+err = Console(stderr=True, highlight=False)
+
+
+class InputError(Exception):
+    """Bad input found by the CLI itself (exit code 2)."""
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write text to path via a temporary file in the same folder, so that a
+    reader never sees half a file and a failure leaves nothing behind."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _run(fn, debug: bool):
+    """Map outcomes to exit codes: a crash never looks like a failed spec."""
+    from .schema import DesignError
+    try:
+        code = fn()
+    except DesignError as e:
+        err.print(str(e), soft_wrap=True, markup=False)
+        raise typer.Exit(EXIT_INPUT)
+    except InputError as e:
+        err.print(f"error: {e}", soft_wrap=True, markup=False)
+        raise typer.Exit(EXIT_INPUT)
+    except typer.Exit:
+        raise
+    except KeyboardInterrupt:
+        err.print("interrupted", markup=False)
+        raise typer.Exit(EXIT_INTERNAL)
+    except Exception as e:  # noqa: BLE001 — the last line of defence
+        if debug:
+            err.print(traceback.format_exc(), markup=False, soft_wrap=True)
+        where = traceback.extract_tb(e.__traceback__)[-1]
+        err.print(f"internal error (a bug, please report it at {ISSUES_URL}): "
+                  f"{type(e).__name__}: {e} [at {Path(where.filename).name}:{where.lineno}]; "
+                  f"rerun with --debug for the traceback", markup=False, soft_wrap=True)
+        raise typer.Exit(EXIT_INTERNAL)
+    raise typer.Exit(code)
+
+
+def _progress(quiet: bool):
+    """A rich progress bar on a terminal; nothing in CI logs or pipes."""
+    if quiet or not sys.stderr.isatty() or os.environ.get("CI"):
+        return None, None
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+    bar = Progress(TextColumn("{task.description}"), BarColumn(),
+                   TextColumn("{task.completed}/{task.total} robots"), TimeRemainingColumn(),
+                   console=err, transient=True)
+    task = bar.add_task("Monte Carlo", total=None)
+    return bar, (lambda done, total: bar.update(task, completed=done, total=total))
+
+
+def _fmt_mm(x, digits=3):
+    return "—" if x is None else f"{x:.{digits}f}"
+
+
+def format_yield(y: float) -> str:
+    """Yield as a percentage; '100 %' only when it is exactly 1.
+
+    >>> format_yield(0.99996), format_yield(1.0), format_yield(0.9973)
+    ('99.996 %', '100 %', '99.73 %')
+    """
+    if y >= 1.0:
+        return "100 %"
+    pct, digits = 100.0 * y, 2
+    while digits < 8 and round(pct, digits) >= 100.0:
+        digits += 1
+    return f"{pct:.{digits}f} %"
+
+
+def print_summary(result: dict) -> None:
+    acc = result["accuracy"]
+    s = result["settings"]
+    out.print(f"[bold]{result['design']['name']}[/bold] — {s['samples']} simulated robots × "
+              f"{s['poses']} workspace poses, seed {result['seed']}, metric: {acc['metric']} "
+              f"position error over the poses")
+    t = Table(title="End-effector position error (mm), population of robots", title_justify="left")
+    for c in ("figure", "value", "95 % interval"):
+        t.add_column(c, justify="right" if c != "figure" else "left")
+    for label, key in (("mean", "mean"), ("P95", "p95"), ("P99.73", "p99_73")):
+        lo, hi = acc[f"{key}_ci_mm"]
+        t.add_row(label, _fmt_mm(acc[f"{key}_mm"]), f"{_fmt_mm(lo)} … {_fmt_mm(hi)}")
+    t.add_row("max", _fmt_mm(acc["max_mm"]), "")
+    lo, hi = acc["yield_ci"]
+    t.add_row(f"yield (≤ {acc['spec_accuracy_mm']:g} mm)", format_yield(acc["yield"]),
+              f"{format_yield(lo)} … {format_yield(hi)}")
+    out.print(t)
+    an = acc["analytic"]
+    out.print(f"First-order cross-check: RMS over poses {an['rms_over_poses_mm']:.4f} mm analytic vs "
+              f"{an['monte_carlo_rms_over_poses_mm']:.4f} mm Monte Carlo; worst case over the "
+              f"tolerance limits {an['worst_case_max_mm']:.3f} mm.")
+    top = Table(title="Largest first-order contributors (share of the mean-square error)",
+                title_justify="left")
+    for c in ("tolerance input", "tolerance", "linear share", "mean offset (mm)"):
+        top.add_column(c, justify="left" if c == "tolerance input" else "right")
+    for c in an["contributions"][:8]:
+        top.add_row(c["name"], c["tolerance"], f"{100 * c['linear_share']:.1f} %",
+                    _fmt_mm(c["mean_offset_mm"], 4))
+    out.print(top)
+    verdict = "[green]SPEC MET[/green]" if acc["spec_met"] else "[red]SPEC NOT MET[/red]"
+    req = acc["yield_required"]
+    line = (f"{verdict}: yield {format_yield(acc['yield'])} against the required "
+            f"{format_yield(req)} for {acc['metric']} error ≤ {acc['spec_accuracy_mm']:g} mm.")
+    if acc["spec_met"] and not acc["yield_lower_bound_clears"]:
+        n = acc["robots_needed_for_confidence"]
+        line += (f" The 95 % interval's lower bound does not clear it"
+                 + (f": about {n} simulated robots would at this rate." if n else "."))
+    out.print(line)
+
+
+@app.command()
+def analyse(design: Path = typer.Argument(..., help="design.yaml"),
+            samples: Optional[int] = typer.Option(None, "--samples", min=1,
+                                                  help="simulated robots (overrides the file)"),
+            seed: Optional[int] = typer.Option(None, "--seed", min=0, help="random seed"),
+            json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
+            quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress bar"),
+            debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
+    """Forward mode: Monte-Carlo accuracy of robots built to the design."""
+    def job():
+        from .analysis import analyse as run
+        from .schema import load_design
+        d = load_design(design)
+        bar, cb = _progress(quiet)
+        if bar:
+            with bar:
+                res = run(d, samples=samples, seed=seed, progress=cb)
+        else:
+            res = run(d, samples=samples, seed=seed)
+        data = res.to_dict()
+        if json_out is not None:
+            write_atomic(json_out, json.dumps(data, indent=1, allow_nan=False))
+        if not quiet:
+            print_summary(data)
+        return EXIT_MET if res.spec_met else EXIT_NOT_MET
+    _run(job, debug)
+
+
+@app.command()
+def validate(design: Path = typer.Argument(..., help="design.yaml"),
+             debug: bool = typer.Option(False, "--debug")):
+    """Load and check a design file only."""
+    def job():
+        from .schema import load_design
+        d = load_design(design)
+        m = d.model
+        out.print(f"{design}: valid — {m.n_joints} joints ({m.convention}), {m.n_params} error "
+                  f"parameters, {d.tolerances.n_inputs} toleranced inputs.")
+        return EXIT_MET
+    _run(job, debug)
+
+
+@app.command()
+def init(path: Path = typer.Argument(Path("design.yaml"), help="where to write the starter design"),
+         force: bool = typer.Option(False, "--force", help="overwrite an existing file")):
+    """Write an annotated starter design (a PUMA-560-type arm)."""
+    def job():
+        if path.exists() and not force:
+            raise InputError(f"{path} exists; use --force to overwrite it")
+        text = resources.files("tolerance").joinpath("starter.yaml").read_text(encoding="utf-8")
+        write_atomic(path, text)
+        out.print(f"wrote {path}: edit it, then run `tolerance analyse {path}`")
+        return EXIT_MET
+    _run(job, False)
+
+
+def main():  # console script
+    app()
+
+
+if __name__ == "__main__":
+    main()
