@@ -14,13 +14,14 @@ from typing import Callable, Optional
 import numpy as np
 import pandas as pd
 
+from .kernels import GROUP, ChainKernel
 from .linear import LinearResult, linear_propagation
 from .sampling import RNG_BLOCK, Stream, draw_inputs
 from .stats import Estimate, mean_estimate, quantile_estimate, robots_needed, wilson_interval
 
 METRICS = ("max", "rms", "p95")
-SUM_BLOCK = 256          # robots per partial sum (chunks are whole groups)
-_CHUNK_SAMPLE_POSES = 1 << 18   # about 6 MB per (S, P, 3) temporary
+SUM_BLOCK = GROUP        # robots per partial sum (chunks are whole groups)
+_CHUNK_SAMPLE_POSES = 1 << 20   # robots × poses per chunk: inputs stay a few MB
 
 
 def robot_metric(norms: np.ndarray, metric: str) -> np.ndarray:
@@ -102,21 +103,16 @@ def default_chunk(n_poses: int) -> int:
     return groups * SUM_BLOCK
 
 
-def _group_sums(a: np.ndarray, start: int) -> np.ndarray:
-    """Sums of a (S, …) over aligned groups of SUM_BLOCK rows (start aligned)."""
-    assert start % SUM_BLOCK == 0
-    n = a.shape[0]
-    g = -(-n // SUM_BLOCK)
-    pad = g * SUM_BLOCK - n
-    if pad:
-        a = np.concatenate([a, np.zeros((pad,) + a.shape[1:])])
-    return a.reshape((g, SUM_BLOCK) + a.shape[1:]).sum(axis=1)
-
-
 def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str = "max",
               accuracy: float, yield_required: float = 0.9973, chunk: Optional[int] = None,
-              progress: Optional[Callable[[int, int], None]] = None) -> PropagationResult:
-    """Monte-Carlo accuracy of `samples` robots over `poses` (P, n)."""
+              progress: Optional[Callable[[int, int], None]] = None,
+              backend: Optional[str] = None) -> PropagationResult:
+    """Monte-Carlo accuracy of `samples` robots over `poses` (P, n).
+
+    chunk : robots per evaluation (rounded up to whole groups of SUM_BLOCK);
+        it bounds memory and does not change any result.
+    backend : "numba" (default where importable) or "numpy"; both exact float64.
+    """
     if samples < 1:
         raise ValueError(f"samples must be at least 1, got {samples}")
     if metric not in METRICS:
@@ -124,20 +120,18 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
     poses = np.atleast_2d(np.asarray(poses, dtype=float))
     P = poses.shape[0]
     chunk = default_chunk(P) if chunk is None else max(SUM_BLOCK, -(-int(chunk) // SUM_BLOCK) * SUM_BLOCK)
-    p_nom = model.positions(poses, np.zeros((1, model.n_params)))
+    kernel = ChainKernel(model, backend=backend)
     metric_all = np.empty(samples)
     s1, s2, s4, mx = [], [], [], np.zeros(P)
     for start in range(0, samples, chunk):
         stop = min(samples, start + chunk)
         x = draw_inputs(tolerances, seed=seed, start=start, stop=stop, stream=Stream.ROBOTS)
-        dp = model.positions(poses, tolerances.to_deltas(x)) - p_nom      # (S, P, 3)
-        sq = dp[..., 0] * dp[..., 0] + dp[..., 1] * dp[..., 1] + dp[..., 2] * dp[..., 2]
-        norms = np.sqrt(sq)
-        metric_all[start:stop] = robot_metric(norms, metric)
-        s1.append(_group_sums(dp, start))
-        s2.append(_group_sums(sq, start))
-        s4.append(_group_sums(sq * sq, start))
-        np.maximum(mx, norms.max(axis=0), out=mx)
+        st = kernel.evaluate(poses, tolerances.to_deltas(x), metric)
+        metric_all[start:stop] = st.metric
+        s1.append(st.s1)
+        s2.append(st.s2)
+        s4.append(st.s4)
+        np.maximum(mx, st.mx.max(axis=0), out=mx)
         if progress is not None:
             progress(stop, samples)
     mean_err = np.concatenate(s1).sum(axis=0) / samples

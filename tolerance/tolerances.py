@@ -88,6 +88,17 @@ class ToleranceSet:
                 if p not in index:
                     raise ValueError(f"{inp.name}: unknown parameter {p!r}")
         object.__setattr__(self, "_index", index)
+        # Inputs that set one parameter with coefficient 1, each parameter once:
+        # those are copied in one step; the rest are added element by element.
+        cols, params, seen = [], [], set()
+        for j, inp in enumerate(self.inputs):
+            (p, c), = inp.coefficients.items() if len(inp.coefficients) == 1 else ((None, None),)
+            if p is not None and c == 1.0 and p not in seen:
+                cols.append(j)
+                params.append(index[p])
+                seen.add(p)
+        object.__setattr__(self, "_unit_columns", (np.array(cols, int), np.array(params, int)))
+        object.__setattr__(self, "_unit_set", frozenset(cols))
 
     @property
     def n_inputs(self) -> int:
@@ -132,16 +143,18 @@ class ToleranceSet:
     def sample_inputs(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """Draw n robots' inputs, shape (n, n_inputs).
 
-        Both a normal and a uniform array are drawn whole, so that a column's
-        values do not depend on the distributions of the other columns.
+        A standard-normal array is drawn whole, then (only if some input is
+        uniform) a uniform one, so a column's values do not depend on the
+        distributions of the other columns.
         """
-        z = rng.standard_normal((n, self.n_inputs))
-        u = rng.random((n, self.n_inputs))
-        x = np.empty((n, self.n_inputs))
-        for j, inp in enumerate(self.inputs):
-            if inp.distribution == "normal":
-                x[:, j] = inp.mean + inp.sigma * z[:, j]
-            else:
+        x = rng.standard_normal((n, self.n_inputs))
+        x *= self.input_sigma
+        x += self.input_mean
+        uni = [j for j, inp in enumerate(self.inputs) if inp.distribution == "uniform"]
+        if uni:
+            u = rng.random((n, self.n_inputs))
+            for j in uni:
+                inp = self.inputs[j]
                 x[:, j] = inp.low + (inp.high - inp.low) * u[:, j]
         return x
 
@@ -154,12 +167,16 @@ class ToleranceSet:
     def to_deltas(self, x: np.ndarray) -> np.ndarray:
         """Error vectors δ = x @ C, shape (n, n_params) [m, rad].
 
-        Accumulated column by column (not a GEMM) so that each robot's δ is
+        Formed element by element (not a GEMM), so that each robot's δ is
         bit-identical whatever the number of rows in the batch.
         """
         x = np.asarray(x, dtype=float)
         d = np.zeros(x.shape[:-1] + (self.n_params,))
+        cols, params = self._unit_columns
+        d[..., params] = x[..., cols]
         for j, inp in enumerate(self.inputs):
+            if j in self._unit_set:
+                continue
             for p, c in inp.coefficients.items():
                 d[..., self._index[p]] += x[..., j] * c
         return d

@@ -1,0 +1,74 @@
+"""The fast kernel against the reference model (tool_position / error model)."""
+import numpy as np
+import pytest
+
+from helpers import DEG, PUMA_A, PUMA_ALPHA, PUMA_D, puma, uniform_tolerances
+from tolerance.kernels import HAVE_NUMBA, ChainKernel
+from tolerance.kinematics import KinematicModel
+from tolerance.propagate import propagate
+from tolerance.sampling import draw_inputs, workspace_poses
+
+BACKENDS = ["numpy"] + (["numba"] if HAVE_NUMBA else [])
+
+
+def odd_model():
+    """General axes (−y, unaligned, −z), a prismatic joint, base and tool offsets."""
+    shapes = np.array([np.eye(4)] * 6)
+    rng = np.random.default_rng(8)
+    for T in shapes:
+        T[:3, 3] = rng.uniform(-0.3, 0.3, 3)
+    axes = [[0, 0, 1], [0, -1, 0], [0.6, 0, 0.8], [0, 0, -1], [1, 0, 0]]
+    types = ["revolute", "revolute", "prismatic", "continuous", "revolute"]
+    return KinematicModel(shapes, types, axes, offsets=[0.1, -0.2, 0.05, 0.3, 0.0],
+                          limits=[(-3, 3), (-2, 2), (-0.2, 0.2), (-np.pi, np.pi), (-3, 3)])
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("make", [puma, odd_model])
+def test_kernel_errors_equal_reference_model(backend, make):
+    m = make()
+    tol = uniform_tolerances(m, length=2e-4, angle=2e-3)
+    q = workspace_poses(m.limits, 40, "random", seed=2)
+    d = tol.to_deltas(draw_inputs(tol, seed=3, start=0, stop=300))
+    ref = np.linalg.norm(m.tool_position(q[None], d[:, None]) - m.tool_position(q), axis=-1)
+    st = ChainKernel(m, backend=backend).evaluate(q, d, "max", want_norms=True)
+    # different but exact factorisations: agreement to rounding (~1e-16 m)
+    np.testing.assert_allclose(st.norms, ref, rtol=0, atol=2e-15)
+    np.testing.assert_allclose(st.metric, ref.max(1), rtol=0, atol=2e-15)
+    np.testing.assert_allclose(st.s2.sum(0), (ref**2).sum(0), rtol=1e-12)
+    np.testing.assert_allclose(st.mx.max(0), ref.max(0), rtol=0, atol=2e-15)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_kernel_positions_equal_model_positions(backend):
+    m = odd_model()
+    tol = uniform_tolerances(m, length=1e-3, angle=1e-2)
+    q = workspace_poses(m.limits, 17, "random", seed=2)
+    d = tol.to_deltas(draw_inputs(tol, seed=3, start=0, stop=50))
+    np.testing.assert_allclose(ChainKernel(m, backend=backend).positions(q, d),
+                               m.positions(q, d), rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("metric", ["max", "rms", "p95"])
+def test_backend_results_do_not_depend_on_chunks(backend, metric):
+    m = puma()
+    tol = uniform_tolerances(m)
+    q = workspace_poses(m.limits, 24, "sobol", seed=1)
+    kw = dict(samples=1100, seed=4, metric=metric, accuracy=3e-4, backend=backend)
+    a = propagate(m, tol, q, chunk=256, **kw)
+    b = propagate(m, tol, q, chunk=2048, **kw)
+    np.testing.assert_array_equal(a.metric_per_robot, b.metric_per_robot)
+    np.testing.assert_array_equal(a.pose_map.mean_square, b.pose_map.mean_square)
+    np.testing.assert_array_equal(a.pose_map.max, b.pose_map.max)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+def test_numba_and_numpy_agree_to_rounding():
+    m = puma()
+    tol = uniform_tolerances(m)
+    q = workspace_poses(m.limits, 32, "sobol", seed=1)
+    kw = dict(samples=600, seed=4, metric="rms", accuracy=3e-4)
+    a = propagate(m, tol, q, backend="numpy", **kw)
+    b = propagate(m, tol, q, backend="numba", **kw)
+    np.testing.assert_allclose(a.metric_per_robot, b.metric_per_robot, rtol=1e-12)

@@ -1,0 +1,301 @@
+"""The exact Monte-Carlo kernel: tool position errors of many robots at many
+poses, reduced to the per-robot metric and per-pose sums as they are made.
+
+The chain is re-expressed with every joint axis along z (R_a maps z onto a
+joint's axis): T = M'_0·Z_1(q_1)·M'_1·…·Z_n(q_n)·M'_n with
+M'_i = R_a,iᵀ·As_i·E(δ_i)·R_a,i+1 (per robot, exact) and Z a rotation about z
+or a translation along z (per pose). The tool point is carried backwards,
+one exact float64 affine map per factor; nothing is linearised.
+
+Two backends give the same figures to rounding: a numba kernel (parallel
+over groups of robots, compiled once and cached on disk) and numpy.
+Reproducibility: robots are handled in aligned groups of GROUP whose sums are
+formed in one fixed order, so results do not depend on chunking or threads.
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from .transforms import rot_x
+
+GROUP = 256          # robots per partial sum; equals propagate.SUM_BLOCK
+TILE = 32            # robots per tile: one tile's coefficients stay in L1
+METRIC_CODES = {"max": 0, "rms": 1, "p95": 2, "none": 3}
+
+try:  # numba is optional at run time: the numpy path is the fallback
+    if os.environ.get("TOLERANCE_NO_NUMBA"):
+        raise ImportError("disabled by TOLERANCE_NO_NUMBA")
+    import numba
+    from numba import njit, prange
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - exercised where numba is missing
+    HAVE_NUMBA = False
+
+
+def _z_to_axis(a):
+    """A rotation R with R·e_z = a (a unit)."""
+    a = np.asarray(a, dtype=float)
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(a @ z)
+    if c > 1.0 - 1e-15:
+        return np.eye(3)
+    if c < -1.0 + 1e-15:
+        return rot_x(np.pi)
+    k = np.cross(z, a)
+    k /= np.linalg.norm(k)
+    ang = np.arccos(np.clip(c, -1.0, 1.0))
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(ang) * K + (1 - np.cos(ang)) * K @ K
+
+
+class ChainKernel:
+    """Constant data of one model for the fast position path."""
+
+    def __init__(self, model, backend: str | None = None):
+        n = model.n_joints
+        Ra = [np.eye(3)] + [_z_to_axis(model.axes[j]) for j in range(n)] + [np.eye(3)]
+        # pre_i = R_a,iᵀ·As_i  (R_a,0 = I), post_i = R_a,i+1 (R_a,n+1 = I)
+        self.pre = np.empty((n + 1, 4, 4))
+        self.post = np.empty((n + 1, 3, 3))
+        for i in range(n + 1):
+            pre = np.eye(4)
+            pre[:3, :3] = Ra[i].T
+            self.pre[i] = pre @ model.shapes[i]
+            self.post[i] = Ra[i + 1]
+        self.prismatic = np.asarray(model.prismatic, dtype=np.bool_)
+        self.offsets = np.asarray(model.offsets, dtype=float)
+        self.n_joints = n
+        self.n_params = model.n_params
+        self.backend = backend or ("numba" if HAVE_NUMBA else "numpy")
+        if self.backend == "numba" and not HAVE_NUMBA:
+            raise ValueError("backend 'numba' requested but numba is not importable")
+
+    # -- poses -----------------------------------------------------------------
+    def pose_data(self, q):
+        """cos, sin of revolute variables and prismatic displacements, (P, n)."""
+        qq = np.atleast_2d(np.asarray(q, dtype=float)) + self.offsets
+        return (np.ascontiguousarray(np.cos(qq)), np.ascontiguousarray(np.sin(qq)),
+                np.ascontiguousarray(qq))
+
+    # -- robots ----------------------------------------------------------------
+    def coefficients(self, deltas):
+        """M'_i of each robot as (n_tiles, n+1, 12, TILE): R row-major, then t."""
+        deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
+        S = deltas.shape[0]
+        n_tiles = -(-S // TILE)
+        padded = np.zeros((n_tiles * TILE, self.n_params))
+        padded[:S] = deltas
+        if self.backend == "numba":
+            C = np.empty((n_tiles, self.n_joints + 1, 12, TILE))
+            _coefficients_nb(padded, self.pre, self.post, C)
+            return C
+        return _coefficients_np(padded, self.pre, self.post, n_tiles)
+
+    def evaluate(self, q, deltas, metric: str = "max", want_norms: bool = False):
+        """Reduce robots × poses; see `ChunkStats` for what comes back."""
+        deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
+        S = deltas.shape[0]
+        cs, sn, lin = self.pose_data(q)
+        P = cs.shape[0]
+        C = self.coefficients(deltas)
+        # The nominal positions go through the very same arithmetic as the
+        # robots, so that zero errors give exactly zero.
+        nominal = self._run(self.coefficients(np.zeros((1, self.n_params))), cs, sn, lin,
+                            np.zeros((P, 3)), 1, "none", False)
+        p0 = np.ascontiguousarray(nominal.s1[0])
+        out = self._run(C, cs, sn, lin, p0, S, metric, want_norms or metric == "p95")
+        if metric == "p95":
+            out.metric[:] = np.percentile(out.norms, 95, axis=1)
+        if not want_norms:
+            out.norms = None
+        return out
+
+    def _run(self, C, cs, sn, lin, p0, S, metric, store):
+        P = cs.shape[0]
+        G = -(-S // GROUP)
+        out = ChunkStats(
+            metric=np.empty(S), s1=np.zeros((G, P, 3)), s2=np.zeros((G, P)),
+            s4=np.zeros((G, P)), mx=np.zeros((G, P)),
+            norms=np.empty((S, P)) if store else np.empty((1, 1)))
+        code = METRIC_CODES[metric]
+        if self.backend == "numba":
+            _chain_stats_nb(C, cs, sn, lin, self.prismatic, p0, code, S, store,
+                            out.metric, out.norms, out.s1, out.s2, out.s4, out.mx)
+        else:
+            _chain_stats_np(C, cs, sn, lin, self.prismatic, p0, code, S, store, out)
+        return out
+
+    def positions_from(self, C, cs, sn, lin):
+        """Positions (S_pad, P, 3) from coefficients, numpy (for p0 and tests)."""
+        n = self.n_joints
+        Cr = np.moveaxis(C, 3, 1).reshape(-1, n + 1, 12)      # (S_pad, n+1, 12)
+        v = np.broadcast_to(Cr[:, None, n, 9:12], (Cr.shape[0], cs.shape[0], 3)).copy()
+        for i in range(n - 1, -1, -1):
+            if self.prismatic[i]:
+                v[..., 2] += lin[None, :, i]
+            else:
+                c, s = cs[None, :, i], sn[None, :, i]
+                x, y = v[..., 0].copy(), v[..., 1].copy()
+                v[..., 0] = c * x - s * y
+                v[..., 1] = s * x + c * y
+            R = Cr[:, None, i, :9].reshape(Cr.shape[0], 1, 3, 3)
+            t = Cr[:, None, i, 9:12]
+            v = (R[..., :, 0] * v[..., None, 0] + R[..., :, 1] * v[..., None, 1]
+                 + R[..., :, 2] * v[..., None, 2]) + t
+        return v
+
+    def positions(self, q, deltas):
+        """Tool positions (S, P, 3) [m] through the kernel's factorisation."""
+        deltas = np.atleast_2d(deltas)
+        return self.positions_from(self.coefficients(deltas), *self.pose_data(q))[:deltas.shape[0]]
+
+
+class ChunkStats:
+    """metric (S,) per-robot metric [m]; s1 (G, P, 3) group sums of dp;
+    s2, s4 (G, P) group sums of |dp|², |dp|⁴; mx (G, P) group max of |dp|;
+    norms (S, P) |dp| when asked for."""
+
+    def __init__(self, metric, s1, s2, s4, mx, norms):
+        self.metric, self.s1, self.s2, self.s4, self.mx, self.norms = metric, s1, s2, s4, mx, norms
+
+
+# -- numpy backend --------------------------------------------------------------
+def _rxyz_np(al, be, ga):
+    ca, sa, cb, sb, cg, sg = np.cos(al), np.sin(al), np.cos(be), np.sin(be), np.cos(ga), np.sin(ga)
+    return np.stack([
+        np.stack([cb * cg, -cb * sg, sb], -1),
+        np.stack([sa * sb * cg + ca * sg, ca * cg - sa * sb * sg, -sa * cb], -1),
+        np.stack([-ca * sb * cg + sa * sg, sa * cg + ca * sb * sg, ca * cb], -1)], -2)
+
+
+def _coefficients_np(deltas, pre, post, n_tiles):
+    n1 = pre.shape[0]
+    d = deltas.reshape(-1, n1, 6)
+    ER = _rxyz_np(d[..., 0], d[..., 1], d[..., 2])               # (S, n+1, 3, 3)
+    R = pre[None, :, :3, :3] @ ER @ post[None]
+    t = np.einsum("ijk,sik->sij", pre[:, :3, :3], d[..., 3:]) + pre[None, :, :3, 3]
+    C = np.concatenate([R.reshape(-1, n1, 9), t], -1)             # (S, n+1, 12)
+    return np.ascontiguousarray(np.moveaxis(C.reshape(n_tiles, TILE, n1, 12), 1, 3))
+
+
+def _chain_stats_np(C, cs, sn, lin, prismatic, p0, code, S, store, out):
+    kern = ChainKernel.__new__(ChainKernel)
+    kern.n_joints, kern.prismatic = C.shape[1] - 1, prismatic
+    P = cs.shape[0]
+    for g in range(out.s1.shape[0]):
+        t0, t1 = g * (GROUP // TILE), min(C.shape[0], (g + 1) * (GROUP // TILE))
+        dp = kern.positions_from(C[t0:t1], cs, sn, lin) - p0      # (rows, P, 3)
+        rows = min(S, t1 * TILE) - t0 * TILE
+        dp = dp[:rows]
+        sq = dp[..., 0] * dp[..., 0] + dp[..., 1] * dp[..., 1] + dp[..., 2] * dp[..., 2]
+        r0 = t0 * TILE
+        if code == 0:
+            out.metric[r0:r0 + rows] = np.sqrt(sq.max(axis=1))
+        elif code == 1:
+            out.metric[r0:r0 + rows] = np.sqrt(np.cumsum(sq, axis=1)[:, -1] / P)
+        if store:
+            out.norms[r0:r0 + rows] = np.sqrt(sq)
+        out.s1[g] = np.cumsum(dp, axis=0)[-1]
+        out.s2[g] = np.cumsum(sq, axis=0)[-1]
+        out.s4[g] = np.cumsum(sq * sq, axis=0)[-1]
+        out.mx[g] = np.sqrt(sq.max(axis=0))
+
+
+# -- numba backend --------------------------------------------------------------
+if HAVE_NUMBA:
+    @njit(cache=True, parallel=True)
+    def _coefficients_nb(deltas, pre, post, C):
+        n1 = pre.shape[0]
+        for s in prange(deltas.shape[0]):
+            t, l = s // TILE, s % TILE
+            for i in range(n1):
+                al, be, ga = deltas[s, 6 * i], deltas[s, 6 * i + 1], deltas[s, 6 * i + 2]
+                ca, sa, cb, sb = np.cos(al), np.sin(al), np.cos(be), np.sin(be)
+                cg, sg = np.cos(ga), np.sin(ga)
+                e00, e01, e02 = cb * cg, -cb * sg, sb
+                e10, e11, e12 = sa * sb * cg + ca * sg, ca * cg - sa * sb * sg, -sa * cb
+                e20, e21, e22 = -ca * sb * cg + sa * sg, sa * cg + ca * sb * sg, ca * cb
+                for r in range(3):
+                    # row r of pre_R·E, then times post
+                    a0 = pre[i, r, 0] * e00 + pre[i, r, 1] * e10 + pre[i, r, 2] * e20
+                    a1 = pre[i, r, 0] * e01 + pre[i, r, 1] * e11 + pre[i, r, 2] * e21
+                    a2 = pre[i, r, 0] * e02 + pre[i, r, 1] * e12 + pre[i, r, 2] * e22
+                    for c in range(3):
+                        C[t, i, 3 * r + c, l] = a0 * post[i, 0, c] + a1 * post[i, 1, c] + a2 * post[i, 2, c]
+                    C[t, i, 9 + r, l] = (pre[i, r, 0] * deltas[s, 6 * i + 3]
+                                         + pre[i, r, 1] * deltas[s, 6 * i + 4]
+                                         + pre[i, r, 2] * deltas[s, 6 * i + 5]) + pre[i, r, 3]
+
+    # 'contract' lets LLVM fuse a·b + c into one FMA (one rounding instead of
+    # two): still exact float64 arithmetic, and every robot of a tile takes
+    # the same vector path, so results stay independent of chunking.
+    @njit(cache=True, parallel=True, fastmath={"contract"})
+    def _chain_stats_nb(C, cs, sn, lin, prismatic, p0, code, S, store,
+                        metric, norms, s1, s2, s4, mx):
+        n_tiles, n1 = C.shape[0], C.shape[1]
+        n = n1 - 1
+        P = cs.shape[0]
+        tpg = GROUP // TILE
+        G = s1.shape[0]
+        for g in prange(G):
+            vx = np.empty(TILE)
+            vy = np.empty(TILE)
+            vz = np.empty(TILE)
+            sq = np.empty(TILE)
+            acc = np.empty(TILE)
+            for t in range(g * tpg, min(n_tiles, (g + 1) * tpg)):
+                valid = min(TILE, S - t * TILE)
+                acc[:] = 0.0
+                for p in range(P):
+                    for l in range(TILE):
+                        vx[l] = C[t, n, 9, l]
+                        vy[l] = C[t, n, 10, l]
+                        vz[l] = C[t, n, 11, l]
+                    for i in range(n - 1, -1, -1):
+                        if prismatic[i]:
+                            dz = lin[p, i]
+                            for l in range(TILE):
+                                vz[l] += dz
+                        else:
+                            c, s = cs[p, i], sn[p, i]
+                            for l in range(TILE):
+                                x, y = vx[l], vy[l]
+                                vx[l] = c * x - s * y
+                                vy[l] = s * x + c * y
+                        for l in range(TILE):
+                            x, y, z = vx[l], vy[l], vz[l]
+                            vx[l] = C[t, i, 0, l] * x + C[t, i, 1, l] * y + C[t, i, 2, l] * z + C[t, i, 9, l]
+                            vy[l] = C[t, i, 3, l] * x + C[t, i, 4, l] * y + C[t, i, 5, l] * z + C[t, i, 10, l]
+                            vz[l] = C[t, i, 6, l] * x + C[t, i, 7, l] * y + C[t, i, 8, l] * z + C[t, i, 11, l]
+                    px, py, pz = p0[p, 0], p0[p, 1], p0[p, 2]
+                    for l in range(TILE):
+                        vx[l] -= px
+                        vy[l] -= py
+                        vz[l] -= pz
+                        sq[l] = vx[l] * vx[l] + vy[l] * vy[l] + vz[l] * vz[l]
+                    if code == 0:
+                        for l in range(TILE):
+                            acc[l] = max(acc[l], sq[l])
+                    elif code == 1:
+                        for l in range(TILE):
+                            acc[l] += sq[l]
+                    m = mx[g, p]
+                    for l in range(valid):
+                        s1[g, p, 0] += vx[l]
+                        s1[g, p, 1] += vy[l]
+                        s1[g, p, 2] += vz[l]
+                        s2[g, p] += sq[l]
+                        s4[g, p] += sq[l] * sq[l]
+                        m = max(m, sq[l])
+                        if store:
+                            norms[t * TILE + l, p] = np.sqrt(sq[l])
+                    mx[g, p] = m
+                for l in range(valid):
+                    if code == 0:
+                        metric[t * TILE + l] = np.sqrt(acc[l])
+                    elif code == 1:
+                        metric[t * TILE + l] = np.sqrt(acc[l] / P)
+            for p in range(P):
+                mx[g, p] = np.sqrt(mx[g, p])
