@@ -18,6 +18,7 @@ import os
 
 import numpy as np
 
+from .kernelgen import specialised_kernel
 from .transforms import rot_x
 
 GROUP = 256          # robots per partial sum; equals propagate.SUM_BLOCK
@@ -53,7 +54,7 @@ def _z_to_axis(a):
 class ChainKernel:
     """Constant data of one model for the fast position path."""
 
-    def __init__(self, model, backend: str | None = None):
+    def __init__(self, model, backend: str | None = None, specialise: bool = True):
         n = model.n_joints
         Ra = [np.eye(3)] + [_z_to_axis(model.axes[j]) for j in range(n)] + [np.eye(3)]
         # pre_i = R_a,iᵀ·As_i  (R_a,0 = I), post_i = R_a,i+1 (R_a,n+1 = I)
@@ -68,6 +69,10 @@ class ChainKernel:
         self.offsets = np.asarray(model.offsets, dtype=float)
         self.n_joints = n
         self.n_params = model.n_params
+        self.types = "".join("P" if p else "R" for p in self.prismatic)
+        # A kernel written out for this joint sequence keeps the point in
+        # registers; the generic one is the fallback (and its cross-check).
+        self.specialise = specialise
         self.backend = backend or ("numba" if HAVE_NUMBA else "numpy")
         if self.backend == "numba" and not HAVE_NUMBA:
             raise ValueError("backend 'numba' requested but numba is not importable")
@@ -121,8 +126,13 @@ class ChainKernel:
             norms=np.empty((S, P)) if store else np.empty((1, 1)))
         code = METRIC_CODES[metric]
         if self.backend == "numba":
-            _chain_stats_nb(C, cs, sn, lin, self.prismatic, p0, code, S, store,
-                            out.metric, out.norms, out.s1, out.s2, out.s4, out.mx)
+            fn = specialised_kernel(self.types, TILE, GROUP) if self.specialise else None
+            if fn is not None:
+                fn(C, cs, sn, lin, p0, code, S, store,
+                   out.metric, out.norms, out.s1, out.s2, out.s4, out.mx)
+            else:
+                _chain_stats_nb(C, cs, sn, lin, self.prismatic, p0, code, S, store,
+                                out.metric, out.norms, out.s1, out.s2, out.s4, out.mx)
         else:
             _chain_stats_np(C, cs, sn, lin, self.prismatic, p0, code, S, store, out)
         return out

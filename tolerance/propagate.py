@@ -99,8 +99,12 @@ class PropagationResult:
 
 
 def default_chunk(n_poses: int) -> int:
-    groups = max(1, _CHUNK_SAMPLE_POSES // max(1, n_poses) // SUM_BLOCK)
-    return groups * SUM_BLOCK
+    """Robots per chunk: whole RNG blocks where they fit (no block is drawn
+    twice), else whole groups of SUM_BLOCK; about 2^20 robot-poses."""
+    target = _CHUNK_SAMPLE_POSES // max(1, n_poses)
+    if target >= RNG_BLOCK:
+        return (target // RNG_BLOCK) * RNG_BLOCK
+    return max(1, target // SUM_BLOCK) * SUM_BLOCK
 
 
 def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str = "max",

@@ -72,3 +72,16 @@ def test_numba_and_numpy_agree_to_rounding():
     a = propagate(m, tol, q, backend="numpy", **kw)
     b = propagate(m, tol, q, backend="numba", **kw)
     np.testing.assert_allclose(a.metric_per_robot, b.metric_per_robot, rtol=1e-12)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("make", [puma, odd_model])
+def test_generated_kernel_equals_generic_kernel(make):
+    m = make()
+    tol = uniform_tolerances(m, length=2e-4, angle=2e-3)
+    q = workspace_poses(m.limits, 30, "random", seed=5)
+    d = tol.to_deltas(draw_inputs(tol, seed=6, start=0, stop=700))
+    a = ChainKernel(m, specialise=True).evaluate(q, d, "rms", want_norms=True)
+    b = ChainKernel(m, specialise=False).evaluate(q, d, "rms", want_norms=True)
+    np.testing.assert_allclose(a.norms, b.norms, rtol=0, atol=1e-16)
+    np.testing.assert_allclose(a.metric, b.metric, rtol=0, atol=1e-16)

@@ -1,0 +1,122 @@
+"""Chain kernels specialised to a joint-type sequence, generated as source.
+
+The generic kernel keeps the tool point in small arrays between factors. A
+kernel written out for one sequence of joint types ("RRPRRR") carries it in
+registers through the whole chain, vectorised across the robots of a tile,
+which is what brings the exact model near the machine's limit. The source is
+written once to a cache folder and imported from there, so numba's on-disk
+cache works for it like for any module.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import sys
+from pathlib import Path
+
+_VERSION = "1"
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("TOLERANCE_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(Path.home(), ".cache"), "tolerance")
+    return Path(base) / "kernels"
+
+
+def kernel_source(types: str, tile: int, group: int) -> str:
+    """Source of `chain_stats` for joint types like 'RRPRRR' (R revolute, P prismatic)."""
+    n = len(types)
+    L = []
+    w = L.append
+    w("import numpy as np")
+    w("from numba import njit, prange")
+    w("")
+    w("@njit(cache=True, parallel=True, fastmath={'contract'})")
+    w("def chain_stats(C, cs, sn, lin, p0, code, S, store, metric, norms, s1, s2, s4, mx):")
+    w(f"    TILE = {tile}")
+    w(f"    tpg = {group // tile}")
+    w("    n_tiles = C.shape[0]")
+    w("    P = cs.shape[0]")
+    w("    for g in prange(s1.shape[0]):")
+    w("        vx = np.empty(TILE); vy = np.empty(TILE); vz = np.empty(TILE)")
+    w("        sq = np.empty(TILE); acc = np.empty(TILE)")
+    w("        for t in range(g * tpg, min(n_tiles, (g + 1) * tpg)):")
+    w("            valid = min(TILE, S - t * TILE)")
+    w("            acc[:] = 0.0")
+    w("            Ct = C[t]")
+    w("            for p in range(P):")
+    for j in range(n):
+        if types[j] == "R":
+            w(f"                cq{j} = cs[p, {j}]; sq{j} = sn[p, {j}]")
+        else:
+            w(f"                zq{j} = lin[p, {j}]")
+    w("                px = p0[p, 0]; py = p0[p, 1]; pz = p0[p, 2]")
+    w("                for l in range(TILE):")
+    w(f"                    x = Ct[{n}, 9, l]; y = Ct[{n}, 10, l]; z = Ct[{n}, 11, l]")
+    for i in range(n - 1, -1, -1):
+        if types[i] == "R":
+            w(f"                    x, y = cq{i} * x - sq{i} * y, sq{i} * x + cq{i} * y")
+        else:
+            w(f"                    z = z + zq{i}")
+        w(f"                    x, y, z = (Ct[{i}, 0, l] * x + Ct[{i}, 1, l] * y + Ct[{i}, 2, l] * z + Ct[{i}, 9, l],")
+        w(f"                               Ct[{i}, 3, l] * x + Ct[{i}, 4, l] * y + Ct[{i}, 5, l] * z + Ct[{i}, 10, l],")
+        w(f"                               Ct[{i}, 6, l] * x + Ct[{i}, 7, l] * y + Ct[{i}, 8, l] * z + Ct[{i}, 11, l])")
+    w("                    x -= px; y -= py; z -= pz")
+    w("                    vx[l] = x; vy[l] = y; vz[l] = z")
+    w("                    q2 = x * x + y * y + z * z")
+    w("                    sq[l] = q2")
+    w("                    if code == 0:")
+    w("                        acc[l] = max(acc[l], q2)")
+    w("                    elif code == 1:")
+    w("                        acc[l] += q2")
+    w("                m = mx[g, p]")
+    w("                a0 = s1[g, p, 0]; a1 = s1[g, p, 1]; a2 = s1[g, p, 2]; b2 = s2[g, p]; b4 = s4[g, p]")
+    w("                for l in range(valid):")
+    w("                    a0 += vx[l]; a1 += vy[l]; a2 += vz[l]")
+    w("                    b2 += sq[l]; b4 += sq[l] * sq[l]")
+    w("                    m = max(m, sq[l])")
+    w("                s1[g, p, 0] = a0; s1[g, p, 1] = a1; s1[g, p, 2] = a2; s2[g, p] = b2; s4[g, p] = b4")
+    w("                mx[g, p] = m")
+    w("                if store:")
+    w("                    for l in range(valid):")
+    w("                        norms[t * TILE + l, p] = np.sqrt(sq[l])")
+    w("            for l in range(valid):")
+    w("                if code == 0:")
+    w("                    metric[t * TILE + l] = np.sqrt(acc[l])")
+    w("                elif code == 1:")
+    w("                    metric[t * TILE + l] = np.sqrt(acc[l] / P)")
+    w("        for p in range(P):")
+    w("            mx[g, p] = np.sqrt(mx[g, p])")
+    return "\n".join(L) + "\n"
+
+
+_LOADED = {}
+
+
+def specialised_kernel(types: str, tile: int, group: int):
+    """The compiled `chain_stats` for this joint-type sequence (or None if the
+    cache folder cannot be written: the caller then uses the generic kernel)."""
+    key = (types, tile, group)
+    if key in _LOADED:
+        return _LOADED[key]
+    src = kernel_source(types, tile, group)
+    digest = hashlib.sha256((_VERSION + src).encode()).hexdigest()[:12]
+    name = f"tolerance_chain_{types}_{digest}"
+    try:
+        folder = _cache_dir()
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"{name}.py"
+        if not path.exists() or path.read_text() != src:
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(src)
+            os.replace(tmp, path)
+        spec = importlib.util.spec_from_file_location(name, path)
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod
+        spec.loader.exec_module(mod)
+    except OSError:
+        _LOADED[key] = None
+        return None
+    _LOADED[key] = mod.chain_stats
+    return mod.chain_stats
