@@ -1,0 +1,108 @@
+"""The CLI on the shipped examples, in tmp_path: exit codes, JSON, errors."""
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from tolerance.cli import app
+
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLES = ROOT / "examples"
+runner = CliRunner()
+
+
+def run(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+@pytest.mark.parametrize("name", ["puma560.yaml", "ur5.yaml", "arm6_urdf.yaml"])
+def test_examples_validate(name):
+    r = run("validate", EXAMPLES / name)
+    assert r.exit_code == 0, r.output
+    assert "valid" in r.output
+
+
+@pytest.mark.parametrize("name", ["puma560.yaml", "ur5.yaml", "arm6_urdf.yaml"])
+def test_analyse_writes_json_with_stable_keys(tmp_path, name):
+    out = tmp_path / "r.json"
+    r = run("analyse", EXAMPLES / name, "--samples", 600, "--json", out)
+    assert r.exit_code in (0, 1), r.output
+    data = json.loads(out.read_text())
+    acc = data["accuracy"]
+    for key in ("mean_mm", "p95_mm", "p99_73_mm", "max_mm", "yield", "spec_met"):
+        assert key in acc
+    assert data["schema_version"] == 1 and data["design"]["name"]
+    assert (r.exit_code == 0) == acc["spec_met"]
+    assert acc["mean_mm"] <= acc["p95_mm"] <= acc["p99_73_mm"] <= acc["max_mm"]
+    assert len(acc["per_pose"]["rms_mm"]) == data["settings"]["poses"]
+    assert "analytic" in acc and acc["analytic"]["contributions"]
+
+
+def test_exit_code_follows_the_spec(tmp_path):
+    src = (EXAMPLES / "puma560.yaml").read_text()
+    loose = tmp_path / "loose.yaml"
+    loose.write_text(src.replace("accuracy: 1.5 mm", "accuracy: 50 mm"))
+    tight = tmp_path / "tight.yaml"
+    tight.write_text(src.replace("accuracy: 1.5 mm", "accuracy: 0.01 mm"))
+    assert run("analyse", loose, "--samples", 300, "--quiet").exit_code == 0
+    r = run("analyse", tight, "--samples", 300)
+    assert r.exit_code == 1 and "SPEC NOT MET" in r.output
+
+
+def test_same_seed_same_json_numbers(tmp_path):
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    run("analyse", EXAMPLES / "puma560.yaml", "--samples", 500, "--seed", 4, "--json", a, "--quiet")
+    run("analyse", EXAMPLES / "puma560.yaml", "--samples", 500, "--seed", 4, "--json", b, "--quiet")
+    ja, jb = json.loads(a.read_text()), json.loads(b.read_text())
+    ja.pop("timing"), jb.pop("timing")
+    assert ja == jb
+
+
+def test_invalid_design_exit_2_names_file_field_and_line(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    text = (EXAMPLES / "puma560.yaml").read_text().replace(
+        "link1: {dgamma: ±0.03 deg}", "link1: {dgamma: ±0.03 mm}")
+    bad.write_text(text)
+    line = next(i for i, l in enumerate(text.splitlines(), 1) if "±0.03 mm}" in l)
+    out = tmp_path / "r.json"
+    r = run("analyse", bad, "--json", out)
+    assert r.exit_code == 2
+    assert f"bad.yaml:{line}: tolerances.transforms.link1.dgamma" in r.output
+    assert "Traceback" not in r.output
+    assert not out.exists()          # nothing half-written
+
+
+def test_missing_file_and_bad_usage_exit_2(tmp_path):
+    assert run("analyse", tmp_path / "nope.yaml").exit_code == 2
+    assert run("analyse", EXAMPLES / "puma560.yaml", "--samples", "-3").exit_code == 2
+    assert run("frobnicate").exit_code == 2
+
+
+def test_internal_error_exit_3_without_traceback(monkeypatch, tmp_path):
+    import tolerance.analysis as analysis
+
+    def boom(*a, **k):
+        raise RuntimeError("kaboom")
+    monkeypatch.setattr(analysis, "analyse", boom)
+    r = run("analyse", EXAMPLES / "puma560.yaml", "--samples", 10)
+    assert r.exit_code == 3
+    assert "internal error" in r.output and "kaboom" in r.output and "Traceback" not in r.output
+    r = run("analyse", EXAMPLES / "puma560.yaml", "--samples", 10, "--debug")
+    assert r.exit_code == 3 and "Traceback" in r.output
+
+
+def test_init_writes_a_valid_design(tmp_path):
+    p = tmp_path / "d.yaml"
+    assert run("init", p).exit_code == 0
+    assert run("validate", p).exit_code == 0
+    assert run("init", p).exit_code == 2          # exists: refuse without --force
+    assert run("init", p, "--force").exit_code == 0
+
+
+def test_urdf_design_copied_elsewhere_resolves_relative_path(tmp_path):
+    shutil.copy(EXAMPLES / "arm6_urdf.yaml", tmp_path / "d.yaml")
+    assert run("validate", tmp_path / "d.yaml").exit_code == 2      # arm6.urdf not beside it
+    shutil.copy(EXAMPLES / "arm6.urdf", tmp_path / "arm6.urdf")
+    assert run("validate", tmp_path / "d.yaml").exit_code == 0
