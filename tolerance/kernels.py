@@ -309,3 +309,45 @@ if HAVE_NUMBA:
                         metric[t * TILE + l] = np.sqrt(acc[l] / P)
             for p in range(P):
                 mx[g, p] = np.sqrt(mx[g, p])
+
+
+class LinearisedKernel:
+    """First-order model dp ≈ J(q)·δ as one GEMM per group of robots.
+
+    An option, never a silent substitute: `propagate` checks it against the
+    exact kernel on a sub-sample and falls back when the figures differ.
+    """
+
+    def __init__(self, model):
+        self.model = model
+        self._q = None
+
+    def evaluate(self, q, deltas, metric: str = "max", want_norms: bool = False):
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        if self._q is None or self._q.shape != q.shape or not np.array_equal(self._q, q):
+            self._q = q.copy()
+            self._JT = np.ascontiguousarray(self.model.error_jacobian(q).reshape(-1, self.model.n_params).T)
+        deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
+        S, P = deltas.shape[0], q.shape[0]
+        G = -(-S // GROUP)
+        out = ChunkStats(np.empty(S), np.zeros((G, P, 3)), np.zeros((G, P)), np.zeros((G, P)),
+                         np.zeros((G, P)), np.empty((S, P)) if (want_norms or metric == "p95") else None)
+        for g in range(G):
+            r0, r1 = g * GROUP, min(S, (g + 1) * GROUP)
+            dp = (deltas[r0:r1] @ self._JT).reshape(r1 - r0, P, 3)   # fixed block shape per group
+            sq = dp[..., 0] * dp[..., 0] + dp[..., 1] * dp[..., 1] + dp[..., 2] * dp[..., 2]
+            if metric == "max":
+                out.metric[r0:r1] = np.sqrt(sq.max(axis=1))
+            elif metric == "rms":
+                out.metric[r0:r1] = np.sqrt(sq.mean(axis=1))
+            if out.norms is not None:
+                out.norms[r0:r1] = np.sqrt(sq)
+            out.s1[g] = dp.sum(axis=0)
+            out.s2[g] = sq.sum(axis=0)
+            out.s4[g] = (sq * sq).sum(axis=0)
+            out.mx[g] = np.sqrt(sq.max(axis=0))
+        if metric == "p95":
+            out.metric[:] = np.percentile(out.norms, 95, axis=1)
+        if not want_norms:
+            out.norms = None
+        return out

@@ -14,7 +14,7 @@ from typing import Callable, Optional
 import numpy as np
 import pandas as pd
 
-from .kernels import GROUP, ChainKernel
+from .kernels import GROUP, ChainKernel, LinearisedKernel
 from .linear import LinearResult, linear_propagation
 from .sampling import RNG_BLOCK, Stream, draw_inputs
 from .stats import Estimate, mean_estimate, quantile_estimate, robots_needed, wilson_interval
@@ -110,12 +110,18 @@ def default_chunk(n_poses: int) -> int:
 def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str = "max",
               accuracy: float, yield_required: float = 0.9973, chunk: Optional[int] = None,
               progress: Optional[Callable[[int, int], None]] = None,
-              backend: Optional[str] = None) -> PropagationResult:
+              backend: Optional[str] = None, method: str = "exact",
+              linear_rtol: float = 0.01) -> PropagationResult:
     """Monte-Carlo accuracy of `samples` robots over `poses` (P, n).
 
     chunk : robots per evaluation (rounded up to whole groups of SUM_BLOCK);
         it bounds memory and does not change any result.
     backend : "numba" (default where importable) or "numpy"; both exact float64.
+    method : "exact" (default) or "linear" — the first-order model J·δ, used
+        only if on a check sample of LINEAR_CHECK_ROBOTS robots its mean, P95,
+        P99.73 and max of the metric are within `linear_rtol` (relative) of the
+        exact model's; otherwise the exact model runs. `extras["method"]` says
+        which ran and what the check measured.
     """
     if samples < 1:
         raise ValueError(f"samples must be at least 1, got {samples}")
@@ -125,6 +131,12 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
     P = poses.shape[0]
     chunk = default_chunk(P) if chunk is None else max(SUM_BLOCK, -(-int(chunk) // SUM_BLOCK) * SUM_BLOCK)
     kernel = ChainKernel(model, backend=backend)
+    checked = {}
+    if method == "linear":
+        kernel, checked = _checked_linear_kernel(model, tolerances, poses, kernel, seed, metric,
+                                                 linear_rtol)
+    elif method != "exact":
+        raise ValueError(f"method must be 'exact' or 'linear', got {method!r}")
     metric_all = np.empty(samples)
     s1, s2, s4, mx = [], [], [], np.zeros(P)
     for start in range(0, samples, chunk):
@@ -151,4 +163,27 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
         yield_fraction=wilson_interval(k, samples),
         pose_map=PoseMap(poses, mean_err, ms, se, mx),
         analytic=linear_propagation(model, tolerances, poses),
-        seed=int(seed), n_samples=int(samples), chunk=chunk)
+        seed=int(seed), n_samples=int(samples), chunk=chunk, extras=checked)
+
+
+LINEAR_CHECK_ROBOTS = 1024
+
+
+def _checked_linear_kernel(model, tolerances, poses, exact, seed, metric, rtol):
+    """The linearised kernel if it reproduces the exact figures on a sample."""
+    n = LINEAR_CHECK_ROBOTS
+    x = draw_inputs(tolerances, seed=seed, start=0, stop=n, stream=Stream.ROBOTS)
+    d = tolerances.to_deltas(x)
+    lin = LinearisedKernel(model)
+    a = exact.evaluate(poses, d, metric).metric
+    b = lin.evaluate(poses, d, metric).metric
+    figs = lambda m: np.array([m.mean(), np.quantile(m, 0.95), np.quantile(m, 0.9973), m.max()])
+    fa, fb = figs(a), figs(b)
+    err = float(np.max(np.abs(fb - fa) / np.where(fa > 0, fa, 1.0)))
+    use = err <= rtol
+    info = {"method": "linear" if use else "exact",
+            "linear_check": {"robots": n, "max_relative_error": err, "threshold": rtol,
+                             "max_relative_error_per_robot":
+                                 float(np.max(np.abs(b - a) / np.where(a > 0, a, 1.0))),
+                             "fell_back_to_exact": not use}}
+    return (lin if use else exact), info

@@ -85,3 +85,21 @@ def test_generated_kernel_equals_generic_kernel(make):
     b = ChainKernel(m, specialise=False).evaluate(q, d, "rms", want_norms=True)
     np.testing.assert_allclose(a.norms, b.norms, rtol=0, atol=1e-16)
     np.testing.assert_allclose(a.metric, b.metric, rtol=0, atol=1e-16)
+
+
+def test_linear_method_used_when_accurate_and_refused_when_not():
+    m = puma()
+    q = workspace_poses(m.limits, 20, "sobol", seed=1)
+    small = uniform_tolerances(m, length=1e-6, angle=1e-6)
+    r = propagate(m, small, q, samples=2000, seed=1, accuracy=1e-5, method="linear")
+    assert r.extras["method"] == "linear"
+    assert r.extras["linear_check"]["max_relative_error"] < 1e-4
+    exact = propagate(m, small, q, samples=2000, seed=1, accuracy=1e-5)
+    np.testing.assert_allclose(r.metric_per_robot, exact.metric_per_robot, rtol=1e-4)
+    # ±0.2 rad (11°): far from linear (population figures off by ~1.6 %), so
+    # the exact model must run
+    big = uniform_tolerances(m, length=1e-2, angle=0.2)
+    r = propagate(m, big, q, samples=2000, seed=1, accuracy=1e-2, method="linear")
+    assert r.extras["method"] == "exact" and r.extras["linear_check"]["fell_back_to_exact"]
+    ex = propagate(m, big, q, samples=2000, seed=1, accuracy=1e-2)
+    np.testing.assert_array_equal(r.metric_per_robot, ex.metric_per_robot)
