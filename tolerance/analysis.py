@@ -97,8 +97,8 @@ class AnalysisResult:
                 "analytic": {
                     "method": "first order: mean J·μ, covariance J·Σ·Jᵀ (RSS)",
                     "comparable_with": "per-pose Monte-Carlo mean square error E|dp|²",
-                    "rms_over_poses_mm": an_rms_all,
-                    "monte_carlo_rms_over_poses_mm": mc_rms_all,
+                    "rms_over_poses_mm": _mm(an_rms_all),
+                    "monte_carlo_rms_over_poses_mm": _mm(mc_rms_all),
                     "max_abs_z_mean_square": float(np.max(np.abs(z))) if z.size else None,
                     "worst_case_max_mm": _mm(float(an.worst_case.max())),
                     "per_pose": {

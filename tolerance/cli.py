@@ -109,7 +109,7 @@ def print_summary(result: dict) -> None:
     out.print(f"[bold]{result['design']['name']}[/bold] — {s['samples']} simulated robots × "
               f"{s['poses']} workspace poses, seed {result['seed']}, metric: {acc['metric']} "
               f"position error over the poses")
-    t = Table(title="End-effector position error (mm), population of robots", title_justify="left")
+    t = Table(title="Position error of the tool point (mm), over the population", title_justify="left")
     for c in ("figure", "value", "95 % interval"):
         t.add_column(c, justify="right" if c != "figure" else "left")
     for label, key in (("mean", "mean"), ("P95", "p95"), ("P99.73", "p99_73")):

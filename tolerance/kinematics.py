@@ -201,11 +201,16 @@ class KinematicModel:
                    limits=limits, joint_names=joint_names, convention="mdh")
 
     @classmethod
-    def from_urdf(cls, path, *, base=None, tip=None, tool=None):
+    def from_urdf(cls, path, *, base=None, tip=None, tool=None, mount=None):
         """Chain of a URDF file from link `base` to link `tip`; the errors act
-        in the joint frames as the URDF writes them."""
+        in the joint frames as the URDF writes them.
+
+        tool : pose of the tool point in the tip frame; mount : pose of the
+        base link in the mounting frame (both 4×4, default identity).
+        """
         chain = read_urdf_chain(path, base=base, tip=tip)
         shapes = chain.shapes.copy()
+        shapes[0] = _as_pose(mount, "mount") @ shapes[0]
         shapes[-1] = shapes[-1] @ _as_pose(tool, "tool")
         n = len(chain.joint_types)
         aliases = {chain.base: "base"}

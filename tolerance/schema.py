@@ -882,16 +882,14 @@ def _build_model(robot: Robot, design_dir: Path, err: _Errors):
     kin, path = robot.kinematics, ("robot", "kinematics")
     tool = _pose(robot.tool)
     if kin.convention == "urdf":
-        if robot.base is not None:
-            err.add(("robot", "base"), "not supported with convention: urdf; the URDF's base "
-                                       "link (robot.kinematics.base) is the mounting frame")
         file = Path(kin.file)
         file = file if file.is_absolute() else design_dir / file
         if not file.is_file():
             err.add(path + ("file",), f"URDF file not found: {file}")
             return None
         try:
-            return KinematicModel.from_urdf(file, base=kin.base, tip=kin.tip, tool=tool)
+            return KinematicModel.from_urdf(file, base=kin.base, tip=kin.tip, tool=tool,
+                                            mount=_pose(robot.base))
         except ValueError as e:
             err.add(path + (_urdf_field(str(e)),), e)
             return None
@@ -1080,9 +1078,12 @@ def _narrowed_limits(model, block: dict, path, err) -> np.ndarray:
             continue
         jlo, jhi = limits[i]
         slack = 1e-9 * max(1.0, abs(jlo), abs(jhi))   # limits written in other units round
-        if lo < jlo - slack or hi > jhi + slack:
-            err.add(p, f"[{_shown(values[0])}, {_shown(values[1])}] is outside {name}'s limits "
-                       f"[{_human(jlo, kind)}, {_human(jhi, kind)}]")
+        # A range reaching past the joint's own limits is cut to them (the
+        # joint cannot go there); one that does not overlap them is an error.
+        lo, hi = max(lo, jlo), min(hi, jhi)
+        if not lo < hi - slack:
+            err.add(p, f"[{_shown(values[0])}, {_shown(values[1])}] does not overlap {name}'s "
+                       f"limits [{_human(jlo, kind)}, {_human(jhi, kind)}]")
             continue
         limits[i] = (lo, hi)
     return limits

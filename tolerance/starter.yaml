@@ -73,7 +73,7 @@ workspace:
   sampling: sobol
 
 spec:
-  accuracy: 1.5 mm
+  accuracy: 1.2 mm
   metric: max
   yield: 0.9973
   after_calibration: 0.2 mm

@@ -86,7 +86,7 @@ calibration:                  # present ⇒ calibration studies and the inverse 
   # the pose of the robot's mounting frame in the instrument frame, in which measurements
   # are expressed; known: false ⇒ it is identified (and absorbs the base errors)
   poses: {select: optimised, index: O1, candidates: 2000}   # or {select: random}
-  limits: {J2: [0 deg, 120 deg]}    # optional: the region measured in (DESIGN-FILE.md has [-120 deg, 0 deg], outside J2's limits [-45, 225])
+  limits: {J2: [-120 deg, 0 deg]}   # optional: the region measured in (cut to J2's limits: [-45, 0] deg)
   identify_compliance: false
   validation_poses: 1000
   robots: 1000                # population for calibration in the loop

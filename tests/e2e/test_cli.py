@@ -37,15 +37,19 @@ def test_analyse_writes_json_with_stable_keys(tmp_path, name):
     assert (r.exit_code == 0) == acc["spec_met"]
     assert acc["mean_mm"] <= acc["p95_mm"] <= acc["p99_73_mm"] <= acc["max_mm"]
     assert len(acc["per_pose"]["rms_mm"]) == data["settings"]["poses"]
-    assert "analytic" in acc and acc["analytic"]["contributions"]
+    an = acc["analytic"]
+    assert an["contributions"]
+    # tolerances of these examples are small: first order within a few per cent
+    assert an["rms_over_poses_mm"] == pytest.approx(an["monte_carlo_rms_over_poses_mm"], rel=0.1)
+    assert 0.2 * acc["mean_mm"] < an["rms_over_poses_mm"] < 5 * acc["max_mm"]
 
 
 def test_exit_code_follows_the_spec(tmp_path):
     src = (EXAMPLES / "puma560.yaml").read_text()
     loose = tmp_path / "loose.yaml"
-    loose.write_text(src.replace("accuracy: 1.5 mm", "accuracy: 50 mm"))
+    loose.write_text(src.replace("accuracy: 1.2 mm", "accuracy: 50 mm"))
     tight = tmp_path / "tight.yaml"
-    tight.write_text(src.replace("accuracy: 1.5 mm", "accuracy: 0.01 mm"))
+    tight.write_text(src.replace("accuracy: 1.2 mm", "accuracy: 0.01 mm"))
     assert run("analyse", loose, "--samples", 300, "--quiet").exit_code == 0
     r = run("analyse", tight, "--samples", 300)
     assert r.exit_code == 1 and "SPEC NOT MET" in r.output

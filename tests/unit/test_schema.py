@@ -165,7 +165,7 @@ def test_calibration_in_si(full):
     # the base 2 m along x of the instrument, turned by 180° about z
     np.testing.assert_allclose(c.T_instrument_base[:3, 3], [2, 0, 0])
     np.testing.assert_allclose(c.T_instrument_base[:3, :3], np.diag([-1, -1, 1]), atol=1e-15)
-    np.testing.assert_allclose(c.limits[1], [0, 120 * DEG], rtol=1e-15)
+    np.testing.assert_allclose(c.limits[1], [-45 * DEG, 0.0], rtol=1e-15, atol=1e-15)  # [-120, 0] deg cut to J2's limits
 
 
 def test_example_in_examples_folder_loads():
@@ -468,7 +468,7 @@ def test_value_checks(tmp_path, fragment, replacement, path, message):
     ("drives: {J1: {}}", "a drive needs an encoder, a stiffness or both"),
     ("drives: {J1: {stiffness: {model: harmonic_drive, T1: 50 N*m, T2: 10 N*m, K1: 1 N*m/rad, "
      "K2: 1 N*m/rad, K3: 1 N*m/rad}}}", "T1 must be below T2"),
-    ("workspace: {limits: {J1: [-180 deg, 0 deg]}}", "['-180 deg', '0 deg'] is outside J1's limits"),
+    ("workspace: {limits: {J1: [170 deg, 180 deg]}}", "['170 deg', '180 deg'] does not overlap J1's limits"),
     ("workspace: {sampling: halton}", "expected 'random', 'sobol' or 'grid'"),
     ("base_bearing: {moment_stiffness: 2000 N*m}", "expected a torsional stiffness"),
 ])
@@ -491,3 +491,10 @@ def test_not_a_mapping(tmp_path):
     err = errors_of(write(tmp_path, "- 1\n- 2\n"))
     assert err.errors[0][1] == 1 and "expected a mapping" in err.errors[0][2]
     assert "empty file" in errors_of(write(tmp_path, "", "empty.yaml")).errors[0][2]
+
+
+def test_limits_reaching_past_the_joint_limits_are_cut_to_them(tmp_path):
+    d = load_design(write(tmp_path, MINIMAL + "workspace: {limits: {J1: [-180 deg, 0 deg]}}\n"))
+    i = d.model.joint_names.index("J1")
+    assert d.workspace.limits[i, 0] == pytest.approx(d.model.limits[i, 0])
+    assert d.workspace.limits[i, 1] == pytest.approx(0.0, abs=1e-15)
