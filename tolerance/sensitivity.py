@@ -77,7 +77,8 @@ import numpy as np
 import pandas as pd
 
 from .linear import linear_propagation
-from .propagate import METRICS, robot_metric
+from .kernels import ChainKernel
+from .propagate import METRICS
 from .sampling import Stream, block_rng, draw_inputs
 from .tolerances import ToleranceInput, ToleranceSet
 
@@ -476,17 +477,17 @@ def _model_output(model, ts, poses, output, metric, pose, coordinate):
     else:
         desc = f"position error |dp| at pose {pose} [m]"
 
+    kernel = ChainKernel(model)
+    p_nom_k = kernel.positions(q, np.zeros((1, model.n_params)))
+
     def func(x):
-        dp = model.positions(q, ts.to_deltas(x)) - p_nom             # (S, P', 3)
+        d = ts.to_deltas(x)
         if output == "coordinate":
-            return dp[:, 0, c]
-        sq = dp[..., 0] * dp[..., 0] + dp[..., 1] * dp[..., 1] + dp[..., 2] * dp[..., 2]
-        if output == "mean_square":
-            return np.mean(sq, axis=1)
-        norms = np.sqrt(sq)
-        if output == "norm":
-            return norms[:, 0]
-        return robot_metric(norms, "rms" if output == "rms" else metric)
+            return (kernel.positions(q, d) - p_nom_k)[:, 0, c]
+        # The exact fused kernel: per-robot metric without storing (S, P, 3).
+        code = "max" if output == "norm" else ("rms" if output in ("rms", "mean_square") else metric)
+        y = kernel.evaluate(q, d, code).metric
+        return y * y if output == "mean_square" else y
 
     return func, desc, floor, q
 

@@ -228,27 +228,27 @@ def test_rbd_fast_matches_linear_share(distribution, pose, coordinate):
 
 
 # -- convergence on the robot -----------------------------------------------------------
-class _CountingModel:
-    """The PUMA, counting the robots passed to positions()."""
+def test_convergence_on_robot_evaluates_each_row_once(monkeypatch):
+    import tolerance.sensitivity as sens
+    count = {"robots": 0}
 
-    def __init__(self, model):
-        self._m, self.robots = model, 0
+    class Counting(sens.ChainKernel):
+        """The exact kernel, counting the robots it is given."""
 
-    def __getattr__(self, name):
-        return getattr(self._m, name)
+        def positions(self, q, deltas):
+            count["robots"] += np.atleast_2d(deltas).shape[0]
+            return super().positions(q, deltas)
 
-    def positions(self, q, deltas):
-        self.robots += np.atleast_2d(deltas).shape[0]
-        return self._m.positions(q, deltas)
+        def evaluate(self, q, deltas, *a, **k):
+            count["robots"] += np.atleast_2d(deltas).shape[0]
+            return super().evaluate(q, deltas, *a, **k)
 
-
-def test_convergence_on_robot_evaluates_each_row_once():
+    monkeypatch.setattr(sens, "ChainKernel", Counting)
     tol = _tiny("normal")
-    model = _CountingModel(MODEL)
-    r = sobol_indices(model, tol, POSES, output="coordinate", pose=3, coordinate="x",
+    r = sobol_indices(MODEL, tol, POSES, output="coordinate", pose=3, coordinate="x",
                       n=256, seed=4, converge=Convergence(threshold=0.03, max_n=4096))
     D = tol.n_inputs
     assert r.converged is True and r.history[-1][1] < 0.03
     assert all(w >= 0.03 for _, w in r.history[:-1])
     assert r.n == r.history[-1][0] > 256
-    assert model.robots - 1 == r.n_evaluations == r.n * (D + 2)     # −1: the nominal
+    assert count["robots"] - 1 == r.n_evaluations == r.n * (D + 2)     # −1: the nominal
