@@ -8,8 +8,10 @@ from typing import Callable, Optional
 import numpy as np
 
 from . import __version__
+from .describe import describe_input, short_description
 from .propagate import PropagationResult, propagate
-from .sampling import RNG_BLOCK, Stream, workspace_poses
+from .sensitivity import ConstantOutputError
+from .sampling import Stream, workspace_poses
 
 SCHEMA_VERSION = 1
 
@@ -41,6 +43,7 @@ class AnalysisResult:
     poses: np.ndarray
     timing: dict = field(default_factory=dict)
     sensitivity: Optional[object] = None
+    notes: tuple = ()
 
     @property
     def spec_met(self) -> bool:
@@ -72,7 +75,9 @@ class AnalysisResult:
                 "samples": acc.n_samples, "poses": int(self.poses.shape[0]),
                 "sampling": d.workspace.sampling, "metric": acc.metric,
                 "rng_block": acc.rng_block, "chunk": acc.chunk,
-                "model": "exact six-parameter error model, float64",
+                "model": "six-parameter error model, float64, "
+                         + ("first-order (checked)" if acc.extras.get("method") == "linear" else "exact"),
+                "method_check": acc.extras.get("linear_check"),
                 "not_modelled": "random repeatability (backlash, friction); "
                                 "compliance and encoder quantisation arrive with calibration",
             },
@@ -112,9 +117,18 @@ class AnalysisResult:
                 },
             },
             "timing": {k: round(v, 4) for k, v in self.timing.items()},
+            "notes": list(self.notes),
         }
         if self.sensitivity is not None:
             out["sensitivity"] = self.sensitivity.to_records()
+            details = self.sensitivity.to_dict()
+            details.pop("inputs")
+            details["descriptions"] = {inp.name: describe_input(inp) for inp in d.tolerances.inputs}
+            details["short_descriptions"] = {inp.name: short_description(inp)
+                                             for inp in d.tolerances.inputs}
+            details["linear_share_is"] = ("first-order share of the mean-square error pooled over "
+                                          "the workspace poses, not a Sobol index")
+            out["sensitivity_details"] = details
         return out
 
 
@@ -123,12 +137,44 @@ def design_poses(design, seed: int) -> np.ndarray:
     return workspace_poses(ws.limits, ws.n_poses, ws.sampling, seed=seed, stream=Stream.POSES)
 
 
+def run_sensitivity(design, poses, seed: int, *, n: Optional[int] = None,
+                    method: Optional[str] = None, progress=None):
+    """Sensitivity as the design's `analysis.sensitivity` asks (n, method overridable)."""
+    from .sensitivity import Convergence, rbd_fast_indices, sobol_indices
+    st = design.analysis.sensitivity
+    method = method or (st.method if st else "sobol")
+    output, pose, coordinate = "metric", None, None
+    if st is not None and st.output == "rms":
+        output = "rms"
+    elif st is not None and st.output == "pose":
+        pose = st.pose
+        output, coordinate = ("norm", None) if st.coordinate == "norm" else ("coordinate", st.coordinate)
+    kw = dict(output=output, metric=design.spec.metric, pose=pose, coordinate=coordinate,
+              seed=seed, progress=progress)
+    if method == "rbd_fast":
+        return rbd_fast_indices(design.model, design.tolerances, poses,
+                                samples=design.analysis.samples, **kw)
+    converge = None
+    if n is None and st is not None and st.converge is not None:
+        c = st.converge
+        converge = Convergence(threshold=c.ci, max_n=c.max_n, top=c.top)
+    n = n or (st.n if st is not None and st.n else 1024)
+    groupings = tuple(st.groups) if st is not None else ()
+    return sobol_indices(design.model, design.tolerances, poses, n=n, groupings=groupings,
+                         converge=converge, **kw)
+
+
 def analyse(design, samples: Optional[int] = None, seed: Optional[int] = None, *,
-            chunk: Optional[int] = None,
+            chunk: Optional[int] = None, sensitivity: Optional[bool] = None,
+            sobol_n: Optional[int] = None, sensitivity_method: Optional[str] = None,
+            method: str = "exact",
             progress: Optional[Callable[[int, int], None]] = None) -> AnalysisResult:
     """Forward mode: tolerances → Monte-Carlo accuracy over the workspace.
 
     samples, seed : override the design's `analysis` settings.
+    sensitivity : run the sensitivity analysis (default: when the design has
+        `analysis.sensitivity`, or when sobol_n / sensitivity_method is given).
+    method : "exact" or "linear" (checked against the exact model, see `propagate`).
     progress : called as progress(done, total) while robots are evaluated.
     """
     samples = design.analysis.samples if samples is None else int(samples)
@@ -138,6 +184,22 @@ def analyse(design, samples: Optional[int] = None, seed: Optional[int] = None, *
     poses = design_poses(design, seed)
     acc = propagate(design.model, design.tolerances, poses, samples=samples, seed=seed,
                     metric=design.spec.metric, accuracy=design.spec.accuracy,
-                    yield_required=design.spec.yield_required, chunk=chunk, progress=progress)
+                    yield_required=design.spec.yield_required, chunk=chunk, progress=progress,
+                    method=method)
     timing["propagation_s"] = time.perf_counter() - t0
-    return AnalysisResult(design=design, accuracy=acc, poses=poses, timing=timing)
+    if sensitivity is None:
+        sensitivity = (design.analysis.sensitivity is not None or sobol_n is not None
+                       or sensitivity_method is not None)
+    sens = None
+    note = None
+    if sensitivity and design.tolerances.n_inputs == 0:
+        note = "no sensitivity: every tolerance is zero"
+    elif sensitivity:
+        t0 = time.perf_counter()
+        try:
+            sens = run_sensitivity(design, poses, seed, n=sobol_n, method=sensitivity_method)
+        except ConstantOutputError as e:
+            note = f"no sensitivity: {e}"
+        timing["sensitivity_s"] = time.perf_counter() - t0
+    return AnalysisResult(design=design, accuracy=acc, poses=poses, timing=timing,
+                          sensitivity=sens, notes=(note,) if note else ())

@@ -132,6 +132,10 @@ def print_summary(result: dict) -> None:
         top.add_row(c["name"], c["tolerance"], f"{100 * c['linear_share']:.1f} %",
                     _fmt_mm(c["mean_offset_mm"], 4))
     out.print(top)
+    if "sensitivity" in result:
+        print_sensitivity(result)
+    for note in result.get("notes", []):
+        out.print(f"note: {note}", markup=False)
     verdict = "[green]SPEC MET[/green]" if acc["spec_met"] else "[red]SPEC NOT MET[/red]"
     req = acc["yield_required"]
     line = (f"{verdict}: yield {format_yield(acc['yield'])} against the required "
@@ -143,25 +147,68 @@ def print_summary(result: dict) -> None:
     out.print(line)
 
 
+def _pm(v, conf):
+    if v is None:
+        return "—"
+    return f"{v:.3f}" + ("" if conf is None else f" ± {conf:.3f}")
+
+
+def print_sensitivity(result: dict, top: int = 10) -> None:
+    det = result["sensitivity_details"]
+    rows = sorted(result["sensitivity"], key=lambda r: -(r["ST"] if r["ST"] is not None
+                                                         else (r["S1"] or 0.0)))
+    t = Table(title=f"Top contributors — {det['output']}; {det['method']}, N = {det['n']}"
+                    f" ({det['n_evaluations']} model runs)", title_justify="left")
+    for c in ("input", "on the drawing", "S1 ± CI", "ST ± CI", "linear share"):
+        t.add_column(c, justify="left" if c in ("input", "on the drawing") else "right")
+    for r in rows[:top]:
+        share = r["linear_share"]
+        t.add_row(r["name"], det["short_descriptions"].get(r["name"], ""), _pm(r["S1"], r["S1_conf"]),
+                  _pm(r["ST"], r["ST_conf"]), "—" if share is None else f"{100 * share:.1f} %")
+    out.print(t)
+    out.print("S1, ST: Sobol indices of the output named above; linear share: "
+              + det["linear_share_is"] + ".", markup=False)
+    for g, recs in det.get("groups", {}).items():
+        parts = ", ".join(f"{r['name']} {_pm(r['ST'], r['ST_conf'])}"
+                          for r in sorted(recs, key=lambda r: -(r["ST"] or 0))[:6])
+        out.print(f"by {g} (ST): {parts}", markup=False)
+
+
 @app.command()
 def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             samples: Optional[int] = typer.Option(None, "--samples", min=1,
                                                   help="simulated robots (overrides the file)"),
             seed: Optional[int] = typer.Option(None, "--seed", min=0, help="random seed"),
             json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
+            sensitivity: Optional[bool] = typer.Option(
+                None, "--sensitivity/--no-sensitivity",
+                help="Sobol sensitivity (default: when the design asks for it)"),
+            sobol_n: Optional[int] = typer.Option(None, "--sobol-n", min=2,
+                                                  help="Sobol base sample N (a power of two)"),
+            fast_sensitivity: bool = typer.Option(
+                False, "--fast-sensitivity",
+                help="RBD-FAST from the Monte-Carlo sample instead of Sobol (S1 only)"),
+            linear: bool = typer.Option(
+                False, "--linear", help="first-order model where a check shows it within 1 %% "
+                                        "of the exact one (else the exact model runs)"),
             quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress bar"),
             debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
     """Forward mode: Monte-Carlo accuracy of robots built to the design."""
     def job():
         from .analysis import analyse as run
         from .schema import load_design
+        if sobol_n is not None and sobol_n & (sobol_n - 1):
+            raise InputError(f"--sobol-n must be a power of two such as 1024, got {sobol_n}")
         d = load_design(design)
+        kw = dict(samples=samples, seed=seed, sensitivity=sensitivity, sobol_n=sobol_n,
+                  sensitivity_method="rbd_fast" if fast_sensitivity else None,
+                  method="linear" if linear else "exact")
         bar, cb = _progress(quiet)
         if bar:
             with bar:
-                res = run(d, samples=samples, seed=seed, progress=cb)
+                res = run(d, progress=cb, **kw)
         else:
-            res = run(d, samples=samples, seed=seed)
+            res = run(d, **kw)
         data = res.to_dict()
         if json_out is not None:
             write_atomic(json_out, json.dumps(data, indent=1, allow_nan=False))

@@ -420,14 +420,18 @@ class _Evaluator:
         floor = self.floor if self.floor is not None else \
             64 * np.finfo(float).eps * float(np.max(np.abs(y), initial=0.0))
         if spread <= floor:
-            raise ValueError(f"{self.description}: the output is constant over the "
+            raise ConstantOutputError(f"{self.description}: the output is constant over the "
                              f"{y.size} sampled rows (spread {spread:.3g}, numerical floor "
                              f"{floor:.3g}), so no tolerance affects it and its "
                              f"sensitivity indices are undefined")
 
 
+class ConstantOutputError(ValueError):
+    """The output does not vary: no tolerance affects it, indices are undefined."""
+
+
 def _no_inputs(description):
-    return ValueError(f"{description}: the output is constant: there are no tolerance "
+    return ConstantOutputError(f"{description}: the output is constant: there are no tolerance "
                       f"inputs (D = 0; zero tolerances are not inputs), so no tolerance "
                       f"affects it")
 

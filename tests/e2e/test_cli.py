@@ -110,3 +110,27 @@ def test_urdf_design_copied_elsewhere_resolves_relative_path(tmp_path):
     assert run("validate", tmp_path / "d.yaml").exit_code == 2      # arm6.urdf not beside it
     shutil.copy(EXAMPLES / "arm6.urdf", tmp_path / "arm6.urdf")
     assert run("validate", tmp_path / "d.yaml").exit_code == 0
+
+
+def test_sensitivity_in_json_and_terminal(tmp_path):
+    out = tmp_path / "s.json"
+    r = run("analyse", EXAMPLES / "puma560.yaml", "--samples", 300, "--sobol-n", 256, "--json", out)
+    assert r.exit_code in (0, 1), r.output
+    assert "Top contributors" in r.output and "not a Sobol index" in r.output
+    data = json.loads(out.read_text())
+    rows = data["sensitivity"]
+    names = [i["name"] for i in data["accuracy"]["analytic"]["contributions"]]
+    assert sorted(r["name"] for r in rows) == sorted(names)
+    for rec in rows:
+        assert set(rec) >= {"name", "S1", "S1_conf", "ST", "ST_conf", "linear_share", "method"}
+    assert data["sensitivity_details"]["n"] == 256
+    assert abs(sum(r["linear_share"] for r in rows) - 1) < 1e-9
+
+
+def test_fast_sensitivity_and_bad_sobol_n(tmp_path):
+    r = run("analyse", EXAMPLES / "ur5.yaml", "--samples", 512, "--fast-sensitivity", "--quiet",
+            "--json", tmp_path / "f.json")
+    assert r.exit_code in (0, 1), r.output
+    rows = json.loads((tmp_path / "f.json").read_text())["sensitivity"]
+    assert all(rec["method"].startswith("rbd") for rec in rows) and all(rec["ST"] is None for rec in rows)
+    assert run("analyse", EXAMPLES / "ur5.yaml", "--sobol-n", 1000).exit_code == 2
