@@ -1,0 +1,566 @@
+"""Joint and base-bearing compliance under gravity and payload (DOMAIN.md §5).
+
+Three pieces, each usable on its own:
+
+- stiffness models of one drive: :class:`LinearStiffness` and the
+  three-segment harmonic-drive curve :class:`HarmonicDriveStiffness`,
+  ``φ(T) = sign(T)·f(|T|)`` [rad] for a torque T [N·m];
+- :class:`GravityModel`: the static joint torques g(q) [N·m] of the arm and
+  the overturning moments of its base bearing, computed by Pinocchio
+  (``pin.computeGeneralizedGravity``) on a ``pin.Model`` built here from the
+  chain's shape transforms;
+- :class:`ComplianceModel`: the link angles the arm actually takes when its
+  motors are at ``q_motor`` and the tilt of the whole arm on its bearing.
+
+Sign conventions (verified in ``tests/unit/test_compliance.py``)
+-----------------------------------------------------------------
+- ``g(q) = ∂V/∂q`` with ``V = −Σ m·g_vec·r_com``: the torque the drive must
+  *supply* to hold the arm still (Pinocchio's ``τ = M·a + C·v + g``).
+- A drive is a torsional spring between motor and link carrying that torque,
+  ``K·(q_motor − q_link) = g(q_link)``, so the link lags by ``−φ(g)``:
+  ``q_link = q_motor − φ(g(q_link))``. A horizontal arm sags: its tip goes
+  down.
+- The base bearing is modelled by two passive revolute joints about x and y
+  at the mounting origin, placed before ``As_0``: the mounting frame of the
+  tilted arm is ``Rx(t_x)·Ry(t_y)``. Their generalized gravity is the moment
+  the bearing must supply, ``M = Σ m_i·(g_vec × r_com,i)`` (x and y
+  components, about the mounting origin); the bearing is a spring
+  ``−k·t = M``, so ``t = −M/k``. An arm reaching along +x tilts with
+  ``t_y > 0``, which moves +x towards −z: it leans over.
+- A vertical first axis (parallel to gravity) carries no gravity torque: its
+  drive's stiffness does not matter, only the bearing's.
+
+Frames: everything is in the robot's mounting frame unless a name says
+otherwise; a link's centre of mass is given in the frame of the joint that
+moves it, *after* the joint motion (the frame right after ``J_i`` in
+``As_0·J_1·As_1·…``), the payload's in the frame of the last joint.
+The gravity model uses the chain it is given (the nominal one by default; the
+configuration-independent errors ``δ`` change the torques only to second
+order, but ``deltas=`` builds it on an actual geometry if wanted).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Mapping, Optional
+
+import numpy as np
+import pinocchio as pin
+
+from tolerance.kinematics import KinematicModel
+from tolerance.transforms import error_transform
+
+__all__ = ["LinearStiffness", "HarmonicDriveStiffness", "GravityModel", "ComplianceModel",
+           "Deflection", "perturb_masses", "encoder_resolution", "MAX_PASSES", "PASS_TOL",
+           "STANDARD_GRAVITY"]
+
+STANDARD_GRAVITY = (0.0, 0.0, -9.81)   # [m/s²] along −z of the mounting frame
+MAX_PASSES = 10                        # fixed-point passes of ComplianceModel.deflect
+PASS_TOL = 1e-12                       # [rad] stop when the largest update is below this
+_POINT_INERTIA = 1e-9                  # [kg·m²] rotational inertia of the point masses
+_AXES = {(1.0, 0.0, 0.0): ("RX", "PX"), (0.0, 1.0, 0.0): ("RY", "PY"),
+         (0.0, 0.0, 1.0): ("RZ", "PZ")}
+
+
+def _positive(value, name):
+    v = float(value)
+    if not np.isfinite(v) or v <= 0.0:
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return v
+
+
+# -- encoders ---------------------------------------------------------------
+def encoder_resolution(counts_per_rev, reduction=1.0):
+    """Joint-side resolution of a motor encoder, 2π/(counts·reduction) [rad].
+
+    counts_per_rev : float  counts per motor revolution
+    reduction : float       motor revolutions per joint revolution (100 for 1:100)
+    Returns the quantum q [rad]; the quantisation error is uniform in ±q/2
+    (σ = q/√12).
+
+    >>> float(encoder_resolution(2500, 100)) == 2 * np.pi / 250000
+    True
+    """
+    c = _positive(counts_per_rev, "counts_per_rev")
+    r = _positive(reduction, "reduction")
+    return 2.0 * np.pi / (c * r)
+
+
+# -- stiffness models ---------------------------------------------------------
+@dataclass(frozen=True)
+class LinearStiffness:
+    """A drive of constant stiffness k [N·m/rad] (or [N/m] for a prismatic joint).
+
+    >>> LinearStiffness(1e4).deflection([-20.0, 10.0])
+    array([-0.002,  0.001])
+    """
+    k: float
+
+    def __post_init__(self):
+        object.__setattr__(self, "k", _positive(self.k, "k"))
+
+    def deflection(self, T):
+        """φ(T) = T/k [rad] for torques T (any shape) [N·m]."""
+        return np.asarray(T, dtype=float) / self.k
+
+    @property
+    def linear_compliance(self) -> float:
+        """1/k [rad/(N·m)], the compliance a linear identification reports."""
+        return 1.0 / self.k
+
+
+@dataclass(frozen=True)
+class HarmonicDriveStiffness:
+    """Three-segment torsional curve of a harmonic-drive catalogue.
+
+    φ(T) = sign(T)·f(|T|) with
+    f(T) = T/K1                                    for T ≤ T1,
+    f(T) = T1/K1 + (T − T1)/K2                     for T1 < T ≤ T2,
+    f(T) = T1/K1 + (T2 − T1)/K2 + (T − T2)/K3      beyond.
+
+    T1, T2 : limit torques [N·m], 0 < T1 < T2
+    K1, K2, K3 : segment stiffnesses [N·m/rad], positive
+
+    >>> hd = HarmonicDriveStiffness(T1=14, T2=48, K1=3.1e4, K2=5.0e4, K3=5.7e4)  # size 25
+    >>> bool(np.isclose(hd.deflection(14.0), 14 / 3.1e4))
+    True
+    """
+    T1: float
+    T2: float
+    K1: float
+    K2: float
+    K3: float
+
+    def __post_init__(self):
+        for name in ("T1", "T2", "K1", "K2", "K3"):
+            object.__setattr__(self, name, _positive(getattr(self, name), name))
+        if not self.T1 < self.T2:
+            raise ValueError(f"the limit torques must satisfy T1 < T2, got T1={self.T1}, "
+                             f"T2={self.T2}")
+
+    def deflection(self, T):
+        """φ(T) [rad] for torques T (any shape) [N·m]; odd in T."""
+        T = np.asarray(T, dtype=float)
+        a = np.abs(T)
+        f1 = self.T1 / self.K1
+        f2 = f1 + (self.T2 - self.T1) / self.K2
+        f = np.where(a <= self.T1, a / self.K1,
+                     np.where(a <= self.T2, f1 + (a - self.T1) / self.K2,
+                              f2 + (a - self.T2) / self.K3))
+        return np.sign(T) * f
+
+    @property
+    def linear_compliance(self) -> float:
+        """1/K1 [rad/(N·m)], the small-torque compliance."""
+        return 1.0 / self.K1
+
+
+def _check_q(model, q, what="q"):
+    q = np.asarray(q, dtype=float)
+    if q.shape[-1:] != (model.n_joints,):
+        raise ValueError(f"{what} must have shape (..., {model.n_joints}), got {q.shape}")
+    return q
+
+
+def _check_stiffness(s, where):
+    if s is None:
+        return None
+    if not (callable(getattr(s, "deflection", None)) and hasattr(s, "linear_compliance")):
+        raise ValueError(f"{where} must be a stiffness model (LinearStiffness, "
+                         f"HarmonicDriveStiffness) or None, got {type(s).__name__}")
+    return s
+
+
+# -- gravity ------------------------------------------------------------------
+def _joint_model(axis, prismatic):
+    key = tuple(float(v) for v in np.round(axis, 15))
+    if key in _AXES:
+        name = _AXES[key][1 if prismatic else 0]
+        return getattr(pin, f"JointModel{name}")()
+    if prismatic:
+        return pin.JointModelPrismaticUnaligned(np.asarray(axis, float))
+    return pin.JointModelRevoluteUnaligned(np.asarray(axis, float))
+
+
+def _inertia(mass, com):
+    return pin.Inertia(float(mass), np.asarray(com, float), _POINT_INERTIA * np.eye(3))
+
+
+@dataclass(frozen=True, eq=False)
+class GravityModel:
+    """Static joint torques and base-bearing moments of an arm, via Pinocchio.
+
+    Parameters
+    ----------
+    model : KinematicModel
+        The chain (its shape transforms, axes, offsets, prismatic flags).
+    links : sequence of n pairs (mass [kg], com [m])
+        Link i's point mass and centre of mass in the frame of joint i after
+        its motion (the body that joint i moves), chain order.
+    payload : (mass [kg], com [m]) or None
+        Carried by the last joint, com in joint n's frame (the tool point is
+        ``model.shapes[-1][:3, 3]`` there).
+    gravity : (3,) [m/s²]
+        Gravity in the mounting frame, default (0, 0, −9.81).
+    deltas : (n_params,) or None
+        Build the Pinocchio chain on ``As_i·E(δ_i)`` instead of the nominal
+        ``As_i`` (None: nominal).
+
+    The Pinocchio model has n + 2 joints: the passive bearing joints RX, RY at
+    the mounting origin, then the chain, joint j+1 placed at ``As_j`` (·E(δ_j))
+    relative to joint j. Point masses carry a negligible inertia (1e-9 kg·m²)
+    that gravity terms do not use.
+
+    >>> from tolerance.kinematics import KinematicModel
+    >>> arm = KinematicModel(np.stack([np.eye(4)] * 2), ["revolute"], [[0, 1, 0]])
+    >>> gm = GravityModel(arm, [(2.0, (0.5, 0.0, 0.0))])
+    >>> np.round(gm.torques([0.0]), 6)    # the drive holds 2 kg at 0.5 m
+    array([-9.81])
+    """
+    model: KinematicModel
+    links: tuple
+    payload: Optional[tuple] = None
+    gravity: tuple = STANDARD_GRAVITY
+    deltas: Optional[np.ndarray] = None
+    _pin: object = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        n = self.model.n_joints
+        links = list(self.links)
+        if len(links) != n:
+            raise ValueError(f"links needs one (mass, com) pair per joint ({n}), got "
+                             f"{len(links)}")
+        norm = []
+        for i, entry in enumerate(links):
+            norm.append(self._mass_com(entry, f"links[{i}]"))
+        object.__setattr__(self, "links", tuple(norm))
+        if self.payload is not None:
+            object.__setattr__(self, "payload", self._mass_com(self.payload, "payload"))
+        g = np.asarray(self.gravity, dtype=float)
+        if g.shape != (3,) or not np.all(np.isfinite(g)):
+            raise ValueError(f"gravity must be a finite 3-vector [m/s²], got {self.gravity!r}")
+        object.__setattr__(self, "gravity", tuple(float(v) for v in g))
+        if self.deltas is not None:
+            d = np.asarray(self.deltas, dtype=float)
+            if d.shape != (self.model.n_params,):
+                raise ValueError(f"deltas must have shape ({self.model.n_params},), got "
+                                 f"{d.shape}")
+            object.__setattr__(self, "deltas", d.copy())
+        object.__setattr__(self, "_pin", self._build())
+
+    @staticmethod
+    def _mass_com(entry, where):
+        try:
+            mass, com = entry
+        except (TypeError, ValueError):
+            raise ValueError(f"{where} must be a pair (mass [kg], com [m]), got {entry!r}") \
+                from None
+        mass = float(mass)
+        if not np.isfinite(mass) or mass < 0.0:
+            raise ValueError(f"{where}: mass must be ≥ 0 kg, got {mass!r}")
+        com = np.asarray(com, dtype=float)
+        if com.shape != (3,) or not np.all(np.isfinite(com)):
+            raise ValueError(f"{where}: com must be a finite 3-vector [m], got {com!r}")
+        return (mass, tuple(float(v) for v in com))
+
+    def _build(self):
+        m = self.model
+        shapes = m.shapes.copy()
+        if self.deltas is not None:
+            shapes = shapes @ error_transform(self.deltas.reshape(m.n_joints + 1, 6))
+        pm = pin.Model()
+        pm.gravity = pin.Motion(np.r_[np.asarray(self.gravity), np.zeros(3)])
+        jx = pm.addJoint(0, pin.JointModelRX(), pin.SE3.Identity(), "bearing_x")
+        jy = pm.addJoint(jx, pin.JointModelRY(), pin.SE3.Identity(), "bearing_y")
+        parent = jy
+        for i in range(m.n_joints):
+            placement = pin.SE3(shapes[i][:3, :3].copy(), shapes[i][:3, 3].copy())
+            jm = _joint_model(m.axes[i], bool(m.prismatic[i]))
+            jid = pm.addJoint(parent, jm, placement, m.joint_names[i])
+            mass, com = self.links[i]
+            pm.appendBodyToJoint(jid, _inertia(mass, com), pin.SE3.Identity())
+            parent = jid
+        if self.payload is not None:
+            pm.appendBodyToJoint(parent, _inertia(*self.payload), pin.SE3.Identity())
+        return pm
+
+    # -- facts --------------------------------------------------------------
+    @property
+    def pin_model(self) -> "pin.Model":
+        """The Pinocchio model (q = [t_x, t_y, q_1 + offset_1, …]); do not modify."""
+        return self._pin
+
+    @property
+    def masses(self) -> np.ndarray:
+        """Link masses (n,) [kg]."""
+        return np.array([mc[0] for mc in self.links])
+
+    @property
+    def coms(self) -> np.ndarray:
+        """Link centres of mass in their joint frames (n, 3) [m]."""
+        return np.array([mc[1] for mc in self.links])
+
+    @property
+    def payload_mass(self) -> float:
+        return 0.0 if self.payload is None else self.payload[0]
+
+    def with_payload(self, mass, com) -> "GravityModel":
+        """The same arm carrying another payload (mass [kg], com [m] in joint n's frame)."""
+        return dataclasses.replace(self, payload=(mass, com))
+
+    # -- computations ---------------------------------------------------------
+    def generalized_gravity(self, q, tilt=None):
+        """Bearing moments and joint torques together, shape (..., 2 + n).
+
+        q : (..., n) joint values in chain order [rad, m] (offsets added here)
+        tilt : (..., 2) bearing tilt (t_x, t_y) [rad], None = 0
+        Returns [M_x, M_y, τ_1 … τ_n] [N·m] (N for prismatic joints): what the
+        bearing and the drives must supply to hold the arm still.
+        """
+        q = _check_q(self.model, q)
+        if tilt is None:
+            tilt = np.zeros(q.shape[:-1] + (2,))
+        tilt = np.asarray(tilt, dtype=float)
+        if tilt.shape[-1:] != (2,):
+            raise ValueError(f"tilt must have shape (..., 2), got {tilt.shape}")
+        shape = np.broadcast_shapes(q.shape[:-1], tilt.shape[:-1])
+        qq = np.concatenate([np.broadcast_to(tilt, shape + (2,)),
+                             np.broadcast_to(q + self.model.offsets, shape + q.shape[-1:])],
+                            axis=-1).reshape(-1, 2 + self.model.n_joints)
+        data = self._pin.createData()
+        out = np.empty_like(qq)
+        for k, row in enumerate(qq):
+            out[k] = pin.computeGeneralizedGravity(self._pin, data, np.ascontiguousarray(row))
+        return out.reshape(shape + (2 + self.model.n_joints,))
+
+    def torques(self, q, tilt=None):
+        """Static joint torques g(q) the drives supply, shape (..., n) [N·m | N].
+
+        >>> from tolerance.kinematics import KinematicModel
+        >>> arm = KinematicModel(np.stack([np.eye(4)] * 2), ["revolute"])   # vertical axis
+        >>> GravityModel(arm, [(3.0, (0.4, 0.1, 0.0))]).torques([0.7])
+        array([0.])
+        """
+        return self.generalized_gravity(q, tilt)[..., 2:]
+
+    def bearing_moments(self, q, tilt=None):
+        """Moments (M_x, M_y) the base bearing supplies about the mounting
+        origin, ``Σ m_i·(g_vec × r_com,i)``, shape (..., 2) [N·m]."""
+        return self.generalized_gravity(q, tilt)[..., :2]
+
+
+def perturb_masses(gravity, relative_tolerance, *, rng, payload_tolerance=None,
+                   distribution="uniform", k=3.0):
+    """A gravity model whose masses differ from `gravity`'s by a relative tolerance.
+
+    Each link mass becomes ``m·(1 + ε)``, ε uniform on ±tol (``distribution=
+    "uniform"``) or normal with σ = tol/k (``"normal"``), one draw per link in
+    chain order, then one for the payload with ``payload_tolerance`` (default:
+    the same tolerance). Centres of mass are kept. Masses are clipped at 0.
+
+    gravity : GravityModel
+    relative_tolerance, payload_tolerance : float ≥ 0 (0.1 = ±10 %)
+    rng : numpy.random.Generator — callers use
+        ``block_rng(seed, Stream.MASSES, robot_block)``.
+    Returns a new GravityModel (the input is unchanged).
+    """
+    if not isinstance(gravity, GravityModel):
+        raise ValueError(f"gravity must be a GravityModel, got {type(gravity).__name__}")
+    tol = float(relative_tolerance)
+    ptol = tol if payload_tolerance is None else float(payload_tolerance)
+    if not (tol >= 0.0 and ptol >= 0.0):
+        raise ValueError(f"tolerances must be ≥ 0, got {relative_tolerance!r}, "
+                         f"{payload_tolerance!r}")
+    if distribution not in ("uniform", "normal"):
+        raise ValueError(f"distribution must be 'uniform' or 'normal', got {distribution!r}")
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    n = gravity.model.n_joints
+    if distribution == "uniform":
+        u = rng.uniform(-1.0, 1.0, n + 1)
+        eps = u * np.r_[np.full(n, tol), ptol]
+    else:
+        eps = rng.standard_normal(n + 1) * np.r_[np.full(n, tol), ptol] / float(k)
+    links = [(max(m * (1.0 + e), 0.0), c) for (m, c), e in zip(gravity.links, eps[:n])]
+    payload = None
+    if gravity.payload is not None:
+        payload = (max(gravity.payload[0] * (1.0 + eps[n]), 0.0), gravity.payload[1])
+    return dataclasses.replace(gravity, links=tuple(links), payload=payload)
+
+
+# -- compliance -----------------------------------------------------------------
+@dataclass(frozen=True)
+class Deflection:
+    """Where a compliant arm actually is, for motor positions q_motor.
+
+    q_link : (..., n)        link angles [rad, m]
+    tilt : (..., 2)          bearing tilt (t_x, t_y) [rad]; the arm's mounting
+                             frame is Rx(t_x)·Ry(t_y) in the rigid one
+    torques : (..., n)       drive torques g at the solution [N·m]
+    bearing_moments : (..., 2) bearing moments at the solution [N·m]
+    iterations : (...,) int  fixed-point passes used (≤ MAX_PASSES)
+    residual : (...,)        largest update of the last pass [rad]; the error
+                             of the solution is about c·residual, c ≈ |∂g/∂q|/K
+                             (~1e-3 for industrial drives)
+    """
+    q_link: np.ndarray
+    tilt: np.ndarray
+    torques: np.ndarray
+    bearing_moments: np.ndarray
+    iterations: np.ndarray
+    residual: np.ndarray
+
+    @property
+    def converged(self) -> bool:
+        """True if every configuration met PASS_TOL within MAX_PASSES passes."""
+        return bool(np.all(self.residual < PASS_TOL))
+
+
+@dataclass(frozen=True, eq=False)
+class ComplianceModel:
+    """Compliant drives and base bearing of an arm under gravity.
+
+    Parameters
+    ----------
+    gravity : GravityModel
+        Masses of the arm this model describes (for a simulated "true" robot,
+        see :func:`perturb_masses`).
+    drives : mapping joint index (0-based, chain order) → stiffness model or None
+        Joints not listed, or None, are rigid.
+    bearing_stiffness : float, (2,) or None
+        Moment stiffness of the base bearing about x and y [N·m/rad]; one value
+        for both axes; None = rigid bearing.
+
+    The equilibrium solved by :meth:`deflect`:
+    ``q_link = q_motor − φ(g(q_link, t))``, ``t = −M(q_link, t)/k_b``,
+    by fixed-point passes from ``q_link = q_motor, t = 0`` until the largest
+    update is below PASS_TOL = 1e-12 rad or MAX_PASSES = 10 passes. The map
+    contracts by about |∂g/∂q|/K (~1e-3 for harmonic drives on a PUMA-size
+    arm), so 4–5 passes reach 1e-12 rad. Each configuration is solved on its
+    own: results do not depend on the batch they are computed in.
+
+    >>> from tolerance.kinematics import KinematicModel
+    >>> arm = KinematicModel(np.stack([np.eye(4)] * 2), ["revolute"], [[0, 1, 0]])
+    >>> cm = ComplianceModel(GravityModel(arm, [(2.0, (0.5, 0.0, 0.0))]),
+    ...                      {0: LinearStiffness(1e4)})
+    >>> d = cm.deflect([0.0])
+    >>> bool(np.isclose(d.q_link[0], 9.81 / 1e4, rtol=1e-5))   # sags: +y rotation
+    True
+    """
+    gravity: GravityModel
+    drives: Mapping = field(default_factory=dict)
+    bearing_stiffness: Optional[object] = None
+
+    def __post_init__(self):
+        if not isinstance(self.gravity, GravityModel):
+            raise ValueError(f"gravity must be a GravityModel, got "
+                             f"{type(self.gravity).__name__}")
+        n = self.gravity.model.n_joints
+        drives = {}
+        for j, s in dict(self.drives or {}).items():
+            if not (isinstance(j, (int, np.integer)) and 0 <= int(j) < n):
+                raise ValueError(f"drives: joint index must be an integer in 0 … {n - 1} "
+                                 f"(0-based, chain order), got {j!r}")
+            s = _check_stiffness(s, f"drives[{j}]")
+            if s is not None:
+                drives[int(j)] = s
+        object.__setattr__(self, "drives", dict(sorted(drives.items())))
+        kb = self.bearing_stiffness
+        if kb is not None:
+            kb = np.broadcast_to(np.asarray(kb, dtype=float), (2,)).copy() \
+                if np.ndim(kb) <= 1 and np.size(kb) in (1, 2) else None
+            if kb is None or not np.all(np.isfinite(kb)) or np.any(kb <= 0.0):
+                raise ValueError(f"bearing_stiffness must be a positive number or a pair "
+                                 f"(k_x, k_y) [N·m/rad], or None; got "
+                                 f"{self.bearing_stiffness!r}")
+            kb = tuple(float(v) for v in kb)
+        object.__setattr__(self, "bearing_stiffness", kb)
+
+    @property
+    def n_joints(self) -> int:
+        return self.gravity.model.n_joints
+
+    @property
+    def is_rigid(self) -> bool:
+        return not self.drives and self.bearing_stiffness is None
+
+    @property
+    def linear_compliances(self) -> np.ndarray:
+        """Small-torque compliance per joint (n,) [rad/(N·m)], 0 for rigid joints."""
+        c = np.zeros(self.n_joints)
+        for j, s in self.drives.items():
+            c[j] = s.linear_compliance
+        return c
+
+    @property
+    def bearing_compliance(self) -> np.ndarray:
+        """1/k_b about x and y (2,) [rad/(N·m)], zeros for a rigid bearing."""
+        if self.bearing_stiffness is None:
+            return np.zeros(2)
+        return 1.0 / np.asarray(self.bearing_stiffness)
+
+    def perturbed(self, relative_tolerance, *, rng, payload_tolerance=None,
+                  distribution="uniform") -> "ComplianceModel":
+        """The same drives on an arm whose masses differ by a tolerance
+        (:func:`perturb_masses`; rng from ``Stream.MASSES``)."""
+        g = perturb_masses(self.gravity, relative_tolerance, rng=rng,
+                           payload_tolerance=payload_tolerance, distribution=distribution)
+        return dataclasses.replace(self, gravity=g)
+
+    def _phi(self, tau):
+        """Drive deflections φ(τ) (P, n) for torques (P, n)."""
+        out = np.zeros_like(tau)
+        for j, s in self.drives.items():
+            out[:, j] = s.deflection(tau[:, j])
+        return out
+
+    def deflect(self, q_motor) -> Deflection:
+        """Link angles and bearing tilt for motor positions q_motor (..., n).
+
+        Returns a :class:`Deflection`; see the class docstring for the
+        equations, the stopping rule and the sign conventions.
+        """
+        q_motor = _check_q(self.gravity.model, q_motor, "q_motor")
+        n = self.n_joints
+        flat = q_motor.reshape(-1, n)
+        P = flat.shape[0]
+        q_link = flat.copy()
+        tilt = np.zeros((P, 2))
+        torques = np.zeros((P, n))
+        moments = np.zeros((P, 2))
+        iters = np.zeros(P, dtype=int)
+        resid = np.zeros(P)
+        if self.is_rigid or P == 0:
+            gg = self.gravity.generalized_gravity(flat)
+            torques[:], moments[:] = gg[:, 2:], gg[:, :2]
+            return self._pack(q_motor.shape, q_link, tilt, torques, moments, iters, resid)
+        kb = None if self.bearing_stiffness is None else np.asarray(self.bearing_stiffness)
+        pm = self.gravity.pin_model
+        data = pm.createData()
+        offsets = self.gravity.model.offsets
+        g = np.zeros((P, n + 2))
+        active = np.arange(P)
+        # Each configuration stops on its own test, so the batch does not matter.
+        for it in range(1, MAX_PASSES + 1):
+            qq = np.concatenate([tilt[active], q_link[active] + offsets], axis=1)
+            for k, row in zip(active, qq):
+                g[k] = pin.computeGeneralizedGravity(pm, data, row)
+            ga = g[active]
+            ql_new = flat[active] - self._phi(ga[:, 2:])
+            t_new = -ga[:, :2] / kb if kb is not None else tilt[active]
+            change = np.maximum(np.max(np.abs(ql_new - q_link[active]), axis=1),
+                                np.max(np.abs(t_new - tilt[active]), axis=1))
+            q_link[active], tilt[active] = ql_new, t_new
+            iters[active], resid[active] = it, change
+            active = active[change >= PASS_TOL]
+            if active.size == 0:
+                break
+        torques[:], moments[:] = g[:, 2:], g[:, :2]
+        return self._pack(q_motor.shape, q_link, tilt, torques, moments, iters, resid)
+
+    @staticmethod
+    def _pack(shape, q_link, tilt, torques, moments, iters, resid):
+        b = shape[:-1]
+        return Deflection(q_link.reshape(shape), tilt.reshape(b + (2,)),
+                          torques.reshape(shape), moments.reshape(b + (2,)),
+                          iters.reshape(b), resid.reshape(b))
