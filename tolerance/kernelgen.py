@@ -15,7 +15,7 @@ import os
 import sys
 from pathlib import Path
 
-_VERSION = "1"
+_VERSION = "3"
 
 
 def _cache_dir() -> Path:
@@ -39,8 +39,10 @@ def kernel_source(types: str, tile: int, group: int) -> str:
     w("    n_tiles = C.shape[0]")
     w("    P = cs.shape[0]")
     w("    for g in prange(s1.shape[0]):")
-    w("        vx = np.empty(TILE); vy = np.empty(TILE); vz = np.empty(TILE)")
-    w("        sq = np.empty(TILE); acc = np.empty(TILE)")
+    # One buffer for the results of a tile: with a single output array LLVM
+    # needs one runtime alias check against C and vectorises the chain loop
+    # (with four it gives up and runs it scalar).
+    w("        buf = np.empty((4, TILE)); acc = np.empty(TILE)")
     w("        for t in range(g * tpg, min(n_tiles, (g + 1) * tpg)):")
     w("            valid = min(TILE, S - t * TILE)")
     w("            acc[:] = 0.0")
@@ -63,24 +65,26 @@ def kernel_source(types: str, tile: int, group: int) -> str:
         w(f"                               Ct[{i}, 3, l] * x + Ct[{i}, 4, l] * y + Ct[{i}, 5, l] * z + Ct[{i}, 10, l],")
         w(f"                               Ct[{i}, 6, l] * x + Ct[{i}, 7, l] * y + Ct[{i}, 8, l] * z + Ct[{i}, 11, l])")
     w("                    x -= px; y -= py; z -= pz")
-    w("                    vx[l] = x; vy[l] = y; vz[l] = z")
-    w("                    q2 = x * x + y * y + z * z")
-    w("                    sq[l] = q2")
-    w("                    if code == 0:")
-    w("                        acc[l] = max(acc[l], q2)")
-    w("                    elif code == 1:")
-    w("                        acc[l] += q2")
+    w("                    buf[0, l] = x; buf[1, l] = y; buf[2, l] = z")
+    w("                    buf[3, l] = x * x + y * y + z * z")
+    # Branch-free inner loop above; the metric update in its own loop.
+    w("                if code == 0:")
+    w("                    for l in range(TILE):")
+    w("                        acc[l] = max(acc[l], buf[3, l])")
+    w("                elif code == 1:")
+    w("                    for l in range(TILE):")
+    w("                        acc[l] += buf[3, l]")
     w("                m = mx[g, p]")
     w("                a0 = s1[g, p, 0]; a1 = s1[g, p, 1]; a2 = s1[g, p, 2]; b2 = s2[g, p]; b4 = s4[g, p]")
     w("                for l in range(valid):")
-    w("                    a0 += vx[l]; a1 += vy[l]; a2 += vz[l]")
-    w("                    b2 += sq[l]; b4 += sq[l] * sq[l]")
-    w("                    m = max(m, sq[l])")
+    w("                    a0 += buf[0, l]; a1 += buf[1, l]; a2 += buf[2, l]")
+    w("                    b2 += buf[3, l]; b4 += buf[3, l] * buf[3, l]")
+    w("                    m = max(m, buf[3, l])")
     w("                s1[g, p, 0] = a0; s1[g, p, 1] = a1; s1[g, p, 2] = a2; s2[g, p] = b2; s4[g, p] = b4")
     w("                mx[g, p] = m")
     w("                if store:")
     w("                    for l in range(valid):")
-    w("                        norms[t * TILE + l, p] = np.sqrt(sq[l])")
+    w("                        norms[t * TILE + l, p] = np.sqrt(buf[3, l])")
     w("            for l in range(valid):")
     w("                if code == 0:")
     w("                    metric[t * TILE + l] = np.sqrt(acc[l])")
