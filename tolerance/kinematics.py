@@ -65,7 +65,8 @@ class KinematicModel:
     """
 
     def __init__(self, shapes, joint_types, axes=None, *, offsets=None, limits=None,
-                 joint_names=None, aliases=None, convention="shape", urdf=None):
+                 joint_names=None, aliases=None, convention="shape", urdf=None,
+                 link_frames=None):
         shapes = np.array(shapes, dtype=float)
         if shapes.ndim != 3 or shapes.shape[1:] != (4, 4) or shapes.shape[0] < 2:
             raise ValueError(f"shapes must have shape (n+1, 4, 4) with n ≥ 1, got {shapes.shape}")
@@ -102,6 +103,10 @@ class KinematicModel:
         self.convention = convention
         self.urdf = urdf  # (path, base, tip) for URDF-built models
         self.prismatic = np.array([t == "prismatic" for t in joint_types])
+        # Pose of link i's own frame (where a design gives its centre of mass)
+        # in joint i's frame: a DH row for dh, the joint frame otherwise.
+        self.link_frames = np.tile(np.eye(4), (n, 1, 1)) if link_frames is None \
+            else np.array(link_frames, dtype=float).reshape(n, 4, 4)
 
     # -- basic facts -------------------------------------------------------
     @property
@@ -171,7 +176,7 @@ class KinematicModel:
         shapes = np.concatenate([_as_pose(base, "base")[None], rows])
         shapes[-1] = shapes[-1] @ _as_pose(tool, "tool")
         return cls(shapes, joint_types, None, offsets=np.where(pris, 0.0, offset),
-                   limits=limits, joint_names=joint_names, convention="dh")
+                   limits=limits, joint_names=joint_names, convention="dh", link_frames=rows)
 
     @classmethod
     def from_mdh(cls, d, a, alpha, *, offset=None, joint_types=None, limits=None,

@@ -154,3 +154,47 @@ def read_urdf_chain(path, base=None, tip=None) -> UrdfChain:
         raise ValueError(f"{path}: no movable joint between {base!r} and {tip!r}")
     return UrdfChain(np.array(shapes), tuple(types), np.array(axes), np.array(limits, float),
                      tuple(names), tuple(child_links), base, tip, root.get("name", ""))
+
+
+def read_urdf_inertials(path, base, chain_joints):
+    """Mass and centre of mass of what each chain joint moves, (n,) and (n, 3).
+
+    Every link below `base` is given to the nearest movable chain joint above
+    it (links on fixed joints and on side branches held at their neutral
+    value go with the chain link they hang from); its centre of mass is then
+    expressed in that joint's frame. Links fixed to the base carry no joint
+    torque and are left out.
+    """
+    root = ET.parse(path).getroot()
+    inertial = {}
+    for el in root.findall("link"):
+        ine = el.find("inertial")
+        if ine is None or ine.find("mass") is None:
+            continue
+        m = float(ine.find("mass").get("value", "0"))
+        o = ine.find("origin")
+        com = _floats(o.get("xyz", "0 0 0"), 3, "inertial origin") if o is not None else np.zeros(3)
+        inertial[el.get("name")] = (m, com)
+    kids = {}
+    for el in root.findall("joint"):
+        kids.setdefault(el.find("parent").get("link"), []).append(el)
+    index = {name: i for i, name in enumerate(chain_joints)}
+    n = len(chain_joints)
+    mass, moment = np.zeros(n), np.zeros((n, 3))
+    # (link, owning chain joint or -1 for the base, pose of the link in that joint's frame)
+    stack = [(base, -1, np.eye(4))]
+    while stack:
+        link, owner, T = stack.pop()
+        if owner >= 0 and link in inertial:
+            m, com = inertial[link]
+            mass[owner] += m
+            moment[owner] += m * (T[:3, :3] @ com + T[:3, 3])
+        for el in kids.get(link, []):
+            child = el.find("child").get("link")
+            origin = _origin(el, f"{path}: joint {el.get('name')!r}")
+            if el.get("name") in index:
+                stack.append((child, index[el.get("name")], np.eye(4)))
+            else:
+                stack.append((child, owner, T @ origin))
+    com = np.divide(moment, mass[:, None], out=np.zeros_like(moment), where=mass[:, None] > 0)
+    return mass, com
