@@ -110,6 +110,7 @@ class AnalysisResult:
                         "rms_mm": _mm_list(analytic_rms),
                         "mean_mm": _mm_list(an.mean),
                         "rss_3sigma_mm": _mm_list(3.0 * an.rss_sigma),
+                        "cov_mm2": np.round(an.cov * 1e6, 9).tolist(),
                         "worst_case_mm": _mm_list(an.worst_case),
                         "worst_case_axis_mm": _mm_list(an.worst_case_axis),
                     },
