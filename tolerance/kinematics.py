@@ -34,6 +34,19 @@ def _as_pose(T, what):
     return T
 
 
+def _dh_table(d, a, alpha, offset, joint_types):
+    """Checked columns of a DH/MDH table and its prismatic mask."""
+    d, a, alpha = (np.atleast_1d(np.asarray(x, dtype=float)) for x in (d, a, alpha))
+    n = d.size
+    if a.size != n or alpha.size != n:
+        raise ValueError(f"d, a and alpha must have one entry per joint, got "
+                         f"{d.size}, {a.size}, {alpha.size}")
+    offset = np.zeros(n) if offset is None else np.asarray(offset, float).reshape(n)
+    joint_types = list(joint_types or ["revolute"] * n)
+    pris = np.array([t == "prismatic" for t in joint_types], dtype=bool)
+    return d, a, alpha, offset, joint_types, pris
+
+
 def _cross(a, b):
     return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
                      a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
@@ -163,14 +176,7 @@ class KinematicModel:
         revolute joint's offset is added to its variable; a prismatic joint's
         θ (its `offset`) is constant and joins the shape transform after it.
         """
-        d, a, alpha = (np.atleast_1d(np.asarray(x, dtype=float)) for x in (d, a, alpha))
-        n = d.size
-        if a.size != n or alpha.size != n:
-            raise ValueError(f"d, a and alpha must have one entry per joint, got "
-                             f"{d.size}, {a.size}, {alpha.size}")
-        offset = np.zeros(n) if offset is None else np.asarray(offset, float).reshape(n)
-        joint_types = list(joint_types or ["revolute"] * n)
-        pris = np.array([t == "prismatic" for t in joint_types])
+        d, a, alpha, offset, joint_types, pris = _dh_table(d, a, alpha, offset, joint_types)
         rows = trans(a, 0.0, d) @ homogeneous(rot_x(alpha), np.zeros(3))
         rows[pris] = homogeneous(rot_z(offset[pris]), np.zeros(3)) @ rows[pris]
         shapes = np.concatenate([_as_pose(base, "base")[None], rows])
@@ -187,14 +193,7 @@ class KinematicModel:
         As_0 = base·Rx(α_0)·Tx(a_0), As_i = Tz(d_i)·Rx(α_i)·Tx(a_i),
         As_n = Tz(d_n)·tool.
         """
-        d, a, alpha = (np.atleast_1d(np.asarray(x, dtype=float)) for x in (d, a, alpha))
-        n = d.size
-        if a.size != n or alpha.size != n:
-            raise ValueError(f"d, a and alpha must have one entry per joint, got "
-                             f"{d.size}, {a.size}, {alpha.size}")
-        offset = np.zeros(n) if offset is None else np.asarray(offset, float).reshape(n)
-        joint_types = list(joint_types or ["revolute"] * n)
-        pris = np.array([t == "prismatic" for t in joint_types])
+        d, a, alpha, offset, joint_types, pris = _dh_table(d, a, alpha, offset, joint_types)
         rx_tx = homogeneous(rot_x(alpha), np.zeros(3)) @ trans(a, 0.0, 0.0)   # (n, 4, 4)
         tz = trans(0.0, 0.0, d)
         tz[pris] = homogeneous(rot_z(offset[pris]), np.zeros(3)) @ tz[pris]
