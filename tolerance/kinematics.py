@@ -177,6 +177,7 @@ class KinematicModel:
         θ (its `offset`) is constant and joins the shape transform after it.
         """
         d, a, alpha, offset, joint_types, pris = _dh_table(d, a, alpha, offset, joint_types)
+        n = d.size
         rows = trans(a, 0.0, d) @ homogeneous(rot_x(alpha), np.zeros(3))
         rows[pris] = homogeneous(rot_z(offset[pris]), np.zeros(3)) @ rows[pris]
         shapes = np.concatenate([_as_pose(base, "base")[None], rows])
@@ -194,6 +195,7 @@ class KinematicModel:
         As_n = Tz(d_n)·tool.
         """
         d, a, alpha, offset, joint_types, pris = _dh_table(d, a, alpha, offset, joint_types)
+        n = d.size
         rx_tx = homogeneous(rot_x(alpha), np.zeros(3)) @ trans(a, 0.0, 0.0)   # (n, 4, 4)
         tz = trans(0.0, 0.0, d)
         tz[pris] = homogeneous(rot_z(offset[pris]), np.zeros(3)) @ tz[pris]
