@@ -1,0 +1,1414 @@
+"""Identification of the configuration-independent errors (and joint
+compliances) from measured tool positions, optionally orientations
+(DOMAIN.md §5, the seed's calibration algorithm).
+
+Unknowns
+--------
+θ = [δ (n_params), c (k compliances), e (k_e extra parameters)]:
+
+* δ, the six-parameter errors of every shape transform, ordered as
+  ``model.param_names`` [rad, m];
+* c_j, the linear compliance of joint ``compliance_joints[j]`` [rad/(N·m), or
+  m/N for a prismatic joint]: the model predicts the tool at the deflected
+  configuration ``q − c·τ(q)``, τ the given joint torques (the torque the
+  drive supplies, so the link lags), and the column of c_j is
+  ``∂(measurement)/∂q_j · (−τ_j)``, with ∂/∂q_j the exact analytic joint
+  Jacobian of the chain at the current estimate (:func:`joint_jacobian`);
+* e, parameters of a user hook ``extra_columns`` that enter the prediction
+  linearly: ``prediction = f(q, δ) + X(q, δ)·e`` (e.g. a known systematic effect
+  of the instrument).
+
+Column scaling (every unknown as a length)
+-----------------------------------------
+Rank, condition number, observability indices and "weak" directions are all
+computed on the scaled, whitened stack
+
+    A = W · J · D⁻¹,       x = D · θ,
+
+J = ∂(measurement rows)/∂θ stacked over the configurations, and
+
+* ``D = 1`` for a translation [m];
+* ``D = L`` for an angle [rad], L = ``scale_length`` or
+  ``model.characteristic_length()`` (the sum of the nominal link
+  translations): a rotation δ is worth the displacement δ·L;
+* ``D = L·τ_rms,j`` for the compliance of joint j, τ_rms,j the RMS of the
+  given torque of that joint over the measurement configurations (1 if it is 0);
+* ``D = extra_scale`` for an extra parameter (default: the RMS over the
+  position rows of its column at the nominal — the displacement one unit causes);
+* W whitens the rows by the instrument noise of their kind: ``1/σ_pos`` for
+  position rows, ``1/σ_rot`` for orientation rows (``σ_rot`` defaults to
+  ``σ_pos / L``).
+
+So x is in metres, A in 1/m, and the standard deviation of the estimate along
+a unit direction v of x is ``1/s_v`` [m] (s_v the singular value of A along v).
+Row weights do not change the row space of A, so the identifiable subspace
+depends on D alone; D (not the units the caller uses) fixes which
+representative of an unidentifiable family is the "minimum-norm" one.
+
+Algorithm
+---------
+1. The identifiable subspace is the row space of the NOMINAL stack (δ = 0,
+   c = 0, e = 0): the right singular vectors of A with
+   ``s > rank_rtol · s_1``. With ``tolerance_cov`` (Σ_δ) the *weak* directions —
+   singular directions v whose estimate std ``1/s_v`` exceeds the spread the
+   tolerances give them, ``√(vᵀ D Σ_δ D v)`` — are reported and left out of the
+   fit (the tolerances know them better than the data); parameters without a
+   prior (compliances, extras) never make a direction weak.
+2. Gauss–Newton from θ = 0. At every iteration the Jacobian is evaluated at the
+   current estimate (``E(δ̂)·E(Δ) ≠ E(δ̂ + Δ)``), the step is the least-squares
+   solution inside the subspace (coefficients on its basis: the minimum-norm
+   step in x within the subspace), and the iteration stops when the correction
+   is below ``tol · ‖x̂‖`` or below the rounding floor of the residuals (the
+   step that double-precision positions of a ~L-sized arm can still resolve),
+   or after ``max_iter`` steps (``success=False``).
+3. Orientation residuals are the relative rotation ``log(R_meas · R_model(δ̂)ᵀ)``
+   in the base frame, never differences of logs.
+
+Unidentifiable combinations in words
+------------------------------------
+QR with column pivoting in a FIXED order on the scaled nominal stack: the
+columns are taken transform by transform, base first; within a transform the
+translations (da, db, dc) before the rotations (dα, dβ, dγ); compliances and
+extra parameters last. A column is kept when its residual after projection on
+the kept columns exceeds ``rank_rtol · s_1``; otherwise it is written as a
+combination of the kept ones, coefficients unscaled to the parameters' own
+units: ``tool.dc ≡ +1·link5.dc`` means "a change of tool.dc acts on the
+measurements (to first order, at the nominal) like the same change of
+link5.dc". Lengths are kept before angles because a tilt acting as a
+translation is the special-geometry case one wants to read as such
+(``link5.dalpha ≡ -0.1 m/rad·link5.db``). Columns of norm ``≤ rank_rtol · s_1``
+have "no effect on the measured quantity".
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from functools import cached_property, lru_cache
+from typing import Callable, Optional
+
+import numpy as np
+import pandas as pd
+from scipy.linalg import cho_factor, cho_solve, solve_triangular
+
+from tolerance.transforms import PARAM_KINDS, rot_x, rot_y, rot_z, rotation_log
+
+from .observability import observability_indices
+
+__all__ = ["IdentificationResult", "PopulationIdentification", "WeakDirection",
+           "ScaledStack", "identify", "identify_population", "joint_jacobian",
+           "scaled_stack", "generic_identifiable_count", "unidentifiable_combinations",
+           "MEASURES"]
+
+MEASURES = ("position", "pose")
+_EPS = np.finfo(float).eps
+_ANGLE_KINDS = ("dalpha", "dbeta", "dgamma")
+# Fixed keep-order within one transform (indices into PARAM_KINDS): da, db, dc, dα, dβ, dγ.
+_KEEP_ORDER_IN_TRANSFORM = (3, 4, 5, 0, 1, 2)
+# Round-off floor of the convergence test: this many units of the rounding of the
+# whitened residuals, propagated through the step (see _Problem.rounding_floor).
+_FLOOR_FACTOR = 64.0
+# Components smaller than this (relative to the largest) are left out of the words.
+_WORD_RTOL = 1e-9
+# Below this condition number of the fitted block, Gauss–Newton steps use the
+# normal equations (see _lsq).
+_NORMAL_EQ_COND = 1e4
+
+
+# ----------------------------------------------------------------------------
+# Small helpers
+# ----------------------------------------------------------------------------
+def _cross(a, b):
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], -1)
+
+
+def generic_identifiable_count(model, measure: str = "position") -> int:
+    """The literature count of identifiable geometric parameters for a generic
+    tool point: ``4R + 2P + 6`` (full pose) or ``4R + 2P + 3`` (position only).
+
+    Used only to explain a computed rank that falls short of it; the rank
+    itself is always computed.
+
+    >>> from tolerance.kinematics import KinematicModel
+    >>> generic_identifiable_count(KinematicModel.from_dh([0.1, 0], [0.3, 0.2], [0, 0]))
+    11
+    """
+    measure = _check_measure(measure)
+    return 4 * model.n_revolute + 2 * model.n_prismatic + (6 if measure == "pose" else 3)
+
+
+def _check_measure(measure):
+    if measure not in MEASURES:
+        raise ValueError(f"measure must be one of {MEASURES}, got {measure!r}")
+    return measure
+
+
+def _check_positive(value, name):
+    value = float(value)
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive number, got {value!r}")
+    return value
+
+
+def _kind_of(name: str) -> str:
+    """'length' | 'angle' | 'compliance' | 'extra' of an unknown's name."""
+    if name.startswith("compliance."):
+        return "compliance"
+    if name.startswith("extra."):
+        return "extra"
+    return "angle" if name.split(".")[-1] in _ANGLE_KINDS else "length"
+
+
+@lru_cache(maxsize=64)
+def _units(names: tuple) -> list:
+    return [_unit_of(nm) for nm in names]
+
+
+def _unit_of(name: str) -> str:
+    kind = _kind_of(name)
+    if kind == "length":
+        return "m"
+    if kind == "angle":
+        return "rad"
+    if kind == "compliance":
+        return "m/N" if name.endswith("(prismatic)") else "rad/(N·m)"
+    return "1"
+
+
+# ----------------------------------------------------------------------------
+# Exact chain: tool pose, error Jacobian and joint Jacobian in one pass
+# ----------------------------------------------------------------------------
+def _joint_shapes(model, q):
+    """J_i(q_i)·As_i for all joints at once: rotations (..., n, 3, 3) and
+    translations (..., n, 3). Rodrigues' formula, vectorised over the joints
+    (the same transform as ``model.joint_transforms``, fewer array calls)."""
+    qq = q + model.offsets
+    a = model.axes                                                        # (n, 3)
+    c, s = np.cos(qq), np.sin(qq)
+    c = np.where(model.prismatic, 1.0, c)[..., None, None]
+    s = np.where(model.prismatic, 0.0, s)[..., None, None]
+    K = np.zeros((a.shape[0], 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -a[:, 2], a[:, 1], -a[:, 0]
+    K -= np.swapaxes(K, -1, -2)
+    aaT = a[:, :, None] * a[:, None, :]
+    R = c * np.eye(3) + s * K + (1.0 - c) * aaT                           # (..., n, 3, 3)
+    tJ = np.where(model.prismatic[:, None], qq[..., None] * a, 0.0)        # (..., n, 3)
+    SR, St = model.shapes[1:, :3, :3], model.shapes[1:, :3, 3]
+    return R @ SR, np.einsum("...ij,...j->...i", R, St) + tJ
+
+
+def _chain_numpy(model, q, deltas, *, pose, joint=False):
+    """Tool pose and Jacobians of S robots at P configurations.
+
+    q : (P, n) shared or (S, P, n); deltas : (S, n_params).
+    Returns R_tool (S, P, 3, 3), p_tool (S, P, 3), J_delta (S, P, rows,
+    n_params) and, with joint=True, J_q (S, P, 6, n) (rows [∂p/∂q; axis]).
+
+    Same formulas as ``KinematicModel.error_jacobian`` (checked against it and
+    against ``tool_pose`` in tests/property/test_identify.py), written for many
+    robots at once: with u the vector from the point where E_k's rotation acts
+    to the tool point, ∂p/∂(α, β, γ) = a_(α, β, γ) × u with the base-frame axes
+    a_α = R_F e_x, a_β = R_F Rx e_y, a_γ = R_F Rx Ry e_z, and ∂p/∂t = R_F.
+    """
+    n, K = model.n_joints, model.n_joints + 1
+    S = deltas.shape[0]
+    P = q.shape[-2]
+    d = deltas.reshape(S, K, 6)
+    Rx, Ry = rot_x(d[..., 0]), rot_y(d[..., 1])
+    Rxy = Rx @ Ry
+    ER = Rxy @ rot_z(d[..., 2])                                           # (S, K, 3, 3)
+    Et = d[..., 3:]                                                       # (S, K, 3)
+    JR, Jt = _joint_shapes(model, q)                                      # (..., P, n, ...)
+    RF = np.empty((S, P, K, 3, 3))
+    pF = np.empty((S, P, K, 3))
+    RF[:, :, 0] = model.shapes[0, :3, :3]
+    pF[:, :, 0] = model.shapes[0, :3, 3]
+    # T = As_0·E_0, then T ← T·(J_i·As_i) = F_i, T ← F_i·E_i.
+    R = (model.shapes[0, :3, :3] @ ER[:, 0])[:, None]                     # (S, 1, 3, 3)
+    t = (Et[:, 0] @ model.shapes[0, :3, :3].T + model.shapes[0, :3, 3])[:, None]
+    if joint:
+        z = np.empty((S, P, n, 3))
+        o = np.empty((S, P, n, 3))
+    for i in range(n):
+        if joint:
+            z[:, :, i] = R @ model.axes[i]
+            o[:, :, i] = t
+        tF = np.einsum("...ij,...j->...i", R, Jt[..., i, :]) + t
+        RFi = R @ JR[..., i, :, :]
+        RF[:, :, i + 1] = RFi
+        pF[:, :, i + 1] = tF
+        t = np.einsum("...ij,...j->...i", RFi, Et[:, None, i + 1]) + tF
+        R = RFi @ ER[:, None, i + 1]
+    p = t
+    u = p[:, :, None, :] - pF - np.einsum("spkij,skj->spki", RF, Et)
+    axes_local = np.empty((S, K, 3, 3))
+    axes_local[..., :, 0] = (1.0, 0.0, 0.0)
+    axes_local[..., :, 1] = Rx[..., :, 1]
+    axes_local[..., :, 2] = Rxy[..., :, 2]
+    a = RF @ axes_local[:, None]                                          # (S, P, K, 3, 3)
+    rows = 6 if pose else 3
+    Jd = np.zeros((S, P, rows, K, 6))
+    Jd[:, :, :3, :, 0:3] = np.moveaxis(_cross(np.swapaxes(a, -1, -2), u[..., None, :]),
+                                        (2, 3, 4), (3, 4, 2))
+    Jd[:, :, :3, :, 3:6] = np.moveaxis(RF, 2, 3)
+    if pose:
+        Jd[:, :, 3:, :, 0:3] = np.moveaxis(a, 2, 3)
+    Jd = Jd.reshape(S, P, rows, 6 * K)
+    if not joint:
+        return R, p, Jd, None
+    lin = np.where(model.prismatic[:, None], z, _cross(z, p[:, :, None, :] - o))
+    ang = np.where(model.prismatic[:, None], 0.0, z)
+    Jq_out = np.concatenate([np.swapaxes(lin, -1, -2), np.swapaxes(ang, -1, -2)], -2)
+    return R, p, Jd, Jq_out
+
+
+# -- numba backend of _chain (same formulas, one pose at a time) -------------
+try:  # numba is optional at run time: the numpy path above is the fallback
+    if os.environ.get("TOLERANCE_NO_NUMBA"):
+        raise ImportError("disabled by TOLERANCE_NO_NUMBA")
+    from numba import njit, prange
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - exercised where numba is missing
+    HAVE_NUMBA = False
+
+if HAVE_NUMBA:
+    @njit(cache=True)
+    def _chain_pose_nb(s, p, q, shapes, axes, prismatic, offsets, ER, Et, AL,
+                       rows, joint, Rout, pout, Jd, Jq, RF, pF, z, o):
+        n = axes.shape[0]
+        K = n + 1
+        qi = np.int64(0)
+        if q.shape[0] > 1:
+            qi = np.int64(s)
+        qs = q[qi, p]
+        R = np.empty((3, 3))
+        t = np.empty(3)
+        JR = np.empty((3, 3))
+        JSR = np.empty((3, 3))
+        JSt = np.empty(3)
+        for r in range(3):
+            for c in range(3):
+                RF[0, r, c] = shapes[0, r, c]
+            pF[0, r] = shapes[0, r, 3]
+        for r in range(3):
+            for c in range(3):
+                R[r, c] = (shapes[0, r, 0] * ER[s, 0, 0, c] + shapes[0, r, 1] * ER[s, 0, 1, c]
+                           + shapes[0, r, 2] * ER[s, 0, 2, c])
+            t[r] = (shapes[0, r, 0] * Et[s, 0, 0] + shapes[0, r, 1] * Et[s, 0, 1]
+                    + shapes[0, r, 2] * Et[s, 0, 2] + shapes[0, r, 3])
+        for i in range(n):
+            ax, ay, az = axes[i, 0], axes[i, 1], axes[i, 2]
+            if joint:
+                for r in range(3):
+                    z[i, r] = R[r, 0] * ax + R[r, 1] * ay + R[r, 2] * az
+                    o[i, r] = t[r]
+            th = qs[i] + offsets[i]
+            tjx, tjy, tjz = 0.0, 0.0, 0.0
+            if prismatic[i]:
+                for r in range(3):
+                    for c in range(3):
+                        JR[r, c] = 1.0 if r == c else 0.0
+                tjx, tjy, tjz = th * ax, th * ay, th * az
+            else:
+                cq, sq = np.cos(th), np.sin(th)
+                v = 1.0 - cq
+                JR[0, 0] = cq + ax * ax * v
+                JR[0, 1] = ax * ay * v - az * sq
+                JR[0, 2] = ax * az * v + ay * sq
+                JR[1, 0] = ay * ax * v + az * sq
+                JR[1, 1] = cq + ay * ay * v
+                JR[1, 2] = ay * az * v - ax * sq
+                JR[2, 0] = az * ax * v - ay * sq
+                JR[2, 1] = az * ay * v + ax * sq
+                JR[2, 2] = cq + az * az * v
+            for r in range(3):
+                for c in range(3):
+                    JSR[r, c] = (JR[r, 0] * shapes[i + 1, 0, c] + JR[r, 1] * shapes[i + 1, 1, c]
+                                 + JR[r, 2] * shapes[i + 1, 2, c])
+            JSt[0] = (JR[0, 0] * shapes[i + 1, 0, 3] + JR[0, 1] * shapes[i + 1, 1, 3]
+                      + JR[0, 2] * shapes[i + 1, 2, 3]) + tjx
+            JSt[1] = (JR[1, 0] * shapes[i + 1, 0, 3] + JR[1, 1] * shapes[i + 1, 1, 3]
+                      + JR[1, 2] * shapes[i + 1, 2, 3]) + tjy
+            JSt[2] = (JR[2, 0] * shapes[i + 1, 0, 3] + JR[2, 1] * shapes[i + 1, 1, 3]
+                      + JR[2, 2] * shapes[i + 1, 2, 3]) + tjz
+            for r in range(3):
+                for c in range(3):
+                    RF[i + 1, r, c] = (R[r, 0] * JSR[0, c] + R[r, 1] * JSR[1, c]
+                                       + R[r, 2] * JSR[2, c])
+                pF[i + 1, r] = R[r, 0] * JSt[0] + R[r, 1] * JSt[1] + R[r, 2] * JSt[2] + t[r]
+            for r in range(3):
+                for c in range(3):
+                    R[r, c] = (RF[i + 1, r, 0] * ER[s, i + 1, 0, c]
+                               + RF[i + 1, r, 1] * ER[s, i + 1, 1, c]
+                               + RF[i + 1, r, 2] * ER[s, i + 1, 2, c])
+                t[r] = (RF[i + 1, r, 0] * Et[s, i + 1, 0] + RF[i + 1, r, 1] * Et[s, i + 1, 1]
+                        + RF[i + 1, r, 2] * Et[s, i + 1, 2] + pF[i + 1, r])
+        for r in range(3):
+            for c in range(3):
+                Rout[s, p, r, c] = R[r, c]
+            pout[s, p, r] = t[r]
+        for k in range(K):
+            e0, e1, e2 = Et[s, k, 0], Et[s, k, 1], Et[s, k, 2]
+            # u: from the point where E_k's rotation acts to the tool point
+            ux = t[0] - pF[k, 0] - (RF[k, 0, 0] * e0 + RF[k, 0, 1] * e1 + RF[k, 0, 2] * e2)
+            uy = t[1] - pF[k, 1] - (RF[k, 1, 0] * e0 + RF[k, 1, 1] * e1 + RF[k, 1, 2] * e2)
+            uz = t[2] - pF[k, 2] - (RF[k, 2, 0] * e0 + RF[k, 2, 1] * e1 + RF[k, 2, 2] * e2)
+            for j in range(3):
+                # b: base-frame axis of the j-th elementary rotation of E_k
+                a0, a1, a2 = AL[s, k, 0, j], AL[s, k, 1, j], AL[s, k, 2, j]
+                bx = RF[k, 0, 0] * a0 + RF[k, 0, 1] * a1 + RF[k, 0, 2] * a2
+                by = RF[k, 1, 0] * a0 + RF[k, 1, 1] * a1 + RF[k, 1, 2] * a2
+                bz = RF[k, 2, 0] * a0 + RF[k, 2, 1] * a1 + RF[k, 2, 2] * a2
+                Jd[s, p, 0, 6 * k + j] = by * uz - bz * uy
+                Jd[s, p, 1, 6 * k + j] = bz * ux - bx * uz
+                Jd[s, p, 2, 6 * k + j] = bx * uy - by * ux
+                if rows == 6:
+                    Jd[s, p, 3, 6 * k + j] = bx
+                    Jd[s, p, 4, 6 * k + j] = by
+                    Jd[s, p, 5, 6 * k + j] = bz
+                for r in range(3):
+                    Jd[s, p, r, 6 * k + 3 + j] = RF[k, r, j]
+                    if rows == 6:
+                        Jd[s, p, 3 + r, 6 * k + 3 + j] = 0.0
+        if joint:
+            for i in range(n):
+                if prismatic[i]:
+                    for r in range(3):
+                        Jq[s, p, r, i] = z[i, r]
+                        Jq[s, p, 3 + r, i] = 0.0
+                else:
+                    dx, dy, dz = t[0] - o[i, 0], t[1] - o[i, 1], t[2] - o[i, 2]
+                    Jq[s, p, 0, i] = z[i, 1] * dz - z[i, 2] * dy
+                    Jq[s, p, 1, i] = z[i, 2] * dx - z[i, 0] * dz
+                    Jq[s, p, 2, i] = z[i, 0] * dy - z[i, 1] * dx
+                    for r in range(3):
+                        Jq[s, p, 3 + r, i] = z[i, r]
+
+    @njit(cache=True)
+    def _error_rotations_nb(deltas, ER, AL):
+        """ER = Rx(α)·Ry(β)·Rz(γ) and AL = [e_x, Rx e_y, Rx Ry e_z] per transform."""
+        for s in range(deltas.shape[0]):
+            for k in range(ER.shape[1]):
+                al, be, ga = deltas[s, 6 * k], deltas[s, 6 * k + 1], deltas[s, 6 * k + 2]
+                ca, sa, cb, sb = np.cos(al), np.sin(al), np.cos(be), np.sin(be)
+                cg, sg = np.cos(ga), np.sin(ga)
+                ER[s, k, 0, 0] = cb * cg
+                ER[s, k, 0, 1] = -cb * sg
+                ER[s, k, 0, 2] = sb
+                ER[s, k, 1, 0] = sa * sb * cg + ca * sg
+                ER[s, k, 1, 1] = ca * cg - sa * sb * sg
+                ER[s, k, 1, 2] = -sa * cb
+                ER[s, k, 2, 0] = -ca * sb * cg + sa * sg
+                ER[s, k, 2, 1] = sa * cg + ca * sb * sg
+                ER[s, k, 2, 2] = ca * cb
+                AL[s, k, 0, 0], AL[s, k, 1, 0], AL[s, k, 2, 0] = 1.0, 0.0, 0.0
+                AL[s, k, 0, 1], AL[s, k, 1, 1], AL[s, k, 2, 1] = 0.0, ca, sa
+                AL[s, k, 0, 2], AL[s, k, 1, 2], AL[s, k, 2, 2] = sb, -sa * cb, ca * cb
+
+    @njit(cache=True)
+    def _chain_nb_serial(q, shapes, axes, prismatic, offsets, ER, Et, AL, rows, joint,
+                         Rout, pout, Jd, Jq):
+        n = axes.shape[0]
+        RF = np.empty((n + 1, 3, 3))
+        pF = np.empty((n + 1, 3))
+        z = np.empty((n, 3))
+        o = np.empty((n, 3))
+        for s in range(ER.shape[0]):
+            for p in range(pout.shape[1]):
+                _chain_pose_nb(s, p, q, shapes, axes, prismatic, offsets, ER, Et, AL, rows,
+                               joint, Rout, pout, Jd, Jq, RF, pF, z, o)
+
+    @njit(cache=True, parallel=True)
+    def _chain_nb_parallel(q, shapes, axes, prismatic, offsets, ER, Et, AL, rows, joint,
+                           Rout, pout, Jd, Jq):
+        n = axes.shape[0]
+        for s in prange(ER.shape[0]):
+            RF = np.empty((n + 1, 3, 3))
+            pF = np.empty((n + 1, 3))
+            z = np.empty((n, 3))
+            o = np.empty((n, 3))
+            for p in range(pout.shape[1]):
+                _chain_pose_nb(s, p, q, shapes, axes, prismatic, offsets, ER, Et, AL, rows,
+                               joint, Rout, pout, Jd, Jq, RF, pF, z, o)
+
+
+def _chain_fast(model, q, deltas, *, pose, joint=False):
+    """:func:`_chain` by the numba kernel when numba is importable."""
+    if not HAVE_NUMBA:
+        return _chain_numpy(model, q, deltas, pose=pose, joint=joint)
+    n, K = model.n_joints, model.n_joints + 1
+    S = deltas.shape[0]
+    q3 = np.ascontiguousarray(q if q.ndim == 3 else q[None], dtype=float)
+    P = q3.shape[1]
+    ER = np.empty((S, K, 3, 3))
+    AL = np.empty((S, K, 3, 3))
+    Et = np.ascontiguousarray(deltas.reshape(S, K, 6)[..., 3:])
+    _error_rotations_nb(np.ascontiguousarray(deltas, dtype=float), ER, AL)
+    rows = 6 if pose else 3
+    Rout = np.empty((S, P, 3, 3))
+    pout = np.empty((S, P, 3))
+    Jd = np.empty((S, P, rows, 6 * K))
+    Jq = np.empty((S, P, 6, n)) if joint else np.empty((1, 1, 6, n))
+    kern = _chain_nb_parallel if S > 1 else _chain_nb_serial
+    kern(q3, np.ascontiguousarray(model.shapes), np.ascontiguousarray(model.axes),
+         model.prismatic, np.asarray(model.offsets, dtype=float), ER, Et, AL, rows,
+         bool(joint), Rout, pout, Jd, Jq)
+    return Rout, pout, Jd, (Jq if joint else None)
+
+
+def _chain(model, q, deltas, *, pose, joint=False):
+    """Tool pose and Jacobians (see :func:`_chain_numpy`): numba when available."""
+    return _chain_fast(model, q, deltas, pose=pose, joint=joint)
+
+
+def joint_jacobian(model, q, deltas=None):
+    """Geometric joint Jacobian of the exact chain at (q, δ), base frame.
+
+    q : (P, n) [rad, m]; deltas : (n_params,) or None (δ = 0).
+    Returns (P, 6, n): rows 0–2 ∂p/∂q_j [m/rad | m/m] (``z_j × (p − o_j)`` for a
+    revolute joint, ``z_j`` for a prismatic one), rows 3–5 the base-frame
+    angular velocity per unit joint rate (``z_j`` or 0).
+
+    >>> from tolerance.kinematics import KinematicModel
+    >>> m = KinematicModel.from_dh([0.0], [1.0], [0.0])
+    >>> np.round(joint_jacobian(m, np.zeros((1, 1)))[0, :3, 0], 12)
+    array([0., 1., 0.])
+    """
+    q = np.atleast_2d(model._check_q(q))
+    deltas = model._check_deltas(deltas).reshape(1, model.n_params)
+    return _chain(model, q, deltas, pose=False, joint=True)[3][0]
+
+
+# ----------------------------------------------------------------------------
+# Scaling and the scaled stack
+# ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ScaledStack:
+    """The scaled, whitened stack A = W·J·D⁻¹ at some estimate.
+
+    A : (m·rows, n_unknowns) [1/m]; rows pose by pose ([p (3), ω (3)] per pose).
+    column_scale : D, (n_unknowns,) — x = D·θ is in metres.
+    row_weight : (rows,) — 1/σ of the kind of each row within one pose.
+    names : names of the unknowns.
+    measure : "position" | "pose"; m : number of configurations.
+    """
+
+    A: np.ndarray
+    column_scale: np.ndarray
+    row_weight: np.ndarray
+    names: tuple
+    measure: str
+    m: int
+    scale_length: float
+
+
+def _compliance_spec(model, compliance_torques, compliance_joints, m):
+    if compliance_torques is None and compliance_joints is None:
+        return None, np.zeros(0, int)
+    if compliance_torques is None or compliance_joints is None:
+        raise ValueError("compliance needs both compliance_torques (m, k) and "
+                         "compliance_joints (k,)")
+    joints = np.atleast_1d(np.asarray(compliance_joints))
+    if joints.ndim != 1 or not np.issubdtype(joints.dtype, np.integer):
+        raise ValueError(f"compliance_joints must be a 1-D array of joint indices, got {joints!r}")
+    bad = np.any((joints < 0) | (joints >= model.n_joints))
+    if bad or len(set(joints.tolist())) != joints.size:
+        raise ValueError(f"compliance_joints must be distinct indices in 0…{model.n_joints - 1}, "
+                         f"got {joints.tolist()}")
+    tau = np.asarray(compliance_torques, dtype=float)
+    if tau.shape != (m, joints.size):
+        raise ValueError(f"compliance_torques must have shape ({m}, {joints.size}) "
+                         f"(configurations, compliance joints), got {tau.shape}")
+    if not np.all(np.isfinite(tau)):
+        raise ValueError("compliance_torques must be finite")
+    return tau, joints
+
+
+def _names(model, joints, k_extra):
+    names = list(model.param_names)
+    for j in joints:
+        suffix = " (prismatic)" if model.prismatic[j] else ""
+        names.append(f"compliance.{model.joint_names[j]}{suffix}")
+    names += [f"extra.{i}" for i in range(k_extra)]
+    return tuple(names)
+
+
+def _column_scale(model, L, tau, joints, extra_scale):
+    kinds = np.array([PARAM_KINDS.index(p.split(".")[1]) < 3 for p in model.param_names])
+    D = np.where(kinds, L, 1.0)
+    if joints.size:
+        rms = np.sqrt(np.mean(tau ** 2, axis=0))
+        D = np.concatenate([D, L * np.where(rms > 0, rms, 1.0)])
+    if extra_scale is not None:
+        D = np.concatenate([D, extra_scale])
+    return D
+
+
+def _row_weight(measure, noise_position, noise_orientation):
+    w = [1.0 / noise_position] * 3
+    if measure == "pose":
+        w += [1.0 / noise_orientation] * 3
+    return np.array(w)
+
+
+def _keep_order(model, n_unknowns):
+    order = [6 * i + j for i in range(model.n_joints + 1) for j in _KEEP_ORDER_IN_TRANSFORM]
+    return order + list(range(model.n_params, n_unknowns))
+
+
+class _Problem:
+    """Measurements in the base frame, weights and scaling of one identification."""
+
+    def __init__(self, model, q, *, measure, noise_position, noise_orientation, scale_length,
+                 tau, joints, extra_columns=None, extra_scale=None):
+        self.model = model
+        self.q = q
+        self.m = q.shape[0]
+        self.measure = measure
+        self.pose = measure == "pose"
+        self.rows = 6 if self.pose else 3
+        self.L = float(scale_length) if scale_length is not None else model.characteristic_length()
+        self.noise_position = noise_position
+        self.noise_orientation = (noise_orientation if noise_orientation is not None
+                                  else noise_position / self.L)
+        self.tau, self.joints = tau, joints
+        self.k_c = joints.size
+        self.extra = extra_columns
+        self.k_e = 0
+        if extra_columns is not None:
+            X0 = self._extra(np.zeros(model.n_params))
+            self.k_e = X0.shape[-1]
+            if extra_scale is None:
+                pos = X0.reshape(self.m, self.rows, self.k_e)[:, :3]
+                extra_scale = np.sqrt(np.mean(pos ** 2, axis=(0, 1)))
+                extra_scale = np.where(extra_scale > 0, extra_scale, 1.0)
+            extra_scale = np.asarray(extra_scale, dtype=float).reshape(-1)
+            if extra_scale.shape != (self.k_e,) or np.any(~(extra_scale > 0)):
+                raise ValueError(f"extra_scale must hold {self.k_e} positive values, "
+                                 f"got {extra_scale!r}")
+        self.n_params = model.n_params
+        self.n = model.n_params + self.k_c + self.k_e
+        self.D = _column_scale(model, self.L, tau, joints, extra_scale if self.k_e else None)
+        self.w = _row_weight(measure, self.noise_position, self.noise_orientation)
+        self.names = _names(model, joints, self.k_e)
+
+    # -- pieces of θ ---------------------------------------------------------
+    def split(self, theta):
+        """θ (S, n) → δ (S, n_params), c (S, k_c), e (S, k_e)."""
+        a, b = self.n_params, self.n_params + self.k_c
+        return theta[:, :a], theta[:, a:b], theta[:, b:]
+
+    def _extra(self, delta):
+        X = self.extra(self.q, delta) if callable(self.extra) else self.extra
+        X = np.asarray(X, dtype=float)
+        if X.ndim == 3:
+            X = X.reshape(X.shape[0] * X.shape[1], X.shape[2])
+        if X.ndim != 2 or X.shape[0] != self.m * self.rows:
+            raise ValueError(f"extra_columns must have shape ({self.m * self.rows}, k) "
+                             f"(configurations × rows, extra parameters), got {X.shape}")
+        return X
+
+    def q_eff(self, c):
+        """Deflected configurations q − c·τ: (P, n) if no compliance, else (S, P, n)."""
+        if not self.k_c:
+            return self.q
+        qe = np.broadcast_to(self.q, (c.shape[0],) + self.q.shape).copy()
+        qe[:, :, self.joints] -= c[:, None, :] * self.tau[None]
+        return qe
+
+    # -- evaluation ------------------------------------------------------------
+    def evaluate(self, theta, meas_p, meas_R, *, jacobian):
+        """Whitened residuals r (S, m·rows) and, with jacobian, A (S, m·rows, n)."""
+        delta, c, e = self.split(theta)
+        S = theta.shape[0]
+        qe = self.q_eff(c)
+        if not jacobian and not self.pose and not self.k_c:
+            p = self.model.positions(self.q, delta)                          # (S, m, 3)
+            r = (meas_p - p) * self.w[:3]
+            r = r.reshape(S, -1)
+            if self.k_e:
+                r = r - np.stack([self._extra(delta[s]) @ e[s] for s in range(S)]) \
+                    * np.tile(self.w, self.m)
+            return r, None
+        Rt, pt, Jd, Jq = _chain(self.model, qe, delta, pose=self.pose, joint=self.k_c > 0)
+        res = np.empty((S, self.m, self.rows))
+        res[..., :3] = meas_p - pt
+        if self.pose:
+            res[..., 3:] = rotation_log(meas_R @ np.swapaxes(Rt, -1, -2))
+        res *= self.w
+        r = res.reshape(S, -1)
+        if self.k_e:
+            X = np.stack([self._extra(delta[s]) for s in range(S)])          # (S, M, k_e)
+            r = r - np.einsum("smk,sk->sm", X, e) * np.tile(self.w, self.m)
+        if not jacobian:
+            return r, None
+        parts = [Jd]
+        if self.k_c:
+            parts.append(Jq[:, :, :self.rows][..., self.joints] * -self.tau[None, :, None, :])
+        if self.k_e:
+            parts.append(X.reshape(S, self.m, self.rows, self.k_e))
+        J = np.concatenate(parts, -1) if len(parts) > 1 else Jd
+        A = (J * self.w[:, None]) / self.D
+        return r, A.reshape(S, self.m * self.rows, self.n)
+
+    def rms(self, r):
+        """RMS position [m] (and orientation [rad]) error per robot from whitened r."""
+        res = r.reshape(r.shape[0], self.m, self.rows) / self.w
+        out = {"position": np.sqrt(np.mean(np.sum(res[..., :3] ** 2, -1), -1))}
+        if self.pose:
+            out["orientation"] = np.sqrt(np.mean(np.sum(res[..., 3:] ** 2, -1), -1))
+        return out
+
+    def rounding_floor(self, s_min):
+        """Size [m] of the step that rounding of the residuals alone produces.
+
+        Positions of an arm of size ~L carry a rounding error ~ε·L per row; after
+        whitening and the least-squares solve (‖pinv‖ = 1/s_min) that is
+        ε·L·√(m·rows)·max(W)/s_min.
+        """
+        return _FLOOR_FACTOR * _EPS * self.L * np.sqrt(self.m * self.rows) * \
+            float(np.max(self.w)) / max(s_min, 1e-300)
+
+
+def _prepare(model, q, measured_positions, measured_rotations, T_instrument_base, *,
+             batch):
+    """Validate the measurements and express them in the mounting (base) frame."""
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 2 or q.shape[1] != model.n_joints:
+        raise ValueError(f"q must have shape (m, {model.n_joints}), got {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise ValueError("q must be finite")
+    m = q.shape[0]
+    p = np.asarray(measured_positions, dtype=float)
+    want = ("R", m, 3) if batch else (m, 3)
+    if p.ndim != len(want) or p.shape[-2:] != (m, 3):
+        raise ValueError(f"measured_positions must have shape {want}, got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("measured_positions must be finite")
+    R = None
+    if measured_rotations is not None:
+        R = np.asarray(measured_rotations, dtype=float)
+        if R.shape != p.shape[:-1] + (3, 3):
+            raise ValueError(f"measured_rotations must have shape {p.shape[:-1] + (3, 3)}, "
+                             f"got {R.shape}")
+        if not np.all(np.isfinite(R)):
+            raise ValueError("measured_rotations must be finite")
+    if T_instrument_base is not None:
+        T = np.asarray(T_instrument_base, dtype=float)
+        if T.shape != (4, 4):
+            raise ValueError(f"T_instrument_base must be a 4×4 transform, got shape {T.shape}")
+        Rb, tb = T[:3, :3], T[:3, 3]
+        if not np.allclose(Rb.T @ Rb, np.eye(3), atol=1e-9):
+            raise ValueError("T_instrument_base must have an orthonormal rotation block")
+        p = (p - tb) @ Rb                      # Rbᵀ(p − t), row-wise
+        if R is not None:
+            R = Rb.T @ R
+    if not batch:
+        p = p[None]
+        R = None if R is None else R[None]
+    return q, p, R
+
+
+def _check_cov(tolerance_cov, prob):
+    if tolerance_cov is None:
+        return None
+    C = np.asarray(tolerance_cov, dtype=float)
+    if C.shape not in ((prob.n_params,) * 2, (prob.n,) * 2):
+        raise ValueError(f"tolerance_cov must have shape ({prob.n_params}, {prob.n_params}) "
+                         f"(Σ_δ) or ({prob.n}, {prob.n}), got {C.shape}")
+    if not np.all(np.isfinite(C)) or not np.allclose(C, C.T, rtol=1e-10, atol=0.0):
+        raise ValueError("tolerance_cov must be a finite symmetric matrix")
+    return C
+
+
+# ----------------------------------------------------------------------------
+# Words
+# ----------------------------------------------------------------------------
+def _format_coef(c, unit_num, unit_den):
+    txt = f"{c:+.4g}"
+    if unit_num != unit_den:
+        txt += f" {unit_num}/{unit_den}"
+    return txt
+
+
+def unidentifiable_combinations(A, names, column_scale, *, order=None, rank_rtol=1e-8,
+                                measured="position", s1=None):
+    """Dependent parameters of a scaled stack, in words.
+
+    A : (rows, n) scaled stack; names, column_scale : (n,); order : the fixed
+    keep-order (default: the columns' order).
+    Returns (kept indices, dependent indices, zero indices, lines): one line per
+    dependent column, ``"<name> ≡ <c>·<kept> …"`` with unscaled coefficients
+    (unit [kept]/[name] when the kinds differ), and ``"<name>: no effect on the
+    measured quantity (<measured>)"`` per zero column.
+
+    >>> A = np.array([[1.0, 0.0, 2.0], [0.0, 1.0, 0.0]])
+    >>> unidentifiable_combinations(A, ["a.da", "a.db", "b.da"], np.ones(3))[3]
+    ['b.da ≡ +2·a.da']
+    """
+    A = np.asarray(A, dtype=float)
+    n = A.shape[1]
+    order = list(range(n)) if order is None else list(order)
+    if s1 is None:
+        s1 = np.linalg.norm(A, 2) if A.size else 0.0
+    tol = rank_rtol * s1
+    # The same greedy Gram–Schmidt on the triangular factor of A: Q₀ is
+    # orthonormal, so norms and projections of the columns are those of A.
+    C = np.linalg.qr(A, mode="r") if A.shape[0] > n else A
+    Q = np.zeros((n, C.shape[0]))          # kept orthonormal directions, as rows
+    nq = 0
+    norms = np.sqrt(np.einsum("ij,ij->j", C, C))
+    kept, dep, zero = [], [], []
+    for k in order:
+        if norms[k] <= tol:
+            zero.append(k)
+            continue
+        col = C[:, k]
+        Qk = Q[:nq]
+        r = col - (Qk @ col) @ Qk
+        r = r - (Qk @ r) @ Qk
+        nr = float(np.sqrt(r @ r))
+        if nr > tol:
+            kept.append(k)
+            Q[nq] = r / nr
+            nq += 1
+        else:
+            dep.append(k)
+    lines = []
+    units = _units(tuple(names))
+    if dep:
+        W, *_ = np.linalg.lstsq(C[:, kept], C[:, dep], rcond=None)
+    for jd, k in enumerate(dep):
+        w = W[:, jd]
+        coef = w * column_scale[k] / column_scale[kept]
+        big = np.abs(w) > _WORD_RTOL * np.max(np.abs(w))
+        terms = [f"{_format_coef(coef[i], units[kept[i]], units[k])}·{names[kept[i]]}"
+                 for i in np.flatnonzero(big)]
+        lines.append(f"{names[k]} ≡ " + " ".join(terms))
+    for k in zero:
+        lines.append(f"{names[k]}: no effect on the measured quantity ({measured})")
+    return kept, dep, zero, lines
+
+
+def _lsq(B, r, normal_eq):
+    """Least-squares coefficients of B·y ≈ r (B full column rank).
+
+    Normal equations by Cholesky when B is well conditioned (the error of a
+    Gauss–Newton step is then ~cond²·ε relative to the step itself, and the
+    next iteration corrects it, since residuals are always exact); QR otherwise.
+    """
+    if normal_eq:
+        return cho_solve(cho_factor(B.T @ B), B.T @ r)
+    Q, R = np.linalg.qr(B)
+    return solve_triangular(R, Q.T @ r)
+
+
+def _describe_direction(v, names, k_max=4):
+    order = np.argsort(-np.abs(v))
+    big = [i for i in order[:k_max] if abs(v[i]) >= 0.25 * abs(v[order[0]])]
+    return ", ".join(f"{v[i]:+.2f}·{names[i]}" for i in big)
+
+
+# ----------------------------------------------------------------------------
+# Results
+# ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class WeakDirection:
+    """A direction of the scaled unknowns x = D·θ that the data see worse
+    than the tolerances do.
+
+    vector : (n_unknowns,) unit vector in scaled coordinates.
+    std : estimate std along it under the instrument noise, 1/s_v [m].
+    spread : tolerance spread √(vᵀ D Σ_δ D v) [m].
+    at_nominal : True if it belongs to the nominal identifiable subspace (it
+        was left out of the fit); False if it is invisible at δ = 0 and only
+        becomes visible at the estimate (never fitted).
+    description : the words (largest components).
+    """
+
+    vector: np.ndarray
+    std: float
+    spread: float
+    at_nominal: bool
+    description: str
+
+    def __str__(self):
+        return self.description
+
+
+@dataclass(frozen=True)
+class IdentificationResult:
+    """Result of :func:`identify`.
+
+    delta : (n_params,) identified errors [rad, m] (model.param_names order).
+    compliance : (k,) identified joint compliances [rad/(N·m)] or None.
+    extra : (k_e,) extra parameters of the ``extra_columns`` hook or None.
+    success, message : convergence of Gauss–Newton.
+    iterations : Gauss–Newton steps taken.
+    n_params_total : number of unknowns (n_params + k + k_e).
+    n_identifiable : rank of the scaled nominal stack.
+    n_fitted : dimension of the subspace actually fitted (rank minus weak).
+    generic_count : the literature count 4R+2P+3 (+6 with orientation), for comparison.
+    singular_values : (min(rows, n),) of the scaled nominal stack [1/m].
+    condition_number : s_1 / s_rank of the scaled nominal stack.
+    identifiable_basis : (n_unknowns, rank) orthonormal, scaled coordinates.
+    null_space : (n_unknowns, n_unknowns − rank) orthonormal, scaled coordinates.
+    column_scale : D (n_unknowns,), x = D·θ [m]; names : names of the unknowns.
+    nominal_stack : (m·rows, n_unknowns) the scaled, whitened nominal stack A [1/m].
+    unidentifiable : (property, computed on first use from ``nominal_stack``)
+        lines in words (see the module docstring).
+    kept : (property) names kept by the fixed-order QR.
+    weak_directions : tuple of :class:`WeakDirection` (empty without tolerance_cov).
+    param_std : (n_unknowns,) std of each unknown's estimate within the fitted
+        subspace under the stated noise [rad, m, …] (0 for an unknown that the
+        subspace does not move).
+    residual_rms_before, residual_rms_after : {"position": [m], "orientation": [rad]}
+        RMS over the configurations of |residual| at the nominal and at the estimate.
+    notes : remarks on the rank (special geometry) and on directions that
+        become visible away from the nominal.
+    """
+
+    delta: np.ndarray
+    compliance: Optional[np.ndarray]
+    extra: Optional[np.ndarray]
+    success: bool
+    message: str
+    iterations: int
+    n_params_total: int
+    n_identifiable: int
+    n_fitted: int
+    generic_count: int
+    singular_values: np.ndarray
+    condition_number: float
+    identifiable_basis: np.ndarray
+    null_space: np.ndarray
+    column_scale: np.ndarray
+    names: tuple
+    nominal_stack: np.ndarray
+    weak_directions: tuple
+    param_std: np.ndarray
+    residual_rms_before: dict
+    residual_rms_after: dict
+    notes: tuple = field(default=())
+    measure: str = "position"
+    scale_length: float = 1.0
+    m: int = 0
+    rank_rtol: float = 1e-8
+    keep_order: tuple = ()
+
+    @cached_property
+    def _words(self):
+        kept, _, _, lines = unidentifiable_combinations(
+            self.nominal_stack, self.names, self.column_scale, order=self.keep_order,
+            rank_rtol=self.rank_rtol,
+            measured="position" if self.measure == "position" else "position and orientation",
+            s1=float(self.singular_values[0]) if self.singular_values.size else 0.0)
+        if len(kept) != self.n_identifiable:
+            lines = lines + [f"(the fixed-order QR kept {len(kept)} columns, the SVD rank is "
+                             f"{self.n_identifiable}: the gap at rank_rtol is not clean)"]
+        return tuple(self.names[k] for k in kept), lines
+
+    @property
+    def unidentifiable(self) -> list:
+        """Unidentifiable combinations in words (module docstring)."""
+        return list(self._words[1])
+
+    @property
+    def kept(self) -> tuple:
+        """Names of the unknowns the fixed-order QR keeps."""
+        return self._words[0]
+
+    def observability(self) -> dict:
+        """Observability indices O1–O5 and the condition number of the scaled
+        nominal stack (:func:`calibration.observability.observability_indices`)."""
+        return observability_indices(self.nominal_stack, rank=self.n_identifiable, m=self.m)
+
+    @property
+    def theta(self) -> np.ndarray:
+        """All unknowns [δ, c, e] in SI."""
+        parts = [self.delta] + [p for p in (self.compliance, self.extra) if p is not None]
+        return np.concatenate(parts)
+
+    def project(self, theta) -> np.ndarray:
+        """Orthogonal projection (in scaled coordinates) of unknowns θ on the
+        identifiable subspace, returned unscaled: D⁻¹·V Vᵀ·D·θ. Accepts δ alone
+        (compliance/extras taken as 0) or the full θ."""
+        theta = np.asarray(theta, dtype=float)
+        full = np.zeros(self.n_params_total)
+        full[:theta.shape[-1]] = theta
+        V = self.identifiable_basis
+        return ((V @ (V.T @ (self.column_scale * full))) / self.column_scale)[:theta.shape[-1]]
+
+    def to_frame(self) -> pd.DataFrame:
+        """One row per unknown: kind, unit, estimate and std in that unit
+        (lengths in mm, angles in deg, compliances in rad/(N·m)), kept flag."""
+        kinds = [_kind_of(nm) for nm in self.names]
+        conv = np.array([1e3 if k == "length" else 180.0 / np.pi if k == "angle" else 1.0
+                         for k in kinds])
+        unit = ["mm" if k == "length" else "deg" if k == "angle" else _unit_of(nm)
+                for k, nm in zip(kinds, self.names)]
+        return pd.DataFrame({"kind": kinds, "unit": unit, "estimate": self.theta * conv,
+                             "std": self.param_std * conv,
+                             "kept": [nm in self.kept for nm in self.names]},
+                            index=list(self.names))
+
+
+# ----------------------------------------------------------------------------
+# Subspace analysis shared by identify and identify_population
+# ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Subspace:
+    s: np.ndarray
+    V: np.ndarray          # identifiable basis (n, r)
+    N: np.ndarray          # null space (n, n − r)
+    rank: int
+    fit: np.ndarray        # basis actually fitted (n, r_fit)
+    s_fit: np.ndarray      # its nominal singular values
+    rtol: float
+    weak: tuple
+    cov_x: Optional[np.ndarray]
+
+
+def _spread(v, cov_x):
+    """√(vᵀ Σ_x v); infinite if v leans on an unknown without a prior."""
+    k = cov_x.shape[0]
+    if k < v.size and np.linalg.norm(v[k:]) > 1e-6:
+        return np.inf
+    vv = v[:k]
+    return float(np.sqrt(max(vv @ cov_x @ vv, 0.0)))
+
+
+def _subspace(prob, A0, cov, rank_rtol):
+    # Reduced SVD when it already gives all n right singular vectors.
+    _, s, Vt = np.linalg.svd(A0, full_matrices=A0.shape[0] < A0.shape[1])
+    rank = int(np.sum(s > rank_rtol * s[0])) if s.size and s[0] > 0 else 0
+    V, N = Vt[:rank].T, Vt[rank:].T
+    weak, keep = [], np.ones(rank, bool)
+    cov_x = None
+    if cov is not None:
+        Dp = prob.D[:cov.shape[0]]
+        cov_x = (cov * Dp[:, None]) * Dp[None, :]
+        for i in range(rank):
+            v = V[:, i]
+            std = 1.0 / s[i]
+            spread = _spread(v, cov_x)
+            if std > spread:
+                keep[i] = False
+                weak.append(WeakDirection(
+                    v.copy(), std, spread, True,
+                    f"identifiable but weak (left out of the fit): estimate std "
+                    f"{std * 1e3:.3g} mm > tolerance spread {spread * 1e3:.3g} mm "
+                    f"(scaled, as lengths); largest components "
+                    f"{_describe_direction(v, prob.names)}"))
+    return _Subspace(s, V, N, rank, V[:, keep], s[:rank][keep], rank_rtol, tuple(weak),
+                     cov_x)
+
+
+def _visible_at_estimate(prob, A_hat, sub, rank_rtol):
+    """Directions of the nominal null space that the stack at the estimate sees:
+    SVD of the part of A_hat·N orthogonal to the range of A_hat·V."""
+    if sub.N.shape[1] == 0:
+        return np.zeros(0), np.zeros((prob.n, 0))
+    B = A_hat @ sub.V
+    Qb, _ = np.linalg.qr(B)
+    C = A_hat @ sub.N
+    C = C - Qb @ (Qb.T @ C)
+    # Same singular values and right vectors as C, from its small triangular factor.
+    Rc = np.linalg.qr(C, mode="r") if C.shape[0] > C.shape[1] else C
+    _, sc, Wt = np.linalg.svd(Rc, full_matrices=False)
+    vis = sc > rank_rtol * sub.s[0]
+    return sc[vis], sub.N @ Wt[vis].T
+
+
+def _notes(prob, sub, s_vis, V_vis, A0):
+    notes = []
+    model = prob.model
+    geo = generic_identifiable_count(model, prob.measure)
+    rank_geo = sub.rank
+    if prob.k_c or prob.k_e:
+        sg = np.linalg.svd(A0[:, :prob.n_params], compute_uv=False)
+        rank_geo = int(np.sum(sg > sub.rtol * sub.s[0]))
+        notes.append(f"rank {sub.rank} = {rank_geo} geometric + {sub.rank - rank_geo} of "
+                     f"{prob.k_c + prob.k_e} non-geometric unknowns (compliance, extra)")
+    if rank_geo != geo:
+        notes.append(f"geometric identifiable count {rank_geo} differs from the generic count "
+                     f"{geo} (4R+2P+{6 if prob.pose else 3}) by {rank_geo - geo:+d}: "
+                     f"special geometry")
+    # Tool point on the last joint's axis (position-only measurements).
+    last = model.n_joints - 1
+    if not prob.pose and not model.prismatic[last]:
+        t = model.shapes[-1, :3, 3]
+        a = model.axes[last]
+        dist = float(np.linalg.norm(t - (t @ a) * a))
+        if dist <= 1e-9 * prob.L:
+            notes.append(
+                f"tool point on the last joint's ({model.joint_names[last]}) axis "
+                f"(distance {dist:.2g} m): the two tilts of that axis act as translations of "
+                f"the tool point, so the position-only count drops by two, and the joint's "
+                f"zero offset has no effect on it")
+    if s_vis.size:
+        notes.append(f"{s_vis.size} direction(s) invisible at the nominal become visible at "
+                     f"the estimate (largest s = {s_vis[0]:.3g} 1/m, std "
+                     f"{1e3 / s_vis[0]:.3g} mm): not fitted")
+    return tuple(notes)
+
+
+# ----------------------------------------------------------------------------
+# identify
+# ----------------------------------------------------------------------------
+def identify(model, q, measured_positions, *, measured_rotations=None, noise_position=5e-5,
+             noise_orientation=None, tolerance_cov=None, compliance_torques=None,
+             compliance_joints=None, extra_columns=None, extra_scale=None,
+             T_instrument_base=None, scale_length=None, max_iter=30, tol=1e-12,
+             rank_rtol=1e-8) -> IdentificationResult:
+    """Identify the errors δ (and compliances) of one robot by Gauss–Newton
+    inside the identifiable subspace of the nominal stack.
+
+    Parameters
+    ----------
+    model : KinematicModel
+    q : ndarray (m, n)  [rad, m]
+        Joint readings of the m measurement configurations.
+    measured_positions : ndarray (m, 3)  [m]
+        Tool points in the instrument frame (the mounting frame if
+        ``T_instrument_base`` is None).
+    measured_rotations : ndarray (m, 3, 3), optional
+        Tool orientations, same frame: full-pose identification (6 rows per
+        configuration, orientation residual ``log(R_meas·R_model(δ̂)ᵀ)``).
+    noise_position : float  [m]
+        Instrument σ per position axis: the weight of position rows.
+    noise_orientation : float, optional  [rad]
+        σ per orientation axis; default ``noise_position / L``.
+    tolerance_cov : ndarray (n_params, n_params), optional  [rad², m², m·rad]
+        Σ_δ of the tolerances: enables the weak-direction test (module docstring).
+    compliance_torques : ndarray (m, k), optional  [N·m or N]
+        Torque the drive of each compliance joint supplies at each configuration.
+    compliance_joints : ndarray (k,) of int
+        Joint indices whose linear compliance is identified.
+    extra_columns : ndarray (m·rows, k_e) or callable (q, δ) -> (m·rows, k_e)
+        Columns of extra parameters entering the prediction linearly (rows pose
+        by pose, [p (3), ω (3)] per pose).
+    extra_scale : ndarray (k_e,), optional  [m per unit]
+        Column scale of the extra parameters (default: RMS position effect).
+    T_instrument_base : ndarray (4, 4), optional
+        Known pose of the mounting frame in the instrument frame.
+    scale_length : float, optional  [m]
+        L of the column scaling; default ``model.characteristic_length()``.
+    max_iter, tol : Gauss–Newton cap and relative correction for convergence.
+    rank_rtol : float
+        Singular values ``> rank_rtol·s_1`` of the scaled nominal stack count.
+
+    Returns
+    -------
+    IdentificationResult
+
+    >>> from tolerance.kinematics import KinematicModel
+    >>> m = KinematicModel.from_dh([0.3, 0.0], [0.4, 0.3], [np.pi / 2, 0.0])
+    >>> q = np.random.default_rng(0).uniform(-3, 3, (20, 2))
+    >>> d = np.zeros(m.n_params); d[9] = 1e-4          # link1.da
+    >>> res = identify(m, q, m.tool_position(q, d))
+    >>> bool(res.success), res.n_identifiable
+    (True, 11)
+    """
+    measure = "pose" if measured_rotations is not None else "position"
+    noise_position = _check_positive(noise_position, "noise_position")
+    if noise_orientation is not None:
+        noise_orientation = _check_positive(noise_orientation, "noise_orientation")
+    if scale_length is not None:
+        scale_length = _check_positive(scale_length, "scale_length")
+    if int(max_iter) < 1:
+        raise ValueError(f"max_iter must be at least 1, got {max_iter!r}")
+    q, meas_p, meas_R = _prepare(model, q, measured_positions, measured_rotations,
+                                 T_instrument_base, batch=False)
+    tau, joints = _compliance_spec(model, compliance_torques, compliance_joints, q.shape[0])
+    prob = _Problem(model, q, measure=measure, noise_position=noise_position,
+                    noise_orientation=noise_orientation, scale_length=scale_length,
+                    tau=tau, joints=joints, extra_columns=extra_columns,
+                    extra_scale=extra_scale)
+    cov = _check_cov(tolerance_cov, prob)
+
+    theta = np.zeros((1, prob.n))
+    r, A = prob.evaluate(theta, meas_p, meas_R, jacobian=True)
+    A0 = A[0]
+    sub = _subspace(prob, A0, cov, rank_rtol)
+    rms_before = {k: float(v[0]) for k, v in prob.rms(r).items()}
+    x = np.zeros(prob.n)
+    success, it, step = False, 0, np.inf
+    Vf = sub.fit
+    message = ""
+    if Vf.shape[1] == 0:
+        success, message = True, "nothing identifiable to fit"
+        floor, normal_eq = np.inf, False
+    else:
+        floor = prob.rounding_floor(float(sub.s_fit[-1]))
+        normal_eq = sub.s_fit[0] / sub.s_fit[-1] < _NORMAL_EQ_COND
+    for it in range(1, int(max_iter) + 1):
+        if Vf.shape[1] == 0:
+            it = 0
+            break
+        dx = Vf @ _lsq(A[0] @ Vf, r[0], normal_eq)
+        x = x + dx
+        step = float(np.linalg.norm(dx))
+        if not np.all(np.isfinite(x)):
+            message = f"non-finite estimate at iteration {it}"
+            break
+        theta = (x / prob.D)[None]
+        r, A = prob.evaluate(theta, meas_p, meas_R, jacobian=True)
+        if step <= tol * np.linalg.norm(x) or step <= floor:
+            success = True
+            message = (f"converged in {it} iterations (last relative correction "
+                       f"{step / max(np.linalg.norm(x), 1e-300):.2g})")
+            break
+    else:
+        message = (f"no convergence in {max_iter} iterations (last correction {step:.3g} m, "
+                   f"relative {step / max(np.linalg.norm(x), 1e-300):.2g})")
+    A_hat = A[0]
+    rms_after = {k: float(v[0]) for k, v in prob.rms(r).items()}
+
+    # Covariance of the estimate within the fitted subspace, at the estimate:
+    # Cov_x = Vf (BᵀB)⁻¹ Vfᵀ = (Vf R⁻¹)(Vf R⁻¹)ᵀ with B = QR.
+    if Vf.shape[1]:
+        Rb = np.linalg.qr(A_hat @ Vf, mode="r")
+        G = Vf @ solve_triangular(Rb, np.eye(Rb.shape[0]))
+        param_std = np.sqrt(np.sum(G ** 2, axis=1)) / prob.D
+    else:
+        param_std = np.zeros(prob.n)
+
+    s_vis, V_vis = _visible_at_estimate(prob, A_hat, sub, rank_rtol)
+    weak = list(sub.weak)
+    if cov is not None:
+        for sv, v in zip(s_vis, V_vis.T):
+            std, spread = 1.0 / sv, _spread(v, sub.cov_x)
+            if std > spread:
+                weak.append(WeakDirection(
+                    v.copy(), std, spread, False,
+                    f"invisible at the nominal, weakly visible at the estimate (not fitted): "
+                    f"estimate std {std * 1e3:.3g} mm > tolerance spread {spread * 1e3:.3g} mm "
+                    f"(scaled, as lengths); largest components "
+                    f"{_describe_direction(v, prob.names)}"))
+    notes = list(_notes(prob, sub, s_vis, V_vis, A0))
+    delta, c, e = prob.split((x / prob.D)[None])
+    return IdentificationResult(
+        delta=delta[0], compliance=c[0] if prob.k_c else None,
+        extra=e[0] if prob.k_e else None, success=success, message=message,
+        iterations=it, n_params_total=prob.n, n_identifiable=sub.rank,
+        n_fitted=Vf.shape[1], generic_count=generic_identifiable_count(model, measure),
+        singular_values=sub.s,
+        condition_number=float(sub.s[0] / sub.s[sub.rank - 1]) if sub.rank else np.inf,
+        identifiable_basis=sub.V, null_space=sub.N, column_scale=prob.D, names=prob.names,
+        nominal_stack=A0,
+        weak_directions=tuple(weak), param_std=param_std, residual_rms_before=rms_before,
+        residual_rms_after=rms_after, notes=tuple(notes), measure=measure,
+        scale_length=prob.L, m=prob.m, rank_rtol=float(rank_rtol),
+        keep_order=tuple(_keep_order(model, prob.n)))
+
+
+# ----------------------------------------------------------------------------
+# identify_population
+# ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PopulationIdentification:
+    """Result of :func:`identify_population` for R robots.
+
+    delta : (R, n_params) [rad, m]; compliance : (R, k) or None.
+    converged : (R,) bool — the fixed-Jacobian phase converged (relative
+        correction ≤ tol or the rounding floor) and the estimated distance left
+        to Gauss–Newton's fixed point after the last full step — last step ×
+        (last / previous step) with two or more steps, the last step itself with
+        one — is ≤ tol·‖x̂‖ (or the rounding floor).
+    success, message : all robots converged?
+    iterations : fixed-Jacobian iterations per robot (R,).
+    gn_steps : full Gauss–Newton steps taken per robot.
+    last_step : (R,) size of the last Gauss–Newton correction [m, scaled].
+    n_identifiable, n_fitted, identifiable_basis, column_scale, names : as in
+        :class:`IdentificationResult` (shared by all robots).
+    residual_rms_before, residual_rms_after : {"position": (R,) [m], "orientation": (R,) [rad]}.
+    """
+
+    delta: np.ndarray
+    compliance: Optional[np.ndarray]
+    converged: np.ndarray
+    success: bool
+    message: str
+    iterations: np.ndarray
+    gn_steps: int
+    last_step: np.ndarray
+    n_identifiable: int
+    n_fitted: int
+    identifiable_basis: np.ndarray
+    column_scale: np.ndarray
+    names: tuple
+    residual_rms_before: dict
+    residual_rms_after: dict
+
+
+def identify_population(model, q, measured_positions, *, measured_rotations=None,
+                        noise_position=5e-5, noise_orientation=None, tolerance_cov=None,
+                        compliance_torques=None, compliance_joints=None,
+                        T_instrument_base=None, scale_length=None, max_iter=30, tol=1e-12,
+                        rank_rtol=1e-8, gn_steps=2,
+                        chunk=128) -> PopulationIdentification:
+    """Identify R robots measured at the same configurations.
+
+    One factorisation of the nominal scaled stack restricted to the
+    identifiable subspace is shared: fixed-Jacobian Newton iterations with each
+    robot's exact residual, all robots at once as a matrix right-hand side,
+    until each robot's correction is below ``tol·‖x̂‖`` (or the rounding
+    floor). Its fixed point (residual orthogonal to the NOMINAL columns) is not
+    Gauss–Newton's (orthogonal to the columns at the estimate) unless the
+    residual vanishes, so ``gn_steps`` full Gauss–Newton steps per robot follow
+    (Jacobian at its estimate, normal equations by Cholesky — they only solve
+    for a correction far below the estimate). Near the solution Gauss–Newton's
+    rate is ~ residual × curvature (≈ σ_noise/L; measured ≈ 1e-5…1e-6 for the
+    PUMA at σ = 5–50 µm), so the first step lands within that fraction of its
+    own length of the fixed point, and the second step measures the rate that
+    the convergence flag uses.
+
+    Parameters as :func:`identify`; measured_positions (R, m, 3) [m],
+    measured_rotations (R, m, 3, 3); compliance torques are the model's,
+    shared by the robots (m, k). ``chunk`` robots are evaluated at once.
+
+    Returns
+    -------
+    PopulationIdentification
+    """
+    measure = "pose" if measured_rotations is not None else "position"
+    noise_position = _check_positive(noise_position, "noise_position")
+    if noise_orientation is not None:
+        noise_orientation = _check_positive(noise_orientation, "noise_orientation")
+    if scale_length is not None:
+        scale_length = _check_positive(scale_length, "scale_length")
+    if int(gn_steps) < 0 or int(max_iter) < 1 or int(chunk) < 1:
+        raise ValueError(f"need gn_steps ≥ 0, max_iter ≥ 1 and chunk ≥ 1, got "
+                         f"{gn_steps}, {max_iter}, {chunk}")
+    q, meas_p, meas_R = _prepare(model, q, measured_positions, measured_rotations,
+                                 T_instrument_base, batch=True)
+    tau, joints = _compliance_spec(model, compliance_torques, compliance_joints, q.shape[0])
+    prob = _Problem(model, q, measure=measure, noise_position=noise_position,
+                    noise_orientation=noise_orientation, scale_length=scale_length,
+                    tau=tau, joints=joints)
+    cov = _check_cov(tolerance_cov, prob)
+    R_rob = meas_p.shape[0]
+    chunk = int(chunk)
+
+    def residuals(theta, idx):
+        out = np.empty((idx.size, prob.m * prob.rows))
+        for a in range(0, idx.size, chunk):
+            sl = idx[a:a + chunk]
+            out[a:a + chunk] = prob.evaluate(theta[a:a + chunk], meas_p[sl],
+                                             None if meas_R is None else meas_R[sl],
+                                             jacobian=False)[0]
+        return out
+
+    _, A0 = prob.evaluate(np.zeros((1, prob.n)), meas_p[:1],
+                          None if meas_R is None else meas_R[:1], jacobian=True)
+    A0 = A0[0]
+    sub = _subspace(prob, A0, cov, rank_rtol)
+    Vf = sub.fit
+    X = np.zeros((R_rob, prob.n))
+    all_idx = np.arange(R_rob)
+    r = residuals(X, all_idx)
+    rms_before = prob.rms(r)
+    iterations = np.zeros(R_rob, int)
+    conv = np.zeros(R_rob, bool)
+    if Vf.shape[1]:
+        B0 = A0 @ Vf
+        Qb, Rb = np.linalg.qr(B0)
+        Pinv = np.linalg.solve(Rb, Qb.T)                      # (r_fit, M)
+        floor = prob.rounding_floor(np.linalg.svd(Rb, compute_uv=False)[-1])
+        active = all_idx.copy()
+        ra = r
+        for it in range(1, int(max_iter) + 1):
+            dX = (ra @ Pinv.T) @ Vf.T                           # (S, n)
+            X[active] += dX
+            iterations[active] = it
+            step = np.linalg.norm(dX, axis=1)
+            done = (step <= tol * np.linalg.norm(X[active], axis=1)) | (step <= floor)
+            conv[active[done]] = True
+            active = active[~done]
+            if not active.size:
+                break
+            ra = residuals(X[active] / prob.D, active)
+        last = np.zeros(R_rob)
+        prev = np.zeros(R_rob)
+        for _ in range(int(gn_steps)):
+            prev = last.copy()
+            for a in range(0, R_rob, chunk):
+                sl = slice(a, a + chunk)
+                rr, A = prob.evaluate(X[sl] / prob.D, meas_p[sl],
+                                      None if meas_R is None else meas_R[sl], jacobian=True)
+                B = A @ Vf                                       # (S, M, r)
+                Nrm = np.swapaxes(B, -1, -2) @ B
+                g = np.einsum("smr,sm->sr", B, rr)
+                Lc = np.linalg.cholesky(Nrm)
+                y = np.linalg.solve(np.swapaxes(Lc, -1, -2),
+                                    np.linalg.solve(Lc, g[..., None]))[..., 0]
+                dX = y @ Vf.T
+                X[sl] += dX
+                last[sl] = np.linalg.norm(dX, axis=1)
+        if gn_steps:
+            # Distance left to Gauss–Newton's fixed point: with two or more
+            # steps, the last step times the observed rate (last / previous);
+            # with one step, the step itself.
+            if gn_steps >= 2:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    left = np.where(prev > 0, last * last / prev, last)
+            else:
+                left = last
+            conv &= (left <= tol * np.linalg.norm(X, axis=1)) | (left <= floor)
+        r = residuals(X / prob.D, all_idx)
+    else:
+        conv[:] = True
+        last = np.zeros(R_rob)
+    theta = X / prob.D
+    delta, c, _ = prob.split(theta)
+    ok = bool(np.all(conv))
+    msg = ("all robots converged" if ok else
+           f"{int(np.sum(~conv))} of {R_rob} robots did not converge")
+    return PopulationIdentification(
+        delta=delta, compliance=c if prob.k_c else None, converged=conv, success=ok,
+        message=msg, iterations=iterations, gn_steps=int(gn_steps), last_step=last,
+        n_identifiable=sub.rank, n_fitted=Vf.shape[1], identifiable_basis=sub.V,
+        column_scale=prob.D, names=prob.names, residual_rms_before=rms_before,
+        residual_rms_after=prob.rms(r))
+
+
+# ----------------------------------------------------------------------------
+# Scaled stack for observability and pose selection
+# ----------------------------------------------------------------------------
+def scaled_stack(model, q, deltas=None, *, measure="position", noise_position=5e-5,
+                 noise_orientation=None, scale_length=None, compliance_torques=None,
+                 compliance_joints=None, compliance=None) -> ScaledStack:
+    """The scaled, whitened stack A = W·J·D⁻¹ at (q, δ) — the matrix whose
+    rank, condition number and observability indices are reported.
+
+    q : (m, n) [rad, m]; deltas : (n_params,) or None; compliance : (k,) or None
+    (the estimate at which the compliance columns are evaluated).
+    Returns :class:`ScaledStack` (A shape (m·rows, n_unknowns) [1/m]).
+
+    >>> from tolerance.kinematics import KinematicModel
+    >>> m = KinematicModel.from_dh([0.3, 0.0], [0.4, 0.3], [np.pi / 2, 0.0])
+    >>> st = scaled_stack(m, np.zeros((4, 2)))
+    >>> st.A.shape, float(st.column_scale[0])     # an angle column: L = 0.3 + 0.5 m
+    ((12, 18), 0.8)
+    """
+    measure = _check_measure(measure)
+    noise_position = _check_positive(noise_position, "noise_position")
+    if noise_orientation is not None:
+        noise_orientation = _check_positive(noise_orientation, "noise_orientation")
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 2 or q.shape[1] != model.n_joints:
+        raise ValueError(f"q must have shape (m, {model.n_joints}), got {q.shape}")
+    tau, joints = _compliance_spec(model, compliance_torques, compliance_joints, q.shape[0])
+    prob = _Problem(model, q, measure=measure, noise_position=noise_position,
+                    noise_orientation=noise_orientation, scale_length=scale_length,
+                    tau=tau, joints=joints)
+    theta = np.zeros((1, prob.n))
+    theta[0, :model.n_params] = model._check_deltas(deltas)
+    if compliance is not None:
+        theta[0, model.n_params:] = np.asarray(compliance, dtype=float).reshape(prob.k_c)
+    dummy_p = np.zeros((1, prob.m, 3))
+    dummy_R = np.broadcast_to(np.eye(3), (1, prob.m, 3, 3)) if prob.pose else None
+    _, A = prob.evaluate(theta, dummy_p, dummy_R, jacobian=True)
+    return ScaledStack(A[0], prob.D, prob.w, prob.names, measure, prob.m, prob.L)

@@ -1,0 +1,289 @@
+"""Choice of measurement configurations: m of N candidates that maximise an
+observability index of the scaled identification stack (DOMAIN.md §5).
+
+The stack of every candidate is built once at the nominal (δ = 0) with the
+scaling of :mod:`calibration.identify` — the compliance scale from the RMS
+torque over ALL candidates, so that every subset is judged in the same units —
+and projected on the identifiable subspace of the whole candidate set (L
+directions; the null space is common to all subsets). A set S then has the
+information matrix ``M_S = Σ_{i∈S} B_iᵀ B_i`` (B_i the candidate's projected
+block), whose eigenvalues are the squares of the set's L identifiable
+singular values.
+
+Search: greedy construction (add the candidate that maximises the index;
+while the set is still rank-deficient, the proxy ``log det(M_S + εI)``,
+ε = 1e-9·trace(M_all)/(N·L)), then exchange sweeps: for each member in turn,
+the best swap with a non-member, taken if it improves the index; stop after a
+sweep without a swap or after ``max_sweeps``. The search ranks candidates by
+the eigenvalues of the L×L information matrices (cheap updates of M_S); the
+values it REPORTS come from ``svd`` of the selected stack
+(:func:`calibration.observability.observability_indices`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .identify import scaled_stack
+from .observability import INDEX_NAMES, DEFAULT_RANK_RTOL, observability_indices
+
+__all__ = ["PoseSelection", "select_poses", "random_poses", "pose_set_indices"]
+
+_IMPROVE_RTOL = 1e-12     # a swap must improve the index by more than this (relative)
+
+
+@dataclass(frozen=True)
+class PoseSelection:
+    """Result of :func:`select_poses`.
+
+    indices : (m,) indices into the candidates, ascending.
+    index : name of the maximised index ("O1" … "O5").
+    value : its value for the selected set, from svd [1/m].
+    observability : all indices of the selected set (svd).
+    greedy_value : the index after the greedy construction (svd).
+    rank : L, identifiable directions of the candidate set.
+    m : set size; sweeps, swaps : exchange work done.
+    success, message : the exchange reached a set no single swap improves?
+    """
+
+    indices: np.ndarray
+    index: str
+    value: float
+    observability: dict
+    greedy_value: float
+    rank: int
+    m: int
+    sweeps: int
+    swaps: int
+    success: bool
+    message: str
+
+
+def _check_index(index):
+    if index not in INDEX_NAMES:
+        raise ValueError(f"index must be one of {INDEX_NAMES}, got {index!r}")
+    return index
+
+
+class _Candidates:
+    """Projected blocks of all candidates (built once)."""
+
+    def __init__(self, model, candidates, *, measure, noise_position, noise_orientation,
+                 scale_length, compliance_torques, compliance_joints, extra_columns,
+                 rank_rtol):
+        q = np.asarray(candidates, dtype=float)
+        if q.ndim != 2 or q.shape[1] != model.n_joints:
+            raise ValueError(f"candidates must have shape (N, {model.n_joints}), got {q.shape}")
+        if not np.all(np.isfinite(q)):
+            raise ValueError("candidates must be finite")
+        st = scaled_stack(model, q, measure=measure, noise_position=noise_position,
+                          noise_orientation=noise_orientation, scale_length=scale_length,
+                          compliance_torques=compliance_torques,
+                          compliance_joints=compliance_joints)
+        N, rows = q.shape[0], st.row_weight.size
+        G = st.A.reshape(N, rows, -1)
+        if extra_columns is not None:
+            X = np.asarray(extra_columns, dtype=float)
+            if X.ndim != 3 or X.shape[:2] != (N, rows):
+                raise ValueError(f"extra_columns must have shape ({N}, {rows}, k) "
+                                 f"(candidates, rows, extra parameters), got {X.shape}")
+            scale = np.sqrt(np.mean(X[:, :3] ** 2, axis=(0, 1)))
+            scale = np.where(scale > 0, scale, 1.0)
+            G = np.concatenate([G, X * st.row_weight[None, :, None] / scale], -1)
+        A = G.reshape(N * rows, -1)
+        _, s, Vt = np.linalg.svd(A, full_matrices=False)
+        L = int(np.sum(s > rank_rtol * s[0])) if s[0] > 0 else 0
+        if L == 0:
+            raise ValueError("the candidates' stack has rank 0: nothing is observable")
+        self.q, self.N, self.rows, self.L = q, N, rows, L
+        self.G = G                                            # (N, rows, n) scaled blocks
+        self.B = G @ Vt[:L].T                                 # (N, rows, L)
+        self.info = np.swapaxes(self.B, -1, -2) @ self.B      # (N, L, L)
+        self.ridge = 1e-9 * float(np.trace(self.info.sum(0))) / (N * L)
+
+    def indices_of(self, idx):
+        idx = np.asarray(idx, dtype=int)
+        return observability_indices(self.G[idx].reshape(idx.size * self.rows, -1),
+                                     rank=self.L, m=idx.size)
+
+
+def _score(M, index, m):
+    """Index of information matrices M (..., L, L) via their eigenvalues."""
+    lam = np.clip(np.linalg.eigvalsh(M), 0.0, None)           # ascending
+    s = np.sqrt(lam)
+    s1, sL = s[..., -1], s[..., 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if index == "O1":
+            out = np.exp(np.mean(np.log(s), axis=-1)) / np.sqrt(m)
+        elif index == "O2":
+            out = sL / s1
+        elif index == "O3":
+            out = sL
+        elif index == "O4":
+            out = sL * sL / s1
+        else:
+            out = 1.0 / np.sum(1.0 / s, axis=-1)
+    return np.nan_to_num(out, nan=0.0, posinf=0.0)
+
+
+def _proxy(M, ridge):
+    """log det(M + εI) for the rank-deficient start of the greedy phase."""
+    L = M.shape[-1]
+    return np.linalg.slogdet(M + ridge * np.eye(L))[1]
+
+
+def select_poses(model, candidates, m, *, index="O1", measure="position",
+                 noise_position=5e-5, noise_orientation=None, scale_length=None,
+                 compliance_torques=None, compliance_joints=None, extra_columns=None,
+                 start=None, rng=None, max_sweeps=10,
+                 rank_rtol=DEFAULT_RANK_RTOL) -> PoseSelection:
+    """Choose m of N candidate configurations maximising an observability index.
+
+    Parameters
+    ----------
+    model : KinematicModel
+    candidates : ndarray (N, n)  [rad, m]
+    m : int — number of configurations to choose.
+    index : "O1" … "O5" (calibration.observability).
+    measure : "position" | "pose".
+    noise_position, noise_orientation, scale_length : row weights and column
+        scaling, as in :func:`calibration.identify.identify`.
+    compliance_torques : ndarray (N, k), optional  [N·m]
+        Drive torques at the candidates; with ``compliance_joints`` (k,) the
+        selection works on the augmented stack (compliance columns).
+    extra_columns : ndarray (N, rows, k), optional
+        Extra columns per candidate (unweighted), scaled by their RMS.
+    start : sequence of int, optional
+        Initial members (greedy fills up to m, then exchange).
+    rng : numpy.random.Generator, optional
+        Shuffles the order in which members are offered for exchange in each
+        sweep; without it the order is fixed (ascending position).
+    max_sweeps : int — cap on exchange sweeps.
+
+    Returns
+    -------
+    PoseSelection
+
+    >>> from tolerance.kinematics import KinematicModel
+    >>> arm = KinematicModel.from_dh([0.3, 0.0], [0.4, 0.3], [np.pi / 2, 0.0])
+    >>> cand = np.random.default_rng(1).uniform(-3, 3, (40, 2))
+    >>> sel = select_poses(arm, cand, 6)
+    >>> sel.indices.size, sel.rank, bool(sel.success)
+    (6, 11, True)
+    """
+    index = _check_index(index)
+    m = int(m)
+    cand = _Candidates(model, candidates, measure=measure, noise_position=noise_position,
+                       noise_orientation=noise_orientation, scale_length=scale_length,
+                       compliance_torques=compliance_torques,
+                       compliance_joints=compliance_joints, extra_columns=extra_columns,
+                       rank_rtol=rank_rtol)
+    if not 1 <= m <= cand.N:
+        raise ValueError(f"m must be between 1 and the number of candidates ({cand.N}), got {m}")
+    if int(max_sweeps) < 0:
+        raise ValueError(f"max_sweeps must be ≥ 0, got {max_sweeps}")
+    S = [] if start is None else [int(i) for i in np.atleast_1d(start)]
+    if len(set(S)) != len(S) or any(not 0 <= i < cand.N for i in S) or len(S) > m:
+        raise ValueError(f"start must hold at most m distinct candidate indices in "
+                         f"0…{cand.N - 1}, got {S}")
+    info = cand.info
+    L = cand.L
+    M = info[S].sum(0) if S else np.zeros((L, L))
+    member = np.zeros(cand.N, bool)
+    member[S] = True
+
+    # -- greedy construction ---------------------------------------------------
+    while len(S) < m:
+        free = np.flatnonzero(~member)
+        trial = M + info[free]
+        full = bool(S) and np.linalg.eigvalsh(M)[0] > 1e-12 * max(np.trace(M), 1e-300)
+        vals = _score(trial, index, len(S) + 1) if full else _proxy(trial, cand.ridge)
+        best = free[int(np.argmax(vals))]
+        S.append(int(best))
+        member[best] = True
+        M = M + info[best]
+    greedy_value = cand.indices_of(S)[index]
+
+    # -- exchange sweeps ---------------------------------------------------------
+    current = float(_score(M, index, m))
+    sweeps = swaps = 0
+    converged = int(max_sweeps) == 0
+    for sweeps in range(1, int(max_sweeps) + 1):
+        improved = False
+        order = np.arange(m) if rng is None else rng.permutation(m)
+        for j in order:
+            free = np.flatnonzero(~member)
+            if not free.size:
+                break
+            M_minus = M - info[S[j]]
+            vals = _score(M_minus + info[free], index, m)
+            k = int(np.argmax(vals))
+            if vals[k] > current * (1.0 + _IMPROVE_RTOL) and vals[k] > current:
+                member[S[j]] = False
+                member[free[k]] = True
+                S[j] = int(free[k])
+                M = M_minus + info[free[k]]
+                current = float(vals[k])
+                swaps += 1
+                improved = True
+        M = info[S].sum(0)                    # no drift from the updates
+        current = float(_score(M, index, m))
+        if not improved:
+            converged = True
+            break
+    idx = np.sort(np.array(S, dtype=int))
+    obs = cand.indices_of(idx)
+    full_rank = obs["O2"] > rank_rtol
+    ok = bool(converged and full_rank)
+    if not full_rank:
+        msg = f"the {m} selected configurations do not see all {L} identifiable directions"
+    elif converged:
+        msg = f"no single swap improves {index} ({swaps} swaps in {sweeps} sweeps)"
+    else:
+        msg = f"stopped after max_sweeps={max_sweeps} with swaps still improving {index}"
+    return PoseSelection(indices=idx, index=index, value=float(obs[index]), observability=obs,
+                         greedy_value=float(greedy_value), rank=L, m=m, sweeps=sweeps,
+                         swaps=swaps, success=ok, message=msg)
+
+
+def random_poses(n_candidates, m, *, rng, n_sets=None):
+    """Indices of m distinct candidates drawn at random (ascending).
+
+    n_candidates : int; m : set size; rng : numpy.random.Generator;
+    n_sets : int, optional — several independent sets, shape (n_sets, m).
+
+    >>> random_poses(10, 3, rng=np.random.default_rng(0)).shape
+    (3,)
+    """
+    n_candidates, m = int(n_candidates), int(m)
+    if not 1 <= m <= n_candidates:
+        raise ValueError(f"m must be between 1 and n_candidates ({n_candidates}), got {m}")
+    if n_sets is None:
+        return np.sort(rng.choice(n_candidates, m, replace=False))
+    return np.stack([np.sort(rng.choice(n_candidates, m, replace=False))
+                     for _ in range(int(n_sets))])
+
+
+def pose_set_indices(model, candidates, sets, *, measure="position", noise_position=5e-5,
+                     noise_orientation=None, scale_length=None, compliance_torques=None,
+                     compliance_joints=None, extra_columns=None,
+                     rank_rtol=DEFAULT_RANK_RTOL):
+    """Observability indices (svd) of given sets of candidates, in the same
+    scaling and with the same L as :func:`select_poses` uses.
+
+    sets : (n_sets, m) or a list of index arrays. Returns a list of dicts.
+    """
+    cand = _Candidates(model, candidates, measure=measure, noise_position=noise_position,
+                       noise_orientation=noise_orientation, scale_length=scale_length,
+                       compliance_torques=compliance_torques,
+                       compliance_joints=compliance_joints, extra_columns=extra_columns,
+                       rank_rtol=rank_rtol)
+    out = []
+    for idx in sets:
+        idx = np.asarray(idx, dtype=int)
+        if idx.ndim != 1 or np.any((idx < 0) | (idx >= cand.N)):
+            raise ValueError(f"each set must be a 1-D array of indices in 0…{cand.N - 1}, "
+                             f"got {idx!r}")
+        out.append(cand.indices_of(idx))
+    return out
