@@ -127,6 +127,28 @@ def _score(M, index, m):
     return np.nan_to_num(out, nan=0.0, posinf=0.0)
 
 
+def _scores_added(M, B, info, index, m, ridge):
+    """Index of M + B_kᵀB_k for every candidate block B_k (N, rows, L).
+
+    O1 (a power of det M) through the determinant lemma,
+    det(M + BᵀB) = det M · det(I + B M⁻¹ Bᵀ): rows × rows determinants
+    instead of an L × L eigen-decomposition per candidate; the other indices
+    need the spectrum.
+    """
+    if index != "O1":
+        return _score(M + info, index, m)
+    L = M.shape[-1]
+    sign, logdet = np.linalg.slogdet(M)
+    if sign <= 0:
+        return np.full(B.shape[0], -np.inf) if ridge is None else \
+            _proxy(M + info, ridge)
+    Minv = np.linalg.inv(M)
+    K = np.eye(B.shape[1]) + B @ Minv @ np.swapaxes(B, -1, -2)
+    sk, ld = np.linalg.slogdet(K)
+    total = np.where(sk > 0, logdet + ld, -np.inf)
+    return np.exp(total / (2.0 * L)) / np.sqrt(m)
+
+
 def _proxy(M, ridge):
     """log det(M + εI) for the rank-deficient start of the greedy phase."""
     L = M.shape[-1]
@@ -196,9 +218,9 @@ def select_poses(model, candidates, m, *, index="O1", measure="position",
     # -- greedy construction ---------------------------------------------------
     while len(S) < m:
         free = np.flatnonzero(~member)
-        trial = M + info[free]
         full = bool(S) and np.linalg.eigvalsh(M)[0] > 1e-12 * max(np.trace(M), 1e-300)
-        vals = _score(trial, index, len(S) + 1) if full else _proxy(trial, cand.ridge)
+        vals = _scores_added(M, cand.B[free], info[free], index, len(S) + 1, None) if full \
+            else _proxy(M + info[free], cand.ridge)
         best = free[int(np.argmax(vals))]
         S.append(int(best))
         member[best] = True
@@ -217,7 +239,7 @@ def select_poses(model, candidates, m, *, index="O1", measure="position",
             if not free.size:
                 break
             M_minus = M - info[S[j]]
-            vals = _score(M_minus + info[free], index, m)
+            vals = _scores_added(M_minus, cand.B[free], info[free], index, m, None)
             k = int(np.argmax(vals))
             if vals[k] > current * (1.0 + _IMPROVE_RTOL) and vals[k] > current:
                 member[S[j]] = False
