@@ -68,3 +68,13 @@ spec:
 analysis:
   samples: 10000
   seed: 1
+
+calibration:                # simulated end-of-line calibration with a laser tracker
+  measurements: 80
+  measure: position
+  noise: {position: 0.05 mm}
+  instrument: {known: true, xyz: [2000, 0, 0], rpy: [0, 0, 180], units: {length: mm, angle: deg}}
+  poses: {select: optimised, index: O1, candidates: 2000}
+  identify_compliance: true   # the seed's third level: one compliance per drive
+  validation_poses: 1000
+  robots: 200

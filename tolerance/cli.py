@@ -15,6 +15,8 @@ from pathlib import Path
 from typing import Optional
 
 import typer
+
+from . import __version__
 from rich.console import Console
 from rich.table import Table
 
@@ -215,6 +217,81 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
         if not quiet:
             print_summary(data)
         return EXIT_MET if res.spec_met else EXIT_NOT_MET
+    _run(job, debug)
+
+
+def print_calibration(result: dict) -> None:
+    c = result["calibration"]
+    s = c["settings"]
+    out.print(f"[bold]{result['design']['name']}[/bold] — simulated calibration: {s['robots']} robots, "
+              f"{s['measurements']} {s['measure']} measurements ({s['pose_selection']}, {s['index']}), "
+              f"noise σ {s['noise_position_mm']:g} mm, validated on {s['validation_poses']} "
+              f"configurations over the workspace")
+    out.print(f"identifiable parameters: {c['parameters_identifiable']} of {c['parameters_total']} "
+              f"(literature count {c['literature_count']}); condition number "
+              f"{c['condition_number']:.3g}; O1 {c['observability']['O1']:.4g}", markup=False)
+    for note in c["notes"]:
+        out.print(f"  note: {note}", markup=False, soft_wrap=True)
+    for w in c["weak_directions"]:
+        out.print(f"  weak: {w}", markup=False, soft_wrap=True)
+    t = Table(title="Position error at the validation configurations (mm)", title_justify="left")
+    for col in ("", "mean", "RMS", "max", f"robot {c['before']['metric']} (mean)", "yield"):
+        t.add_column(col, justify="left" if col == "" else "right")
+    for label in ("before", "after"):
+        b = c[label]
+        t.add_row(label, f"{b['mean_mm']:.3f}", f"{b['rms_mm']:.3f}",
+                  f"{b['max_mm']:.3f}", f"{b['robot_metric_mean_mm']:.3f}",
+                  format_yield(b["yield"]) + f" (≤ {b['spec_mm']:g})" if "yield" in b else "—")
+    out.print(t)
+    for name, rows in c["studies"].items():
+        if isinstance(rows, dict):          # observability study
+            corr = ", ".join(f"{k} {v:+.2f}" if v is not None else f"{k} —"
+                             for k, v in rows["spearman_vs_after_rms"].items())
+            out.print(f"study observability: Spearman correlation of index and RMS after "
+                      f"calibration over {len(rows['sets'])} random sets: {corr}", markup=False)
+            continue
+        st = Table(title=f"study: {name} (mm)", title_justify="left")
+        for k, v in rows[0].items():
+            st.add_column(k.replace("_mm", "").replace("_", " "),
+                          justify="left" if isinstance(v, str) else "right")
+        for r in rows:
+            st.add_row(*[f"{v:.4g}" if isinstance(v, float) else str(v) for v in r.values()])
+        out.print(st)
+
+
+@app.command()
+def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibration section"),
+              robots: Optional[int] = typer.Option(None, "--robots", min=1,
+                                                   help="simulated robots (overrides the file)"),
+              seed: Optional[int] = typer.Option(None, "--seed", min=0),
+              studies: str = typer.Option("measurements,noise,compliance,region,observability",
+                                          "--studies", help="comma-separated, or 'none'"),
+              json_out: Optional[Path] = typer.Option(None, "--json"),
+              quiet: bool = typer.Option(False, "--quiet"),
+              debug: bool = typer.Option(False, "--debug")):
+    """Simulated calibration: identifiability, accuracy before and after, the studies."""
+    def job():
+        from calibration.studies import STUDIES, calibrate_design
+        from .analysis import SCHEMA_VERSION
+        from .schema import load_design
+        chosen = () if studies.strip() == "none" else tuple(x.strip() for x in studies.split(",") if x.strip())
+        bad = [x for x in chosen if x not in STUDIES]
+        if bad:
+            raise InputError(f"--studies: unknown {', '.join(bad)}; choose from {', '.join(STUDIES)}")
+        d = load_design(design)
+        if d.calibration is None:
+            raise InputError(f"{design}: the design has no `calibration` section")
+        cal = calibrate_design(d, seed=seed, robots=robots, studies=chosen)
+        data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
+                "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
+                "seed": cal["settings"]["seed"], "calibration": cal,
+                "accuracy_after_calibration": cal["after"]}
+        if json_out is not None:
+            write_atomic(json_out, json.dumps(data, indent=1, allow_nan=False))
+        if not quiet:
+            print_calibration(data)
+        met = cal["after"].get("spec_met")
+        return EXIT_NOT_MET if met is False else EXIT_MET
     _run(job, debug)
 
 

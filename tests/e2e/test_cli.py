@@ -134,3 +134,27 @@ def test_fast_sensitivity_and_bad_sobol_n(tmp_path):
     rows = json.loads((tmp_path / "f.json").read_text())["sensitivity"]
     assert all(rec["method"].startswith("rbd") for rec in rows) and all(rec["ST"] is None for rec in rows)
     assert run("analyse", EXAMPLES / "ur5.yaml", "--sobol-n", 1000).exit_code == 2
+
+
+def test_calibrate_json_and_exit_code(tmp_path):
+    out = tmp_path / "c.json"
+    r = run("calibrate", EXAMPLES / "puma560.yaml", "--robots", 6, "--studies", "compliance",
+            "--json", out)
+    assert r.exit_code in (0, 1), r.output
+    data = json.loads(out.read_text())
+    c = data["calibration"]
+    for key in ("parameters_total", "parameters_identifiable", "condition_number",
+                "observability", "before", "after", "studies", "unidentifiable"):
+        assert key in c
+    n_c = len(c.get("identified_compliance_rad_per_Nm", {}))     # compliances join the unknowns
+    assert n_c == 2 and c["parameters_total"] == 42 + n_c
+    assert 0 < c["parameters_identifiable"] < c["parameters_total"]
+    assert set(c["observability"]) == {"O1", "O2", "O3", "O4", "O5"}
+    assert c["after"]["rms_mm"] < c["before"]["rms_mm"]
+    assert (r.exit_code == 0) == c["after"]["spec_met"]
+    assert data["accuracy_after_calibration"] == c["after"]
+
+
+def test_calibrate_without_section_or_bad_study_is_exit_2(tmp_path):
+    assert run("calibrate", EXAMPLES / "ur5.yaml").exit_code == 2
+    assert run("calibrate", EXAMPLES / "puma560.yaml", "--studies", "bogus").exit_code == 2
