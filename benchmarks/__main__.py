@@ -80,7 +80,22 @@ def main(argv=None):
     ts = timed(lambda: propagate(m, tol, q, samples=100_000, seed=1, accuracy=1e-3), rep)
     row("end to end: propagate 100,000 × 100", 100_000 * P, ts, ref)
     print(f"  end-to-end wall: best {ts.min():.3f} s, median {np.median(ts):.3f} s")
+    # -- Sobol, calibration, the CLI ------------------------------------------
+    from tolerance.sensitivity import sobol_indices
+    sobol_indices(m, tol, q, n=64, seed=1)                 # warm up
+    ts, parts = [], None
+    for _ in range(rep):
+        t0 = time.perf_counter()
+        r = sobol_indices(m, tol, q, n=1024, seed=1)
+        ts.append(time.perf_counter() - t0)
+        parts = r.timing
+    print(f"Sobol D=42, N=1024 ({r.n_evaluations} model runs), 100 poses: best {min(ts):.3f} s, "
+          f"median {np.median(ts):.3f} s (last: sampling {parts.sampling:.3f}, evaluation "
+          f"{parts.evaluation:.3f}, analysis {parts.analysis:.3f} s)")
+    calibration_timings(rep)
+    cli_timings()
     if not args.quick:
+        scaling()
         code = ("import sys; sys.path.insert(0,'tests'); from helpers import puma, uniform_tolerances;"
                 "from tolerance.propagate import propagate; from tolerance.sampling import workspace_poses;"
                 "m=puma(); t=uniform_tolerances(m); q=workspace_poses(m.limits,100,'sobol',seed=1);"
@@ -89,6 +104,77 @@ def main(argv=None):
         mib = peak_rss_run(code)
         print(f"1,000,000 robots × 100 poses: peak RSS {mib:.0f} MiB, wall {time.perf_counter() - t0:.1f} s "
               f"(process start and imports included)")
+
+
+def calibration_timings(rep):
+    from threadpoolctl import threadpool_limits
+    from calibration.identify import identify, identify_population
+    m = puma((0.05, 0.03, 0.1))
+    tol = uniform_tolerances(m)
+    q = workspace_poses(m.limits, 80, "random", seed=1)
+    d = tol.to_deltas(draw_inputs(tol, seed=1, start=0, stop=1000))
+    meas = m.tool_position(q[None], d[:, None]) + np.random.default_rng(0).normal(0, 5e-5, (1000, 80, 3))
+    with threadpool_limits(limits=1, user_api="blas"):
+        identify(m, q, meas[0])
+        one = timed(lambda: identify(m, q, meas[1]), 3 * rep)
+        pop = timed(lambda: identify_population(m, q, meas), rep)
+    print(f"identification, PUMA, 80 positions, σ 0.05 mm: one robot best {one.min() * 1e3:.2f} ms, "
+          f"median {np.median(one) * 1e3:.2f} ms; 1,000 robots best {pop.min():.3f} s, "
+          f"median {np.median(pop):.3f} s (BLAS on one thread)")
+
+
+def cli_timings():
+    cmd = [sys.executable, "-m", "tolerance.cli", "analyse", "examples/puma560.yaml", "--quiet"]
+    env = {**os.environ, "PYTHONPATH": os.getcwd()}
+    ts = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        subprocess.run(cmd, env=env, capture_output=True)
+        ts.append(time.perf_counter() - t0)
+    print(f"`tolerance analyse examples/puma560.yaml` (10,000 robots × 256 poses, start-up "
+          f"included, caches warm): best {min(ts):.2f} s, median {np.median(ts):.2f} s")
+
+
+def scaling(path="benchmarks/scaling.png"):
+    """Time per robot-pose against robots × poses and against the number of joints."""
+    from tolerance.kinematics import KinematicModel
+    rows = []
+    for n in (2, 4, 6, 8, 10):
+        mk = KinematicModel.from_dh(np.full(n, 0.1), np.full(n, 0.3), np.full(n, np.pi / 2))
+        tk = uniform_tolerances(mk)
+        qk = workspace_poses(mk.limits, 100, "sobol", seed=1)
+        k = ChainKernel(mk)
+        for S in (5_000, 20_000, 80_000):
+            dk = tk.to_deltas(draw_inputs(tk, seed=1, start=0, stop=S))
+            k.evaluate(qk, dk[:64])
+            t = timed(lambda: k.evaluate(qk, dk, "max"), 3).min()
+            rows.append((n, S * 100, t))
+    rows = np.array(rows)
+    six = rows[rows[:, 0] == 6]
+    slope_sp = np.polyfit(six[:, 1], six[:, 2], 1)[0]
+    big = rows[rows[:, 1] == 8_000_000]
+    slope_n = np.polyfit(big[:, 0], big[:, 2] / big[:, 1], 1)[0]
+    print(f"scaling: 6 joints {slope_sp * 1e9:.2f} ns per robot-pose (linear fit over 0.5–8 M); "
+          f"{slope_n * 1e9:.3f} ns per robot-pose per joint (fit over 2–10 joints)")
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
+        for n in np.unique(rows[:, 0]):
+            r = rows[rows[:, 0] == n]
+            ax[0].plot(r[:, 1] / 1e6, r[:, 2], "o-", label=f"{int(n)} joints")
+        ax[0].set_xlabel("robots × poses [millions]")
+        ax[0].set_ylabel("wall time [s]")
+        ax[0].legend(fontsize=7)
+        ax[1].plot(big[:, 0], big[:, 2] / big[:, 1] * 1e9, "o-")
+        ax[1].set_xlabel("joints")
+        ax[1].set_ylabel("ns per robot-pose (8 M robot-poses)")
+        fig.tight_layout()
+        fig.savefig(path, dpi=100)
+        print(f"  plot: {path}")
+    except Exception as e:  # noqa: BLE001 - the plot is a by-product
+        print(f"  (no plot: {e})")
 
 
 if __name__ == "__main__":

@@ -281,7 +281,11 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
         d = load_design(design)
         if d.calibration is None:
             raise InputError(f"{design}: the design has no `calibration` section")
-        cal = calibrate_design(d, seed=seed, robots=robots, studies=chosen)
+        # Identification works on matrices of a few hundred rows: BLAS threads
+        # cost more than they give there (3-8 ms instead of 1.7 ms per robot).
+        from threadpoolctl import threadpool_limits
+        with threadpool_limits(limits=1, user_api="blas"):
+            cal = calibrate_design(d, seed=seed, robots=robots, studies=chosen)
         data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
                 "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
                 "seed": cal["settings"]["seed"], "calibration": cal,

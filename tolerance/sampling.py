@@ -6,9 +6,7 @@ population is the same whatever the chunk size or the worker that draws it.
 """
 from __future__ import annotations
 
-import os
 import warnings
-from concurrent.futures import ThreadPoolExecutor
 from enum import IntEnum
 
 import numpy as np
@@ -46,15 +44,8 @@ def draw_inputs(tolerances, *, seed: int, start: int, stop: int,
     if not 0 <= start <= stop:
         raise ValueError(f"need 0 ≤ start ≤ stop, got {start}, {stop}")
     first, last = start // RNG_BLOCK, (stop - 1) // RNG_BLOCK if stop > start else start // RNG_BLOCK - 1
-    blocks = range(first, last + 1)
-    draw = lambda b: tolerances.sample_inputs(block_rng(seed, stream, b), RNG_BLOCK)
-    if len(blocks) > 1:
-        # numpy's generators release the GIL while filling arrays, and each
-        # block has its own generator: threads change nothing in the draws.
-        with ThreadPoolExecutor(max_workers=min(len(blocks), os.cpu_count() or 1)) as ex:
-            parts = list(ex.map(draw, blocks))
-    else:
-        parts = [draw(b) for b in blocks]
+    parts = [tolerances.sample_inputs(block_rng(seed, stream, b), RNG_BLOCK)
+             for b in range(first, last + 1)]
     if not parts:
         return np.zeros((0, tolerances.n_inputs))
     x = np.concatenate(parts)
