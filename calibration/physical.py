@@ -77,3 +77,32 @@ def encoder_resolutions(design) -> Optional[np.ndarray]:
         if d.resolution is not None:
             res[d.joint_index] = d.resolution
     return res if np.any(res > 0) else None
+
+
+def forward_effects(design, q, *, seed: int):
+    """Deflection, bearing tilt and encoder quantisation of the design's robot
+    at the workspace poses q, for the forward Monte Carlo (None if it has none).
+
+    The drives deflect under the torques of the nominal masses at the
+    commanded pose; the quantisation error (±quantum/2 per joint, drawn per
+    robot and pose in the kernel) is added on top. Evaluating the deflection
+    at the commanded rather than the quantised pose differs by
+    (∂τ/∂q)·e/K ≈ 1e-3 × 2.5e-5 rad: nanometres at the tool.
+    """
+    from tolerance.kernelgen import quantisation_key
+    from tolerance.kernels import JointEffects
+    from tolerance.sampling import Stream
+    from tolerance.transforms import rot_x, rot_y
+    cm = compliance_model(design)
+    res = encoder_resolutions(design)
+    if cm is None and res is None:
+        return None
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    q_act, tilt = q, None
+    if cm is not None:
+        d = cm.deflect(q)
+        q_act = d.q_link
+        if cm.bearing_stiffness is not None:
+            tilt = rot_x(d.tilt[:, 0]) @ rot_y(d.tilt[:, 1])
+    return JointEffects(np.ascontiguousarray(q_act), tilt, res,
+                        int(quantisation_key(seed, Stream.ENCODER)))

@@ -44,10 +44,25 @@ class AnalysisResult:
     timing: dict = field(default_factory=dict)
     sensitivity: Optional[object] = None
     notes: tuple = ()
+    effects: Optional[object] = None
 
     @property
     def spec_met(self) -> bool:
         return self.accuracy.spec_met
+
+    def _effects_summary(self) -> dict:
+        e = self.effects
+        if e is None:
+            return {"compliance": False, "bearing_tilt": False, "encoder_quantisation": False}
+        defl = np.abs(e.q_actual - self.poses)
+        out = {"compliance": bool(np.any(defl > 0)), "bearing_tilt": e.tilt is not None,
+               "encoder_quantisation": bool(e.quantised_joints),
+               "masses": "nominal (the design's)"}
+        if out["compliance"]:
+            out["max_joint_deflection_deg"] = np.round(np.degrees(defl.max(axis=0)), 6).tolist()
+        if e.quantised_joints:
+            out["quantum_deg"] = np.round(np.degrees(np.asarray(e.resolution)), 8).tolist()
+        return out
 
     def to_dict(self) -> dict:
         d, acc, an = self.design, self.accuracy, self.accuracy.analytic
@@ -78,8 +93,8 @@ class AnalysisResult:
                 "model": "six-parameter error model, float64, "
                          + ("first-order (checked)" if acc.extras.get("method") == "linear" else "exact"),
                 "method_check": acc.extras.get("linear_check"),
-                "not_modelled": "random repeatability (backlash, friction); "
-                                "compliance and encoder quantisation arrive with calibration",
+                "effects": self._effects_summary(),
+                "not_modelled": "random repeatability (backlash, friction)",
             },
             "accuracy": {
                 "metric": acc.metric,
@@ -168,7 +183,7 @@ def run_sensitivity(design, poses, seed: int, *, n: Optional[int] = None,
 def analyse(design, samples: Optional[int] = None, seed: Optional[int] = None, *,
             chunk: Optional[int] = None, sensitivity: Optional[bool] = None,
             sobol_n: Optional[int] = None, sensitivity_method: Optional[str] = None,
-            method: str = "exact",
+            method: str = "exact", physical: bool = True,
             progress: Optional[Callable[[int, int], None]] = None) -> AnalysisResult:
     """Forward mode: tolerances → Monte-Carlo accuracy over the workspace.
 
@@ -176,6 +191,8 @@ def analyse(design, samples: Optional[int] = None, seed: Optional[int] = None, *
     sensitivity : run the sensitivity analysis (default: when the design has
         `analysis.sensitivity`, or when sobol_n / sensitivity_method is given).
     method : "exact" or "linear" (checked against the exact model, see `propagate`).
+    physical : include what the design's drives add — compliance under gravity
+        and payload, base-bearing tilt, encoder quantisation (default True).
     progress : called as progress(done, total) while robots are evaluated.
     """
     samples = design.analysis.samples if samples is None else int(samples)
@@ -183,10 +200,14 @@ def analyse(design, samples: Optional[int] = None, seed: Optional[int] = None, *
     timing = {}
     t0 = time.perf_counter()
     poses = design_poses(design, seed)
+    effects = None
+    if physical:
+        from calibration.physical import forward_effects
+        effects = forward_effects(design, poses, seed=seed)
     acc = propagate(design.model, design.tolerances, poses, samples=samples, seed=seed,
                     metric=design.spec.metric, accuracy=design.spec.accuracy,
                     yield_required=design.spec.yield_required, chunk=chunk, progress=progress,
-                    method=method)
+                    method=method, effects=effects)
     timing["propagation_s"] = time.perf_counter() - t0
     if sensitivity is None:
         sensitivity = (design.analysis.sensitivity is not None or sobol_n is not None
@@ -203,4 +224,4 @@ def analyse(design, samples: Optional[int] = None, seed: Optional[int] = None, *
             note = f"no sensitivity: {e}"
         timing["sensitivity_s"] = time.perf_counter() - t0
     return AnalysisResult(design=design, accuracy=acc, poses=poses, timing=timing,
-                          sensitivity=sens, notes=(note,) if note else ())
+                          sensitivity=sens, notes=(note,) if note else (), effects=effects)

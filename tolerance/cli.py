@@ -111,6 +111,13 @@ def print_summary(result: dict) -> None:
     out.print(f"[bold]{result['design']['name']}[/bold] — {s['samples']} simulated robots × "
               f"{s['poses']} workspace poses, seed {result['seed']}, metric: {acc['metric']} "
               f"position error over the poses")
+    eff = s["effects"]
+    parts = [name for key, name in (("compliance", "drive compliance under gravity and payload"),
+                                    ("bearing_tilt", "base-bearing tilt"),
+                                    ("encoder_quantisation", "encoder quantisation"))
+             if eff.get(key)]
+    out.print("Geometric errors from the tolerances" + (", " + ", ".join(parts) if parts else "")
+              + "; random repeatability (backlash, friction) is not modelled.", markup=False)
     t = Table(title="Position error of the tool point (mm), over the population", title_justify="left")
     for c in ("figure", "value", "95 % interval"):
         t.add_column(c, justify="right" if c != "figure" else "left")
@@ -193,6 +200,9 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             linear: bool = typer.Option(
                 False, "--linear", help="first-order model where a check shows it within 1 %% "
                                         "of the exact one (else the exact model runs)"),
+            geometry_only: bool = typer.Option(
+                False, "--geometry-only",
+                help="leave out drive compliance, bearing tilt and encoder quantisation"),
             quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress bar"),
             debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
     """Forward mode: Monte-Carlo accuracy of robots built to the design."""
@@ -204,7 +214,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
         d = load_design(design)
         kw = dict(samples=samples, seed=seed, sensitivity=sensitivity, sobol_n=sobol_n,
                   sensitivity_method="rbd_fast" if fast_sensitivity else None,
-                  method="linear" if linear else "exact")
+                  method="linear" if linear else "exact", physical=not geometry_only)
         bar, cb = _progress(quiet)
         if bar:
             with bar:

@@ -15,7 +15,9 @@ import os
 import sys
 from pathlib import Path
 
-_VERSION = "3"
+import numpy as np
+
+_VERSION = "4"
 
 
 def _cache_dir() -> Path:
@@ -24,8 +26,17 @@ def _cache_dir() -> Path:
     return Path(base) / "kernels"
 
 
-def kernel_source(types: str, tile: int, group: int) -> str:
-    """Source of `chain_stats` for joint types like 'RRPRRR' (R revolute, P prismatic)."""
+def kernel_source(types: str, tile: int, group: int, tilt: bool = False,
+                  quant: tuple = ()) -> str:
+    """Source of `chain_stats` for joint types like 'RRPRRR' (R revolute, P prismatic).
+
+    tilt : apply a per-pose rotation RT (P, 9) about the mounting origin last
+        (the base bearing's tilt).
+    quant : joints with encoder quantisation: each (robot, pose, joint) gets an
+        error uniform in ±res/2 from a counter-based hash (splitmix64) of
+        (robot, pose, joint) and `key`, so it is the same whatever the chunk,
+        tile or thread that evaluates it.
+    """
     n = len(types)
     L = []
     w = L.append
@@ -33,7 +44,8 @@ def kernel_source(types: str, tile: int, group: int) -> str:
     w("from numba import njit, prange")
     w("")
     w("@njit(cache=True, parallel=True, fastmath={'contract'})")
-    w("def chain_stats(C, cs, sn, lin, p0, code, S, store, metric, norms, s1, s2, s4, mx):")
+    w("def chain_stats(C, cs, sn, lin, p0, code, S, store, metric, norms, s1, s2, s4, mx,")
+    w("                RT, res, key, robot0):")
     w(f"    TILE = {tile}")
     w(f"    tpg = {group // tile}")
     w("    n_tiles = C.shape[0]")
@@ -54,9 +66,26 @@ def kernel_source(types: str, tile: int, group: int) -> str:
         else:
             w(f"                zq{j} = lin[p, {j}]")
     w("                px = p0[p, 0]; py = p0[p, 1]; pz = p0[p, 2]")
+    if tilt:
+        w("                " + "; ".join(f"rt{k} = RT[p, {k}]" for k in range(9)))
     w("                for l in range(TILE):")
     w(f"                    x = Ct[{n}, 9, l]; y = Ct[{n}, 10, l]; z = Ct[{n}, 11, l]")
     for i in range(n - 1, -1, -1):
+        if i in quant:
+            w(f"                    zc = (np.uint64(robot0 + t * TILE + l) * np.uint64(P) + np.uint64(p)) "
+              f"* np.uint64({n}) + np.uint64({i}) + key")
+            w("                    zc = (zc ^ (zc >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)")
+            w("                    zc = (zc ^ (zc >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)")
+            w("                    zc = zc ^ (zc >> np.uint64(31))")
+            w(f"                    e = (np.float64(zc >> np.uint64(11)) * 1.1102230246251565e-16 - 0.5) * res[{i}]")
+            if types[i] == "R":
+                # |e| ≤ 1e-3 rad: the series is exact to double precision
+                w("                    e2 = e * e")
+                w("                    ce = 1.0 - e2 * (0.5 - e2 * (1.0 / 24.0 - e2 / 720.0))")
+                w("                    se = e * (1.0 - e2 * (1.0 / 6.0 - e2 * (1.0 / 120.0 - e2 / 5040.0)))")
+                w("                    x, y = ce * x - se * y, se * x + ce * y")
+            else:
+                w("                    z = z + e")
         if types[i] == "R":
             w(f"                    x, y = cq{i} * x - sq{i} * y, sq{i} * x + cq{i} * y")
         else:
@@ -64,6 +93,9 @@ def kernel_source(types: str, tile: int, group: int) -> str:
         w(f"                    x, y, z = (Ct[{i}, 0, l] * x + Ct[{i}, 1, l] * y + Ct[{i}, 2, l] * z + Ct[{i}, 9, l],")
         w(f"                               Ct[{i}, 3, l] * x + Ct[{i}, 4, l] * y + Ct[{i}, 5, l] * z + Ct[{i}, 10, l],")
         w(f"                               Ct[{i}, 6, l] * x + Ct[{i}, 7, l] * y + Ct[{i}, 8, l] * z + Ct[{i}, 11, l])")
+    if tilt:
+        w("                    x, y, z = (rt0 * x + rt1 * y + rt2 * z, rt3 * x + rt4 * y + rt5 * z,")
+        w("                               rt6 * x + rt7 * y + rt8 * z)")
     w("                    x -= px; y -= py; z -= pz")
     w("                    buf[0, l] = x; buf[1, l] = y; buf[2, l] = z")
     w("                    buf[3, l] = x * x + y * y + z * z")
@@ -98,13 +130,14 @@ def kernel_source(types: str, tile: int, group: int) -> str:
 _LOADED = {}
 
 
-def specialised_kernel(types: str, tile: int, group: int):
-    """The compiled `chain_stats` for this joint-type sequence (or None if the
-    cache folder cannot be written: the caller then uses the generic kernel)."""
-    key = (types, tile, group)
+def specialised_kernel(types: str, tile: int, group: int, tilt: bool = False,
+                       quant: tuple = ()):
+    """The compiled `chain_stats` for this joint-type sequence and effects (or
+    None if the cache folder cannot be written: the caller then falls back)."""
+    key = (types, tile, group, bool(tilt), tuple(quant))
     if key in _LOADED:
         return _LOADED[key]
-    src = kernel_source(types, tile, group)
+    src = kernel_source(types, tile, group, tilt, tuple(quant))
     digest = hashlib.sha256((_VERSION + src).encode()).hexdigest()[:12]
     name = f"tolerance_chain_{types}_{digest}"
     try:
@@ -124,3 +157,30 @@ def specialised_kernel(types: str, tile: int, group: int):
         return None
     _LOADED[key] = mod.chain_stats
     return mod.chain_stats
+
+
+_M1, _M2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
+
+
+def splitmix64(z):
+    """The splitmix64 finaliser on uint64 arrays (wrapping arithmetic)."""
+    z = np.asarray(z, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        z = (z ^ (z >> np.uint64(30))) * _M1
+        z = (z ^ (z >> np.uint64(27))) * _M2
+    return z ^ (z >> np.uint64(31))
+
+
+def quantisation_key(seed: int, stream: int) -> np.uint64:
+    return splitmix64(np.uint64((int(seed) << 8) + int(stream)))[()]
+
+
+def quantisation_errors(key, robots, n_poses, n_joints, res):
+    """Encoder errors (len(robots), P, n) of the generated kernel, in numpy."""
+    r = np.asarray(robots, dtype=np.uint64)[:, None, None]
+    p = np.arange(n_poses, dtype=np.uint64)[None, :, None]
+    j = np.arange(n_joints, dtype=np.uint64)[None, None, :]
+    with np.errstate(over="ignore"):
+        z = (r * np.uint64(n_poses) + p) * np.uint64(n_joints) + j + np.uint64(key)
+    u = (splitmix64(z) >> np.uint64(11)).astype(np.float64) * 1.1102230246251565e-16
+    return (u - 0.5) * np.asarray(res, dtype=float)

@@ -15,10 +15,12 @@ formed in one fixed order, so results do not depend on chunking or threads.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
-from .kernelgen import specialised_kernel
+from .kernelgen import quantisation_errors, specialised_kernel
 from .transforms import rot_x
 
 GROUP = 256          # robots per partial sum; equals propagate.SUM_BLOCK
@@ -98,8 +100,16 @@ class ChainKernel:
             return C
         return _coefficients_np(padded, self.pre, self.post, n_tiles)
 
-    def evaluate(self, q, deltas, metric: str = "max", want_norms: bool = False):
-        """Reduce robots × poses; see `ChunkStats` for what comes back."""
+    def evaluate(self, q, deltas, metric: str = "max", want_norms: bool = False, *,
+                 effects=None, robot0: int = 0):
+        """Reduce robots × poses; see `ChunkStats` for what comes back.
+
+        q : (P, n) commanded (= read) joint values; the nominal model's tool
+            positions there are the reference.
+        effects : JointEffects or None — the real robot's link values after
+            drive deflection, the bearing tilt, encoder quantisation.
+        robot0 : global index of the first robot (keys the quantisation draws).
+        """
         deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
         S = deltas.shape[0]
         cs, sn, lin = self.pose_data(q)
@@ -107,17 +117,19 @@ class ChainKernel:
         C = self.coefficients(deltas)
         # The nominal positions go through the very same arithmetic as the
         # robots, so that zero errors give exactly zero.
-        nominal = self._run(self.coefficients(np.zeros((1, self.n_params))), cs, sn, lin,
-                            np.zeros((P, 3)), 1, "none", False)
+        nominal = self._run(self.coefficients(np.zeros((1, self.n_params))), (cs, sn, lin),
+                            np.zeros((P, 3)), 1, "none", False, None, 0)
         p0 = np.ascontiguousarray(nominal.s1[0])
-        out = self._run(C, cs, sn, lin, p0, S, metric, want_norms or metric == "p95")
+        actual = self.pose_data(effects.q_actual) if effects is not None else (cs, sn, lin)
+        out = self._run(C, actual, p0, S, metric, want_norms or metric == "p95", effects, robot0)
         if metric == "p95":
             out.metric[:] = np.percentile(out.norms, 95, axis=1)
         if not want_norms:
             out.norms = None
         return out
 
-    def _run(self, C, cs, sn, lin, p0, S, metric, store):
+    def _run(self, C, pose, p0, S, metric, store, effects, robot0):
+        cs, sn, lin = pose
         P = cs.shape[0]
         G = -(-S // GROUP)
         out = ChunkStats(
@@ -125,28 +137,41 @@ class ChainKernel:
             s4=np.zeros((G, P)), mx=np.zeros((G, P)),
             norms=np.empty((S, P)) if store else np.empty((1, 1)))
         code = METRIC_CODES[metric]
+        tilt = effects is not None and effects.tilt is not None
+        quant = effects.quantised_joints if effects is not None else ()
         if self.backend == "numba":
-            fn = specialised_kernel(self.types, TILE, GROUP) if self.specialise else None
+            fn = specialised_kernel(self.types, TILE, GROUP, tilt, quant) if self.specialise else None
             if fn is not None:
+                RT = effects.tilt.reshape(P, 9) if tilt else np.eye(3).reshape(1, 9)
+                res = effects.resolution if quant else np.zeros(self.n_joints)
+                key = np.uint64(effects.key if effects is not None else 0)
                 fn(C, cs, sn, lin, p0, code, S, store,
-                   out.metric, out.norms, out.s1, out.s2, out.s4, out.mx)
-            else:
+                   out.metric, out.norms, out.s1, out.s2, out.s4, out.mx,
+                   np.ascontiguousarray(RT), np.ascontiguousarray(res, dtype=float), key,
+                   int(robot0))
+                return out
+            if effects is None:
                 _chain_stats_nb(C, cs, sn, lin, self.prismatic, p0, code, S, store,
                                 out.metric, out.norms, out.s1, out.s2, out.s4, out.mx)
-        else:
-            _chain_stats_np(C, cs, sn, lin, self.prismatic, p0, code, S, store, out)
+                return out
+        _chain_stats_np(C, cs, sn, lin, self.prismatic, p0, code, S, store, out,
+                        effects=effects, robot0=robot0)
         return out
 
     def positions_from(self, C, cs, sn, lin):
-        """Positions (S_pad, P, 3) from coefficients, numpy (for p0 and tests)."""
+        """Positions (S_pad, P, 3) from coefficients, numpy (for p0 and tests).
+
+        cs, sn, lin : (P, n) per pose, or (S_pad, P, n) per robot and pose.
+        """
         n = self.n_joints
         Cr = np.moveaxis(C, 3, 1).reshape(-1, n + 1, 12)      # (S_pad, n+1, 12)
-        v = np.broadcast_to(Cr[:, None, n, 9:12], (Cr.shape[0], cs.shape[0], 3)).copy()
+        col = lambda a, i: a[None, :, i] if a.ndim == 2 else a[..., i]
+        v = np.broadcast_to(Cr[:, None, n, 9:12], (Cr.shape[0], cs.shape[-2], 3)).copy()
         for i in range(n - 1, -1, -1):
             if self.prismatic[i]:
-                v[..., 2] += lin[None, :, i]
+                v[..., 2] += col(lin, i)
             else:
-                c, s = cs[None, :, i], sn[None, :, i]
+                c, s = col(cs, i), col(sn, i)
                 x, y = v[..., 0].copy(), v[..., 1].copy()
                 v[..., 0] = c * x - s * y
                 v[..., 1] = s * x + c * y
@@ -190,13 +215,26 @@ def _coefficients_np(deltas, pre, post, n_tiles):
     return np.ascontiguousarray(np.moveaxis(C.reshape(n_tiles, TILE, n1, 12), 1, 3))
 
 
-def _chain_stats_np(C, cs, sn, lin, prismatic, p0, code, S, store, out):
+def _chain_stats_np(C, cs, sn, lin, prismatic, p0, code, S, store, out, *, effects=None,
+                    robot0=0):
     kern = ChainKernel.__new__(ChainKernel)
     kern.n_joints, kern.prismatic = C.shape[1] - 1, prismatic
     P = cs.shape[0]
     for g in range(out.s1.shape[0]):
         t0, t1 = g * (GROUP // TILE), min(C.shape[0], (g + 1) * (GROUP // TILE))
-        dp = kern.positions_from(C[t0:t1], cs, sn, lin) - p0      # (rows, P, 3)
+        pose = (cs, sn, lin)
+        if effects is not None and effects.quantised_joints:
+            robots = robot0 + np.arange(t0 * TILE, t1 * TILE)
+            e = quantisation_errors(effects.key, robots, P, kern.n_joints, effects.resolution)
+            qq = np.arctan2(sn, cs)[None] + e               # angles of revolute joints
+            qq = np.where(prismatic, lin[None] + e, qq)
+            pose = (np.cos(qq), np.sin(qq), qq)
+        pos = kern.positions_from(C[t0:t1], *pose)
+        if effects is not None and effects.tilt is not None:
+            R = effects.tilt[None]                          # (1, P, 3, 3)
+            pos = (R[..., :, 0] * pos[..., None, 0] + R[..., :, 1] * pos[..., None, 1]
+                   + R[..., :, 2] * pos[..., None, 2])
+        dp = pos - p0                                       # (rows, P, 3)
         rows = min(S, t1 * TILE) - t0 * TILE
         dp = dp[:rows]
         sq = dp[..., 0] * dp[..., 0] + dp[..., 1] * dp[..., 1] + dp[..., 2] * dp[..., 2]
@@ -211,6 +249,30 @@ def _chain_stats_np(C, cs, sn, lin, prismatic, p0, code, S, store, out):
         out.s2[g] = np.cumsum(sq, axis=0)[-1]
         out.s4[g] = np.cumsum(sq * sq, axis=0)[-1]
         out.mx[g] = np.sqrt(sq.max(axis=0))
+
+
+@dataclass(frozen=True, eq=False)
+class JointEffects:
+    """What the real robot adds to its geometry at each pose (DOMAIN.md §3, §5).
+
+    q_actual : (P, n) link values after the drives' deflection under gravity
+        and payload [rad, m] (the commanded values minus φ(τ)).
+    tilt : (P, 3, 3) or None — rotation of the arm about the mounting origin
+        (base bearing under the overturning moment).
+    resolution : (n,) or None — encoder quantum per joint (0: no encoder);
+        each (robot, pose, joint) reads within ±quantum/2, uniformly.
+    key : keys the quantisation draws (seed and stream).
+    """
+    q_actual: np.ndarray
+    tilt: Optional[np.ndarray] = None
+    resolution: Optional[np.ndarray] = None
+    key: int = 0
+
+    @property
+    def quantised_joints(self) -> tuple:
+        if self.resolution is None:
+            return ()
+        return tuple(int(j) for j in np.flatnonzero(np.asarray(self.resolution) > 0))
 
 
 # -- numba backend --------------------------------------------------------------
@@ -322,7 +384,10 @@ class LinearisedKernel:
         self.model = model
         self._q = None
 
-    def evaluate(self, q, deltas, metric: str = "max", want_norms: bool = False):
+    def evaluate(self, q, deltas, metric: str = "max", want_norms: bool = False, *,
+                 effects=None, robot0: int = 0):
+        if effects is not None:
+            raise ValueError("the linearised kernel covers geometric errors only")
         q = np.atleast_2d(np.asarray(q, dtype=float))
         if self._q is None or self._q.shape != q.shape or not np.array_equal(self._q, q):
             self._q = q.copy()

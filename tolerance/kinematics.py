@@ -323,6 +323,25 @@ class KinematicModel:
                 Jac[..., 3:, j + 2] = RFxy[..., :, 2]
         return Jac
 
+    def joint_jacobian(self, q, deltas=None):
+        """∂p/∂q of the tool point, (..., 3, n) [m/rad | m/m], mounting frame:
+        ``a_j × (p − o_j)`` for a revolute joint, ``a_j`` for a prismatic one
+        (a_j, o_j the joint's axis and origin in the mounting frame)."""
+        q = self._check_q(q)
+        deltas = self._check_deltas(deltas)
+        M = self.link_transforms(deltas)
+        J = self.joint_transforms(q)
+        T = M[..., 0, :, :]
+        axes, origins = [], []
+        for i in range(self.n_joints):
+            axes.append(_mv(T[..., :3, :3], self.axes[i]))
+            origins.append(T[..., :3, 3])
+            T = T @ J[..., i, :, :] @ M[..., i + 1, :, :]
+        p = T[..., :3, 3]
+        cols = [a if self.prismatic[i] else _cross(a, p - o)
+                for i, (a, o) in enumerate(zip(axes, origins))]
+        return np.stack(np.broadcast_arrays(*cols), axis=-1)
+
     # -- hot path: many robots at the same poses -----------------------------
     def positions(self, q, deltas):
         """Tool positions of S robots at P poses, shape (S, P, 3) [m].

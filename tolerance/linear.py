@@ -42,13 +42,27 @@ def input_jacobians(model, tolerances, poses, deltas=None):
     return J @ tolerances.coefficient_matrix.T
 
 
-def linear_propagation(model, tolerances, poses) -> LinearResult:
-    Jx = input_jacobians(model, tolerances, poses)           # (P, 3, D)
+def linear_propagation(model, tolerances, poses, effects=None) -> LinearResult:
+    """First-order figures; with `effects` (drive deflection, bearing tilt,
+    encoder quantisation) the deterministic offset of the deflected robot
+    joins the mean and the quantisation (uniform, σ = q/√12) the covariance;
+    the shares stay those of the tolerance inputs."""
+    if effects is None:
+        Jx = input_jacobians(model, tolerances, poses)       # (P, 3, D)
+        offset = np.zeros((np.atleast_2d(poses).shape[0], 3))
+    else:
+        R = np.eye(3) if effects.tilt is None else effects.tilt
+        Jx = R @ input_jacobians(model, tolerances, effects.q_actual)
+        offset = np.einsum("...ij,...j->...i", R, model.tool_position(effects.q_actual)) \
+            - model.tool_position(poses)
     mu = tolerances.input_mean
     sig = tolerances.input_sigma
     t = np.array([inp.half_width for inp in tolerances.inputs])
-    mean = Jx @ mu
+    mean = Jx @ mu + offset
     cov = (Jx * sig**2) @ np.swapaxes(Jx, -1, -2)
+    if effects is not None and effects.resolution is not None:
+        Jq = R @ model.joint_jacobian(effects.q_actual)    # (P, 3, n)
+        cov = cov + (Jq * (np.asarray(effects.resolution) ** 2 / 12.0)) @ np.swapaxes(Jq, -1, -2)
     mean_square = np.trace(cov, axis1=-2, axis2=-1) + np.sum(mean**2, -1)
     col_norm = np.linalg.norm(Jx, axis=1)                    # (P, D)
     var_k = col_norm**2 * sig**2
@@ -59,6 +73,10 @@ def linear_propagation(model, tolerances, poses) -> LinearResult:
     linear_share = pooled / pooled.sum() if pooled.sum() > 0 else np.zeros_like(pooled)
     worst = np.linalg.norm(mean, axis=-1) + col_norm @ t
     worst_axis = np.abs(mean) + np.abs(Jx) @ t
+    if effects is not None and effects.resolution is not None:
+        half_q = np.asarray(effects.resolution) / 2.0
+        worst = worst + np.linalg.norm(Jq, axis=1) @ half_q
+        worst_axis = worst_axis + np.abs(Jq) @ half_q
     offset = np.sqrt(np.mean((col_norm * np.abs(mu))**2, axis=0))
     return LinearResult(mean, cov, mean_square, np.sqrt(np.diagonal(cov, axis1=-2, axis2=-1)),
                         worst, worst_axis, share, linear_share, offset,

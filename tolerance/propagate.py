@@ -111,12 +111,14 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
               accuracy: float, yield_required: float = 0.9973, chunk: Optional[int] = None,
               progress: Optional[Callable[[int, int], None]] = None,
               backend: Optional[str] = None, method: str = "exact",
-              linear_rtol: float = 0.01) -> PropagationResult:
+              linear_rtol: float = 0.01, effects=None) -> PropagationResult:
     """Monte-Carlo accuracy of `samples` robots over `poses` (P, n).
 
     chunk : robots per evaluation (rounded up to whole groups of SUM_BLOCK);
         it bounds memory and does not change any result.
     backend : "numba" (default where importable) or "numpy"; both exact float64.
+    effects : `kernels.JointEffects` — drive deflection, bearing tilt and
+        encoder quantisation of the real robot at each pose (None: geometry only).
     method : "exact" (default) or "linear" — the first-order model J·δ, used
         only if on a check sample of LINEAR_CHECK_ROBOTS robots its mean, P95,
         P99.73 and max of the metric are within `linear_rtol` (relative) of the
@@ -132,7 +134,10 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
     chunk = default_chunk(P) if chunk is None else max(SUM_BLOCK, -(-int(chunk) // SUM_BLOCK) * SUM_BLOCK)
     kernel = ChainKernel(model, backend=backend)
     checked = {}
-    if method == "linear":
+    if method == "linear" and effects is not None:
+        checked = {"method": "exact", "linear_check": None,
+                   "note": "the linearised model covers geometry only: exact model used"}
+    elif method == "linear":
         kernel, checked = _checked_linear_kernel(model, tolerances, poses, kernel, seed, metric,
                                                  linear_rtol)
     elif method != "exact":
@@ -142,7 +147,8 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
     for start in range(0, samples, chunk):
         stop = min(samples, start + chunk)
         x = draw_inputs(tolerances, seed=seed, start=start, stop=stop, stream=Stream.ROBOTS)
-        st = kernel.evaluate(poses, tolerances.to_deltas(x), metric)
+        st = kernel.evaluate(poses, tolerances.to_deltas(x), metric, effects=effects,
+                             robot0=start)
         metric_all[start:stop] = st.metric
         s1.append(st.s1)
         s2.append(st.s2)
@@ -162,7 +168,7 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
         accuracy_spec=float(accuracy), yield_required=float(yield_required),
         yield_fraction=wilson_interval(k, samples),
         pose_map=PoseMap(poses, mean_err, ms, se, mx),
-        analytic=linear_propagation(model, tolerances, poses),
+        analytic=linear_propagation(model, tolerances, poses, effects=effects),
         seed=int(seed), n_samples=int(samples), chunk=chunk, extras=checked)
 
 

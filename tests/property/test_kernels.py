@@ -103,3 +103,43 @@ def test_linear_method_used_when_accurate_and_refused_when_not():
     assert r.extras["method"] == "exact" and r.extras["linear_check"]["fell_back_to_exact"]
     ex = propagate(m, big, q, samples=2000, seed=1, accuracy=1e-2)
     np.testing.assert_array_equal(r.metric_per_robot, ex.metric_per_robot)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("make", [puma, odd_model])
+def test_kernel_with_deflection_tilt_and_quantisation_equals_direct_fk(backend, make):
+    from tolerance.kernelgen import quantisation_errors, quantisation_key
+    from tolerance.kernels import JointEffects
+    from tolerance.transforms import rot_x, rot_y
+    m = make()
+    tol = uniform_tolerances(m, length=2e-4, angle=2e-3)
+    q = workspace_poses(m.limits, 20, "random", seed=2)
+    rng = np.random.default_rng(5)
+    q_act = q - rng.uniform(0, 1e-3, q.shape)                 # a deflection per pose
+    tilt = rot_x(rng.uniform(-1e-4, 1e-4, 20)) @ rot_y(rng.uniform(-1e-4, 1e-4, 20))
+    res = np.zeros(m.n_joints)
+    res[:2] = 2 * np.pi / 250000
+    res[2] = 1e-5 if m.prismatic[2] else 2 * np.pi / 250000
+    eff = JointEffects(q_act, tilt, res, int(quantisation_key(3, 3)))
+    d = tol.to_deltas(draw_inputs(tol, seed=3, start=0, stop=300))
+    st = ChainKernel(m, backend=backend).evaluate(q, d, "max", want_norms=True, effects=eff,
+                                                   robot0=1000)
+    e = quantisation_errors(eff.key, 1000 + np.arange(300), 20, m.n_joints, res)
+    assert np.all(np.abs(e) <= res / 2) and np.abs(e[..., 0]).max() > res[0] / 4
+    p_true = np.einsum("pij,spj->spi", tilt, m.tool_position(q_act[None] + e, d[:, None]))
+    ref = np.linalg.norm(p_true - m.tool_position(q), axis=-1)
+    np.testing.assert_allclose(st.norms, ref, rtol=0, atol=3e-15)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+def test_quantisation_draws_do_not_depend_on_chunks():
+    from tolerance.kernelgen import quantisation_key
+    from tolerance.kernels import JointEffects
+    m = puma()
+    tol = uniform_tolerances(m)
+    q = workspace_poses(m.limits, 16, "sobol", seed=1)
+    eff = JointEffects(q, None, np.full(6, 2 * np.pi / 250000), int(quantisation_key(1, 3)))
+    kw = dict(samples=700, seed=4, metric="max", accuracy=3e-4, effects=eff)
+    a = propagate(m, tol, q, chunk=256, **kw)
+    b = propagate(m, tol, q, chunk=4096, **kw)
+    np.testing.assert_array_equal(a.metric_per_robot, b.metric_per_robot)
