@@ -154,7 +154,7 @@ def design_poses(design, seed: int) -> np.ndarray:
 
 
 def run_sensitivity(design, poses, seed: int, *, n: Optional[int] = None,
-                    method: Optional[str] = None, progress=None):
+                    method: Optional[str] = None, progress=None, effects=None):
     """Sensitivity as the design's `analysis.sensitivity` asks (n, method overridable)."""
     from .sensitivity import Convergence, rbd_fast_indices, sobol_indices
     st = design.analysis.sensitivity
@@ -166,7 +166,7 @@ def run_sensitivity(design, poses, seed: int, *, n: Optional[int] = None,
         pose = st.pose
         output, coordinate = ("norm", None) if st.coordinate == "norm" else ("coordinate", st.coordinate)
     kw = dict(output=output, metric=design.spec.metric, pose=pose, coordinate=coordinate,
-              seed=seed, progress=progress)
+              seed=seed, progress=progress, effects=effects)
     if method == "rbd_fast":
         return rbd_fast_indices(design.model, design.tolerances, poses,
                                 samples=design.analysis.samples, **kw)
@@ -219,7 +219,8 @@ def analyse(design, samples: Optional[int] = None, seed: Optional[int] = None, *
     elif sensitivity:
         t0 = time.perf_counter()
         try:
-            sens = run_sensitivity(design, poses, seed, n=sobol_n, method=sensitivity_method)
+            sens = run_sensitivity(design, poses, seed, n=sobol_n, method=sensitivity_method,
+                                   effects=effects)
         except ConstantOutputError as e:
             note = f"no sensitivity: {e}"
         timing["sensitivity_s"] = time.perf_counter() - t0

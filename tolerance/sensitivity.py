@@ -77,7 +77,7 @@ import numpy as np
 import pandas as pd
 
 from .linear import linear_propagation
-from .kernels import ChainKernel
+from .kernels import ChainKernel, JointEffects
 from .propagate import METRICS
 from .sampling import Stream, block_rng, draw_inputs
 from .tolerances import ToleranceInput, ToleranceSet
@@ -436,7 +436,7 @@ def _no_inputs(description):
                       f"affects it")
 
 
-def _model_output(model, ts, poses, output, metric, pose, coordinate):
+def _model_output(model, ts, poses, output, metric, pose, coordinate, effects=None):
     """(func x → y, description, constancy floor, poses used)."""
     if output not in OUTPUTS:
         raise ValueError(f"output must be one of {OUTPUTS}, got {output!r}")
@@ -483,14 +483,27 @@ def _model_output(model, ts, poses, output, metric, pose, coordinate):
 
     kernel = ChainKernel(model)
     p_nom_k = kernel.positions(q, np.zeros((1, model.n_params)))
+    eff = None
+    if effects is not None:
+        # Deterministic effects only (deflection, tilt): quantisation would act
+        # as noise outside the inputs, and it is far below the tolerances.
+        sel = slice(pose, pose + 1) if output in ("coordinate", "norm") else slice(None)
+        eff = JointEffects(effects.q_actual[sel],
+                           None if effects.tilt is None else effects.tilt[sel])
+        desc += " (with drive deflection" + (", bearing tilt)" if eff.tilt is not None else ")")
 
     def func(x):
         d = ts.to_deltas(x)
         if output == "coordinate":
-            return (kernel.positions(q, d) - p_nom_k)[:, 0, c]
+            if eff is None:
+                return (kernel.positions(q, d) - p_nom_k)[:, 0, c]
+            p = kernel.positions(eff.q_actual, d)[:, 0]
+            if eff.tilt is not None:
+                p = p @ eff.tilt[0].T
+            return p[:, c] - p_nom_k[0, 0, c]
         # The exact fused kernel: per-robot metric without storing (S, P, 3).
         code = "max" if output == "norm" else ("rms" if output in ("rms", "mean_square") else metric)
-        y = kernel.evaluate(q, d, code).metric
+        y = kernel.evaluate(q, d, code, effects=eff).metric
         return y * y if output == "mean_square" else y
 
     return func, desc, floor, q
@@ -599,7 +612,8 @@ def sobol_indices(model, tolerances, poses, *, output: str = "metric", metric: s
                   n: int = 1024, seed: int = 0, groupings: Sequence = (),
                   converge: Union[None, float, Convergence] = None,
                   chunk: Optional[int] = None,
-                  progress: Optional[Callable[[int, int], None]] = None) -> SensitivityResult:
+                  progress: Optional[Callable[[int, int], None]] = None,
+                  effects=None) -> SensitivityResult:
     """Sobol S1 and ST of one scalar accuracy output to the tolerance inputs.
 
     model : KinematicModel;  tolerances : ToleranceSet (D inputs)
@@ -637,7 +651,7 @@ def sobol_indices(model, tolerances, poses, *, output: str = "metric", metric: s
     seed = _check_seed(seed)
     converge = _check_converge(converge, n)
     func, desc, floor, q = _model_output(model, tolerances, poses, output, metric, pose,
-                                         coordinate)
+                                         coordinate, effects)
     if tolerances.n_inputs == 0:
         raise _no_inputs(desc)
     _groupings(groupings, tolerances)                       # validate before any work
@@ -707,8 +721,8 @@ def _check_samples(samples):
 def rbd_fast_indices(model, tolerances, poses, *, output: str = "metric", metric: str = "max",
                      pose: Optional[int] = None, coordinate: Optional[str] = None,
                      samples: int = 4096, seed: int = 0, chunk: Optional[int] = None,
-                     progress: Optional[Callable[[int, int], None]] = None
-                     ) -> SensitivityResult:
+                     progress: Optional[Callable[[int, int], None]] = None,
+                     effects=None) -> SensitivityResult:
     """Cheap given-data first-order indices (RBD-FAST) of the same outputs.
 
     The plain Monte-Carlo sample is the population `propagate(..., seed=seed)`
@@ -718,7 +732,7 @@ def rbd_fast_indices(model, tolerances, poses, *, output: str = "metric", metric
     samples = _check_samples(samples)
     seed = _check_seed(seed)
     func, desc, floor, q = _model_output(model, tolerances, poses, output, metric, pose,
-                                         coordinate)
+                                         coordinate, effects)
     if tolerances.n_inputs == 0:
         raise _no_inputs(desc)
     share = linear_propagation(model, tolerances, np.atleast_2d(poses)).linear_share
