@@ -35,6 +35,7 @@ MASS_TOLERANCE = 0.05      # true link masses differ from the model's by ±5 % (
 PAYLOAD_TOLERANCE = 0.10   # and the payload by ±10 %
 STUDY_ROBOTS = 40          # robots per point of a study (a study has many points)
 STUDY_VALIDATION = 200     # validation configurations per study point
+INSTRUMENT_ERROR = (1e-3, np.radians(0.05))   # σ of an unknown instrument pose [m, rad]
 
 
 @dataclass(frozen=True)
@@ -138,6 +139,13 @@ class Simulator:
                     candidates=c.candidates, identify_compliance=c.identify_compliance,
                     instrument_known=c.instrument_known)
 
+    def instrument_true(self):
+        """The instrument's real pose: the nominal one off by INSTRUMENT_ERROR (σ)."""
+        from tolerance.transforms import error_transform
+        rng = block_rng(self.seed, Stream.INSTRUMENT, 0)
+        sig = np.array([INSTRUMENT_ERROR[1]] * 3 + [INSTRUMENT_ERROR[0]] * 3)
+        return self.cal.T_instrument_base @ error_transform(rng.standard_normal(6) * sig)
+
     def validation_poses(self, n: int):
         ws = self.design.workspace
         return workspace_poses(ws.limits, n, "random", seed=self.seed,
@@ -182,6 +190,11 @@ class Simulator:
         model = self.model
         q = self.measurement_poses(case) if q_measured is None else q_measured
         T_ib = self.cal.T_instrument_base
+        # An unknown instrument pose: the robot really stands at T_true; the
+        # identification uses the nominal one and the base errors absorb the
+        # difference (As_0·E(δ_0) spans any left-hand error). Accuracy is then
+        # judged in the instrument's frame, where the calibrated model is right.
+        T_true = T_ib if case.instrument_known else self.instrument_true()
         meas_p, meas_R, truth_val, deltas = [], [], [], []
         pose = case.measure == "pose"
         for r in range(robots):
@@ -191,7 +204,7 @@ class Simulator:
             m = simulate_measurements(model, delta, q, encoder_resolution=res, compliance=cm,
                                       measure=case.measure, noise_position=case.noise_position,
                                       noise_orientation=case.noise_orientation if pose else 0.0,
-                                      T_instrument_base=T_ib,
+                                      T_instrument_base=T_true,
                                       rng=block_rng(self.seed, Stream.NOISE, r))
             meas_p.append(m.positions)
             if pose:
@@ -209,6 +222,10 @@ class Simulator:
                                   noise_orientation=case.noise_orientation if pose else None,
                                   T_instrument_base=T_ib, **kw)
         truth = np.array(truth_val)                                   # (R, V, 3)
+        if not case.instrument_known:
+            # both sides in the instrument frame, then back through the nominal pose
+            D = np.linalg.solve(T_ib, T_true)
+            truth = truth @ D[:3, :3].T + D[:3, 3]
         nominal = model.tool_position(validation)
         before = np.linalg.norm(truth - nominal, axis=-1)
         q_val = np.broadcast_to(validation, (robots,) + validation.shape).copy()
@@ -350,7 +367,20 @@ def _before_figures(r: CaseResult):
             "before_max_mm": float(e.max() * 1e3)}
 
 
+def study_selection(sim, validation, robots=STUDY_ROBOTS):
+    """Optimised pose selection against random sets of the same size and region."""
+    base = sim.base_case()
+    rows = []
+    for label, case in (("optimised (" + base.index + ")", dataclasses.replace(base, select="optimised")),
+                        ("random", dataclasses.replace(base, select="random"))):
+        r = sim.run(case, robots, validation)
+        rows.append({"selection": label, base.index: float(r.observability[base.index]),
+                     **_after_figures(r)})
+    return rows
+
+
 STUDIES = {
+    "selection": study_selection,
     "measurements": study_measurements,
     "noise": study_noise,
     "compliance": study_compliance,

@@ -274,7 +274,7 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
               robots: Optional[int] = typer.Option(None, "--robots", min=1,
                                                    help="simulated robots (overrides the file)"),
               seed: Optional[int] = typer.Option(None, "--seed", min=0),
-              studies: str = typer.Option("measurements,noise,compliance,region,observability",
+              studies: str = typer.Option("selection,measurements,noise,compliance,region,observability",
                                           "--studies", help="comma-separated, or 'none'"),
               json_out: Optional[Path] = typer.Option(None, "--json"),
               quiet: bool = typer.Option(False, "--quiet"),

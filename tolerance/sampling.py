@@ -27,6 +27,7 @@ class Stream(IntEnum):
     CALIBRATION_POSES = 6
     VALIDATION_POSES = 7
     CANDIDATE_POSES = 8
+    INSTRUMENT = 9
 
 
 def block_rng(seed: int, stream: Stream, block: int) -> np.random.Generator:

@@ -69,3 +69,16 @@ def test_accuracy_block_figures():
     blk = accuracy_block(e, "max", spec=2.5e-4, yield_required=0.5)
     assert blk["max_mm"] == pytest.approx(0.3) and blk["mean_mm"] == pytest.approx(0.2)
     assert blk["yield"] == 0.5 and blk["spec_met"] is True
+
+
+def test_unknown_instrument_is_absorbed_by_the_base(sim):
+    base = dataclasses.replace(sim.base_case(), compliance=False, encoder=False,
+                               noise_position=1e-12, identify_compliance=False)
+    val = sim.validation_poses(60)
+    known = sim.run(base, 2, val)
+    unknown = sim.run(dataclasses.replace(base, instrument_known=False), 2, val)
+    D = np.linalg.solve(sim.cal.T_instrument_base, sim.instrument_true())
+    assert np.linalg.norm(D[:3, 3]) > 1e-4                  # the instrument really is off
+    # its offset shows before calibration and is gone after it
+    assert unknown.error_before.mean() > known.error_before.mean() + 1e-4
+    assert unknown.error_after.max() < 1e-7
