@@ -260,12 +260,13 @@ def print_calibration(result: dict) -> None:
             out.print(f"study observability: Spearman correlation of index and RMS after "
                       f"calibration over {len(rows['sets'])} random sets: {corr}", markup=False)
             continue
-        st = Table(title=f"study: {name} (mm)", title_justify="left")
-        for k, v in rows[0].items():
+        st = Table(title=f"study: {name} (mm; the JSON has every column)", title_justify="left")
+        keys = [k for k in rows[0] if not k.startswith("before_")]
+        for k in keys:
             st.add_column(k.replace("_mm", "").replace("_", " "),
-                          justify="left" if isinstance(v, str) else "right")
+                          justify="left" if isinstance(rows[0][k], str) else "right")
         for r in rows:
-            st.add_row(*[f"{v:.4g}" if isinstance(v, float) else str(v) for v in r.values()])
+            st.add_row(*[f"{r[k]:.4g}" if isinstance(r[k], float) else str(r[k]) for k in keys])
         out.print(st)
 
 
