@@ -10,7 +10,6 @@ import numpy as np
 from . import __version__
 from .describe import describe_input, short_description
 from .propagate import PropagationResult, propagate
-from .sensitivity import ConstantOutputError
 from .sampling import Stream, workspace_poses
 
 SCHEMA_VERSION = 1
@@ -218,6 +217,7 @@ def analyse(design, samples: Optional[int] = None, seed: Optional[int] = None, *
         note = "no sensitivity: every tolerance is zero"
     elif sensitivity:
         t0 = time.perf_counter()
+        from .sensitivity import ConstantOutputError   # SALib only when it is needed
         try:
             sens = run_sensitivity(design, poses, seed, n=sobol_n, method=sensitivity_method,
                                    effects=effects)

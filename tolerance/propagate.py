@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
-import pandas as pd
 
 from .kernels import GROUP, ChainKernel, LinearisedKernel
 from .linear import LinearResult, linear_propagation
@@ -89,7 +88,9 @@ class PropagationResult:
             return None
         return robots_needed(self.yield_fraction.value, self.yield_required)
 
-    def to_frame(self) -> pd.DataFrame:
+    def to_frame(self):
+        """Population figures [mm] with their 95 % intervals, as a DataFrame."""
+        import pandas as pd
         rows = {"mean_mm": self.mean, "p95_mm": self.p95, "p99_73_mm": self.p99_73}
         df = pd.DataFrame({k: np.multiply(v, 1e3) for k, v in rows.items()},
                           index=Estimate._fields).T
