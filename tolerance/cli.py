@@ -40,6 +40,9 @@ def write_atomic(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)          # mkstemp makes it 0600: a result is for reading
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)
         os.replace(tmp, path)
@@ -189,6 +192,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                                                   help="simulated robots (overrides the file)"),
             seed: Optional[int] = typer.Option(None, "--seed", min=0, help="random seed"),
             json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
+            html_out: Optional[Path] = typer.Option(None, "--html", help="write the HTML design report here"),
             sensitivity: Optional[bool] = typer.Option(
                 None, "--sensitivity/--no-sensitivity",
                 help="Sobol sensitivity (default: when the design asks for it)"),
@@ -222,8 +226,15 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
         else:
             res = run(d, **kw)
         data = res.to_dict()
+        html = None
+        if html_out is not None:
+            from datetime import datetime, timezone
+            from .report import build_view, render_html
+            html = render_html(build_view(data, datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")))
         if json_out is not None:
             write_atomic(json_out, json.dumps(data, indent=1, allow_nan=False))
+        if html is not None:
+            write_atomic(html_out, html)
         if not quiet:
             print_summary(data)
         return EXIT_MET if res.spec_met else EXIT_NOT_MET
