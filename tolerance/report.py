@@ -72,6 +72,7 @@ class Table:
     header: tuple
     rows: tuple
     note: str = ""
+    left: int = 1            # leading columns of text (left-aligned); the rest are numbers
 
 
 @dataclass(frozen=True)
@@ -123,7 +124,7 @@ def _sensitivity_table(result) -> Optional[Table]:
                             fmt_index(r["S1"], r["S1_conf"]), fmt_index(r["ST"], r["ST_conf"]),
                             fmt_pct(r["linear_share"]))) for r in rows[:15]),
                  note="S1, ST: Sobol first-order and total indices with 95 % intervals; "
-                      "S1 < ST is expected for the max and RMS metrics.")
+                      "S1 < ST is expected for the max and RMS metrics.", left=2)
 
 
 def _calibration_tables(cal) -> list:
@@ -139,7 +140,7 @@ def _calibration_tables(cal) -> list:
                      ("", "mean (mm)", "RMS (mm)", "max (mm)", "yield"), tuple(rows)))
     if cal["unidentifiable"]:
         out.append(Table("Unidentifiable combinations", ("combination",),
-                         tuple(Row((u,)) for u in cal["unidentifiable"])))
+                         tuple(Row((u,)) for u in cal["unidentifiable"]), left=1))
     return out
 
 
