@@ -17,6 +17,7 @@ from typing import Optional
 import typer
 
 from . import __version__
+from .report import fmt_pct as format_yield
 from rich.console import Console
 from rich.table import Table
 
@@ -92,20 +93,6 @@ def _progress(quiet: bool):
 
 def _fmt_mm(x, digits=3):
     return "—" if x is None else f"{x:.{digits}f}"
-
-
-def format_yield(y: float) -> str:
-    """Yield as a percentage; '100 %' only when it is exactly 1.
-
-    >>> format_yield(0.99996), format_yield(1.0), format_yield(0.9973)
-    ('99.996 %', '100 %', '99.73 %')
-    """
-    if y >= 1.0:
-        return "100 %"
-    pct, digits = 100.0 * y, 2
-    while digits < 8 and round(pct, digits) >= 100.0:
-        digits += 1
-    return f"{pct:.{digits}f} %"
 
 
 def print_summary(result: dict) -> None:
