@@ -220,6 +220,7 @@ class Simulator:
                                   measured_rotations=np.array(meas_R) if pose else None,
                                   noise_position=case.noise_position,
                                   noise_orientation=case.noise_orientation if pose else None,
+                                  tolerance_cov=self.tolerances.delta_cov,
                                   T_instrument_base=T_ib, **kw)
         truth = np.array(truth_val)                                   # (R, V, 3)
         if not case.instrument_known:

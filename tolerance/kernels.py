@@ -96,7 +96,10 @@ class ChainKernel:
         padded[:S] = deltas
         if self.backend == "numba":
             C = np.empty((n_tiles, self.n_joints + 1, 12, TILE))
-            _coefficients_nb(padded, self.pre, self.post, C)
+            # numpy's vectorised sin/cos are several times faster than libm's
+            # scalar calls inside the loop
+            ang = padded.reshape(padded.shape[0], -1, 6)[..., :3]
+            _coefficients_nb(padded, np.cos(ang), np.sin(ang), self.pre, self.post, C)
             return C
         return _coefficients_np(padded, self.pre, self.post, n_tiles)
 
@@ -278,14 +281,13 @@ class JointEffects:
 # -- numba backend --------------------------------------------------------------
 if HAVE_NUMBA:
     @njit(cache=True, parallel=True)
-    def _coefficients_nb(deltas, pre, post, C):
+    def _coefficients_nb(deltas, cos, sin, pre, post, C):
         n1 = pre.shape[0]
         for s in prange(deltas.shape[0]):
             t, l = s // TILE, s % TILE
             for i in range(n1):
-                al, be, ga = deltas[s, 6 * i], deltas[s, 6 * i + 1], deltas[s, 6 * i + 2]
-                ca, sa, cb, sb = np.cos(al), np.sin(al), np.cos(be), np.sin(be)
-                cg, sg = np.cos(ga), np.sin(ga)
+                ca, cb, cg = cos[s, i, 0], cos[s, i, 1], cos[s, i, 2]
+                sa, sb, sg = sin[s, i, 0], sin[s, i, 1], sin[s, i, 2]
                 e00, e01, e02 = cb * cg, -cb * sg, sb
                 e10, e11, e12 = sa * sb * cg + ca * sg, ca * cg - sa * sb * sg, -sa * cb
                 e20, e21, e22 = -ca * sb * cg + sa * sg, sa * cg + ca * sb * sg, ca * cb

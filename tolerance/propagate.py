@@ -162,10 +162,11 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
     m4 = np.concatenate(s4).sum(axis=0) / samples
     se = np.sqrt(np.maximum(m4 - ms**2, 0.0) / max(samples - 1, 1))
     k = int(np.count_nonzero(metric_all <= accuracy))
+    ranked = np.sort(metric_all)
     return PropagationResult(
         metric=metric, metric_per_robot=metric_all,
-        mean=mean_estimate(metric_all), p95=quantile_estimate(metric_all, 0.95),
-        p99_73=quantile_estimate(metric_all, 0.9973), max=float(metric_all.max()),
+        mean=mean_estimate(metric_all), p95=quantile_estimate(ranked, 0.95, assume_sorted=True),
+        p99_73=quantile_estimate(ranked, 0.9973, assume_sorted=True), max=float(ranked[-1]),
         accuracy_spec=float(accuracy), yield_required=float(yield_required),
         yield_fraction=wilson_interval(k, samples),
         pose_map=PoseMap(poses, mean_err, ms, se, mx),

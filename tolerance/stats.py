@@ -23,7 +23,7 @@ def mean_estimate(x) -> Estimate:
     return Estimate(m, m - half, m + half)
 
 
-def quantile_estimate(x, q: float) -> Estimate:
+def quantile_estimate(x, q: float, *, assume_sorted: bool = False) -> Estimate:
     """Quantile q with a distribution-free 95 % interval from order statistics.
 
     The interval is [x_(l), x_(u)] with l, u the binomial(n, q) 2.5 % and
@@ -33,9 +33,14 @@ def quantile_estimate(x, q: float) -> Estimate:
     >>> quantile_estimate(np.arange(1, 1001), 0.5).value
     500.5
     """
-    x = np.sort(np.asarray(x, dtype=float))
+    x = np.asarray(x, dtype=float)
+    if not assume_sorted:
+        x = np.sort(x)
     n = x.size
-    value = float(np.quantile(x, q))
+    # numpy's default (linear) quantile, read off the sorted sample
+    h = (n - 1) * q
+    lo_i = int(np.floor(h))
+    value = float(x[lo_i] + (h - lo_i) * (x[min(lo_i + 1, n - 1)] - x[lo_i]))
     lo_rank = int(binom.ppf(0.025, n, q))          # 0-based index of the lower bound
     hi_rank = int(binom.ppf(0.975, n, q))
     low = float(x[lo_rank - 1]) if lo_rank >= 1 else np.nan

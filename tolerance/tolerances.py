@@ -171,8 +171,11 @@ class ToleranceSet:
         bit-identical whatever the number of rows in the batch.
         """
         x = np.asarray(x, dtype=float)
-        d = np.zeros(x.shape[:-1] + (self.n_params,))
         cols, params = self._unit_columns
+        if (len(cols) == self.n_inputs == self.n_params and np.array_equal(cols, params)
+                and np.array_equal(cols, np.arange(self.n_params))):
+            return x.copy()          # every parameter toleranced, in order: δ is x
+        d = np.zeros(x.shape[:-1] + (self.n_params,))
         d[..., params] = x[..., cols]
         for j, inp in enumerate(self.inputs):
             if j in self._unit_set:
