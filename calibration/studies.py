@@ -259,7 +259,17 @@ def identification_report(sim: Simulator, case: Case, q) -> dict:
                    tolerance_cov=sim.tolerances.delta_cov,
                    T_instrument_base=sim.cal.T_instrument_base, **kw)
     obs = res.observability()
+    frame = res.to_frame()
+    rms = lambda d: {k: (float(v) * (1e3 if k == "position" else 180 / np.pi))
+                     for k, v in d.items() if v is not None}
     return {
+        "parameters": [{"name": name, "unit": row["unit"], "estimate": float(row["estimate"]),
+                        "std": float(row["std"]),
+                        "true": None if true_value is None else float(true_value)}
+                       for (name, row), true_value in zip(frame.iterrows(), _true_of(sim, delta, frame))],
+        "residual_rms_before": rms(res.residual_rms_before),
+        "residual_rms_after": rms(res.residual_rms_after),
+        "residual_units": {"position": "mm", "orientation": "deg"},
         "parameters_total": int(res.n_params_total),
         "parameters_identifiable": int(res.n_identifiable),
         "parameters_fitted": int(res.n_fitted),
@@ -277,8 +287,12 @@ def identification_report(sim: Simulator, case: Case, q) -> dict:
     }
 
 
-def _table(rows):
-    return rows
+def _true_of(sim, delta, frame):
+    """The simulated robot's true value of each unknown, in the frame's units."""
+    conv = {"mm": 1e3, "deg": 180.0 / np.pi}
+    index = {p: i for i, p in enumerate(sim.model.param_names)}
+    return [delta[index[name]] * conv.get(unit, 1.0) if name in index else None
+            for name, unit in zip(frame.index, frame["unit"])]
 
 
 def study_measurements(sim, validation, counts=(10, 20, 40, 80, 160), robots=STUDY_ROBOTS):
