@@ -75,6 +75,7 @@ class ChainKernel:
         # A kernel written out for this joint sequence keeps the point in
         # registers; the generic one is the fallback (and its cross-check).
         self.specialise = specialise
+        self._buffers = {}
         self.backend = backend or ("numba" if HAVE_NUMBA else "numpy")
         if self.backend == "numba" and not HAVE_NUMBA:
             raise ValueError("backend 'numba' requested but numba is not importable")
@@ -86,21 +87,45 @@ class ChainKernel:
         return (np.ascontiguousarray(np.cos(qq)), np.ascontiguousarray(np.sin(qq)),
                 np.ascontiguousarray(qq))
 
+    def _buffer(self, name, shape):
+        """A scratch array kept for the next call of the same shape (the
+        coefficients returned are valid until then)."""
+        key = (name, tuple(shape))
+        buf = self._buffers.get(key)
+        if buf is None:
+            if len(self._buffers) > 16:      # chunk sizes vary little: keep it bounded
+                self._buffers.clear()
+            buf = self._buffers[key] = np.empty(shape)
+        return buf
+
     # -- robots ----------------------------------------------------------------
-    def coefficients(self, deltas):
-        """M'_i of each robot as (n_tiles, n+1, 12, TILE): R row-major, then t."""
+    def coefficients(self, deltas, *, reuse: bool = True):
+        """M'_i of each robot as (n_tiles, n+1, 12, TILE): R row-major, then t.
+
+        reuse : fill buffers kept from the last call of this shape (then the
+            result is valid until the next such call) instead of new arrays.
+        """
         deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
         S = deltas.shape[0]
         n_tiles = -(-S // TILE)
-        padded = np.zeros((n_tiles * TILE, self.n_params))
-        padded[:S] = deltas
         if self.backend == "numba":
-            C = np.empty((n_tiles, self.n_joints + 1, 12, TILE))
+            # Buffers are kept between chunks: fresh multi-megabyte arrays cost
+            # more in page faults than the arithmetic that fills them.
+            padded = self._buffer("padded", (n_tiles * TILE, self.n_params))
+            padded[:S] = deltas
+            padded[S:] = 0.0
+            C = self._buffer("C", (n_tiles, self.n_joints + 1, 12, TILE)) if reuse else \
+                np.empty((n_tiles, self.n_joints + 1, 12, TILE))
             # numpy's vectorised sin/cos are several times faster than libm's
             # scalar calls inside the loop
-            ang = padded.reshape(padded.shape[0], -1, 6)[..., :3]
-            _coefficients_nb(padded, np.cos(ang), np.sin(ang), self.pre, self.post, C)
+            ang = self._buffer("ang", (padded.shape[0], self.n_joints + 1, 3))
+            ang[...] = padded.reshape(padded.shape[0], -1, 6)[..., :3]
+            cos = np.cos(ang, out=self._buffer("cos", ang.shape))
+            sin = np.sin(ang, out=self._buffer("sin", ang.shape))
+            _coefficients_nb(padded, cos, sin, self.pre, self.post, C)
             return C
+        padded = np.zeros((n_tiles * TILE, self.n_params))
+        padded[:S] = deltas
         return _coefficients_np(padded, self.pre, self.post, n_tiles)
 
     def evaluate(self, q, deltas, metric: str = "max", want_norms: bool = False, *,
@@ -120,7 +145,8 @@ class ChainKernel:
         C = self.coefficients(deltas)
         # The nominal positions go through the very same arithmetic as the
         # robots, so that zero errors give exactly zero.
-        nominal = self._run(self.coefficients(np.zeros((1, self.n_params))), (cs, sn, lin),
+        nominal = self._run(self.coefficients(np.zeros((1, self.n_params)), reuse=False),
+                            (cs, sn, lin),
                             np.zeros((P, 3)), 1, "none", False, None, 0)
         p0 = np.ascontiguousarray(nominal.s1[0])
         actual = self.pose_data(effects.q_actual) if effects is not None else (cs, sn, lin)
