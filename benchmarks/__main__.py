@@ -147,7 +147,7 @@ def scaling(path="benchmarks/scaling.png"):
         for S in (5_000, 20_000, 80_000):
             dk = tk.to_deltas(draw_inputs(tk, seed=1, start=0, stop=S))
             k.evaluate(qk, dk[:64])
-            t = timed(lambda: k.evaluate(qk, dk, "max"), 3).min()
+            t = timed(lambda: k.evaluate(qk, dk, "max"), 7).min()
             rows.append((n, S * 100, t))
     rows = np.array(rows)
     six = rows[rows[:, 0] == 6]
