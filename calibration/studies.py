@@ -117,6 +117,7 @@ class Simulator:
         self.resolution = encoder_resolutions(design)
         self.drive_joints = sorted(self.compliance.drives) if self.compliance else []
         self._robots = {}
+        self._poses = {}
 
     # -- robots ------------------------------------------------------------------
     def robot(self, r: int):
@@ -158,6 +159,16 @@ class Simulator:
 
     # -- measurement configurations ------------------------------------------------
     def measurement_poses(self, case: Case, *, variant: int = 0) -> np.ndarray:
+        """The case's measurement configurations (selections are cached: the
+        studies ask for the same ones many times)."""
+        key = (case.measurements, case.measure, case.noise_position, case.noise_orientation,
+               case.region.tobytes(), case.select, case.index, case.candidates,
+               case.identify_compliance, variant)
+        if key not in self._poses:
+            self._poses[key] = self._measurement_poses(case, variant)
+        return self._poses[key]
+
+    def _measurement_poses(self, case: Case, variant: int) -> np.ndarray:
         if case.select == "random":
             return workspace_poses(case.region, case.measurements, "random", seed=self.seed,
                                    stream=Stream.CALIBRATION_POSES)  if variant == 0 else \
@@ -167,9 +178,12 @@ class Simulator:
         kw = {}
         if case.identify_compliance and self.drive_joints:
             kw = dict(compliance_torques=self._torques(cands), compliance_joints=self.drive_joints)
+        # O1 has a determinant-lemma update; the others need a spectrum per
+        # candidate and swap, so their exchange phase gets fewer sweeps.
         sel = select_poses(self.model, cands, case.measurements, index=case.index,
                            measure=case.measure, noise_position=case.noise_position,
                            noise_orientation=case.noise_orientation,
+                           max_sweeps=10 if case.index == "O1" else 2,
                            rng=block_rng(self.seed, Stream.CALIBRATION_POSES, 0), **kw)
         return cands[sel.indices]
 
