@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-_VERSION = "4"
+_VERSION = "5"
 
 
 def _cache_dir() -> Path:
@@ -54,10 +54,13 @@ def kernel_source(types: str, tile: int, group: int, tilt: bool = False,
     # One buffer for the results of a tile: with a single output array LLVM
     # needs one runtime alias check against C and vectorises the chain loop
     # (with four it gives up and runs it scalar).
-    w("        buf = np.empty((4, TILE)); acc = np.empty(TILE)")
+    w("        buf = np.empty((4, TILE)); acc = np.empty(TILE); wl = np.empty(TILE)")
+    w("        ps = np.zeros((P, 6, TILE))")
     w("        for t in range(g * tpg, min(n_tiles, (g + 1) * tpg)):")
     w("            valid = min(TILE, S - t * TILE)")
     w("            acc[:] = 0.0")
+    w("            for l in range(TILE):")
+    w("                wl[l] = 1.0 if l < valid else 0.0")
     w("            Ct = C[t]")
     w("            for p in range(P):")
     for j in range(n):
@@ -106,14 +109,15 @@ def kernel_source(types: str, tile: int, group: int, tilt: bool = False,
     w("                elif code == 1:")
     w("                    for l in range(TILE):")
     w("                        acc[l] += buf[3, l]")
-    w("                m = mx[g, p]")
-    w("                a0 = s1[g, p, 0]; a1 = s1[g, p, 1]; a2 = s1[g, p, 2]; b2 = s2[g, p]; b4 = s4[g, p]")
-    w("                for l in range(valid):")
-    w("                    a0 += buf[0, l]; a1 += buf[1, l]; a2 += buf[2, l]")
-    w("                    b2 += buf[3, l]; b4 += buf[3, l] * buf[3, l]")
-    w("                    m = max(m, buf[3, l])")
-    w("                s1[g, p, 0] = a0; s1[g, p, 1] = a1; s1[g, p, 2] = a2; s2[g, p] = b2; s4[g, p] = b4")
-    w("                mx[g, p] = m")
+    # Per-pose sums over robots: one accumulator per (pose, lane), added
+    # element-wise (vectorised, no dependency chain); the lanes are summed in
+    # a fixed order once per group, so the result does not depend on chunks.
+    w("                for l in range(TILE):")
+    w("                    wx = buf[0, l] * wl[l]; wy = buf[1, l] * wl[l]; wz = buf[2, l] * wl[l]")
+    w("                    w2 = buf[3, l] * wl[l]")
+    w("                    ps[p, 0, l] += wx; ps[p, 1, l] += wy; ps[p, 2, l] += wz")
+    w("                    ps[p, 3, l] += w2; ps[p, 4, l] += w2 * w2")
+    w("                    ps[p, 5, l] = max(ps[p, 5, l], w2)")
     w("                if store:")
     w("                    for l in range(valid):")
     w("                        norms[t * TILE + l, p] = np.sqrt(buf[3, l])")
@@ -123,7 +127,12 @@ def kernel_source(types: str, tile: int, group: int, tilt: bool = False,
     w("                elif code == 1:")
     w("                    metric[t * TILE + l] = np.sqrt(acc[l] / P)")
     w("        for p in range(P):")
-    w("            mx[g, p] = np.sqrt(mx[g, p])")
+    w("            a0 = 0.0; a1 = 0.0; a2 = 0.0; b2 = 0.0; b4 = 0.0; m = 0.0")
+    w("            for l in range(TILE):")
+    w("                a0 += ps[p, 0, l]; a1 += ps[p, 1, l]; a2 += ps[p, 2, l]")
+    w("                b2 += ps[p, 3, l]; b4 += ps[p, 4, l]; m = max(m, ps[p, 5, l])")
+    w("            s1[g, p, 0] = a0; s1[g, p, 1] = a1; s1[g, p, 2] = a2")
+    w("            s2[g, p] = b2; s4[g, p] = b4; mx[g, p] = np.sqrt(m)")
     return "\n".join(L) + "\n"
 
 
