@@ -293,8 +293,19 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
         # Identification works on matrices of a few hundred rows: BLAS threads
         # cost more than they give there (3-8 ms instead of 1.7 ms per robot).
         from threadpoolctl import threadpool_limits
+        bar = None
+        if not quiet and sys.stderr.isatty() and not os.environ.get("CI"):
+            from rich.progress import Progress, SpinnerColumn, TextColumn
+            bar = Progress(SpinnerColumn(), TextColumn("{task.description}"), console=err,
+                           transient=True)
         with threadpool_limits(limits=1, user_api="blas"):
-            cal = calibrate_design(d, seed=seed, robots=robots, studies=chosen)
+            if bar is None:
+                cal = calibrate_design(d, seed=seed, robots=robots, studies=chosen)
+            else:
+                with bar:
+                    task = bar.add_task("calibrating the population")
+                    cal = calibrate_design(d, seed=seed, robots=robots, studies=chosen,
+                                           progress=lambda s: bar.update(task, description=f"study: {s}"))
         data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
                 "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
                 "seed": cal["settings"]["seed"], "calibration": cal,
