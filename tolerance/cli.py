@@ -83,10 +83,10 @@ def _progress(quiet: bool):
     """A rich progress bar on a terminal; nothing in CI logs or pipes."""
     if quiet or not sys.stderr.isatty() or os.environ.get("CI"):
         return None, None
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-    bar = Progress(TextColumn("{task.description}"), BarColumn(),
-                   TextColumn("{task.completed}/{task.total} robots"), TimeRemainingColumn(),
-                   console=err, transient=True)
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                               TimeRemainingColumn)
+    bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                   TextColumn("robots"), TimeRemainingColumn(), console=err, transient=True)
     task = bar.add_task("Monte Carlo", total=None)
     return bar, (lambda done, total: bar.update(task, completed=done, total=total))
 
