@@ -151,6 +151,17 @@ def _check_positive(value, name):
     return value
 
 
+def _check_settings(measured_rotations, noise_position, noise_orientation, scale_length):
+    """What identify and identify_population check alike."""
+    measure = "pose" if measured_rotations is not None else "position"
+    noise_position = _check_positive(noise_position, "noise_position")
+    if noise_orientation is not None:
+        noise_orientation = _check_positive(noise_orientation, "noise_orientation")
+    if scale_length is not None:
+        scale_length = _check_positive(scale_length, "scale_length")
+    return measure, noise_position, noise_orientation, scale_length
+
+
 def _kind_of(name: str) -> str:
     """'length' | 'angle' | 'compliance' | 'extra' of an unknown's name."""
     if name.startswith("compliance."):
@@ -1111,12 +1122,8 @@ def identify(model, q, measured_positions, *, measured_rotations=None, noise_pos
     >>> bool(res.success), res.n_identifiable
     (True, 11)
     """
-    measure = "pose" if measured_rotations is not None else "position"
-    noise_position = _check_positive(noise_position, "noise_position")
-    if noise_orientation is not None:
-        noise_orientation = _check_positive(noise_orientation, "noise_orientation")
-    if scale_length is not None:
-        scale_length = _check_positive(scale_length, "scale_length")
+    measure, noise_position, noise_orientation, scale_length = _check_settings(
+        measured_rotations, noise_position, noise_orientation, scale_length)
     if int(max_iter) < 1:
         raise ValueError(f"max_iter must be at least 1, got {max_iter!r}")
     q, meas_p, meas_R = _prepare(model, q, measured_positions, measured_rotations,
@@ -1273,12 +1280,8 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
     -------
     PopulationIdentification
     """
-    measure = "pose" if measured_rotations is not None else "position"
-    noise_position = _check_positive(noise_position, "noise_position")
-    if noise_orientation is not None:
-        noise_orientation = _check_positive(noise_orientation, "noise_orientation")
-    if scale_length is not None:
-        scale_length = _check_positive(scale_length, "scale_length")
+    measure, noise_position, noise_orientation, scale_length = _check_settings(
+        measured_rotations, noise_position, noise_orientation, scale_length)
     if int(gn_steps) < 0 or int(max_iter) < 1 or int(chunk) < 1:
         raise ValueError(f"need gn_steps ≥ 0, max_iter ≥ 1 and chunk ≥ 1, got "
                          f"{gn_steps}, {max_iter}, {chunk}")
