@@ -143,3 +143,22 @@ def test_quantisation_draws_do_not_depend_on_chunks():
     a = propagate(m, tol, q, chunk=256, **kw)
     b = propagate(m, tol, q, chunk=4096, **kw)
     np.testing.assert_array_equal(a.metric_per_robot, b.metric_per_robot)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+def test_thread_count_does_not_change_results():
+    import numba
+    m = puma()
+    tol = uniform_tolerances(m)
+    q = workspace_poses(m.limits, 24, "sobol", seed=1)
+    kw = dict(samples=1500, seed=8, metric="rms", accuracy=3e-4)
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        a = propagate(m, tol, q, **kw)
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        b = propagate(m, tol, q, **kw)
+    finally:
+        numba.set_num_threads(before)
+    np.testing.assert_array_equal(a.metric_per_robot, b.metric_per_robot)
+    np.testing.assert_array_equal(a.pose_map.mean_square, b.pose_map.mean_square)
