@@ -191,6 +191,10 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             linear: bool = typer.Option(
                 False, "--linear", help="first-order model where a check shows it within 1 %% "
                                         "of the exact one (else the exact model runs)"),
+            with_calibration: bool = typer.Option(
+                False, "--calibration",
+                help="also run the design's simulated calibration (no studies) into the same "
+                     "JSON and report"),
             geometry_only: bool = typer.Option(
                 False, "--geometry-only",
                 help="leave out drive compliance, bearing tilt and encoder quantisation"),
@@ -213,18 +217,32 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
         else:
             res = run(d, **kw)
         data = res.to_dict()
+        cal = None
+        if with_calibration:
+            if d.calibration is None:
+                raise InputError(f"{design}: --calibration needs a `calibration` section")
+            from threadpoolctl import threadpool_limits
+            from calibration.studies import calibrate_design
+            with threadpool_limits(limits=1, user_api="blas"):
+                cal = calibrate_design(d, seed=seed, studies=())
+            data["calibration"] = cal
+            data["accuracy_after_calibration"] = cal["after"]
         html = None
         if html_out is not None:
             from datetime import datetime, timezone
             from .report import build_view, render_html
-            html = render_html(build_view(data, datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")))
+            html = render_html(build_view(data, datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+                                          calibration=cal))
         if json_out is not None:
             write_atomic(json_out, json.dumps(data, indent=1, allow_nan=False))
         if html is not None:
             write_atomic(html_out, html)
         if not quiet:
             print_summary(data)
-        return EXIT_MET if res.spec_met else EXIT_NOT_MET
+            if cal is not None:
+                print_calibration(data)
+        met = res.spec_met and (cal is None or cal["after"].get("spec_met") is not False)
+        return EXIT_MET if met else EXIT_NOT_MET
     _run(job, debug)
 
 

@@ -158,3 +158,18 @@ def test_calibrate_json_and_exit_code(tmp_path):
 def test_calibrate_without_section_or_bad_study_is_exit_2(tmp_path):
     assert run("calibrate", EXAMPLES / "ur5.yaml").exit_code == 2
     assert run("calibrate", EXAMPLES / "puma560.yaml", "--studies", "bogus").exit_code == 2
+
+
+def test_analyse_with_calibration_in_one_json_and_report(tmp_path):
+    out, html = tmp_path / "r.json", tmp_path / "r.html"
+    src = (EXAMPLES / "puma560.yaml").read_text().replace("robots: 200", "robots: 8")
+    p = tmp_path / "d.yaml"
+    p.write_text(src)
+    r = run("analyse", p, "--samples", 300, "--calibration", "--json", out, "--html", html,
+            "--quiet")
+    assert r.exit_code in (0, 1), r.output
+    data = json.loads(out.read_text())
+    assert data["accuracy_after_calibration"] == data["calibration"]["after"]
+    assert data["calibration"]["studies"] == {}
+    assert "Simulated calibration" in html.read_text()
+    assert run("analyse", EXAMPLES / "ur5.yaml", "--calibration").exit_code == 2
