@@ -31,8 +31,11 @@ class Stream(IntEnum):
 
 
 def block_rng(seed: int, stream: Stream, block: int) -> np.random.Generator:
-    """Generator of one block of one stream (numpy: spawn keys, ids first)."""
-    return np.random.default_rng([int(block), int(stream), int(seed)])
+    """Generator of one block of one stream, keyed by the seed sequence
+    [block, stream, seed] (numpy: ids first). SFC64 rather than the default
+    PCG64: a quarter faster at the normal deviates the population is made of."""
+    return np.random.Generator(np.random.SFC64(np.random.SeedSequence(
+        [int(block), int(stream), int(seed)])))
 
 
 def draw_inputs(tolerances, *, seed: int, start: int, stop: int,
