@@ -33,11 +33,25 @@ def timed(fn, repeats):
     return np.array(ts)
 
 
-def row(name, work, ts, ref_rate=None, mem=""):
+def peak_mib(fn):
+    """Peak of memory allocated through Python and numpy during one call [MiB]
+    (tracemalloc; scratch arrays inside compiled kernels are not counted)."""
+    import tracemalloc
+    tracemalloc.start()
+    try:
+        fn()
+        return tracemalloc.get_traced_memory()[1] / 2**20
+    finally:
+        tracemalloc.stop()
+
+
+def row(name, work, fn, repeats, ref_rate=None):
+    ts = timed(fn, repeats)
+    mem = peak_mib(fn)
     best, med = work / ts.min(), work / np.median(ts)
     ratio = f"{best / ref_rate:8.0f}×" if ref_rate else "        "
-    print(f"{name:<44} {best:12.3e} {med:12.3e} {ratio}  {mem}")
-    return best
+    print(f"{name:<44} {best:12.3e} {med:12.3e} {ratio} {mem:9.1f}")
+    return best, ts
 
 
 def peak_rss_run(code):
@@ -61,24 +75,25 @@ def main(argv=None):
     P = 100
     q = workspace_poses(m.limits, P, "sobol", seed=1)
 
-    print(f"{'method (PUMA, 42 parameters, 100 poses)':<44} {'best /s':>12} {'median /s':>12} {'ratio':>9}")
+    print(f"{'method (PUMA, 42 parameters, 100 poses)':<44} {'best /s':>12} {'median /s':>12} "
+          f"{'ratio':>9} {'peak MiB':>9}")
     d_pin = tol.to_deltas(draw_inputs(tol, seed=1, start=0, stop=20))
-    ref = row("pinocchio loop (20 robots)", 20 * P, timed(lambda: pinocchio_loop(m, q, d_pin), rep))
+    ref, _ = row("pinocchio loop (20 robots)", 20 * P, lambda: pinocchio_loop(m, q, d_pin), rep)
     S = 2000
     d = tol.to_deltas(draw_inputs(tol, seed=1, start=0, stop=S))
-    row("numpy stacked (model.positions)", S * P, timed(lambda: m.positions(q, d), rep), ref)
+    row("numpy stacked (model.positions)", S * P, lambda: m.positions(q, d), rep, ref)
     for backend in (["numpy"] + (["numba"] if HAVE_NUMBA else [])):
         k = ChainKernel(m, backend=backend)
         k.evaluate(q, d[:300], "max")     # compile / warm up
         SS = 100_000 if backend == "numba" else 5000
         dd = tol.to_deltas(draw_inputs(tol, seed=1, start=0, stop=SS))
         row(f"exact kernel + reductions ({backend})", SS * P,
-            timed(lambda: k.evaluate(q, dd, "max"), rep), ref)
+            lambda: k.evaluate(q, dd, "max"), rep, ref)
     J = m.error_jacobian(q).reshape(3 * P, -1)
     dd = tol.to_deltas(draw_inputs(tol, seed=1, start=0, stop=100_000))
-    row("linearised GEMM (S×n)@(n×3P), no reduction", 100_000 * P, timed(lambda: dd @ J.T, rep), ref)
-    ts = timed(lambda: propagate(m, tol, q, samples=100_000, seed=1, accuracy=1e-3), rep)
-    row("end to end: propagate 100,000 × 100", 100_000 * P, ts, ref)
+    row("linearised GEMM (S×n)@(n×3P), no reduction", 100_000 * P, lambda: dd @ J.T, rep, ref)
+    run = lambda: propagate(m, tol, q, samples=100_000, seed=1, accuracy=1e-3)
+    _, ts = row("end to end: propagate 100,000 × 100", 100_000 * P, run, rep, ref)
     print(f"  end-to-end wall: best {ts.min():.3f} s, median {np.median(ts):.3f} s")
     # -- Sobol, calibration, the CLI ------------------------------------------
     from tolerance.sensitivity import sobol_indices
