@@ -173,3 +173,9 @@ def test_analyse_with_calibration_in_one_json_and_report(tmp_path):
     assert data["calibration"]["studies"] == {}
     assert "Simulated calibration" in html.read_text()
     assert run("analyse", EXAMPLES / "ur5.yaml", "--calibration").exit_code == 2
+
+
+def test_no_progress_bar_when_not_a_terminal(tmp_path):
+    r = run("analyse", EXAMPLES / "ur5.yaml", "--samples", 5000)
+    assert r.exit_code in (0, 1)
+    assert "Monte Carlo" not in r.output and "\x1b[?25l" not in r.output
