@@ -182,7 +182,7 @@ def run_sensitivity(design, poses, seed: int, *, n: Optional[int] = None,
 def analyse(design, samples: Optional[int] = None, seed: Optional[int] = None, *,
             chunk: Optional[int] = None, sensitivity: Optional[bool] = None,
             sobol_n: Optional[int] = None, sensitivity_method: Optional[str] = None,
-            method: str = "exact", physical: bool = True,
+            method: str = "exact", physical: bool = True, client=None,
             progress: Optional[Callable[[int, int], None]] = None) -> AnalysisResult:
     """Forward mode: tolerances → Monte-Carlo accuracy over the workspace.
 
@@ -192,6 +192,8 @@ def analyse(design, samples: Optional[int] = None, seed: Optional[int] = None, *
     method : "exact" or "linear" (checked against the exact model, see `propagate`).
     physical : include what the design's drives add — compliance under gravity
         and payload, base-bearing tilt, encoder quantisation (default True).
+    client : a `dask.distributed.Client` to run the Monte-Carlo chunks on (same
+        numbers as a local run).
     progress : called as progress(done, total) while robots are evaluated.
     """
     samples = design.analysis.samples if samples is None else int(samples)
@@ -206,7 +208,7 @@ def analyse(design, samples: Optional[int] = None, seed: Optional[int] = None, *
     acc = propagate(design.model, design.tolerances, poses, samples=samples, seed=seed,
                     metric=design.spec.metric, accuracy=design.spec.accuracy,
                     yield_required=design.spec.yield_required, chunk=chunk, progress=progress,
-                    method=method, effects=effects)
+                    method=method, effects=effects, client=client)
     timing["propagation_s"] = time.perf_counter() - t0
     if sensitivity is None:
         sensitivity = (design.analysis.sensitivity is not None or sobol_n is not None

@@ -195,6 +195,9 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                 False, "--calibration",
                 help="also run the design's simulated calibration (no studies) into the same "
                      "JSON and report"),
+            scheduler: Optional[str] = typer.Option(
+                None, "--scheduler",
+                help="address of a Dask scheduler (tcp://host:8786) to run the Monte Carlo on"),
             geometry_only: bool = typer.Option(
                 False, "--geometry-only",
                 help="leave out drive compliance, bearing tilt and encoder quantisation"),
@@ -210,12 +213,27 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
         kw = dict(samples=samples, seed=seed, sensitivity=sensitivity, sobol_n=sobol_n,
                   sensitivity_method="rbd_fast" if fast_sensitivity else None,
                   method="linear" if linear else "exact", physical=not geometry_only)
-        bar, cb = _progress(quiet)
-        if bar:
-            with bar:
-                res = run(d, progress=cb, **kw)
-        else:
-            res = run(d, **kw)
+        client = None
+        if scheduler is not None:
+            try:
+                from distributed import Client
+            except ImportError:
+                raise InputError("--scheduler needs dask.distributed: pip install 'robot-tolerance[dask]'")
+            try:
+                client = Client(scheduler, timeout="5s")
+            except (OSError, TimeoutError) as e:
+                raise InputError(f"--scheduler {scheduler}: cannot connect ({e})")
+            kw["client"] = client
+        try:
+            bar, cb = _progress(quiet)
+            if bar:
+                with bar:
+                    res = run(d, progress=cb, **kw)
+            else:
+                res = run(d, **kw)
+        finally:
+            if client is not None:
+                client.close()
         data = res.to_dict()
         cal = None
         if with_calibration:

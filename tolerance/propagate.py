@@ -112,7 +112,7 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
               accuracy: float, yield_required: float = 0.9973, chunk: Optional[int] = None,
               progress: Optional[Callable[[int, int], None]] = None,
               backend: Optional[str] = None, method: str = "exact",
-              linear_rtol: float = 0.01, effects=None) -> PropagationResult:
+              linear_rtol: float = 0.01, effects=None, client=None) -> PropagationResult:
     """Monte-Carlo accuracy of `samples` robots over `poses` (P, n).
 
     chunk : robots per evaluation (rounded up to whole groups of SUM_BLOCK);
@@ -125,6 +125,9 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
         P99.73 and max of the metric are within `linear_rtol` (relative) of the
         exact model's; otherwise the exact model runs. `extras["method"]` says
         which ran and what the check measured.
+    client : a `dask.distributed.Client`: chunks run on its workers (each draws
+        its own robots from their blocks), results gathered in chunk order —
+        the same numbers as a local run.
     """
     if samples < 1:
         raise ValueError(f"samples must be at least 1, got {samples}")
@@ -145,11 +148,17 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
         raise ValueError(f"method must be 'exact' or 'linear', got {method!r}")
     metric_all = np.empty(samples)
     s1, s2, s4, mx = [], [], [], np.zeros(P)
-    for start in range(0, samples, chunk):
+    starts = list(range(0, samples, chunk))
+    if client is not None:
+        if method == "linear":
+            raise ValueError("method 'linear' runs locally only; drop the client or use 'exact'")
+        chunks = _distributed_chunks(client, model, tolerances, poses, seed, samples, chunk,
+                                     metric, effects, backend, starts)
+    else:
+        chunks = (evaluate_chunk(model, tolerances, poses, seed, start, min(samples, start + chunk),
+                                 metric, effects, kernel=kernel) for start in starts)
+    for start, st in zip(starts, chunks):
         stop = min(samples, start + chunk)
-        x = draw_inputs(tolerances, seed=seed, start=start, stop=stop, stream=Stream.ROBOTS)
-        st = kernel.evaluate(poses, tolerances.to_deltas(x), metric, effects=effects,
-                             robot0=start)
         metric_all[start:stop] = st.metric
         s1.append(st.s1)
         s2.append(st.s2)
@@ -172,6 +181,27 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
         pose_map=PoseMap(poses, mean_err, ms, se, mx),
         analytic=linear_propagation(model, tolerances, poses, effects=effects),
         seed=int(seed), n_samples=int(samples), chunk=chunk, extras=checked)
+
+
+def evaluate_chunk(model, tolerances, poses, seed, start, stop, metric, effects=None,
+                   backend=None, kernel=None):
+    """Robots start … stop−1: draw, evaluate exactly, reduce (`kernels.ChunkStats`).
+
+    A pure function of its arguments — what a worker of a cluster runs.
+    """
+    kernel = kernel if kernel is not None else ChainKernel(model, backend=backend)
+    x = draw_inputs(tolerances, seed=seed, start=start, stop=stop, stream=Stream.ROBOTS)
+    return kernel.evaluate(poses, tolerances.to_deltas(x), metric, effects=effects, robot0=start)
+
+
+def _distributed_chunks(client, model, tolerances, poses, seed, samples, chunk, metric,
+                        effects, backend, starts):
+    """Chunks on a Dask cluster, yielded in order as they are gathered."""
+    shared = client.scatter([model, tolerances, poses, effects], broadcast=True)
+    futures = [client.submit(evaluate_chunk, *shared[:3], seed, s, min(samples, s + chunk),
+                             metric, shared[3], backend, pure=False) for s in starts]
+    for f in futures:
+        yield f.result()
 
 
 LINEAR_CHECK_ROBOTS = 1024
