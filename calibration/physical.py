@@ -105,4 +105,4 @@ def forward_effects(design, q, *, seed: int):
         if cm.bearing_stiffness is not None:
             tilt = rot_x(d.tilt[:, 0]) @ rot_y(d.tilt[:, 1])
     return JointEffects(np.ascontiguousarray(q_act), tilt, res,
-                        int(quantisation_key(seed, Stream.ENCODER)))
+                        int(quantisation_key(seed, Stream.QUANTISATION)))

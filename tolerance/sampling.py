@@ -28,6 +28,7 @@ class Stream(IntEnum):
     VALIDATION_POSES = 7
     CANDIDATE_POSES = 8
     INSTRUMENT = 9
+    QUANTISATION = 10      # the forward kernel's per (robot, pose, joint) encoder errors
 
 
 def block_rng(seed: int, stream: Stream, block: int) -> np.random.Generator:
