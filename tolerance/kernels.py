@@ -120,8 +120,8 @@ class ChainKernel:
             # scalar calls inside the loop
             ang = self._buffer("ang", (padded.shape[0], self.n_joints + 1, 3))
             ang[...] = padded.reshape(padded.shape[0], -1, 6)[..., :3]
-            cos = np.cos(ang, out=self._buffer("cos", ang.shape))
-            sin = np.sin(ang, out=self._buffer("sin", ang.shape))
+            cos, sin = self._buffer("cos", ang.shape), self._buffer("sin", ang.shape)
+            _small_sincos_nb(ang.reshape(-1), cos.reshape(-1), sin.reshape(-1))
             _coefficients_nb(padded, cos, sin, self.pre, self.post, C)
             return C
         padded = np.zeros((n_tiles * TILE, self.n_params))
@@ -305,7 +305,30 @@ class JointEffects:
 
 
 # -- numba backend --------------------------------------------------------------
+_SMALL = 1.0 / 64.0      # below it the Taylor series is exact to double precision
+
+
 if HAVE_NUMBA:
+    @njit(cache=True, fastmath={"contract"})
+    def _small_sincos_nb(x, c, s):
+        """sin and cos of error angles: the angles of tolerances are tiny, and
+        for |x| < 1/64 the series to x¹³ is exact to double precision (the
+        next term is below 1e-27·|x|); the rare larger ones go to libm."""
+        n = x.size
+        for i in range(n):
+            a = x[i]
+            a2 = a * a
+            s[i] = a + a * a2 * (-1.6666666666666666e-01 + a2 * (8.3333333333333333e-03
+                   + a2 * (-1.9841269841269841e-04 + a2 * (2.7557319223985891e-06
+                   + a2 * (-2.5052108385441719e-08 + a2 * 1.6059043836821615e-10)))))
+            c[i] = 1.0 + a2 * (-0.5 + a2 * (4.1666666666666667e-02 + a2 * (-1.3888888888888889e-03
+                   + a2 * (2.4801587301587302e-05 + a2 * (-2.7557319223985891e-07
+                   + a2 * 2.0876756987868099e-09)))))
+        for i in range(n):
+            if abs(x[i]) >= _SMALL:
+                s[i] = np.sin(x[i])
+                c[i] = np.cos(x[i])
+
     @njit(cache=True, parallel=True)
     def _coefficients_nb(deltas, cos, sin, pre, post, C):
         n1 = pre.shape[0]

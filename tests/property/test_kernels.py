@@ -162,3 +162,16 @@ def test_thread_count_does_not_change_results():
         numba.set_num_threads(before)
     np.testing.assert_array_equal(a.metric_per_robot, b.metric_per_robot)
     np.testing.assert_array_equal(a.pose_map.mean_square, b.pose_map.mean_square)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+def test_error_angle_sines_and_cosines_within_an_ulp_of_libm():
+    from tolerance.kernels import _small_sincos_nb
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.uniform(-1 / 64, 1 / 64, 200_000), rng.normal(0, 1e-4, 50_000),
+                        rng.uniform(-4, 4, 5_000), [0.0, 1e-300, -1 / 64, 1 / 64]])
+    c, s = np.empty_like(x), np.empty_like(x)
+    _small_sincos_nb(x, c, s)
+    ulp_s = np.abs(s - np.sin(x)) / np.spacing(np.maximum(np.abs(np.sin(x)), 1e-300))
+    ulp_c = np.abs(c - np.cos(x)) / np.spacing(np.abs(np.cos(x)))
+    assert ulp_s.max() <= 1.0 and ulp_c.max() <= 1.0
