@@ -682,14 +682,20 @@ class _Problem:
             float(np.max(self.w)) / max(s_min, 1e-300)
 
 
+def check_configurations(model, q, what="q", rows="m"):
+    """Joint configurations as a finite (rows, n_joints) float array."""
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 2 or q.shape[1] != model.n_joints:
+        raise ValueError(f"{what} must have shape ({rows}, {model.n_joints}), got {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise ValueError(f"{what} must be finite")
+    return q
+
+
 def _prepare(model, q, measured_positions, measured_rotations, T_instrument_base, *,
              batch):
     """Validate the measurements and express them in the mounting (base) frame."""
-    q = np.asarray(q, dtype=float)
-    if q.ndim != 2 or q.shape[1] != model.n_joints:
-        raise ValueError(f"q must have shape (m, {model.n_joints}), got {q.shape}")
-    if not np.all(np.isfinite(q)):
-        raise ValueError("q must be finite")
+    q = check_configurations(model, q, "q", "m")
     m = q.shape[0]
     p = np.asarray(measured_positions, dtype=float)
     want = ("R", m, 3) if batch else (m, 3)

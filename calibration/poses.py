@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .identify import scaled_stack
+from .identify import check_configurations, scaled_stack
 from .observability import INDEX_NAMES, DEFAULT_RANK_RTOL, observability_indices
 
 __all__ = ["PoseSelection", "select_poses", "random_poses", "pose_set_indices"]
@@ -72,11 +72,7 @@ class _Candidates:
     def __init__(self, model, candidates, *, measure, noise_position, noise_orientation,
                  scale_length, compliance_torques, compliance_joints, extra_columns,
                  rank_rtol):
-        q = np.asarray(candidates, dtype=float)
-        if q.ndim != 2 or q.shape[1] != model.n_joints:
-            raise ValueError(f"candidates must have shape (N, {model.n_joints}), got {q.shape}")
-        if not np.all(np.isfinite(q)):
-            raise ValueError("candidates must be finite")
+        q = check_configurations(model, candidates, "candidates", "N")
         st = scaled_stack(model, q, measure=measure, noise_position=noise_position,
                           noise_orientation=noise_orientation, scale_length=scale_length,
                           compliance_torques=compliance_torques,

@@ -38,3 +38,13 @@ MODELS = {
         joint_types=["revolute", "prismatic", "revolute"],
         limits=[[-PI, PI], [-0.2, 0.5], [-PI, PI]], base=BASE, tool=TOOL),
 }
+
+
+def random_q(model, rng, n):
+    lo, hi = model.limits.T
+    return rng.uniform(lo, hi, size=(n, model.n_joints))
+
+
+def random_deltas(model, rng, n, rot=0.02, lin=5e-3):
+    d = rng.normal(size=(n, model.n_joints + 1, 6)) * np.array([rot] * 3 + [lin] * 3)
+    return d.reshape(n, model.n_params)

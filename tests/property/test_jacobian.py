@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from model_zoo import BASE, MODELS, PI, TOOL  # noqa: F401
+from model_zoo import BASE, MODELS, PI, TOOL, random_deltas, random_q  # noqa: F401
 from tolerance.kinematics import KinematicModel
 from tolerance.transforms import pose_from_xyz_rpy
 
@@ -29,15 +29,6 @@ H = 1e-5
 ATOL = 1e-9       # see the module docstring
 
 
-
-def random_q(model, rng, n):
-    lo, hi = model.limits.T
-    return rng.uniform(lo, hi, size=(n, model.n_joints))
-
-
-def random_deltas(model, rng, n, rot=0.02, lin=5e-3):
-    d = rng.normal(size=(n, model.n_joints + 1, 6)) * np.array([rot] * 3 + [lin] * 3)
-    return d.reshape(n, model.n_params)
 
 
 def fd_jacobian(model, q, delta, h=H):

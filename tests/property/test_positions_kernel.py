@@ -17,7 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from model_zoo import BASE, MODELS, PI, TOOL  # noqa: F401
+from model_zoo import BASE, MODELS, PI, TOOL, random_deltas, random_q  # noqa: F401
 from tolerance.kinematics import KinematicModel
 from tolerance.transforms import pose_from_xyz_rpy
 
@@ -36,15 +36,6 @@ def model_named(name):
         _CACHE[name] = MODELS[name]()
     return _CACHE[name]
 
-
-def random_q(model, rng, n):
-    lo, hi = model.limits.T
-    return rng.uniform(lo, hi, size=(n, model.n_joints))
-
-
-def random_deltas(model, rng, n, rot=0.02, lin=5e-3):
-    d = rng.normal(size=(n, model.n_joints + 1, 6)) * np.array([rot] * 3 + [lin] * 3)
-    return d.reshape(n, model.n_params)
 
 
 @pytest.mark.parametrize("name", sorted(MODELS))
