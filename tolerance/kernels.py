@@ -76,6 +76,7 @@ class ChainKernel:
         # registers; the generic one is the fallback (and its cross-check).
         self.specialise = specialise
         self._buffers = {}
+        self._p0 = None          # (pose-set key, nominal positions)
         self.backend = backend or ("numba" if HAVE_NUMBA else "numpy")
         if self.backend == "numba" and not HAVE_NUMBA:
             raise ValueError("backend 'numba' requested but numba is not importable")
@@ -144,11 +145,13 @@ class ChainKernel:
         P = cs.shape[0]
         C = self.coefficients(deltas)
         # The nominal positions go through the very same arithmetic as the
-        # robots, so that zero errors give exactly zero.
-        nominal = self._run(self.coefficients(np.zeros((1, self.n_params)), reuse=False),
-                            (cs, sn, lin),
-                            np.zeros((P, 3)), 1, "none", False, None, 0)
-        p0 = np.ascontiguousarray(nominal.s1[0])
+        # robots, so that zero errors give exactly zero; computed once per pose set.
+        key = np.ascontiguousarray(q, dtype=float).tobytes()
+        if self._p0 is None or self._p0[0] != key:
+            nominal = self._run(self.coefficients(np.zeros((1, self.n_params)), reuse=False),
+                                (cs, sn, lin), np.zeros((P, 3)), 1, "none", False, None, 0)
+            self._p0 = (key, np.ascontiguousarray(nominal.s1[0]))
+        p0 = self._p0[1]
         actual = self.pose_data(effects.q_actual) if effects is not None else (cs, sn, lin)
         out = self._run(C, actual, p0, S, metric, want_norms or metric == "p95", effects, robot0)
         if metric == "p95":
