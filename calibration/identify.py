@@ -89,6 +89,7 @@ from typing import Callable, Optional
 import numpy as np
 import pandas as pd
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
+from scipy.linalg.lapack import dposv
 
 from tolerance.transforms import PARAM_KINDS, rot_x, rot_y, rot_z, rotation_log
 
@@ -816,7 +817,12 @@ def _lsq(B, r, normal_eq):
     next iteration corrects it, since residuals are always exact); QR otherwise.
     """
     if normal_eq:
-        return cho_solve(cho_factor(B.T @ B), B.T @ r)
+        # One LAPACK call (Cholesky and solve): the matrices are tiny, so the
+        # wrappers' checks would cost more than the arithmetic.
+        _, y, info = dposv(B.T @ B, B.T @ r)
+        if info == 0:
+            return y
+        return cho_solve(cho_factor(B.T @ B), B.T @ r)      # raises LinAlgError with a reason
     Q, R = np.linalg.qr(B)
     return solve_triangular(R, Q.T @ r)
 
@@ -903,16 +909,32 @@ class IdentificationResult:
     column_scale: np.ndarray
     names: tuple
     nominal_stack: np.ndarray
-    weak_directions: tuple
-    param_std: np.ndarray
     residual_rms_before: dict
     residual_rms_after: dict
-    notes: tuple = field(default=())
     measure: str = "position"
     scale_length: float = 1.0
     m: int = 0
     rank_rtol: float = 1e-8
     keep_order: tuple = ()
+    # What the diagnostics below are computed from, on first use: most
+    # callers read only the estimate, and the diagnostics cost as much again.
+    _late: Optional["_Diagnostics"] = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def _diagnosed(self):
+        return self._late.run()
+
+    @property
+    def weak_directions(self) -> tuple:
+        return self._diagnosed[0]
+
+    @property
+    def param_std(self) -> np.ndarray:
+        return self._diagnosed[1]
+
+    @property
+    def notes(self) -> tuple:
+        return self._diagnosed[2]
 
     @cached_property
     def _words(self):
@@ -997,8 +1019,13 @@ def _spread(v, cov_x):
 
 
 def _subspace(prob, A0, cov, rank_rtol):
-    # Reduced SVD when it already gives all n right singular vectors.
-    _, s, Vt = np.linalg.svd(A0, full_matrices=A0.shape[0] < A0.shape[1])
+    # A tall stack: the SVD of its triangular factor has the same singular
+    # values and right vectors, at a fraction of the cost. Otherwise the full
+    # SVD gives all n right singular vectors.
+    if A0.shape[0] >= A0.shape[1]:
+        _, s, Vt = np.linalg.svd(np.linalg.qr(A0, mode="r"))
+    else:
+        _, s, Vt = np.linalg.svd(A0, full_matrices=True)
     rank = int(np.sum(s > rank_rtol * s[0])) if s.size and s[0] > 0 else 0
     V, N = Vt[:rank].T, Vt[rank:].T
     weak, keep = [], np.ones(rank, bool)
@@ -1178,29 +1205,6 @@ def identify(model, q, measured_positions, *, measured_rotations=None, noise_pos
                    f"relative {step / max(np.linalg.norm(x), 1e-300):.2g})")
     A_hat = A[0]
     rms_after = {k: float(v[0]) for k, v in prob.rms(r).items()}
-
-    # Covariance of the estimate within the fitted subspace, at the estimate:
-    # Cov_x = Vf (BᵀB)⁻¹ Vfᵀ = (Vf R⁻¹)(Vf R⁻¹)ᵀ with B = QR.
-    if Vf.shape[1]:
-        Rb = np.linalg.qr(A_hat @ Vf, mode="r")
-        G = Vf @ solve_triangular(Rb, np.eye(Rb.shape[0]))
-        param_std = np.sqrt(np.sum(G ** 2, axis=1)) / prob.D
-    else:
-        param_std = np.zeros(prob.n)
-
-    s_vis, V_vis = _visible_at_estimate(prob, A_hat, sub, rank_rtol)
-    weak = list(sub.weak)
-    if cov is not None:
-        for sv, v in zip(s_vis, V_vis.T):
-            std, spread = 1.0 / sv, _spread(v, sub.cov_x)
-            if std > spread:
-                weak.append(WeakDirection(
-                    v.copy(), std, spread, False,
-                    f"invisible at the nominal, weakly visible at the estimate (not fitted): "
-                    f"estimate std {std * 1e3:.3g} mm > tolerance spread {spread * 1e3:.3g} mm "
-                    f"(scaled, as lengths); largest components "
-                    f"{_describe_direction(v, prob.names)}"))
-    notes = list(_notes(prob, sub, s_vis, V_vis, A0))
     delta, c, e = prob.split((x / prob.D)[None])
     return IdentificationResult(
         delta=delta[0], compliance=c[0] if prob.k_c else None,
@@ -1210,11 +1214,46 @@ def identify(model, q, measured_positions, *, measured_rotations=None, noise_pos
         singular_values=sub.s,
         condition_number=float(sub.s[0] / sub.s[sub.rank - 1]) if sub.rank else np.inf,
         identifiable_basis=sub.V, null_space=sub.N, column_scale=prob.D, names=prob.names,
-        nominal_stack=A0,
-        weak_directions=tuple(weak), param_std=param_std, residual_rms_before=rms_before,
-        residual_rms_after=rms_after, notes=tuple(notes), measure=measure,
+        nominal_stack=A0, residual_rms_before=rms_before,
+        residual_rms_after=rms_after, measure=measure,
         scale_length=prob.L, m=prob.m, rank_rtol=float(rank_rtol),
-        keep_order=tuple(_keep_order(model, prob.n)))
+        keep_order=tuple(_keep_order(model, prob.n)),
+        _late=_Diagnostics(prob, sub, A0, A_hat, cov, float(rank_rtol)))
+
+
+@dataclass(frozen=True)
+class _Diagnostics:
+    """Weak directions, parameter std and notes of one identification."""
+    prob: "_Problem"
+    sub: _Subspace
+    A0: np.ndarray
+    A_hat: np.ndarray
+    cov: Optional[np.ndarray]
+    rank_rtol: float
+
+    def run(self):
+        prob, sub, A_hat, Vf = self.prob, self.sub, self.A_hat, self.sub.fit
+        # Covariance of the estimate within the fitted subspace, at the estimate:
+        # Cov_x = Vf (BᵀB)⁻¹ Vfᵀ = (Vf R⁻¹)(Vf R⁻¹)ᵀ with B = QR.
+        if Vf.shape[1]:
+            Rb = np.linalg.qr(A_hat @ Vf, mode="r")
+            G = Vf @ solve_triangular(Rb, np.eye(Rb.shape[0]))
+            param_std = np.sqrt(np.sum(G ** 2, axis=1)) / prob.D
+        else:
+            param_std = np.zeros(prob.n)
+        s_vis, V_vis = _visible_at_estimate(prob, A_hat, sub, self.rank_rtol)
+        weak = list(sub.weak)
+        if self.cov is not None:
+            for sv, v in zip(s_vis, V_vis.T):
+                std, spread = 1.0 / sv, _spread(v, sub.cov_x)
+                if std > spread:
+                    weak.append(WeakDirection(
+                        v.copy(), std, spread, False,
+                        f"invisible at the nominal, weakly visible at the estimate (not "
+                        f"fitted): estimate std {std * 1e3:.3g} mm > tolerance spread "
+                        f"{spread * 1e3:.3g} mm (scaled, as lengths); largest components "
+                        f"{_describe_direction(v, prob.names)}"))
+        return tuple(weak), param_std, _notes(prob, sub, s_vis, V_vis, self.A0)
 
 
 # ----------------------------------------------------------------------------

@@ -43,7 +43,7 @@ def kernel_source(types: str, tile: int, group: int, tilt: bool = False,
     w("import numpy as np")
     w("from numba import njit, prange")
     w("")
-    w("@njit(cache=True, parallel=True, fastmath={'contract'})")
+    w("@njit(cache=True, parallel=True, nogil=True, fastmath={'contract'})")
     w("def chain_stats(C, cs, sn, lin, p0, code, S, store, metric, norms, s1, s2, s4, mx,")
     w("                RT, res, key, robot0):")
     w(f"    TILE = {tile}")

@@ -110,20 +110,11 @@ class ChainKernel:
         S = deltas.shape[0]
         n_tiles = -(-S // TILE)
         if self.backend == "numba":
-            # Buffers are kept between chunks: fresh multi-megabyte arrays cost
-            # more in page faults than the arithmetic that fills them.
-            padded = self._buffer("padded", (n_tiles * TILE, self.n_params))
-            padded[:S] = deltas
-            padded[S:] = 0.0
+            # The buffer is kept between chunks: fresh multi-megabyte arrays
+            # cost more in page faults than the arithmetic that fills them.
             C = self._buffer("C", (n_tiles, self.n_joints + 1, 12, TILE)) if reuse else \
                 np.empty((n_tiles, self.n_joints + 1, 12, TILE))
-            # numpy's vectorised sin/cos are several times faster than libm's
-            # scalar calls inside the loop
-            ang = self._buffer("ang", (padded.shape[0], self.n_joints + 1, 3))
-            ang[...] = padded.reshape(padded.shape[0], -1, 6)[..., :3]
-            cos, sin = self._buffer("cos", ang.shape), self._buffer("sin", ang.shape)
-            _small_sincos_nb(ang.reshape(-1), cos.reshape(-1), sin.reshape(-1))
-            _coefficients_nb(padded, cos, sin, self.pre, self.post, C)
+            _coefficients_nb(np.ascontiguousarray(deltas), self.pre, self.post, C)
             return C
         padded = np.zeros((n_tiles * TILE, self.n_params))
         padded[:S] = deltas
@@ -312,52 +303,80 @@ _SMALL = 1.0 / 64.0      # below it the Taylor series is exact to double precisi
 
 
 if HAVE_NUMBA:
-    @njit(cache=True, fastmath={"contract"})
+    @njit(cache=True, nogil=True, inline="always")
+    def _sin_series(a):
+        a2 = a * a
+        return a + a * a2 * (-1.6666666666666666e-01 + a2 * (8.3333333333333333e-03
+               + a2 * (-1.9841269841269841e-04 + a2 * (2.7557319223985891e-06
+               + a2 * (-2.5052108385441719e-08 + a2 * 1.6059043836821615e-10)))))
+
+    @njit(cache=True, nogil=True, inline="always")
+    def _cos_series(a):
+        a2 = a * a
+        return 1.0 + a2 * (-0.5 + a2 * (4.1666666666666667e-02 + a2 * (-1.3888888888888889e-03
+               + a2 * (2.4801587301587302e-05 + a2 * (-2.7557319223985891e-07
+               + a2 * 2.0876756987868099e-09)))))
+
+    @njit(cache=True, nogil=True, fastmath={"contract"})
     def _small_sincos_nb(x, c, s):
         """sin and cos of error angles: the angles of tolerances are tiny, and
         for |x| < 1/64 the series to x¹³ is exact to double precision (the
         next term is below 1e-27·|x|); the rare larger ones go to libm."""
-        n = x.size
-        for i in range(n):
-            a = x[i]
-            a2 = a * a
-            s[i] = a + a * a2 * (-1.6666666666666666e-01 + a2 * (8.3333333333333333e-03
-                   + a2 * (-1.9841269841269841e-04 + a2 * (2.7557319223985891e-06
-                   + a2 * (-2.5052108385441719e-08 + a2 * 1.6059043836821615e-10)))))
-            c[i] = 1.0 + a2 * (-0.5 + a2 * (4.1666666666666667e-02 + a2 * (-1.3888888888888889e-03
-                   + a2 * (2.4801587301587302e-05 + a2 * (-2.7557319223985891e-07
-                   + a2 * 2.0876756987868099e-09)))))
-        for i in range(n):
-            if abs(x[i]) >= _SMALL:
+        for i in range(x.size):
+            if abs(x[i]) < _SMALL:
+                s[i] = _sin_series(x[i])
+                c[i] = _cos_series(x[i])
+            else:
                 s[i] = np.sin(x[i])
                 c[i] = np.cos(x[i])
 
-    @njit(cache=True, parallel=True)
-    def _coefficients_nb(deltas, cos, sin, pre, post, C):
+    @njit(cache=True, parallel=True, nogil=True, fastmath={"contract"})
+    def _coefficients_nb(deltas, pre, post, C):
+        """M'_i = pre_i·E(δ_i)·post_i of every robot, tile by tile; rows past
+        the last robot get δ = 0. sin/cos of the error angles as in
+        `_small_sincos_nb`, lane by lane so that the loop vectorises."""
+        S = deltas.shape[0]
         n1 = pre.shape[0]
-        for s in prange(deltas.shape[0]):
-            t, l = s // TILE, s % TILE
+        for t in prange(C.shape[0]):
+            ang = np.zeros((3, TILE))
+            tr = np.zeros((3, TILE))
+            cs = np.empty((3, TILE))
+            sn = np.empty((3, TILE))
+            valid = min(TILE, S - t * TILE)
             for i in range(n1):
-                ca, cb, cg = cos[s, i, 0], cos[s, i, 1], cos[s, i, 2]
-                sa, sb, sg = sin[s, i, 0], sin[s, i, 1], sin[s, i, 2]
-                e00, e01, e02 = cb * cg, -cb * sg, sb
-                e10, e11, e12 = sa * sb * cg + ca * sg, ca * cg - sa * sb * sg, -sa * cb
-                e20, e21, e22 = -ca * sb * cg + sa * sg, sa * cg + ca * sb * sg, ca * cb
-                for r in range(3):
-                    # row r of pre_R·E, then times post
-                    a0 = pre[i, r, 0] * e00 + pre[i, r, 1] * e10 + pre[i, r, 2] * e20
-                    a1 = pre[i, r, 0] * e01 + pre[i, r, 1] * e11 + pre[i, r, 2] * e21
-                    a2 = pre[i, r, 0] * e02 + pre[i, r, 1] * e12 + pre[i, r, 2] * e22
-                    for c in range(3):
-                        C[t, i, 3 * r + c, l] = a0 * post[i, 0, c] + a1 * post[i, 1, c] + a2 * post[i, 2, c]
-                    C[t, i, 9 + r, l] = (pre[i, r, 0] * deltas[s, 6 * i + 3]
-                                         + pre[i, r, 1] * deltas[s, 6 * i + 4]
-                                         + pre[i, r, 2] * deltas[s, 6 * i + 5]) + pre[i, r, 3]
+                for l in range(valid):
+                    for k in range(3):
+                        ang[k, l] = deltas[t * TILE + l, 6 * i + k]
+                        tr[k, l] = deltas[t * TILE + l, 6 * i + 3 + k]
+                for k in range(3):
+                    for l in range(TILE):
+                        sn[k, l] = _sin_series(ang[k, l])
+                        cs[k, l] = _cos_series(ang[k, l])
+                    for l in range(TILE):
+                        if abs(ang[k, l]) >= _SMALL:
+                            sn[k, l] = np.sin(ang[k, l])
+                            cs[k, l] = np.cos(ang[k, l])
+                for l in range(TILE):
+                    ca, cb, cg = cs[0, l], cs[1, l], cs[2, l]
+                    sa, sb, sg = sn[0, l], sn[1, l], sn[2, l]
+                    e00, e01, e02 = cb * cg, -cb * sg, sb
+                    e10, e11, e12 = sa * sb * cg + ca * sg, ca * cg - sa * sb * sg, -sa * cb
+                    e20, e21, e22 = -ca * sb * cg + sa * sg, sa * cg + ca * sb * sg, ca * cb
+                    for r in range(3):
+                        # row r of pre_R·E, then times post
+                        a0 = pre[i, r, 0] * e00 + pre[i, r, 1] * e10 + pre[i, r, 2] * e20
+                        a1 = pre[i, r, 0] * e01 + pre[i, r, 1] * e11 + pre[i, r, 2] * e21
+                        a2 = pre[i, r, 0] * e02 + pre[i, r, 1] * e12 + pre[i, r, 2] * e22
+                        for c in range(3):
+                            C[t, i, 3 * r + c, l] = a0 * post[i, 0, c] + a1 * post[i, 1, c] \
+                                + a2 * post[i, 2, c]
+                        C[t, i, 9 + r, l] = (pre[i, r, 0] * tr[0, l] + pre[i, r, 1] * tr[1, l]
+                                             + pre[i, r, 2] * tr[2, l]) + pre[i, r, 3]
 
     # 'contract' lets LLVM fuse a·b + c into one FMA (one rounding instead of
     # two): still exact float64 arithmetic, and every robot of a tile takes
     # the same vector path, so results stay independent of chunking.
-    @njit(cache=True, parallel=True, fastmath={"contract"})
+    @njit(cache=True, parallel=True, nogil=True, fastmath={"contract"})
     def _chain_stats_nb(C, cs, sn, lin, prismatic, p0, code, S, store,
                         metric, norms, s1, s2, s4, mx):
         n_tiles, n1 = C.shape[0], C.shape[1]

@@ -8,6 +8,7 @@ order at the end, so every figure is identical whatever the chunk size.
 """
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -155,8 +156,8 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
         chunks = _distributed_chunks(client, model, tolerances, poses, seed, samples, chunk,
                                      metric, effects, backend, starts)
     else:
-        chunks = (evaluate_chunk(model, tolerances, poses, seed, start, min(samples, start + chunk),
-                                 metric, effects, kernel=kernel) for start in starts)
+        chunks = _local_chunks(kernel, tolerances, poses, seed, samples, chunk, metric, effects,
+                               starts)
     for start, st in zip(starts, chunks):
         stop = min(samples, start + chunk)
         metric_all[start:stop] = st.metric
@@ -190,8 +191,28 @@ def evaluate_chunk(model, tolerances, poses, seed, start, stop, metric, effects=
     A pure function of its arguments — what a worker of a cluster runs.
     """
     kernel = kernel if kernel is not None else ChainKernel(model, backend=backend)
+    return kernel.evaluate(poses, robot_deltas(tolerances, seed, start, stop), metric,
+                           effects=effects, robot0=start)
+
+
+def robot_deltas(tolerances, seed, start, stop):
+    """Error vectors δ of robots start … stop−1 (stream ROBOTS)."""
     x = draw_inputs(tolerances, seed=seed, start=start, stop=stop, stream=Stream.ROBOTS)
-    return kernel.evaluate(poses, tolerances.to_deltas(x), metric, effects=effects, robot0=start)
+    return tolerances.to_deltas(x)
+
+
+def _local_chunks(kernel, tolerances, poses, seed, samples, chunk, metric, effects, starts):
+    """Chunks evaluated here, in order. The next chunk's robots are drawn on
+    a second thread while the kernel (which releases the GIL) runs this one:
+    the draws cost about as much as the kinematics."""
+    draw = lambda s: robot_deltas(tolerances, seed, s, min(samples, s + chunk))
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        ahead = pool.submit(draw, starts[0])
+        for i, start in enumerate(starts):
+            deltas = ahead.result()
+            if i + 1 < len(starts):
+                ahead = pool.submit(draw, starts[i + 1])
+            yield kernel.evaluate(poses, deltas, metric, effects=effects, robot0=start)
 
 
 def _distributed_chunks(client, model, tolerances, poses, seed, samples, chunk, metric,
