@@ -88,7 +88,7 @@ class AnalysisResult:
             "settings": {
                 "samples": acc.n_samples, "poses": int(self.poses.shape[0]),
                 "sampling": d.workspace.sampling, "metric": acc.metric,
-                "rng_block": acc.rng_block, "chunk": acc.chunk,
+                "rng": acc.rng, "chunk": acc.chunk,
                 "model": "six-parameter error model, float64, "
                          + ("first-order (checked)" if acc.extras.get("method") == "linear" else "exact"),
                 "method_check": acc.extras.get("linear_check"),

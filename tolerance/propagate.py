@@ -8,7 +8,6 @@ order at the end, so every figure is identical whatever the chunk size.
 """
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -16,12 +15,12 @@ import numpy as np
 
 from .kernels import GROUP, ChainKernel, LinearisedKernel
 from .linear import LinearResult, linear_propagation
-from .sampling import RNG_BLOCK, Stream, draw_inputs
+from .sampling import ROBOT_RNG, Stream, draw_inputs
 from .stats import Estimate, mean_estimate, quantile_estimate, robots_needed, wilson_interval
 
 METRICS = ("max", "rms", "p95")
 SUM_BLOCK = GROUP        # robots per partial sum (chunks are whole groups)
-_CHUNK_SAMPLE_POSES = 1 << 20   # robots × poses per chunk: inputs stay a few MB
+_CHUNK_SAMPLE_POSES = 1 << 19   # robots × poses per chunk: coefficients stay in L2
 
 
 def robot_metric(norms: np.ndarray, metric: str) -> np.ndarray:
@@ -69,8 +68,8 @@ class PropagationResult:
     analytic: LinearResult
     seed: int
     n_samples: int
-    rng_block: int = RNG_BLOCK
     chunk: int = 0
+    rng: str = ROBOT_RNG
     extras: dict = field(default_factory=dict)
 
     @property
@@ -101,12 +100,9 @@ class PropagationResult:
 
 
 def default_chunk(n_poses: int) -> int:
-    """Robots per chunk: whole RNG blocks where they fit (no block is drawn
-    twice), else whole groups of SUM_BLOCK; about 2^20 robot-poses."""
-    target = _CHUNK_SAMPLE_POSES // max(1, n_poses)
-    if target >= RNG_BLOCK:
-        return (target // RNG_BLOCK) * RNG_BLOCK
-    return max(1, target // SUM_BLOCK) * SUM_BLOCK
+    """Robots per chunk: whole groups of SUM_BLOCK,
+    about 2^19 robot-poses (measured fastest: a chunk's coefficients stay in L2)."""
+    return max(1, (_CHUNK_SAMPLE_POSES // max(1, n_poses)) // SUM_BLOCK) * SUM_BLOCK
 
 
 def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str = "max",
@@ -202,17 +198,11 @@ def robot_deltas(tolerances, seed, start, stop):
 
 
 def _local_chunks(kernel, tolerances, poses, seed, samples, chunk, metric, effects, starts):
-    """Chunks evaluated here, in order. The next chunk's robots are drawn on
-    a second thread while the kernel (which releases the GIL) runs this one:
-    the draws cost about as much as the kinematics."""
-    draw = lambda s: robot_deltas(tolerances, seed, s, min(samples, s + chunk))
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        ahead = pool.submit(draw, starts[0])
-        for i, start in enumerate(starts):
-            deltas = ahead.result()
-            if i + 1 < len(starts):
-                ahead = pool.submit(draw, starts[i + 1])
-            yield kernel.evaluate(poses, deltas, metric, effects=effects, robot0=start)
+    """Chunks evaluated here, in order."""
+    for start in starts:
+        stop = min(samples, start + chunk)
+        yield kernel.evaluate(poses, robot_deltas(tolerances, seed, start, stop), metric,
+                              effects=effects, robot0=start)
 
 
 def _distributed_chunks(client, model, tolerances, poses, seed, samples, chunk, metric,

@@ -1,8 +1,9 @@
 """Random streams, robot populations and workspace pose designs.
 
-Sample i of a stream depends only on (seed, stream, i): draws come in whole
-blocks of RNG_BLOCK from a generator keyed by (block, stream, seed), so a
-population is the same whatever the chunk size or the worker that draws it.
+Robot i of a population depends only on (seed, stream, i): its inputs are
+counter-based deviates (`deviates`), the same whatever the chunk size or the
+worker that draws them. Other uses (poses, noise, …) draw from numpy
+generators keyed by (block, stream, seed) (`block_rng`).
 """
 from __future__ import annotations
 
@@ -12,7 +13,9 @@ from enum import IntEnum
 import numpy as np
 from scipy.stats import qmc
 
-RNG_BLOCK = 4096
+from .deviates import normals, stream_key, uniforms
+
+ROBOT_RNG = "counter-based: SplitMix64 word of (seed, stream, robot, input), 256-layer ziggurat"
 SAMPLINGS = ("random", "sobol", "grid")
 
 
@@ -39,23 +42,24 @@ def block_rng(seed: int, stream: Stream, block: int) -> np.random.Generator:
         [int(block), int(stream), int(seed)])))
 
 
+UNIFORM_STREAM = 0x80    # stream id | this: the uniform deviates of a stream
+
+
 def draw_inputs(tolerances, *, seed: int, start: int, stop: int,
                 stream: Stream = Stream.ROBOTS) -> np.ndarray:
-    """Inputs x of robots start … stop-1, shape (stop − start, n_inputs).
+    """Inputs x of robots start … stop−1, shape (stop − start, n_inputs).
 
-    Each block is drawn whole and then cut, so robot i is the same whatever
-    range it is drawn in.
+    Counter-based deviates (`deviates`): robot i's inputs depend only on
+    (seed, stream, i), whatever range they are drawn in, and the draw runs
+    in parallel.
     """
     if not 0 <= start <= stop:
         raise ValueError(f"need 0 ≤ start ≤ stop, got {start}, {stop}")
-    first, last = start // RNG_BLOCK, (stop - 1) // RNG_BLOCK if stop > start else start // RNG_BLOCK - 1
-    parts = [tolerances.sample_inputs(block_rng(seed, stream, b), RNG_BLOCK)
-             for b in range(first, last + 1)]
-    if not parts:
-        return np.zeros((0, tolerances.n_inputs))
-    x = np.concatenate(parts)
-    off = start - first * RNG_BLOCK
-    return x[off:off + (stop - start)]
+    n = tolerances.n_inputs
+    z = normals(stream_key(seed, int(stream)), start, stop, n)
+    u = uniforms(stream_key(seed, int(stream) | UNIFORM_STREAM), start, stop, n) \
+        if tolerances.has_uniform else None
+    return tolerances.inputs_from_deviates(z, u)
 
 
 def grid_levels(n_poses: int, n_joints: int) -> int:

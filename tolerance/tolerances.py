@@ -140,19 +140,23 @@ class ToleranceSet:
         C = self.coefficient_matrix
         return (C.T * self.input_sigma**2) @ C if self.n_inputs else np.zeros((self.n_params,) * 2)
 
-    def sample_inputs(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        """Draw n robots' inputs, shape (n, n_inputs).
+    @property
+    def has_uniform(self) -> bool:
+        return any(inp.distribution == "uniform" for inp in self.inputs)
 
-        A standard-normal array is drawn whole, then (only if some input is
-        uniform) a uniform one, so a column's values do not depend on the
-        distributions of the other columns.
-        """
-        x = rng.standard_normal((n, self.n_inputs))
+    def inputs_from_deviates(self, z: np.ndarray, u=None) -> np.ndarray:
+        """Inputs from standard normals z (n, n_inputs) and, if some input is
+        uniform, uniforms u on (0, 1) of the same shape: a normal input takes
+        its column of z, a uniform one its column of u, so a column's values
+        do not depend on the distributions of the other columns. z is
+        overwritten."""
+        x = z
         x *= self.input_sigma
         x += self.input_mean
         uni = [j for j, inp in enumerate(self.inputs) if inp.distribution == "uniform"]
         if uni:
-            u = rng.random((n, self.n_inputs))
+            if u is None:
+                raise ValueError("uniform inputs need uniform deviates u")
             for j in uni:
                 inp = self.inputs[j]
                 x[:, j] = inp.low + (inp.high - inp.low) * u[:, j]

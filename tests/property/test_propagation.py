@@ -3,7 +3,7 @@ import pytest
 
 from helpers import DEG, puma, uniform_tolerances
 from tolerance.propagate import propagate, robot_metric
-from tolerance.sampling import RNG_BLOCK, Stream, draw_inputs, workspace_poses
+from tolerance.sampling import Stream, draw_inputs, workspace_poses
 from tolerance.tolerances import ToleranceInput
 
 MODEL = puma()
@@ -12,9 +12,9 @@ POSES = workspace_poses(MODEL.limits, 32, "sobol", seed=3)
 
 def test_draws_do_not_depend_on_the_range_they_are_drawn_in():
     tol = uniform_tolerances(MODEL)
-    whole = draw_inputs(tol, seed=5, start=0, stop=RNG_BLOCK + 100)
-    part = draw_inputs(tol, seed=5, start=RNG_BLOCK - 3, stop=RNG_BLOCK + 7)
-    np.testing.assert_array_equal(part, whole[RNG_BLOCK - 3:RNG_BLOCK + 7])
+    whole = draw_inputs(tol, seed=5, start=0, stop=5000)
+    for a, b in ((4093, 4103), (0, 1), (4999, 5000), (17, 2500)):
+        np.testing.assert_array_equal(draw_inputs(tol, seed=5, start=a, stop=b), whole[a:b])
 
 
 def test_streams_do_not_share_draws():
