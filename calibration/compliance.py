@@ -416,6 +416,9 @@ class Deflection:
         return bool(np.all(self.residual < PASS_TOL))
 
 
+_MEMO_SIZE = 4     # deflections kept per compliance model (measured and validation sets)
+
+
 @dataclass(frozen=True, eq=False)
 class ComplianceModel:
     """Compliant drives and base bearing of an arm under gravity.
@@ -450,6 +453,10 @@ class ComplianceModel:
     gravity: GravityModel
     drives: Mapping = field(default_factory=dict)
     bearing_stiffness: Optional[object] = None
+    # The last few deflections, by configurations: what-if studies re-run the
+    # same robots (same masses, same motor positions) with other errors δ,
+    # which the deflection does not depend on. Not copied by `replace`.
+    _memo: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self):
         if not isinstance(self.gravity, GravityModel):
@@ -521,6 +528,20 @@ class ComplianceModel:
         equations, the stopping rule and the sign conventions.
         """
         q_motor = _check_q(self.gravity.model, q_motor, "q_motor")
+        key = (q_motor.shape, q_motor.tobytes())
+        hit = self._memo.get(key)
+        if hit is not None:
+            return hit
+        out = self._deflect(q_motor)
+        for a in dataclasses.astuple(out):
+            if isinstance(a, np.ndarray):
+                a.setflags(write=False)         # shared with later calls
+        if len(self._memo) >= _MEMO_SIZE:
+            self._memo.pop(next(iter(self._memo)))
+        self._memo[key] = out
+        return out
+
+    def _deflect(self, q_motor) -> Deflection:
         n = self.n_joints
         flat = q_motor.reshape(-1, n)
         P = flat.shape[0]

@@ -123,14 +123,18 @@ class Simulator:
     def robot(self, r: int):
         """(true δ, true compliance model or None) of robot r."""
         if r not in self._robots:
-            x = draw_inputs(self.tolerances, seed=self.seed, start=r, stop=r + 1)
-            delta = self.tolerances.to_deltas(x)[0]
+            x = draw_inputs(self.tolerances, seed=self.seed, start=r, stop=r + 1)[0]
             cm = None
             if self.compliance is not None:
                 cm = self.compliance.perturbed(MASS_TOLERANCE, payload_tolerance=PAYLOAD_TOLERANCE,
                                                rng=block_rng(self.seed, Stream.MASSES, r))
-            self._robots[r] = (delta, cm)
-        return self._robots[r]
+            self._robots[r] = (x, self.tolerances.to_deltas(x[None])[0], cm)
+        return self._robots[r][1:]
+
+    def robot_inputs(self, r: int) -> np.ndarray:
+        """Robot r's random inputs x (n_inputs,) [m, rad]."""
+        self.robot(r)
+        return self._robots[r][0]
 
     def base_case(self) -> Case:
         c = self.cal
@@ -200,8 +204,21 @@ class Simulator:
         return res.observability()
 
     # -- one case --------------------------------------------------------------------
-    def run(self, case: Case, robots: int, validation: np.ndarray, *, q_measured=None) -> CaseResult:
+    def run(self, case: Case, robots: int, validation: np.ndarray, *, q_measured=None,
+            scale=None, tolerance_cov=None) -> CaseResult:
+        """Calibrate robots 0 … robots−1 and validate them.
+
+        scale : (n_inputs,) factors on the tolerance bands — robot r then has
+            inputs scale·x_r (a band ±t becomes ±scale·t; the same robots,
+            masses, noise and encoder errors: common random numbers).
+        tolerance_cov : Σ_δ the identification assumes (weak directions);
+            default the design's.
+        """
         model = self.model
+        if scale is not None:
+            scale = np.asarray(scale, dtype=float)
+            if scale.shape != (self.tolerances.n_inputs,) or np.any(~(scale > 0)):
+                raise ValueError(f"scale must hold {self.tolerances.n_inputs} positive factors")
         q = self.measurement_poses(case) if q_measured is None else q_measured
         T_ib = self.cal.T_instrument_base
         # An unknown instrument pose: the robot really stands at T_true; the
@@ -213,6 +230,8 @@ class Simulator:
         pose = case.measure == "pose"
         for r in range(robots):
             delta, cm = self.robot(r)
+            if scale is not None:
+                delta = self.tolerances.to_deltas((scale * self.robot_inputs(r))[None])[0]
             cm = cm if case.compliance else None
             res = self.resolution if case.encoder else None
             m = simulate_measurements(model, delta, q, encoder_resolution=res, compliance=cm,
@@ -234,7 +253,8 @@ class Simulator:
                                   measured_rotations=np.array(meas_R) if pose else None,
                                   noise_position=case.noise_position,
                                   noise_orientation=case.noise_orientation if pose else None,
-                                  tolerance_cov=self.tolerances.delta_cov,
+                                  tolerance_cov=self.tolerances.delta_cov
+                                  if tolerance_cov is None else tolerance_cov,
                                   T_instrument_base=T_ib, **kw)
         truth = np.array(truth_val)                                   # (R, V, 3)
         if not case.instrument_known:
@@ -418,21 +438,40 @@ STUDIES = {
 }
 
 
+@dataclass(frozen=True, eq=False)
+class Prepared:
+    """The design's calibration case run once on its robots: what the
+    calibration block and the inverse mode both start from."""
+    sim: Simulator
+    case: Case
+    q: np.ndarray                      # measurement configurations (m, n)
+    validation: np.ndarray             # (V, n)
+    robots: int
+    main: CaseResult
+
+
+def prepare_calibration(design, *, seed=None, robots=None) -> Prepared:
+    sim = Simulator(design, seed=seed)
+    base = sim.base_case()
+    robots = sim.cal.robots if robots is None else int(robots)
+    q = sim.measurement_poses(base)
+    validation = sim.validation_poses(sim.cal.validation_poses)
+    main = sim.run(base, robots, validation, q_measured=q)
+    return Prepared(sim, base, q, validation, robots, main)
+
+
 def calibrate_design(design, *, seed=None, robots=None, studies=tuple(STUDIES),
-                     progress=None) -> dict:
+                     progress=None, prepared: Optional[Prepared] = None) -> dict:
     """The calibration study the design's `calibration` section describes.
 
     Returns the JSON-ready `calibration` block (mm) and the population
     accuracy after calibration.
     """
-    sim = Simulator(design, seed=seed)
+    prep = prepared or prepare_calibration(design, seed=seed, robots=robots)
+    sim, base, q, validation, main, robots = (prep.sim, prep.case, prep.q, prep.validation,
+                                              prep.main, prep.robots)
     cal = sim.cal
-    base = sim.base_case()
-    robots = cal.robots if robots is None else int(robots)
-    q = sim.measurement_poses(base)
     report = identification_report(sim, base, q)
-    validation = sim.validation_poses(cal.validation_poses)
-    main = sim.run(base, robots, validation, q_measured=q)
     spec = design.spec
     metric = spec.metric
     out = dict(report)

@@ -1,0 +1,117 @@
+"""The inverse mode on a small calibrated UR5-class design, checked by
+calibrating robots again through the simulator (the real, iterated
+identification) — other robots, other bands — rather than by the first-order
+model the decisions use."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import tolerance
+from calibration.studies import Simulator, robot_metric_of
+from tolerance.decisions import calibration_and_decisions
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _design(tmp, noise, measurements, promise="0.3 mm", costs=""):
+    src = (ROOT / "examples/ur5.yaml").read_text()
+    src = src.replace("  yield: 0.99\n", f"  yield: 0.99\n  after_calibration: {promise}\n")
+    src = src.replace("tolerances:\n", "tolerances:\n" + costs) if costs else src
+    src += (f"\ncalibration:\n  measurements: {measurements}\n  measure: position\n"
+            f"  noise: {{position: {noise}}}\n"
+            "  instrument: {known: true, xyz: [2000, 0, 0], rpy: [0, 0, 180], "
+            "units: {length: mm, angle: deg}}\n"
+            "  poses: {select: random}\n  validation_poses: 200\n  robots: 60\n")
+    path = Path(tmp) / f"ur5_{noise.replace(' ', '')}_{measurements}.yaml"
+    path.write_text(src)
+    return tolerance.load_design(path)
+
+
+@pytest.fixture(scope="module")
+def precise(tmp_path_factory):
+    d = _design(tmp_path_factory.mktemp("d"), "0.05 mm", 40)
+    return d, calibration_and_decisions(d)
+
+
+@pytest.fixture(scope="module")
+def noisy(tmp_path_factory):
+    d = _design(tmp_path_factory.mktemp("d"), "0.2 mm", 12)
+    return d, calibration_and_decisions(d)
+
+
+def test_a_precise_calibration_loosens_every_band_and_other_robots_agree(precise):
+    d, (cal, inv) = precise
+    out = inv.to_dict()
+    assert {r["action"] for r in out["recommendations"]} == {"loosen"}
+    assert out["loosen_check"]["passed"]
+    assert out["contributors_share"]["tolerances_first_order"] < 1e-6
+    # Independent check: 60 other robots (another seed) with every band ×2,
+    # calibrated with the looser bands as the prior, keep the promise.
+    sim = Simulator(d, seed=12345)
+    case = sim.base_case()
+    val = sim.validation_poses(200)
+    scale = np.full(d.tolerances.n_inputs, 2.0)
+    from tolerance.decisions import scaled_tolerances
+    res = sim.run(case, 60, val, scale=scale,
+                  tolerance_cov=scaled_tolerances(d.tolerances, scale).delta_cov)
+    figure = np.quantile(robot_metric_of(res.error_after, d.spec.metric), d.spec.yield_required)
+    assert figure <= d.spec.after_calibration
+    before = np.quantile(robot_metric_of(res.error_before, d.spec.metric), d.spec.yield_required)
+    assert before > 3 * figure                         # calibration did the work
+
+
+def test_weak_directions_leave_their_tolerances_and_the_simulator_agrees(noisy):
+    d, (cal, inv) = noisy
+    out = inv.to_dict()
+    s = out["settings"]
+    assert 0 < s["fitted"] < s["identifiable"]
+    assert any("left out of the fit" in n for n in out["notes"])
+    recs = sorted(out["recommendations"], key=lambda r: -r["effect_after_mm"])
+    assert recs[0]["effect_after_mm"] > 0.01
+    # Each of the top inputs alone on the same robots (the others ×1e-9), minus
+    # the robots with no errors at all: what that input leaves after the real
+    # identification (weak directions dropped by the same rule), vs first order.
+    sim = Simulator(d)
+    case = sim.base_case()
+    q = sim.measurement_poses(case)
+    val = sim.validation_poses(d.calibration.validation_poses)
+    names = d.tolerances.names
+    none = sim.run(case, 60, val, q_measured=q, scale=np.full(len(names), 1e-9))
+    ms_none = np.mean(none.error_after ** 2, axis=1)
+    for r in recs[:3]:
+        scale = np.full(len(names), 1e-9)
+        scale[names.index(r["name"])] = 1.0
+        alone = sim.run(case, 60, val, q_measured=q, scale=scale)
+        diff = np.mean(alone.error_after ** 2, axis=1) - ms_none        # per robot [m²]
+        z = (diff.mean() - (r["effect_after_mm"] * 1e-3) ** 2) / (diff.std(ddof=1) / np.sqrt(60))
+        assert abs(z) < 4, (r["name"], z)
+
+
+def test_a_missed_promise_tightens_the_top_drivers_only(noisy):
+    d, (cal, inv) = noisy
+    out = inv.to_dict()
+    assert out["after"]["spec_met"] is False
+    acts = [r["action"] for r in out["recommendations"]]
+    assert "loosen" not in acts and out["loosen_check"] is None
+    tight = [r for r in out["recommendations"] if r["action"] == "tighten"]
+    kept = [r for r in out["recommendations"] if r["action"] == "keep"]
+    assert tight and kept
+    assert min(r["effect_after_mm"] for r in tight) >= max(r["effect_after_mm"] for r in kept)
+
+
+def test_allocation_with_costs_is_cheaper_and_simulated(tmp_path):
+    costs = "  costs: {length: {a: 1, b: 0.05 mm}, angle: {a: 1, b: 0.01 deg}}\n"
+    d = _design(tmp_path, "0.05 mm", 40, costs=costs)
+    cal, inv = calibration_and_decisions(d)
+    al = inv.to_dict()["allocation"]
+    assert al["feasible"] and al["verified"]
+    assert al["cost_allocated"] < al["cost_design"]
+    assert al["simulated_after_mm"] <= al["target_mm"]
+    f = np.array([t["factor"] for t in al["tolerances"]])
+    assert np.all((f >= 0.25 - 1e-12) & (f <= 4.0 + 1e-12))
+    # the cost model itself: Σ a + b/t over the inputs, by hand
+    tol = d.tolerances
+    b = {"length": 0.05e-3, "angle": np.radians(0.01)}
+    hand = sum(1 + b[i.kind] / i.half_width for i in tol.inputs)
+    assert al["cost_design"] == pytest.approx(hand, rel=1e-12)
