@@ -81,7 +81,6 @@ have "no effect on the measured quantity".
 """
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 from typing import Callable, Optional
@@ -276,13 +275,7 @@ def _chain_numpy(model, q, deltas, *, pose, joint=False):
 
 
 # -- numba backend of _chain (same formulas, one pose at a time) -------------
-try:  # numba is optional at run time: the numpy path above is the fallback
-    if os.environ.get("TOLERANCE_NO_NUMBA"):
-        raise ImportError("disabled by TOLERANCE_NO_NUMBA")
-    from numba import njit, prange
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - exercised where numba is missing
-    HAVE_NUMBA = False
+from tolerance.jit import HAVE_NUMBA, njit, prange
 
 if HAVE_NUMBA:
     @njit(cache=True)

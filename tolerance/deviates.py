@@ -25,19 +25,11 @@ from __future__ import annotations
 
 import math
 import operator
-import os
 
 import numpy as np
 
-try:  # numba is optional at run time: the numpy path is the fallback
-    if os.environ.get("TOLERANCE_NO_NUMBA"):
-        raise ImportError("disabled by TOLERANCE_NO_NUMBA")
-    from numba import njit, prange
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - exercised where numba is missing
-    HAVE_NUMBA = False
+from .jit import BACKENDS, HAVE_NUMBA, njit, prange, resolve_backend
 
-BACKENDS = ("numba", "numpy")
 R = 3.6541528853610088          # start of the normal tail (256 layers)
 V_PUBLISHED = 4.92867323399e-3  # area per layer as usually quoted for R
 MASK64 = (1 << 64) - 1
@@ -104,15 +96,6 @@ def stream_key(seed: int, stream: int) -> int:
     return _mix(_mix(seed) + stream * GAMMA)
 
 
-def _resolve_backend(backend):
-    backend = backend or ("numba" if HAVE_NUMBA else "numpy")
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    if backend == "numba" and not HAVE_NUMBA:
-        raise ValueError("backend 'numba' requested but numba is not importable")
-    return backend
-
-
 def _setup(key, start, stop, n, backend, out):
     """Checked arguments, the output and the counter base: element f of the
     flattened output has word mix(base + (f + 1)·γ)."""
@@ -130,7 +113,7 @@ def _setup(key, start, stop, n, backend, out):
         raise ValueError(f"out must be a writeable C-contiguous float64 array of shape "
                          f"{(stop - start, n)}")
     base = (key + start * n * GAMMA) & MASK64
-    return out, np.uint64(base), _resolve_backend(backend)
+    return out, np.uint64(base), resolve_backend(backend)
 
 
 def normals(key: int, start: int, stop: int, n: int, *, backend: str | None = None,

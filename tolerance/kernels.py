@@ -14,11 +14,12 @@ formed in one fixed order, so results do not depend on chunking or threads.
 """
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
+
+from .jit import HAVE_NUMBA, njit, prange, resolve_backend
 
 from .kernelgen import quantisation_errors, specialised_kernel
 from .transforms import rot_x
@@ -27,14 +28,6 @@ GROUP = 256          # robots per partial sum; equals propagate.SUM_BLOCK
 TILE = 32            # robots per tile: one tile's coefficients stay in L1
 METRIC_CODES = {"max": 0, "rms": 1, "p95": 2, "none": 3}
 
-try:  # numba is optional at run time: the numpy path is the fallback
-    if os.environ.get("TOLERANCE_NO_NUMBA"):
-        raise ImportError("disabled by TOLERANCE_NO_NUMBA")
-    import numba
-    from numba import njit, prange
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - exercised where numba is missing
-    HAVE_NUMBA = False
 
 
 def _z_to_axis(a):
@@ -77,9 +70,7 @@ class ChainKernel:
         self.specialise = specialise
         self._buffers = {}
         self._p0 = None          # (pose-set key, nominal positions)
-        self.backend = backend or ("numba" if HAVE_NUMBA else "numpy")
-        if self.backend == "numba" and not HAVE_NUMBA:
-            raise ValueError("backend 'numba' requested but numba is not importable")
+        self.backend = resolve_backend(backend)
 
     # -- poses -----------------------------------------------------------------
     def pose_data(self, q):
