@@ -56,6 +56,61 @@ class CalibrationTransfer:
         return np.asarray(second_moments, dtype=float) * np.mean(np.sum(e * e, axis=2), axis=1)
 
 
+@dataclass(frozen=True)
+class LinearEstimator:
+    """The identification to first order at the nominal: θ̂ = E·(A·x + n) in
+    SI unknowns θ = [δ, compliances], x = D·θ scaled, n the whitened noise
+    (unit variance per row).
+
+    E : (n_unknowns, m·rows) — D⁻¹·V_f·B⁺; A : (m·rows, n_unknowns) the scaled,
+    whitened nominal stack; D : (n_unknowns,) column scale; n_params : how
+    many unknowns are geometric (the first ones); rank, fitted : counts.
+    """
+    E: np.ndarray
+    A: np.ndarray
+    D: np.ndarray
+    n_params: int
+    rank: int
+    fitted: int
+    problem: object
+
+    @property
+    def geometric_gain(self) -> np.ndarray:
+        """M (n_params, n_params): δ̂ = M·δ + noise, when the robot's
+        compliances (if identified) are taken up by their own columns."""
+        k = self.n_params
+        return self.E[:k] @ (self.A[:, :k] * self.D[:k])
+
+
+def linear_estimator(model, q, *, measure: str = "position", noise_position: float,
+                     noise_orientation: Optional[float] = None, tolerance_cov=None,
+                     compliance_torques=None, compliance_joints=None, scale_length=None,
+                     rank_rtol: float = 1e-8) -> LinearEstimator:
+    """`identify`'s estimate linearised at the nominal, for the configurations q."""
+    if measure not in ("position", "pose"):
+        raise ValueError(f"measure must be 'position' or 'pose', got {measure!r}")
+    qm = check_configurations(model, q, "q_measured", "m")
+    rot = np.zeros((1, 3, 3)) if measure == "pose" else None
+    measure, noise_position, noise_orientation, scale_length = _check_settings(
+        rot, noise_position, noise_orientation, scale_length)
+    tau, joints = _compliance_spec(model, compliance_torques, compliance_joints, qm.shape[0])
+    pm = _Problem(model, qm, measure=measure, noise_position=noise_position,
+                  noise_orientation=noise_orientation, scale_length=scale_length, tau=tau,
+                  joints=joints)
+    cov = _check_cov(tolerance_cov, pm)
+    _, A = pm.evaluate(np.zeros((1, pm.n)), np.zeros((1, pm.m, 3)), _zero_rot(pm),
+                       jacobian=True)
+    A = A[0]
+    sub = _subspace(pm, A, cov, rank_rtol)
+    Vf = sub.fit
+    if Vf.shape[1]:
+        Q, Rb = np.linalg.qr(A @ Vf)
+        E = (Vf @ np.linalg.solve(Rb, Q.T)) / pm.D[:, None]
+    else:
+        E = np.zeros((pm.n, A.shape[0]))
+    return LinearEstimator(E, A, pm.D, pm.n_params, int(sub.rank), int(Vf.shape[1]), pm)
+
+
 def calibration_transfer(model, q_measured, q_validation, *, measure: str = "position",
                          noise_position: float, noise_orientation: Optional[float] = None,
                          tolerance_cov=None, compliance_torques=None,
@@ -75,50 +130,38 @@ def calibration_transfer(model, q_measured, q_validation, *, measure: str = "pos
     compliance_joints (k,) : identify a linear compliance per joint too; the
         calibrated model then predicts the validation poses with it.
     """
-    if measure not in ("position", "pose"):
-        raise ValueError(f"measure must be 'position' or 'pose', got {measure!r}")
-    qm = check_configurations(model, q_measured, "q_measured", "m")
     qv = check_configurations(model, q_validation, "q_validation", "V")
-    rot = np.zeros((1, 3, 3)) if measure == "pose" else None
-    measure, noise_position, noise_orientation, scale_length = _check_settings(
-        rot, noise_position, noise_orientation, scale_length)
-    tau_m, joints = _compliance_spec(model, compliance_torques, compliance_joints, qm.shape[0])
+    est = linear_estimator(model, q_measured, measure=measure, noise_position=noise_position,
+                           noise_orientation=noise_orientation, tolerance_cov=tolerance_cov,
+                           compliance_torques=compliance_torques,
+                           compliance_joints=compliance_joints, scale_length=scale_length,
+                           rank_rtol=rank_rtol)
+    pm = est.problem
     tau_v, _ = _compliance_spec(model, compliance_torques_validation,
-                                None if compliance_torques_validation is None else joints,
+                                None if compliance_torques_validation is None else pm.joints,
                                 qv.shape[0])
-    if joints.size and tau_v is None:
+    if pm.joints.size and tau_v is None:
         raise ValueError("identified compliance needs compliance_torques_validation (V, k) too")
-    kw = dict(measure=measure, noise_position=noise_position,
-              noise_orientation=noise_orientation, scale_length=scale_length, joints=joints)
-    pm = _Problem(model, qm, tau=tau_m, **kw)
-    pv = _Problem(model, qv, tau=tau_v, **kw)
-    cov = _check_cov(tolerance_cov, pm)
-    _, A_m = pm.evaluate(np.zeros((1, pm.n)), np.zeros((1, pm.m, 3)), _zero_rot(pm),
-                         jacobian=True)
+    pv = _Problem(model, qv, measure=pm.measure, noise_position=pm.noise_position,
+                  noise_orientation=pm.noise_orientation, scale_length=pm.L, tau=tau_v,
+                  joints=pm.joints)
     _, A_v = pv.evaluate(np.zeros((1, pv.n)), np.zeros((1, pv.m, 3)), _zero_rot(pv),
                          jacobian=True)
-    A_m = A_m[0]
-    sub = _subspace(pm, A_m, cov, rank_rtol)
-    # Position rows at the validation poses, unwhitened, in the measurement
-    # problem's scaled coordinates (D differs between the two problems only
-    # in the compliance columns, whose scale is an RMS torque over the poses).
-    rows = A_v[0].reshape(pv.m, pv.rows, pv.n)[:, :3] / pv.w[None, :3, None]
-    P = rows * (pv.D / pm.D)
-    J = P[..., :pm.n_params] * pm.D[:pm.n_params]            # [m per unit δ]
-    Vf = sub.fit
-    if Vf.shape[1]:
-        B = A_m @ Vf
-        Q, Rb = np.linalg.qr(B)
-        # x̂ = Vf·Rb⁻¹·Qᵀ·(A_m·x + n)
-        G = Vf @ np.linalg.solve(Rb, Q.T @ (A_m[:, :pm.n_params] * pm.D[:pm.n_params]))
-        after = J - np.einsum("vin,np->vip", P, G)
-        H = np.einsum("vin,nk->vik", P, Vf @ np.linalg.inv(Rb))   # noise gain per row
-        noise_ms = np.sum(H * H, axis=(1, 2))
-    else:
-        after, noise_ms = J.copy(), np.zeros(pv.m)
+    # Position rows at the validation poses in SI unknowns: the raw Jacobian
+    # (unwhitened, unscaled), so that the scale of the compliance columns —
+    # an RMS torque over each pose set — cancels.
+    Jv = A_v[0].reshape(pv.m, pv.rows, pv.n)[:, :3] / pv.w[None, :3, None] * pv.D
+    J = Jv[..., :pm.n_params]                                  # [m per unit δ]
+    k = pm.n_params
+    # θ̂ = E·(A·D⁻¹... ) : the estimate's response to δ, and its noise gain
+    G = est.E @ (est.A[:, :k] * est.D[:k])                     # (n_unknowns, n_params)
+    after = J - np.einsum("vin,np->vip", Jv, G)
+    H = np.einsum("vin,nr->vir", Jv, est.E)                   # noise gain per whitened row
+    noise_ms = np.sum(H * H, axis=(1, 2))
+    measure = pm.measure
+    sub_rank, fitted = est.rank, est.fitted
     return CalibrationTransfer(before=J, after=after, noise_ms=noise_ms,
-                               n_identifiable=int(sub.rank), n_fitted=int(Vf.shape[1]),
-                               measure=measure)
+                               n_identifiable=sub_rank, n_fitted=fitted, measure=measure)
 
 
 def _zero_rot(prob):
