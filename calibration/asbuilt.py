@@ -1,0 +1,219 @@
+"""As-built feedback: real end-of-line measurements → the identified errors
+of each robot → is production holding the tolerances the design assumed?
+
+Only what the measurements identify can be judged (DOMAIN.md §5). To first
+order the identification returns δ̂ = M·δ + E_g·n (`transfer.linear_estimator`:
+M the geometric gain, E_g the noise gain, n the whitened instrument noise), so
+if the robots are built to the design's tolerances, δ̂ has
+
+    mean μ = M·E[δ],  covariance Σ = M·Σ_δ·Mᵀ + E_g·E_gᵀ.
+
+In the k directions where Σ is not zero, z_r = Λ^-½·Uᵀ(δ̂_r − μ) is standard
+normal for every robot r (Σ = U·Λ·Uᵀ). Then:
+- a robot is out of family when |z_r|² is beyond the χ²_k quantile;
+- production is off-centre when R·|z̄|² exceeds χ²_k (mean shift);
+- production spreads more (or less) than assumed when Σ_r |z_r − z̄|² is off
+  χ²_{(R−1)k}; the sample covariance's eigenvectors say which combination of
+  parameters.
+What the model does not carry — encoder quantisation, compliance that is not
+identified — widens δ̂ a little; the result says so. Lengths in m inside.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+from scipy.stats import chi2, ks_2samp
+
+from .identify import _describe_direction, identify_population
+from .transfer import linear_estimator
+
+ROBOT_ALPHA = 0.0027        # a robot out of family: beyond the 3σ-equivalent χ² quantile
+POPULATION_ALPHA = 0.001    # population tests: p below this says "not holding"
+_RANK_RTOL = 1e-10
+
+
+@dataclass(frozen=True)
+class ProductionCheck:
+    robot_ids: tuple
+    delta_hat: np.ndarray            # (R, n_params) identified errors [rad, m]
+    k: int                           # directions judged
+    d2: np.ndarray                   # (R,) |z_r|²
+    mean_test: dict
+    spread_test: dict
+    directions: tuple                # widest sample directions: dicts
+    mean_shift: dict
+    accuracy: Optional[dict] = None
+    notes: tuple = ()
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def robot_p(self) -> np.ndarray:
+        return chi2.sf(self.d2, self.k)
+
+    @property
+    def flagged(self) -> tuple:
+        return tuple(r for r, p in zip(self.robot_ids, self.robot_p) if p < ROBOT_ALPHA)
+
+    @property
+    def holding(self) -> bool:
+        return bool(self.mean_test["p"] >= POPULATION_ALPHA
+                    and self.spread_test["p"] >= POPULATION_ALPHA)
+
+    def to_dict(self) -> dict:
+        return {"holding": self.holding, "robots": len(self.robot_ids),
+                "directions_judged": self.k, "mean_test": self.mean_test,
+                "spread_test": self.spread_test, "widest_directions": list(self.directions),
+                "mean_shift": self.mean_shift,
+                "robots_out_of_family": list(self.flagged),
+                "robot_p": {str(r): float(p) for r, p in zip(self.robot_ids, self.robot_p)},
+                "accuracy": self.accuracy, "notes": list(self.notes), "settings": self.settings}
+
+
+def production_check(design, q, measured_positions, *, robot_ids=None, poses=None,
+                     identify_compliance: Optional[bool] = None) -> ProductionCheck:
+    """Judge R measured robots against the design's tolerances.
+
+    q : (m, n) the configurations every robot was measured at (joint
+        readings) [rad, m]; measured_positions : (R, m, 3) tool points in the
+        instrument frame of the design's `calibration` section [m].
+    poses : (P, n) workspace poses for the robots' as-built accuracy (None: skip).
+    identify_compliance : default the design's setting.
+    """
+    cal = design.calibration
+    if cal is None:
+        raise ValueError("the design has no `calibration` section: the instrument, its noise "
+                         "and frame are needed to read the measurements")
+    model, tol = design.model, design.tolerances
+    meas = np.asarray(measured_positions, dtype=float)
+    if meas.ndim != 3 or meas.shape[1:] != (np.shape(q)[0], 3):
+        raise ValueError(f"measured_positions must have shape (robots, {np.shape(q)[0]}, 3), "
+                         f"got {meas.shape}")
+    R = meas.shape[0]
+    if R < 2:
+        raise ValueError("the population tests need at least 2 robots")
+    robot_ids = tuple(range(R)) if robot_ids is None else tuple(robot_ids)
+    kw = _compliance(design, q, cal.identify_compliance if identify_compliance is None
+                     else identify_compliance)
+    cov = tol.delta_cov
+    pop = identify_population(model, q, meas, noise_position=cal.noise_position,
+                              tolerance_cov=cov, T_instrument_base=cal.T_instrument_base, **kw)
+    est = linear_estimator(model, q, noise_position=cal.noise_position, tolerance_cov=cov,
+                           scale_length=None, **kw)
+    M = est.geometric_gain
+    Eg = est.E[:est.n_params]
+    mu = M @ tol.delta_mean
+    S = M @ cov @ M.T + Eg @ Eg.T
+    lam, U = np.linalg.eigh(S)
+    keep = lam > _RANK_RTOL * max(lam[-1], 1e-300)
+    lam, U = lam[keep][::-1], U[:, keep][:, ::-1]
+    k = int(lam.size)
+    if k == 0:
+        raise ValueError("the measurements identify nothing the tolerances move")
+    z = ((pop.delta - mu) @ U) / np.sqrt(lam)                 # (R, k)
+    d2 = np.sum(z * z, axis=1)
+    zbar = z.mean(axis=0)
+    t_mean = float(R * zbar @ zbar)
+    t_spread = float(np.sum((z - zbar) ** 2))
+    dof_spread = (R - 1) * k
+    mean_test = {"chi2": t_mean, "dof": k, "p": float(chi2.sf(t_mean, k)),
+                 "reading": "R·|z̄|² ~ χ²_k if the robots are centred as the design assumes"}
+    p_wide = float(chi2.sf(t_spread, dof_spread))
+    p_narrow = float(chi2.cdf(t_spread, dof_spread))
+    spread_test = {"chi2": t_spread, "dof": dof_spread, "p": min(1.0, 2 * min(p_wide, p_narrow)),
+                   "ratio": t_spread / dof_spread,
+                   "reading": "Σ|z − z̄|² ~ χ²_(R−1)k if they spread as the tolerances say "
+                              "(ratio > 1: wider)"}
+    names = list(model.param_names)
+    scale = est.D[:est.n_params]                              # angles as lengths (× L)
+    to_delta = U * np.sqrt(lam)                               # z-direction → δ-direction
+    words = lambda v: _describe_direction(_unit(v * scale), names)
+    # Each input's footprint in z: one σ of input j moves z by a_j.
+    C = tol.coefficient_matrix
+    a = ((C * tol.input_sigma[:, None]) @ M.T @ U) / np.sqrt(lam)     # (n_inputs, k)
+    na = np.sum(a * a, axis=1)
+
+    def most_like(v, shift=None):
+        """Inputs whose footprint lines up best with the z-direction v."""
+        cos2 = np.where(na > 0, (a @ v) ** 2 / np.maximum(na, 1e-300) / max(v @ v, 1e-300), 0.0)
+        out = []
+        for j in np.argsort(-cos2)[:3]:
+            row = {"input": tol.inputs[j].name, "cos2": float(cos2[j])}
+            if shift is not None and na[j] > 0:
+                unit, conv = ("mm", 1e3) if tol.inputs[j].kind == "length" else \
+                    ("arcsec", 180 / np.pi * 3600)
+                row["shift"] = float((a[j] @ shift) / na[j] * tol.inputs[j].sigma * conv)
+                row["unit"] = unit
+            out.append(row)
+        return out
+    directions = []
+    if R > k:
+        Sz = np.cov(z, rowvar=False).reshape(k, k)
+        w, V = np.linalg.eigh(Sz)
+        # the largest eigenvalue of a sample covariance exceeds 1 by chance:
+        # about (1 + √(k/(R−1)))² for R robots (Marchenko–Pastur edge)
+        edge = (1.0 + np.sqrt(k / (R - 1))) ** 2
+        for i in np.argsort(-w)[:3]:
+            directions.append({"variance_ratio": float(w[i]), "chance_edge": float(edge),
+                               "components": words(to_delta @ V[:, i]),
+                               "most_like": most_like(V[:, i])})
+    shift = float(np.sqrt(zbar @ zbar))
+    mean_shift = {"sigma_of_mean": float(shift * np.sqrt(R)), "per_robot_sigma": shift,
+                  "components": words(to_delta @ zbar) if shift > 0 else "",
+                  "most_like": most_like(zbar, zbar) if shift > 0 else []}
+    notes = []
+    if R <= k:
+        notes.append(f"{R} robots for {k} directions: too few for the widest directions "
+                     f"(the tests still hold)")
+    if design.drives and not kw:
+        notes.append("the design has drives whose compliance is not identified: their "
+                     "deflection is read as geometry and can look like a spread")
+    notes.append("encoder quantisation is not in the expected spread (it widens it slightly)")
+    acc = _accuracy(design, poses, pop.delta) if poses is not None else None
+    settings = {"measurements": int(np.shape(q)[0]), "noise_position_mm": cal.noise_position * 1e3,
+                "identify_compliance": bool(kw), "robot_alpha": ROBOT_ALPHA,
+                "population_alpha": POPULATION_ALPHA, "identifiable": est.rank,
+                "fitted": est.fitted}
+    return ProductionCheck(robot_ids, pop.delta, k, d2, mean_test, spread_test,
+                           tuple(directions), mean_shift, acc, tuple(notes), settings)
+
+
+def _unit(v):
+    """v scaled so that its largest component is ±1 (for words)."""
+    big = np.max(np.abs(v))
+    return v / big if big > 0 else v
+
+
+def _compliance(design, q, identify):
+    from .physical import compliance_model, gravity_model
+    if not identify or not design.drives:
+        return {}
+    cm = compliance_model(design, gravity_model(design))
+    if cm is None or not cm.drives:
+        return {}
+    joints = sorted(cm.drives)
+    tau = cm.gravity.torques(np.asarray(q, dtype=float))[:, joints]
+    return dict(compliance_torques=tau, compliance_joints=np.array(joints))
+
+
+def _accuracy(design, poses, delta_hat) -> dict:
+    """Geometric accuracy over the workspace of the identified robots and of
+    the design's robots (same poses, metric as the spec), in mm."""
+    from tolerance.propagate import propagate, robot_metric
+    model, spec = design.model, design.spec
+    p0 = model.tool_position(poses)
+    built = robot_metric(np.linalg.norm(model.positions(poses, delta_hat) - p0, axis=-1),
+                         spec.metric)
+    ref = propagate(model, design.tolerances, poses, samples=max(2000, 10 * len(built)),
+                    seed=design.analysis.seed, metric=spec.metric,
+                    accuracy=spec.accuracy).metric_per_robot
+    q = lambda a, p: float(np.quantile(a, p) * 1e3)
+    return {"metric": spec.metric, "geometry_only": True,
+            "as_built": {"mean_mm": float(built.mean() * 1e3), "p95_mm": q(built, 0.95),
+                         "max_mm": float(built.max() * 1e3)},
+            "design": {"mean_mm": float(ref.mean() * 1e3), "p95_mm": q(ref, 0.95),
+                       "p99_73_mm": q(ref, 0.9973)},
+            "ks_p": float(ks_2samp(built, ref).pvalue),
+            "reading": "the identified robots' errors over the workspace against the design's "
+                       "Monte Carlo; the estimate's noise widens the as-built side a little"}

@@ -1,0 +1,107 @@
+"""As-built feedback on simulated production: robots built from the
+design's tolerances (or not), measured by the simulator with its noise, drive
+compliance and encoder quantisation, then judged by `production_check`."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import tolerance
+from calibration.asbuilt import production_check
+from calibration.simulate import simulate_measurements
+from calibration.studies import Simulator
+from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
+
+ROOT = Path(__file__).resolve().parents[2]
+PUMA = tolerance.load_design(ROOT / "examples/puma560.yaml")
+R = 150
+
+
+def _production(design, *, seed=77, widen=None, shift=None):
+    """R robots of another seed, measured at the design's calibration poses;
+    widen = (input, factor) builds one tolerance wider than drawn, shift =
+    (parameter, metres) offsets one parameter on every robot."""
+    sim = Simulator(design, seed=seed)
+    q = sim.measurement_poses(sim.base_case())
+    tol = design.tolerances
+    x = draw_inputs(tol, seed=seed, start=0, stop=R)
+    if widen:
+        x[:, tol.names.index(widen[0])] *= widen[1]
+    deltas = tol.to_deltas(x)
+    if shift:
+        deltas[:, design.model.param_names.index(shift[0])] += shift[1]
+    cal = design.calibration
+    meas = []
+    for r in range(R):
+        _, cm = sim.robot(r)
+        meas.append(simulate_measurements(
+            design.model, deltas[r], q, encoder_resolution=sim.resolution, compliance=cm,
+            noise_position=cal.noise_position, T_instrument_base=cal.T_instrument_base,
+            rng=block_rng(seed, Stream.NOISE, r)).positions)
+    return q, np.array(meas), deltas
+
+
+@pytest.fixture(scope="module")
+def as_designed():
+    q, meas, deltas = _production(PUMA)
+    poses = workspace_poses(PUMA.workspace.limits, 64, "sobol", seed=1)
+    return production_check(PUMA, q, meas, poses=poses), deltas, poses
+
+
+def test_production_to_the_design_holds(as_designed):
+    # compliance identified, quantisation and mass scatter in the robots: still
+    # centred and spread as the tolerances say
+    res, _, _ = as_designed
+    out = res.to_dict()
+    assert out["holding"]
+    assert out["mean_test"]["p"] > 0.01 and out["spread_test"]["p"] > 0.01
+    assert 0.9 < out["spread_test"]["ratio"] < 1.1
+    assert len(out["robots_out_of_family"]) <= 4                 # 0.27 % of 150, a few by chance
+    assert out["widest_directions"][0]["variance_ratio"] < 1.3 * out["widest_directions"][0]["chance_edge"]
+
+
+def test_as_built_accuracy_follows_the_true_robots(as_designed):
+    # the identified δ̂ carry every error that moves the tool point: the
+    # workspace accuracy they give is the true robots' (independent: the true δ)
+    res, deltas, poses = as_designed
+    m = PUMA.model
+    p0 = m.tool_position(poses)
+    true = np.linalg.norm(m.positions(poses, deltas) - p0, axis=-1).max(axis=1)
+    hat = np.linalg.norm(m.positions(poses, res.delta_hat) - p0, axis=-1).max(axis=1)
+    # the estimate's own noise at workspace poses is about 0.03 mm RMS here
+    # (instrument σ 0.05 mm through 80 measurements)
+    assert np.sqrt(np.mean((hat - true) ** 2)) < 0.04e-3
+    assert np.max(np.abs(hat - true)) < 0.15e-3
+    assert res.accuracy["ks_p"] > 1e-3
+
+
+def test_a_wider_tolerance_is_found_and_named():
+    q, meas, _ = _production(PUMA, widen=("link2.da", 2.5))
+    out = production_check(PUMA, q, meas).to_dict()
+    assert not out["holding"] and out["spread_test"]["p"] < 1e-6
+    assert out["spread_test"]["ratio"] > 1
+    top = out["widest_directions"][0]
+    assert top["variance_ratio"] > 2 * top["chance_edge"]
+    # identified as a combination (link2.da goes with link3.dalpha on this
+    # arm); which input's tolerance it is most like is said outright
+    assert "link2.da" in top["components"]
+    assert top["most_like"][0]["input"] == "link2.da" and top["most_like"][0]["cos2"] > 0.8
+
+
+def test_an_offset_parameter_is_found_and_named():
+    q, meas, _ = _production(PUMA, shift=("link2.da", 0.1e-3))     # σ of link2.da is 0.0167 mm
+    out = production_check(PUMA, q, meas).to_dict()
+    assert not out["holding"] and out["mean_test"]["p"] < 1e-12
+    assert out["spread_test"]["p"] > 0.01                          # the spread is still right
+    assert "link2.da" in out["mean_shift"]["components"].split(",")[0]
+    like = out["mean_shift"]["most_like"][0]
+    assert like["input"] == "link2.da"
+    assert like["shift"] == pytest.approx(0.1, rel=0.1)             # [mm], the built-in offset
+
+
+def test_bad_measurements_are_refused():
+    q = np.zeros((5, 6))
+    with pytest.raises(ValueError, match="measured_positions must have shape"):
+        production_check(PUMA, q, np.zeros((3, 4, 3)))
+    with pytest.raises(ValueError, match="at least 2 robots"):
+        production_check(PUMA, q, np.zeros((1, 5, 3)))
