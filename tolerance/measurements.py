@@ -1,0 +1,115 @@
+"""End-of-line measurements from a CSV file, for the as-built check.
+
+One row per measured configuration:
+
+    robot,J1_deg,J2_deg,J3_deg,J4_deg,J5_deg,J6_deg,x_mm,y_mm,z_mm
+    SN1001,0,-45,30,0,60,0,1523.112,-12.034,804.551
+    ...
+
+`robot` names the robot (any text); one column per joint, named by the
+design's joint name with its unit (`_deg` or `_rad` for revolute joints, `_mm`
+or `_m` for prismatic ones) — the controller's readings; `x`, `y`, `z` the
+measured tool point in the instrument frame of the design's `calibration`
+section (`_mm` or `_m`). Every robot is measured at the same configurations,
+in the same order (an end-of-line program). Errors name the file, the line
+and the column.
+"""
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+_LENGTH = {"mm": 1e-3, "m": 1.0}
+_ANGLE = {"deg": np.pi / 180.0, "rad": 1.0}
+SAME_POSE = 1e-6          # [rad, m]: readings closer than this are the same configuration
+
+
+class MeasurementError(ValueError):
+    """Bad measurement file: every problem as `file:line: message`."""
+
+    def __init__(self, path, problems):
+        self.path, self.problems = Path(path), list(problems)
+        super().__init__("\n".join(f"{self.path}:{line}: {msg}" for line, msg in self.problems))
+
+
+@dataclass(frozen=True)
+class EndOfLine:
+    robots: tuple               # robot names in file order
+    q: np.ndarray               # (m, n) configurations [rad, m]
+    positions: np.ndarray       # (R, m, 3) measured tool points [m]
+
+
+def _column(header, name, units, path):
+    found = [(h, units[h.rsplit("_", 1)[1]]) for h in header
+             if h.rsplit("_", 1)[0] == name and "_" in h and h.rsplit("_", 1)[1] in units]
+    if len(found) != 1:
+        want = " or ".join(f"{name}_{u}" for u in units)
+        raise MeasurementError(path, [(1, f"expected one column {want}, found "
+                                          f"{[h for h, _ in found] or 'none'}")])
+    h, scale = found[0]
+    return header.index(h), scale
+
+
+def read_end_of_line(path, model) -> EndOfLine:
+    """Read `path` for the joints of `model` (a KinematicModel)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except OSError as e:
+        raise MeasurementError(path, [(0, f"cannot read: {e.strerror or e}")]) from None
+    rows = list(csv.reader(line for line in text.splitlines() if line.strip()))
+    if not rows:
+        raise MeasurementError(path, [(1, "empty file")])
+    header = [h.strip() for h in rows[0]]
+    if "robot" not in header:
+        raise MeasurementError(path, [(1, "no `robot` column")])
+    cols = [_column(header, name, _LENGTH if p else _ANGLE, path)
+            for name, p in zip(model.joint_names, model.prismatic)]
+    cols += [_column(header, axis, _LENGTH, path) for axis in ("x", "y", "z")]
+    ir = header.index("robot")
+    problems, per_robot = [], {}
+    for lineno, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            problems.append((lineno, f"{len(row)} fields, the header has {len(header)}"))
+            continue
+        vals = []
+        for (i, scale), name in zip(cols, list(model.joint_names) + ["x", "y", "z"]):
+            try:
+                v = float(row[i])
+            except ValueError:
+                problems.append((lineno, f"{header[i]}: expected a number, got {row[i]!r}"))
+                break
+            if not np.isfinite(v):
+                problems.append((lineno, f"{header[i]}: not finite ({row[i]!r})"))
+                break
+            vals.append(v * scale)
+        else:
+            per_robot.setdefault(row[ir].strip(), []).append((lineno, vals))
+    if problems:
+        raise MeasurementError(path, problems)
+    if len(per_robot) < 2:
+        raise MeasurementError(path, [(2, f"{len(per_robot)} robot(s): the as-built check "
+                                          f"needs at least 2")])
+    names = list(per_robot)
+    first = np.array([v for _, v in per_robot[names[0]]])
+    n = model.n_joints
+    q = first[:, :n]
+    for name in names[1:]:
+        rows_r = per_robot[name]
+        if len(rows_r) != len(q):
+            problems.append((rows_r[0][0], f"robot {name!r}: {len(rows_r)} measurements, "
+                                           f"robot {names[0]!r} has {len(q)}"))
+            continue
+        for k, (lineno, v) in enumerate(rows_r):
+            if np.max(np.abs(np.array(v[:n]) - q[k])) > SAME_POSE:
+                problems.append((lineno, f"robot {name!r}: configuration {k + 1} differs from "
+                                         f"robot {names[0]!r}'s (every robot is measured at the "
+                                         f"same configurations)"))
+                break
+    if problems:
+        raise MeasurementError(path, problems)
+    pos = np.array([[v[n:] for _, v in per_robot[name]] for name in names])
+    return EndOfLine(tuple(names), q, pos)
