@@ -1,0 +1,204 @@
+"""Batch checks of many designs for a design-review pipeline: each design's
+spec, and its figures against a baseline (a previous check's JSON).
+
+A design fails when its spec is not met (forward, and after calibration when
+asked) or when one of its figures got worse than the baseline's by more than
+`spec.regression_margin` (DEFAULT_MARGIN without one). A design file that is
+invalid is reported as such and makes the batch exit 2; an internal error
+exits 3 — a crash never looks like a failed spec. Results are deterministic
+(same seed, same numbers), so a change of a figure is a change of the design
+or of the tool, not noise.
+"""
+from __future__ import annotations
+
+import json
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Optional
+from xml.sax.saxutils import escape, quoteattr
+
+from . import __version__
+
+DEFAULT_MARGIN = 0.05
+CHECK_SCHEMA = 1
+# figure key → (where in a design's entry, better is "lower" | "higher")
+FIGURES = {"mean_mm": "lower", "p95_mm": "lower", "p99_73_mm": "lower", "max_mm": "lower",
+           "yield": "higher", "after_calibration_p99_73_mm": "lower"}
+EXIT = {"met": 0, "not_met": 1, "regression": 1, "invalid": 2, "error": 3}
+
+
+@dataclass
+class DesignCheck:
+    file: str
+    status: str                      # met | not_met | regression | invalid | error
+    name: Optional[str] = None
+    sha256: Optional[str] = None
+    figures: dict = field(default_factory=dict)
+    spec: dict = field(default_factory=dict)
+    baseline: Optional[dict] = None
+    regressions: list = field(default_factory=list)
+    message: str = ""
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in ("file", "name", "sha256", "status", "figures",
+                                              "spec", "baseline", "regressions", "message",
+                                              "seconds")}
+
+
+def figures_of(result: dict) -> dict:
+    """The figures a check compares, from an `analyse` JSON result (mm)."""
+    acc = result["accuracy"]
+    out = {k: acc[k] for k in ("mean_mm", "p95_mm", "p99_73_mm", "max_mm", "yield")}
+    after = result.get("accuracy_after_calibration")
+    if after is not None and after.get("robot_metric_p95_mm") is not None:
+        # the after-calibration population is small: its P95 of the robot metric
+        out["after_calibration_p99_73_mm"] = after.get("robot_metric_p95_mm")
+    return out
+
+
+def compare(figures: dict, base: dict, margin: float) -> list:
+    """Figures worse than the baseline's by more than `margin` (relative)."""
+    out = []
+    for key, better in FIGURES.items():
+        new, old = figures.get(key), base.get(key)
+        if new is None or old is None:
+            continue
+        if better == "lower":
+            worse = new > old * (1.0 + margin) and new - old > 1e-9
+        else:
+            worse = new < old - margin * max(old, 1e-12) and old - new > 1e-12
+        if worse:
+            out.append({"figure": key, "baseline": old, "now": new,
+                        "change": (new - old) / old if old else None, "margin": margin})
+    return out
+
+
+def check_design(path, *, baseline: Optional[dict] = None, samples: Optional[int] = None,
+                 calibration: bool = False) -> DesignCheck:
+    """One design: analyse it (forward; with the simulated calibration when
+    asked and the design has a `calibration` section) and judge it."""
+    import time
+    from .analysis import analyse
+    from .schema import DesignError, load_design
+    t0 = time.perf_counter()
+    path = Path(path)
+    try:
+        d = load_design(path)
+    except DesignError as e:
+        return DesignCheck(str(path), "invalid", message=str(e))
+    except OSError as e:
+        return DesignCheck(str(path), "invalid", message=f"{path}: cannot read: {e.strerror or e}")
+    entry = DesignCheck(str(path), "met", name=d.name, sha256=d.sha256)
+    try:
+        data = analyse(d, samples=samples).to_dict()
+        if calibration and d.calibration is not None:
+            from .decisions import calibration_and_decisions
+            cal, _ = calibration_and_decisions(d)
+            data["accuracy_after_calibration"] = cal["after"]
+    except Exception:                                   # a bug: report it, keep going
+        entry.status, entry.message = "error", traceback.format_exc(limit=8)
+        return entry
+    acc = data["accuracy"]
+    entry.figures = figures_of(data)
+    entry.spec = {"accuracy_mm": acc["spec_accuracy_mm"], "metric": acc["metric"],
+                  "yield_required": acc["yield_required"], "spec_met": acc["spec_met"]}
+    met = acc["spec_met"]
+    after = data.get("accuracy_after_calibration")
+    if after is not None and after.get("spec_met") is not None:
+        entry.spec["after_calibration_mm"] = after.get("spec_mm")
+        entry.spec["after_calibration_met"] = after["spec_met"]
+        met = met and after["spec_met"]
+    if not met:
+        entry.status = "not_met"
+    if baseline is not None:
+        margin = d.spec.regression_margin if d.spec.regression_margin is not None else DEFAULT_MARGIN
+        entry.baseline = {"figures": baseline.get("figures", {}), "sha256": baseline.get("sha256"),
+                          "margin": margin}
+        entry.regressions = compare(entry.figures, baseline.get("figures", {}), margin)
+        if entry.regressions and entry.status == "met":
+            entry.status = "regression"
+    entry.seconds = round(time.perf_counter() - t0, 3)
+    return entry
+
+
+def load_baseline(path) -> dict:
+    """Entries of a previous check's JSON, by design name."""
+    data = json.loads(Path(path).read_text())
+    if data.get("kind") != "tolerance-check":
+        raise ValueError(f"{path}: not the JSON of `tolerance check` (no \"kind\": "
+                         f"\"tolerance-check\")")
+    return {e["name"]: e for e in data.get("designs", []) if e.get("name")}
+
+
+def check_designs(paths, *, baseline: Optional[dict] = None, samples: Optional[int] = None,
+                  calibration: bool = False, client=None,
+                  progress: Optional[Callable[[int, int], None]] = None) -> dict:
+    """Check every design; the batch's JSON-ready result with its exit code.
+
+    client : a `dask.distributed.Client` — one task per design on its workers.
+    """
+    paths = [str(p) for p in paths]
+    names = _names_by_file(paths)
+    base_of = lambda p: None if baseline is None else baseline.get(names.get(p), {})
+    if client is not None:
+        futures = [client.submit(check_design, p, baseline=base_of(p), samples=samples,
+                                 calibration=calibration, pure=False) for p in paths]
+        entries = []
+        for i, f in enumerate(futures):
+            entries.append(f.result())
+            if progress:
+                progress(i + 1, len(paths))
+    else:
+        entries = []
+        for i, p in enumerate(paths):
+            entries.append(check_design(p, baseline=base_of(p), samples=samples,
+                                        calibration=calibration))
+            if progress:
+                progress(i + 1, len(paths))
+    counts = {s: sum(e.status == s for e in entries) for s in EXIT}
+    code = max((EXIT[e.status] for e in entries), default=0)
+    missing = [] if baseline is None else sorted(set(baseline) - {e.name for e in entries})
+    return {"kind": "tolerance-check", "schema_version": CHECK_SCHEMA, "tool_version": __version__,
+            "designs": [e.to_dict() for e in entries], "summary": counts,
+            "baseline_designs_not_checked": missing, "exit_code": code}
+
+
+def _names_by_file(paths) -> dict:
+    """Design names by file, read cheaply (only the `name:` key) to find a
+    design's baseline entry before it is analysed (maybe on a worker)."""
+    import yaml
+    out = {}
+    for p in paths:
+        try:
+            doc = yaml.safe_load(Path(p).read_text())
+            if isinstance(doc, dict) and isinstance(doc.get("name"), str):
+                out[p] = doc["name"]
+        except (OSError, yaml.YAMLError):
+            pass                                         # check_design reports it properly
+    return out
+
+
+def junit_xml(result: dict) -> str:
+    """The batch as JUnit XML (one test case per design), for CI dashboards."""
+    cases = []
+    for e in result["designs"]:
+        name = quoteattr(e["name"] or e["file"])
+        body = ""
+        if e["status"] in ("not_met", "regression"):
+            what = ("spec not met: " + json.dumps(e["spec"])) if e["status"] == "not_met" else \
+                "regression: " + "; ".join(f"{r['figure']} {r['baseline']:.4g} → {r['now']:.4g}"
+                                           for r in e["regressions"])
+            body = f'<failure message={quoteattr(what)}>{escape(json.dumps(e["figures"]))}</failure>'
+        elif e["status"] in ("invalid", "error"):
+            body = f'<error message={quoteattr(e["status"])}>{escape(e["message"])}</error>'
+        cases.append(f'  <testcase classname="tolerance.check" name={name} '
+                     f'file={quoteattr(e["file"])} time="{e["seconds"]}">{body}</testcase>')
+    s = result["summary"]
+    fails = s["not_met"] + s["regression"]
+    errors = s["invalid"] + s["error"]
+    return (f'<?xml version="1.0" encoding="UTF-8"?>\n<testsuite name="tolerance check" '
+            f'tests="{len(cases)}" failures="{fails}" errors="{errors}">\n'
+            + "\n".join(cases) + "\n</testsuite>\n")
+
