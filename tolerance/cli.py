@@ -18,8 +18,11 @@ import typer
 
 from . import __version__
 from .report import fmt_pct as format_yield
+from .report import (allocation_sentences, changed_tolerances, contributor_label, fmt_factor,
+                     fmt_mm_sig, fmt_share, loosen_check_sentence, ordered_recommendations)
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 EXIT_MET, EXIT_NOT_MET, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
 ISSUES_URL = "the project's issue tracker"
@@ -89,6 +92,47 @@ def _progress(quiet: bool):
                    TextColumn("robots"), TimeRemainingColumn(), console=err, transient=True)
     task = bar.add_task("Monte Carlo", total=None)
     return bar, (lambda done, total: bar.update(task, completed=done, total=total))
+
+
+def _spinner(quiet: bool):
+    """A spinner naming the current step (callable(str)), on a terminal only."""
+    if quiet or not sys.stderr.isatty() or os.environ.get("CI"):
+        return None, None
+    from rich.progress import Progress, SpinnerColumn, TextColumn
+    from calibration.studies import STUDIES
+    bar = Progress(SpinnerColumn(), TextColumn("{task.description}"), console=err, transient=True)
+    task = bar.add_task("calibrating the population")
+    # calibrate_design reports a study by its bare name; the inverse mode says a whole step
+    return bar, (lambda step: bar.update(
+        task, description=f"study: {step}" if step in STUDIES else step))
+
+
+def _calibrate_and_decide(d, *, seed, robots=None, studies=(), physical=True, quiet=False):
+    """The calibration block and the inverse mode on the same robots:
+    (calibration dict, inverse-mode dict). calibration_and_decisions keeps
+    BLAS on one thread itself (identification matrices are tiny)."""
+    from .decisions import calibration_and_decisions
+    bar, say = _spinner(quiet)
+    kw = dict(seed=seed, robots=robots, studies=studies, physical=physical, progress=say)
+    if bar is None:
+        cal, inv = calibration_and_decisions(d, **kw)
+    else:
+        with bar:
+            cal, inv = calibration_and_decisions(d, **kw)
+    return cal, inv.to_dict()
+
+
+INVERSE_KEYS = ("settings", "after", "contributors_rms_mm", "contributors_share", "loosen_check")
+
+
+def add_calibration(data: dict, cal: dict, inv: dict) -> None:
+    """The calibration and the inverse mode's keys of the JSON result."""
+    data["calibration"] = cal
+    data["accuracy_after_calibration"] = cal["after"]
+    data["recommendations"] = inv["recommendations"]
+    data["allocation"] = inv["allocation"]
+    data["inverse"] = {k: inv[k] for k in INVERSE_KEYS}
+    data["inverse"]["notes"] = inv.get("notes", [])    # the engine's warnings, kept beside them
 
 
 def _fmt_mm(x, digits=3):
@@ -193,8 +237,8 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                                         "of the exact one (else the exact model runs)"),
             with_calibration: bool = typer.Option(
                 False, "--calibration",
-                help="also run the design's simulated calibration (no studies) into the same "
-                     "JSON and report"),
+                help="also run the simulated calibration and the inverse mode: which "
+                     "tolerances to tighten, keep or loosen (no studies; same JSON and report)"),
             scheduler: Optional[str] = typer.Option(
                 None, "--scheduler",
                 help="address of a Dask scheduler (tcp://host:8786) to run the Monte Carlo on"),
@@ -239,12 +283,9 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
         if with_calibration:
             if d.calibration is None:
                 raise InputError(f"{design}: --calibration needs a `calibration` section")
-            from threadpoolctl import threadpool_limits
-            from calibration.studies import calibrate_design
-            with threadpool_limits(limits=1, user_api="blas"):
-                cal = calibrate_design(d, seed=seed, studies=())
-            data["calibration"] = cal
-            data["accuracy_after_calibration"] = cal["after"]
+            cal, inv = _calibrate_and_decide(d, seed=seed, physical=not geometry_only,
+                                             quiet=quiet)
+            add_calibration(data, cal, inv)
         html = None
         if html_out is not None:
             from datetime import datetime, timezone
@@ -259,6 +300,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             print_summary(data)
             if cal is not None:
                 print_calibration(data)
+                print_inverse(data)
         met = res.spec_met and (cal is None or cal["after"].get("spec_met") is not False)
         return EXIT_MET if met else EXIT_NOT_MET
     _run(job, debug)
@@ -304,6 +346,76 @@ def print_calibration(result: dict) -> None:
         out.print(st)
 
 
+TERMINAL_ROWS = 15      # longer tables are cut here: the JSON and the report have every row
+ACTION_STYLE = {"tighten": "red", "loosen": "green"}
+
+
+def _more(n_shown: int, n_all: int) -> None:
+    if n_all > n_shown:
+        out.print(f"… {n_all - n_shown} more in the JSON/report", markup=False)
+
+
+def print_inverse(result: dict) -> None:
+    """The inverse mode: what is left after calibration, the recommendations,
+    the loosening check and the allocation."""
+    inv = result["inverse"]
+    _print_contributors(inv)
+    _print_recommendations(result["recommendations"])
+    for note in inv.get("notes", ()):
+        out.print(f"note: {note}", markup=False, soft_wrap=True)
+    out.print(loosen_check_sentence(inv["loosen_check"], inv["settings"], inv.get("after")),
+              markup=False, soft_wrap=True)
+    if result.get("allocation") is not None:
+        _print_allocation(result["allocation"], inv["settings"].get("robots"))
+
+
+def _print_contributors(inv: dict) -> None:
+    rms, share = inv["contributors_rms_mm"], inv["contributors_share"]
+    t = Table(title="After calibration: what is left — RMS over the robots and validation "
+                    "poses, share of the mean square", title_justify="left")
+    for c in ("origin", "RMS (mm)", "share"):
+        t.add_column(c, justify="left" if c == "origin" else "right")
+    for k in share:
+        t.add_row(contributor_label(k), fmt_mm_sig(rms[k]), fmt_share(share[k]))
+    t.add_row("total (the simulated robots)", fmt_mm_sig(rms["total"]), "")
+    out.print(t)
+
+
+def _print_recommendations(recs: list) -> None:
+    rows = ordered_recommendations(recs)
+    t = Table(title="Recommendations — effect: RMS error each input alone brings at the "
+                    "validation poses (first order), before and after calibration",
+              title_justify="left")
+    for c in ("input", "tolerance", "action", "factor"):     # never cut a name or a band
+        t.add_column(c, no_wrap=c != "action", justify="right" if c == "factor" else "left")
+    for c in ("before (mm)", "after (mm)", "share after"):
+        t.add_column(c, justify="right")
+    for r in rows[:TERMINAL_ROWS]:
+        # Text, not markup: names and bands come from the design file
+        t.add_row(Text(r["name"]), Text(r["tolerance"]),
+                  Text(r["action"], style=ACTION_STYLE.get(r["action"], "")),
+                  fmt_factor(r["factor"]), fmt_mm_sig(r["effect_before_mm"]),
+                  fmt_mm_sig(r["effect_after_mm"]), fmt_share(r["share_after"]))
+    out.print(t)
+    _more(TERMINAL_ROWS, len(rows))
+
+
+def _print_allocation(alloc: dict, robots) -> None:
+    for line in allocation_sentences(alloc, robots):
+        out.print(line, markup=False, soft_wrap=True)
+    changed = changed_tolerances(alloc)
+    if not changed:
+        return
+    t = Table(title="Allocated tolerances (the bands that change)", title_justify="left")
+    for c in ("input", "design", "allocated", "factor"):
+        t.add_column(c, justify="right" if c == "factor" else "left")
+    for row in changed[:TERMINAL_ROWS]:
+        t.add_row(Text(row["name"]), Text(row["design"]), Text(row["allocated"]),
+                  fmt_factor(row["factor"]))
+    out.print(t)
+    _more(TERMINAL_ROWS, len(changed))
+
+
 @app.command()
 def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibration section"),
               robots: Optional[int] = typer.Option(None, "--robots", min=1,
@@ -314,9 +426,10 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
               json_out: Optional[Path] = typer.Option(None, "--json"),
               quiet: bool = typer.Option(False, "--quiet"),
               debug: bool = typer.Option(False, "--debug")):
-    """Simulated calibration: identifiability, accuracy before and after, the studies."""
+    """Simulated calibration: identifiability, accuracy before and after, the studies, and
+    the inverse mode (which tolerances to tighten, keep or loosen)."""
     def job():
-        from calibration.studies import STUDIES, calibrate_design
+        from calibration.studies import STUDIES
         from .analysis import SCHEMA_VERSION
         from .schema import load_design
         chosen = () if studies.strip() == "none" else tuple(x.strip() for x in studies.split(",") if x.strip())
@@ -326,30 +439,16 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
         d = load_design(design)
         if d.calibration is None:
             raise InputError(f"{design}: the design has no `calibration` section")
-        # Identification works on matrices of a few hundred rows: BLAS threads
-        # cost more than they give there (3-8 ms instead of 1.7 ms per robot).
-        from threadpoolctl import threadpool_limits
-        bar = None
-        if not quiet and sys.stderr.isatty() and not os.environ.get("CI"):
-            from rich.progress import Progress, SpinnerColumn, TextColumn
-            bar = Progress(SpinnerColumn(), TextColumn("{task.description}"), console=err,
-                           transient=True)
-        with threadpool_limits(limits=1, user_api="blas"):
-            if bar is None:
-                cal = calibrate_design(d, seed=seed, robots=robots, studies=chosen)
-            else:
-                with bar:
-                    task = bar.add_task("calibrating the population")
-                    cal = calibrate_design(d, seed=seed, robots=robots, studies=chosen,
-                                           progress=lambda s: bar.update(task, description=f"study: {s}"))
+        cal, inv = _calibrate_and_decide(d, seed=seed, robots=robots, studies=chosen, quiet=quiet)
         data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
                 "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
-                "seed": cal["settings"]["seed"], "calibration": cal,
-                "accuracy_after_calibration": cal["after"]}
+                "seed": cal["settings"]["seed"]}
+        add_calibration(data, cal, inv)
         if json_out is not None:
             write_atomic(json_out, json.dumps(data, indent=1, allow_nan=False))
         if not quiet:
             print_calibration(data)
+            print_inverse(data)
         met = cal["after"].get("spec_met")
         return EXIT_NOT_MET if met is False else EXIT_MET
     _run(job, debug)

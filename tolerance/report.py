@@ -52,6 +52,42 @@ def fmt_index(v, conf=None) -> str:
     return f"{v:.3f}" + ("" if conf is None else f" ± {conf:.3f}")
 
 
+def fmt_mm_sig(x, sig: int = 3) -> str:
+    """A length in mm to `sig` significant digits, without an exponent; below
+    1e-6 mm (a nanometre: round-off of a removed error, not a length) it is 0.
+
+    >>> fmt_mm_sig(0.18339), fmt_mm_sig(6.5e-17), fmt_mm_sig(0.0000123456), fmt_mm_sig(12.345)
+    ('0.183', '0', '0.0000123', '12.3')
+    >>> fmt_mm_sig(0.0999999), fmt_mm_sig(1234.5)
+    ('0.100', '1234')
+    """
+    if x is None or (isinstance(x, float) and not np.isfinite(x)):
+        return "—"
+    if abs(x) < 1e-6:
+        return "0"
+    rounded = float(f"{x:.{sig}g}")           # 0.0999999 → 0.1: its decade, not x's
+    digits = max(0, sig - 1 - int(np.floor(np.log10(abs(rounded)))))
+    return f"{x:.{digits}f}"
+
+
+def fmt_share(y) -> str:
+    """A share of a mean square as a percentage, one decimal.
+
+    >>> fmt_share(0.45512), fmt_share(2.3e-30), fmt_share(None)
+    ('45.5 %', '0.0 %', '—')
+    """
+    return "—" if y is None else f"{100.0 * y:.1f} %"
+
+
+def fmt_factor(f) -> str:
+    """A band's scale factor (proposed or allocated band / the design's band).
+
+    >>> fmt_factor(2.0), fmt_factor(0.5), fmt_factor(3.17480), fmt_factor(None)
+    ('×2', '×0.5', '×3.17', '—')
+    """
+    return "—" if f is None else f"×{f:.3g}"
+
+
 def fmt_interval(lo, hi, digits: int = 3) -> str:
     """
     >>> fmt_interval(0.1, 0.25)
@@ -64,6 +100,7 @@ def fmt_interval(lo, hi, digits: int = 3) -> str:
 @dataclass(frozen=True)
 class Row:
     cells: tuple
+    kind: str = ""           # a CSS class for the row (the inverse mode's action)
 
 
 @dataclass(frozen=True)
@@ -73,6 +110,20 @@ class Table:
     rows: tuple
     note: str = ""
     left: int = 1            # leading columns of text (left-aligned); the rest are numbers
+    trailing: int = 0        # … except these last columns of text (a reason, say)
+
+
+@dataclass(frozen=True)
+class InverseView:
+    """The inverse mode's section: what is left after calibration, the
+    recommendations, the loosening check and the allocation."""
+    title: str
+    contributors: Table
+    recommendations: Table
+    loosen_check: str
+    allocation: tuple        # sentences
+    allocation_table: Optional[Table]
+    notes: tuple = ()        # the engine's warnings (promise missed, directions not fitted)
 
 
 @dataclass(frozen=True)
@@ -88,6 +139,7 @@ class ReportView:
     tables: tuple           # Table
     plot_svg: str
     notes: tuple
+    inverse: Optional[InverseView] = None
 
 
 def _accuracy_table(acc) -> Table:
@@ -142,6 +194,149 @@ def _calibration_tables(cal) -> list:
         out.append(Table("Unidentifiable combinations", ("combination",),
                          tuple(Row((u,)) for u in cal["unidentifiable"]), left=1))
     return out
+
+
+# -- the inverse mode (shared with the terminal summary) ---------------------------
+CONTRIBUTOR_LABELS = {
+    "tolerances_first_order": "tolerances (first order)",
+    "instrument_noise": "instrument noise",
+    "drives": "drives (compliance, encoder quantisation)",
+    "non_linearity_and_rest": "non-linearity and the rest",
+}
+_ACTION_RANK = {"tighten": 0, "keep": 1, "loosen": 2}
+
+
+def contributor_label(key: str) -> str:
+    return CONTRIBUTOR_LABELS.get(key, key.replace("_", " "))
+
+
+def ordered_recommendations(recs) -> list:
+    """Tighten first (largest share after calibration first), then keep (same
+    order), then loosen (largest effect before calibration first: the bands
+    that buy the most)."""
+    def key(r):
+        rank = _ACTION_RANK.get(r["action"], len(_ACTION_RANK))
+        return rank, -(r["effect_before_mm"] if r["action"] == "loosen" else r["share_after"])
+    return sorted(recs, key=key)
+
+
+def loosen_check_sentence(check, settings=None, after=None) -> str:
+    """One sentence on the loosening check (`inverse.loosen_check`); `after`
+    (`inverse.after`) tells why it did not run."""
+    if check is None:
+        if (after or {}).get("spec_met") is False:
+            # the inverse mode loosens nothing while the promise is missed
+            return ("Loosening check: not run — the calibrated robots miss the "
+                    "after-calibration promise, so no band is proposed looser.")
+        below = (settings or {}).get("loosen_share")
+        return ("Loosening check: not run — no input leaves less than "
+                + (fmt_share(below) if below is not None else "the threshold")
+                + " of the after-calibration mean square.")
+    promise = (f"the promise {check['promise_mm']:g} mm" if check.get("promise_mm") is not None
+               else "the design's own figure (no after-calibration spec)")
+    text = (f"Loosening check: the {len(check['inputs'])} inputs that calibration removes, all "
+            f"{fmt_factor(check['factor'])} together on the same {check['robots']} robots — "
+            f"{check['figure']}: {fmt_mm_sig(check['after_mm'])} → "
+            f"{fmt_mm_sig(check['after_loosened_mm'])} mm after calibration, against {promise}: "
+            + ("passed, so they are proposed looser" if check["passed"]
+               else "not passed, so they keep the design's bands"))
+    if check.get("before_mm") is not None:
+        text += (f"; uncalibrated the same figure goes {fmt_mm_sig(check['before_mm'])} → "
+                 f"{fmt_mm_sig(check['before_loosened_mm'])} mm")
+    return text + "."
+
+
+def allocation_sentences(alloc, robots=None) -> tuple:
+    """What the allocation (`allocation`) found, in sentences."""
+    if alloc is None:
+        return ("Allocation: not run — the design gives no tolerances.costs.",)
+    if "feasible" not in alloc:
+        return (f"Allocation: {alloc['note']}.",)
+    if not alloc["feasible"]:
+        return (f"Allocation not feasible: {alloc['note']}.",)
+    lo, hi = alloc["bounds"]
+    on = f"the same {robots} robots" if robots else "the same robots"
+    out = [f"Allocation (cost a + b/t per band, bands within {fmt_factor(lo)} … {fmt_factor(hi)} "
+           f"of the design's): cost {alloc['cost_design']:.4g} → {alloc['cost_allocated']:.4g} "
+           f"(design → allocated, in the units of tolerances.costs)."]
+    verdict = ("verified" if alloc["verified"]
+               else "NOT verified — the simulation misses the target: do not use these bands")
+    out.append(f"After-calibration figure: predicted {fmt_mm_sig(alloc['predicted_after_mm'])} mm "
+               f"(first order), simulated {fmt_mm_sig(alloc['simulated_after_mm'])} mm on {on}, "
+               f"target {fmt_mm_sig(alloc['target_mm'])} mm: {verdict}.")
+    if len(alloc["tries"]) > 1:      # the upper bound was lowered: say what each try gave
+        out.append("Tries (largest factor → simulated figure): " + "; ".join(
+            f"{fmt_factor(t['max_factor'])} → {fmt_mm_sig(t['after_mm'])} mm "
+            f"({'kept' if t['passed'] else 'missed'})" for t in alloc["tries"]) + ".")
+    if alloc.get("before_design_mm") is not None:
+        out.append(f"Uncalibrated robots: {fmt_mm_sig(alloc['before_design_mm'])} mm with the "
+                   f"design's bands, {fmt_mm_sig(alloc['before_allocated_mm'])} mm with the "
+                   f"allocated ones.")
+    return tuple(out)
+
+
+def changed_tolerances(alloc) -> list:
+    """The allocated bands that differ from the design's."""
+    if not alloc or not alloc.get("feasible"):
+        return []
+    return [t for t in alloc["tolerances"] if abs(t["factor"] - 1.0) > 1e-9]
+
+
+def _inverse_contributors_table(inv) -> Table:
+    rms, share = inv["contributors_rms_mm"], inv["contributors_share"]
+    rows = [Row((contributor_label(k), fmt_mm_sig(rms[k]), fmt_share(share[k]))) for k in share]
+    rows.append(Row(("total (the simulated robots)", fmt_mm_sig(rms["total"]), "")))
+    return Table("After calibration: what is left", ("origin", "RMS (mm)",
+                                                     "share of the mean square"), tuple(rows),
+                 note="RMS position error over the robots and the validation poses after "
+                      "calibration. Each part is estimated on its own (tolerances and noise to "
+                      "first order, the drives and the rest by simulating the robots without "
+                      "them), so the shares need not add up to exactly 100 %.")
+
+
+def _recommendations_table(recs, settings) -> Table:
+    rows = tuple(Row((r["name"], r["tolerance"], r["action"], fmt_factor(r["factor"]),
+                      fmt_mm_sig(r["effect_before_mm"]), fmt_mm_sig(r["effect_after_mm"]),
+                      fmt_share(r["share_before"]), fmt_share(r["share_after"]), r["reason"]),
+                     kind=r["action"])
+                 for r in ordered_recommendations(recs))
+    return Table("Recommendations", ("input", "tolerance", "action", "factor (band / design band)",
+                                     "effect before (mm RMS)", "effect after (mm RMS)",
+                                     "share before", "share after", "reason"), rows,
+                 note=f"Effect: the RMS position error the input alone brings at the "
+                      f"{settings['validation_poses']} validation poses, to first order, "
+                      f"without and with calibration. Share before: of the uncalibrated "
+                      f"first-order mean square; share after: of the after-calibration mean "
+                      f"square of the simulated robots. Tighten from a share after of "
+                      f"{fmt_share(settings['tighten_share'])}; below "
+                      f"{fmt_share(settings['loosen_share'])} an input is proposed "
+                      f"{fmt_factor(settings['loosen_factor'])} when the check below passes.",
+                 left=3, trailing=1)
+
+
+def _allocation_table(alloc) -> Optional[Table]:
+    changed = changed_tolerances(alloc)
+    if not changed:
+        return None
+    return Table("Allocated tolerances (the bands that change)",
+                 ("input", "design", "allocated", "factor (allocated / design band)"),
+                 tuple(Row((t["name"], t["design"], t["allocated"], fmt_factor(t["factor"])))
+                       for t in changed), left=3)
+
+
+def inverse_view(result: dict) -> Optional[InverseView]:
+    """The inverse-mode section, when the result has recommendations."""
+    if "recommendations" not in result:
+        return None
+    inv, alloc = result["inverse"], result.get("allocation")
+    settings = inv["settings"]
+    return InverseView(
+        title="Inverse mode: which tolerances to tighten, keep or loosen",
+        contributors=_inverse_contributors_table(inv),
+        recommendations=_recommendations_table(result["recommendations"], settings),
+        loosen_check=loosen_check_sentence(inv["loosen_check"], settings, inv.get("after")),
+        allocation=allocation_sentences(alloc, settings.get("robots")),
+        allocation_table=_allocation_table(alloc), notes=tuple(inv.get("notes", ())))
 
 
 def per_pose_svg(result) -> str:
@@ -200,7 +395,7 @@ def build_view(result: dict, generated_at: str, calibration: Optional[dict] = No
                       sha256=result["design"]["sha256"], generated_at=generated_at,
                       tool_version=result["tool_version"], verdict=verdict, verdict_ok=met,
                       facts=facts, tables=tuple(tables), plot_svg=per_pose_svg(result),
-                      notes=tuple(result.get("notes", ())))
+                      notes=tuple(result.get("notes", ())), inverse=inverse_view(result))
 
 
 def render_html(view: ReportView) -> str:

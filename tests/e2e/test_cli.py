@@ -1,5 +1,6 @@
 """The CLI on the shipped examples, in tmp_path: exit codes, JSON, errors."""
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -153,6 +154,11 @@ def test_calibrate_json_and_exit_code(tmp_path):
     assert c["after"]["rms_mm"] < c["before"]["rms_mm"]
     assert (r.exit_code == 0) == c["after"]["spec_met"]
     assert data["accuracy_after_calibration"] == c["after"]
+    # the inverse mode runs on the same robots and lands under the same keys as in `analyse`
+    assert data["inverse"]["settings"]["robots"] == c["settings"]["robots"] == 6
+    assert data["recommendations"] and all(rec["action"] in ("tighten", "keep", "loosen")
+                                           for rec in data["recommendations"])
+    assert "allocation" in data and "Recommendations" in r.output
 
 
 def test_calibrate_without_section_or_bad_study_is_exit_2(tmp_path):
@@ -179,3 +185,139 @@ def test_no_progress_bar_when_not_a_terminal(tmp_path):
     r = run("analyse", EXAMPLES / "ur5.yaml", "--samples", 5000)
     assert r.exit_code in (0, 1)
     assert "Monte Carlo" not in r.output and "\x1b[?25l" not in r.output
+
+
+# -- the inverse mode -------------------------------------------------------------------
+def small_calibration_design(tmp_path, robots=40):
+    """The PUMA example with a calibration cheap enough for a test (the CLI
+    has no option for the robots of `analyse --calibration`)."""
+    src = (EXAMPLES / "puma560.yaml").read_text()
+    for old, new in (("robots: 200", f"robots: {robots}"),
+                     ("validation_poses: 1000", "validation_poses: 200"),
+                     ("candidates: 2000", "candidates: 300")):
+        assert old in src, old            # the example changed: keep this test cheap by hand
+        src = src.replace(old, new)
+    p = tmp_path / "puma_small.yaml"
+    p.write_text(src)
+    return p
+
+
+@pytest.fixture(scope="module")
+def inverse_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("inverse")
+    out, html = d / "out.json", d / "out.html"
+    r = run("analyse", small_calibration_design(d), "--samples", 300, "--calibration",
+            "--json", out, "--html", html, "--quiet")
+    return r, json.loads(out.read_text()), html.read_text()
+
+
+def test_analyse_calibration_runs_the_inverse_mode(inverse_run):
+    r, data, _ = inverse_run
+    assert r.exit_code in (0, 1), r.output
+    met = data["accuracy"]["spec_met"] and data["accuracy_after_calibration"]["spec_met"] is not False
+    assert (r.exit_code == 0) == met
+    for key in ("calibration", "accuracy_after_calibration", "recommendations", "allocation",
+                "inverse"):
+        assert key in data
+    assert set(data["inverse"]) == {"settings", "after", "contributors_rms_mm",
+                                    "contributors_share", "loosen_check", "notes"}
+    assert data["accuracy_after_calibration"] == data["calibration"]["after"]
+    assert data["allocation"] is None                     # the example gives no costs
+    recs = data["recommendations"]
+    names = [i["name"] for i in data["accuracy"]["analytic"]["contributions"]]
+    assert sorted(rec["name"] for rec in recs) == sorted(names)     # one per tolerance input
+    for rec in recs:
+        assert rec["action"] in ("tighten", "keep", "loosen"), rec
+        # calibration cannot add error to first order at the poses it is validated on
+        assert rec["effect_after_mm"] <= rec["effect_before_mm"] + 1e-9, rec
+        assert rec["reason"]
+
+
+def test_inverse_contributors_add_up(inverse_run):
+    _, data, _ = inverse_run
+    inv = data["inverse"]
+    shares = inv["contributors_share"]
+    assert set(shares) == {"tolerances_first_order", "instrument_noise", "drives",
+                           "non_linearity_and_rest"}
+    assert all(v >= 0 for v in shares.values())
+    # The parts are estimated separately (tolerances and noise to first order, the drives
+    # by re-running rigid robots) and the last one is the remainder clipped at 0, so the sum
+    # is 1 unless a clip bites, and then above 1: 1.000 on these 40 robots, 1.011 on the
+    # example's 200. 5 % leaves room for other seeds while catching a lost or double term.
+    assert 1 - 1e-9 <= sum(shares.values()) <= 1.05
+    assert inv["contributors_rms_mm"]["total"] == pytest.approx(data["calibration"]["after"]["rms_mm"])
+
+
+def test_inverse_section_in_the_report(inverse_run):
+    _, data, html = inverse_run
+    assert "Inverse mode: which tolerances to tighten, keep or loosen" in html
+    rows = re.findall(r'<tr class="(tighten|keep|loosen)">', html)
+    assert len(rows) == len(data["recommendations"])
+    for rec in data["recommendations"]:
+        assert f"<td>{rec['name']}</td>" in html
+    assert "Loosening check" in html and 'id="loosen-check"' in html
+
+
+def inverse_data(n_loosen=14):
+    """A hand-made result with every action, more rows than the terminal shows, and an
+    allocation."""
+    recs = [{"name": "link2.dbeta", "tolerance": "±0.01 deg", "action": "tighten", "factor": 0.5,
+             "effect_before_mm": 0.02, "effect_after_mm": 0.015, "share_before": 0.01,
+             "share_after": 0.12, "reason": "r"},
+            {"name": "shoulder_bore", "tolerance": "±20 arcsec", "action": "tighten",
+             "factor": 0.5, "effect_before_mm": 0.03, "effect_after_mm": 0.025,
+             "share_before": 0.02, "share_after": 0.35, "reason": "r"},
+            {"name": "link1.dalpha", "tolerance": "±30 arcsec", "action": "keep", "factor": 1.0,
+             "effect_before_mm": 0.025, "effect_after_mm": 0.004, "share_before": 0.02,
+             "share_after": 0.05, "reason": "r"}]
+    recs += [{"name": f"link{i}.da", "tolerance": "±0.05 mm", "action": "loosen", "factor": 2.0,
+              "effect_before_mm": 0.01 * (i + 1), "effect_after_mm": 6.5e-17,
+              "share_before": 0.01, "share_after": 1e-30, "reason": "r"} for i in range(n_loosen)]
+    alloc = {"feasible": True, "verified": True, "target_mm": 0.2, "predicted_after_mm": 0.1217,
+             "simulated_after_mm": 0.1218, "tries": [{"max_factor": 4.0, "after_mm": 0.1218,
+                                                      "passed": True}],
+             "cost_design": 77.55, "cost_allocated": 51.6375, "bounds": [0.25, 4.0],
+             "tolerances": [{"name": "base.da", "design": "±0.2 mm", "allocated": "±0.8 mm",
+                             "factor": 4.0},
+                            {"name": "link1.dalpha", "design": "±30 arcsec",
+                             "allocated": "±30 arcsec", "factor": 1.0}]}
+    inverse = {"settings": {"robots": 40, "validation_poses": 200, "tighten_share": 0.1,
+                            "loosen_share": 0.01, "loosen_factor": 2.0},
+               "contributors_rms_mm": {"total": 0.0416, "tolerances_first_order": 0.0,
+                                       "instrument_noise": 0.0287, "drives": 0.0291,
+                                       "non_linearity_and_rest": 0.00754},
+               "contributors_share": {"tolerances_first_order": 0.0, "instrument_noise": 0.478,
+                                      "drives": 0.489, "non_linearity_and_rest": 0.033},
+               "loosen_check": {"inputs": [r["name"] for r in recs[3:]], "factor": 2.0,
+                                "robots": 40, "figure": "max over the validation poses",
+                                "after_mm": 0.1217, "after_loosened_mm": 0.1218,
+                                "promise_mm": 0.2, "passed": True},
+               "notes": ["2 of 27 identifiable directions are left out of the fit"]}
+    return {"recommendations": recs, "allocation": alloc, "inverse": inverse}
+
+
+def test_terminal_summary_of_the_inverse_mode(monkeypatch):
+    import io
+    from rich.console import Console
+    import tolerance.cli as cli
+    buf = io.StringIO()
+    # a colour terminal wide enough for one line per row
+    monkeypatch.setattr(cli, "out", Console(file=buf, width=200, force_terminal=True,
+                                            color_system="standard", highlight=False))
+    cli.print_inverse(inverse_data(n_loosen=14))
+    text = re.sub(r"\x1b\[[0-9;]*m", "", buf.getvalue())
+    assert "After calibration: what is left" in text and "instrument noise" in text
+    assert re.search(r"drives \(compliance, encoder quantisation\)\s*│\s*0\.0291\s*│\s*48\.9 %", text)
+    lines = [l for l in text.splitlines() if "±" in l]
+    order = [l.split("│")[1].strip() for l in lines]
+    # tighten by share after, keep, then loosen by effect before; 17 rows cut to 15
+    assert order[:4] == ["shoulder_bore", "link2.dbeta", "link1.dalpha", "link13.da"]
+    assert len(order) == 15 + 1 and order[-1] == "base.da"       # + the allocation table
+    assert "… 2 more in the JSON/report" in text
+    row = next(l for l in lines if "link13.da" in l)
+    assert re.search(r"loosen\s*│\s*×2\s*│\s*0\.140\s*│\s*0\s*│\s*0\.0 %", row), row
+    assert "\x1b[31mtighten" in buf.getvalue() and "\x1b[32mloosen" in buf.getvalue()
+    assert "note: 2 of 27 identifiable directions are left out of the fit" in text
+    assert "Loosening check: the 14 inputs" in text and "0.122 → 0.122 mm" in text
+    assert "cost 77.55 → 51.64" in text and "verified" in text
+    assert "link1.dalpha │ ±30 arcsec │ ±30" not in text      # unchanged bands are not listed
