@@ -67,10 +67,21 @@ def scaled_tolerances(tolerances: ToleranceSet, scale) -> ToleranceSet:
     return ToleranceSet(inputs, tolerances.param_names)
 
 
+_UNITS = {"length": {"mm": 1e3, "µm": 1e6, "um": 1e6, "m": 1.0},
+          "angle": {"deg": 180 / np.pi, "°": 180 / np.pi, "arcsec": 180 / np.pi * 3600,
+                    "arcmin": 180 / np.pi * 60, "mrad": 1e3, "µrad": 1e6, "urad": 1e6,
+                    "rad": 1.0}}
+
+
 def _band_text(inp, f) -> str:
+    """The band ×f, in the unit the design wrote it in (mm / arcsec if unknown)."""
     if f == 1.0:
         return inp.text
-    unit, conv = ("mm", 1e3) if inp.kind == "length" else ("arcsec", 180 / np.pi * 3600)
+    units = _UNITS["length" if inp.kind == "length" else "angle"]
+    words = inp.text.replace("/", " ").split()
+    unit = next((w for w in reversed(words) if w in units),
+                "mm" if inp.kind == "length" else "arcsec")
+    conv = units[unit]
     lo, hi = inp.low * f * conv, inp.high * f * conv
     if np.isclose(lo, -hi):
         return f"±{hi:.3g} {unit}"
@@ -78,41 +89,37 @@ def _band_text(inp, f) -> str:
 
 
 # -- allocation ---------------------------------------------------------------------------
-def allocate_factors(h, b, t0, budget, *, lo=MIN_FACTOR, hi=MAX_FACTOR):
-    """Factors f minimising Σ b_j/(f_j·t0_j) subject to Σ h_j·f_j² ≤ budget,
-    lo ≤ f_j ≤ hi (the cost a + b/t of a band ±t, and a mean square that
-    grows with the square of the band).
+def allocate_factors(b, t0, constraints, *, lo=MIN_FACTOR, hi=MAX_FACTOR):
+    """Factors f minimising Σ b_j/(f_j·t0_j) — the cost a + b/t of a band ±t
+    — subject to Σ_j h_j·f_j² ≤ B for every (h, B) in `constraints` (mean
+    squares that grow with the square of the band) and lo ≤ f_j ≤ hi.
 
-    h : (K,) mean square each input brings at f = 1 [m²]; b : (K,) cost per
-    unit of 1/t; t0 : (K,) the design's half-bands. Returns (f, feasible):
-    stationarity gives f_j = (b_j / (2λ·h_j·t0_j))^(1/3), clipped, with λ
-    found by bisection (the constrained mean square falls as λ grows); not
-    feasible when even f = lo everywhere exceeds the budget.
+    Returns (f, feasible); not feasible when even f = lo everywhere breaks a
+    constraint. SLSQP with exact gradients from the design's bands (f = 1),
+    or from lo when those break a constraint.
     """
-    h, b, t0 = (np.asarray(a, dtype=float) for a in (h, b, t0))
-    if np.sum(h * lo ** 2) > budget:
-        return np.full(h.shape, lo), False
-    if np.sum(h * hi ** 2) <= budget:
-        return np.full(h.shape, hi), True
-    pos = h > 0
-
-    def f_of(lam):
-        f = np.full(h.shape, hi)
-        f[pos] = np.clip((b[pos] / (2.0 * lam * h[pos] * t0[pos])) ** (1.0 / 3.0), lo, hi)
-        return f
-
-    a, z = 1e-300, 1.0
-    while np.sum(h * f_of(z) ** 2) > budget:
-        z *= 16.0
-    for _ in range(200):                          # bisection in log λ
-        mid = np.sqrt(a * z)
-        if np.sum(h * f_of(mid) ** 2) > budget:
-            a = mid
-        else:
-            z = mid
-        if z / a < 1.0 + 1e-12:
-            break
-    return f_of(z), True
+    from scipy.optimize import minimize
+    b, t0 = np.asarray(b, dtype=float), np.asarray(t0, dtype=float)
+    cons = [(np.asarray(h, dtype=float), float(B)) for h, B in constraints]
+    K = b.size
+    if any(np.sum(h) * lo ** 2 > B for h, B in cons):
+        return np.full(K, lo), False
+    w = b / t0                                     # cost per unit of 1/f
+    scale = max(np.sum(w), 1e-300)
+    x0 = np.ones(K) if all(np.sum(h) <= B for h, B in cons) else np.full(K, lo)
+    res = minimize(lambda f: np.sum(w / f) / scale, x0, jac=lambda f: -w / f ** 2 / scale,
+                   method="SLSQP", bounds=[(lo, hi)] * K,
+                   constraints=[{"type": "ineq", "fun": (lambda f, h=h, B=B: (B - h @ (f * f)) / B),
+                                 "jac": (lambda f, h=h, B=B: -2.0 * h * f / B)}
+                                for h, B in cons if B > 0],
+                   options={"ftol": 1e-13, "maxiter": 500})
+    f = np.clip(res.x, lo, hi)
+    # SLSQP may end a hair outside a constraint: shrink onto it
+    for h, B in cons:
+        ms = h @ (f * f)
+        if ms > B > 0:
+            f = np.maximum(f * np.sqrt(B / ms), lo)
+    return f, True
 
 
 # -- the inverse mode ---------------------------------------------------------------------
@@ -158,9 +165,26 @@ class InverseResult:
         }
 
 
+def _within_forward_budget(removable, effects, gain, fwd0, fwd_limit):
+    """The removable inputs, fewest forward effects first, while the
+    uncalibrated figure F stays within fwd_limit, with F² = F0² + gain·(the
+    geometric mean square added) (all of them without a forward figure)."""
+    if fwd0 is None or gain is None or gain <= 0:
+        return list(removable)
+    allowed = (fwd_limit ** 2 - fwd0 ** 2) / gain
+    out, grown = [], 0.0
+    for j in sorted(removable, key=lambda j: effects[j].ms_before):
+        extra = (LOOSEN_FACTOR ** 2 - 1.0) * effects[j].ms_before
+        if grown + extra > allowed:
+            break
+        out.append(j)
+        grown += extra
+    return out
+
+
 def _mm(x) -> str:
     """A length [m] as mm for a sentence; below a nanometre it is 0."""
-    return "0" if abs(x) < 1e-9 else f"{x * 1e3:.3g}"
+    return "0" if abs(x) < 1e-9 else f"{x * 1e3:#.3g}"
 
 
 def _figure(errors, metric, yield_required):
@@ -211,9 +235,15 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
     rigid_ms = float(np.mean(rigid.error_after ** 2))
     noise = float(np.mean(transfer.noise_ms))
     first = float(sum(e.ms_after for e in effects))
-    contributors = {"total": total, "tolerances_first_order": first, "instrument_noise": noise,
+    # By simulation: drives = what the rigid robots with exact encoders do
+    # not have; the rest of the rigid robots' error is noise (first order, at
+    # most what is there) and non-linearity. The parts then add up to the
+    # total unless the drives' part is negative by chance (then 0).
+    rigid_rest = max(rigid_ms - first, 0.0)
+    contributors = {"total": total, "tolerances_first_order": first,
+                    "instrument_noise": min(noise, rigid_rest),
                     "drives": max(total - rigid_ms, 0.0),
-                    "non_linearity_and_rest": max(rigid_ms - noise - first, 0.0)}
+                    "non_linearity_and_rest": rigid_rest - min(noise, rigid_rest)}
     metric, yreq, promise = spec.metric, spec.yield_required, spec.after_calibration
     after = accuracy_block(base.error_after, metric, promise, yreq if promise else None)
     base_fig = _figure(base.error_after, metric, yreq)
@@ -256,11 +286,31 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
                          "non-linearity — measure more or better, identify the compliance")
     elif promise is None:
         tighten = {j for j, e in enumerate(effects) if e.ms_after >= TIGHTEN_SHARE * total}
-    # Loosen (only while the promise is kept) together all that calibration
-    # removes, and check it on the same robots.
-    cand = [j for j, e in enumerate(effects) if e.ms_after < LOOSEN_SHARE * total] if met else []
+    # Loosen (only while the after-calibration promise is kept) what
+    # calibration removes, as far as the uncalibrated robots allow: within
+    # their spec, or — when they miss it already — within GROWTH_WITHOUT_SPEC
+    # of their figure. Fewest forward effects first; simulated on the same
+    # robots, both sides, and cut back while the simulation disagrees.
+    removable = [j for j, e in enumerate(effects) if e.ms_after < LOOSEN_SHARE * total] \
+        if met else []
+    fwd0 = forward(tol) if (forward is not None and removable) else None
+    fwd_limit = None
+    if fwd0 is not None:
+        fwd_limit = spec.accuracy if fwd0 <= spec.accuracy else fwd0 * (1 + GROWTH_WITHOUT_SPEC)
+    gain = None
+    if fwd0 is not None and removable:
+        # how the uncalibrated figure really grows with the geometric mean
+        # square (the drives dilute it): one short forward run, all ×factor
+        scale = np.ones(tol.n_inputs)
+        scale[removable] = LOOSEN_FACTOR
+        grown = (LOOSEN_FACTOR ** 2 - 1.0) * sum(effects[j].ms_before for j in removable)
+        if grown > 0:
+            gain = (forward(scaled_tolerances(tol, scale)) ** 2 - fwd0 ** 2) / grown
+    cand = _within_forward_budget(removable, effects, gain, fwd0, fwd_limit)
     loosen_ok, check = False, None
-    if cand:
+    for attempt in range(3):
+        if not cand:
+            break
         scale = np.ones(tol.n_inputs)
         scale[cand] = LOOSEN_FACTOR
         say(f"loosening check ({len(cand)} inputs ×{LOOSEN_FACTOR:g})")
@@ -270,13 +320,27 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
         loosen_ok, fig = acceptable(loose.error_after)
         check = {"inputs": [effects[j].name for j in cand], "factor": LOOSEN_FACTOR,
                  "robots": R, "figure": f"{metric} over the validation poses at the "
-                                        f"{yreq:.4g} quantile of robots",
+                                        f"{yreq:.4g} quantile of {R} robots",
                  "after_mm": base_fig * 1e3, "after_loosened_mm": fig * 1e3,
                  "promise_mm": None if promise is None else promise * 1e3,
-                 "passed": bool(loosen_ok)}
-        if forward is not None:
-            check["before_mm"] = forward(tol) * 1e3
-            check["before_loosened_mm"] = forward(scaled_tolerances(tol, scale)) * 1e3
+                 "passed": bool(loosen_ok), "attempt": attempt + 1,
+                 "left_out": [effects[j].name for j in removable if j not in cand]}
+        if fwd0 is not None:
+            fwd1 = forward(scaled_tolerances(tol, scale))
+            check.update({"before_mm": fwd0 * 1e3, "before_loosened_mm": fwd1 * 1e3,
+                          "before_limit_mm": fwd_limit * 1e3,
+                          "before_spec_mm": spec.accuracy * 1e3})
+            loosen_ok = loosen_ok and fwd1 <= fwd_limit * (1 + 1e-12)
+            check["passed"] = bool(loosen_ok)
+        if loosen_ok:
+            break
+        # keep the half with the smaller forward effects and try again
+        cand = sorted(cand, key=lambda j: effects[j].ms_before)[:len(cand) // 2]
+    if removable and not cand and check is None:
+        notes.append("no band that calibration removes can be loosened without the "
+                     "uncalibrated robots passing their limit")
+    elif not met:
+        notes.append("nothing is proposed looser while the after-calibration promise is missed")
 
     recs = []
     for j, e in enumerate(effects):
@@ -292,19 +356,30 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
                        if reach else "; halving it helps, but does not reach the promise alone"))
         elif j in cand and loosen_ok:
             action, f = "loosen", LOOSEN_FACTOR
-            reason = (f"calibration removes it ({_mm(eb)} → {_mm(ea)} mm RMS); the same "
-                      f"robots with this and the other {len(cand) - 1} such bands ×{f:g} calibrate "
-                      f"to {check['after_loosened_mm']:.3g} mm ({check['after_mm']:.3g} now)")
+            what = (f"calibration removes it ({_mm(eb)} → {_mm(ea)} mm RMS)" if e.ms_before > 1e-24
+                    else "it moves no tool position (only the tool's orientation, which the "
+                         "spec does not judge)")
+            reason = (f"{what}; the same robots with this and the other {len(cand) - 1} such "
+                      f"bands ×{f:g} calibrate to {check['after_loosened_mm']:#.3g} mm "
+                      f"({check['after_mm']:#.3g} now)")
             if "before_mm" in check:
-                reason += (f"; uncalibrated they would reach {check['before_loosened_mm']:.3g} mm "
-                           f"({check['before_mm']:.3g} now)")
+                reason += (f"; uncalibrated they reach {check['before_loosened_mm']:#.3g} mm "
+                           f"({check['before_mm']:#.3g} now, limit {check['before_limit_mm']:#.3g})")
+        elif j in removable and j not in cand and fwd_limit is not None:
+            action, f = "keep", 1.0
+            reason = (f"calibration removes it ({_mm(eb)} → {_mm(ea)} mm RMS), but its "
+                      f"{_mm(eb)} mm RMS before calibration, loosened as well, would take the "
+                      f"uncalibrated robots past {fwd_limit * 1e3:#.3g} mm" +
+                      (" (their spec)" if fwd_limit == spec.accuracy else
+                       f" ({GROWTH_WITHOUT_SPEC:.0%} above today's {fwd0 * 1e3:#.3g} mm; they "
+                       f"miss their spec {spec.accuracy * 1e3:#.3g} mm already)"))
         elif j in cand:
             action, f = "keep", 1.0
-            reason = (f"calibration removes it to first order ({_mm(eb)} → {_mm(ea)} mm "
-                      f"RMS), but with all such bands ×{LOOSEN_FACTOR:g} the robots calibrate to "
-                      f"{check['after_loosened_mm']:.3g} mm, " +
-                      ("past the promise" if promise is not None else
-                       f"more than {GROWTH_WITHOUT_SPEC:.0%} above {check['after_mm']:.3g} mm"))
+            reason = (f"calibration removes it to first order ({_mm(eb)} → {_mm(ea)} mm RMS), "
+                      f"but with the {len(cand)} such bands ×{LOOSEN_FACTOR:g} the simulation "
+                      f"misses a limit (after calibration {check['after_loosened_mm']:#.3g} mm" +
+                      (f", uncalibrated {check['before_loosened_mm']:#.3g} mm" if "before_mm" in check
+                       else "") + ")")
         elif not met:
             action, f = "keep", 1.0
             reason = f"{left}: a smaller part of what misses the promise"
@@ -343,14 +418,26 @@ def _allocate(design, sim, case, q, val, R, effects, contributors, base_fig, acc
     a = np.array([costs[tol.inputs[j].kind].a for j in idx])
     b = np.array([costs[tol.inputs[j].kind].b for j in idx])
     h = np.array([effects[j].ms_after for j in idx])
+    g = np.array([effects[j].ms_before for j in idx])
     total = contributors["total"]
-    # The figure scales as the RMS does (ratio from the design's robots).
+    # The after-calibration figure scales as the RMS does (ratio from the
+    # design's robots); the uncalibrated one as F² = F0² + gain·(geometric
+    # mean square added), gain from a short forward run with every band ×2.
     ratio = base_fig / np.sqrt(total) if total > 0 else 1.0
     target = spec.after_calibration if spec.after_calibration is not None else base_fig
-    budget = (target / ratio) ** 2 - (total - h.sum())
+    constraints = [(h, (target / ratio) ** 2 - (total - h.sum()))]
+    fwd0 = fwd_limit = None
+    if forward is not None and g.sum() > 0:
+        fwd0 = forward(tol)
+        fwd_limit = spec.accuracy if fwd0 <= spec.accuracy else fwd0 * (1 + GROWTH_WITHOUT_SPEC)
+        two = np.ones(tol.n_inputs)
+        two[idx] = 2.0
+        gain = (forward(scaled_tolerances(tol, two)) ** 2 - fwd0 ** 2) / (3.0 * g.sum())
+        if gain > 0:
+            constraints.append((g, g.sum() + (fwd_limit ** 2 - fwd0 ** 2) / gain))
     hi, tries = MAX_FACTOR, []
     for _ in range(4):
-        f, feasible = allocate_factors(h, b, t0, budget, hi=hi)
+        f, feasible = allocate_factors(b, t0, constraints, hi=hi)
         if not feasible:
             return {"feasible": False,
                     "note": f"the after-calibration floor (noise, drives, non-linearity: "
@@ -361,7 +448,13 @@ def _allocate(design, sim, case, q, val, R, effects, contributors, base_fig, acc
         res = sim.run(case, R, val, q_measured=q, scale=scale,
                       tolerance_cov=scaled_tolerances(tol, scale).delta_cov)
         ok, fig = acceptable(res.error_after)
-        tries.append({"max_factor": hi, "after_mm": fig * 1e3, "passed": bool(ok)})
+        row = {"max_factor": hi, "after_mm": fig * 1e3}
+        if fwd0 is not None:
+            fwd1 = forward(scaled_tolerances(tol, scale))
+            row["before_mm"] = fwd1 * 1e3
+            ok = ok and fwd1 <= fwd_limit * (1 + 1e-12)
+        row["passed"] = bool(ok)
+        tries.append(row)
         if ok:
             break
         hi = max(1.0, hi / 2.0)
@@ -377,9 +470,10 @@ def _allocate(design, sim, case, q, val, R, effects, contributors, base_fig, acc
                         "allocated": new.inputs[j].text, "factor": float(fk)}
                        for j, fk in zip(idx, f)],
     }
-    if forward is not None:
-        out["before_design_mm"] = forward(tol) * 1e3
-        out["before_allocated_mm"] = forward(new) * 1e3
+    if fwd0 is not None:
+        out["before_design_mm"] = fwd0 * 1e3
+        out["before_allocated_mm"] = tries[-1]["before_mm"]
+        out["before_limit_mm"] = fwd_limit * 1e3
     return out
 
 

@@ -40,25 +40,38 @@ def noisy(tmp_path_factory):
     return d, calibration_and_decisions(d)
 
 
-def test_a_precise_calibration_loosens_every_band_and_other_robots_agree(precise):
+def test_a_precise_calibration_loosens_what_the_uncalibrated_spec_allows(precise):
     d, (cal, inv) = precise
     out = inv.to_dict()
-    assert {r["action"] for r in out["recommendations"]} == {"loosen"}
+    recs = out["recommendations"]
+    acts = {r["action"] for r in recs}
+    assert acts == {"loosen", "keep"}                  # the forward spec stops some
     assert out["loosen_check"]["passed"]
     assert out["contributors_share"]["tolerances_first_order"] < 1e-6
-    # Independent check: 60 other robots (another seed) with every band ×2,
-    # calibrated with the looser bands as the prior, keep the promise.
-    sim = Simulator(d, seed=12345)
-    case = sim.base_case()
-    val = sim.validation_poses(200)
-    scale = np.full(d.tolerances.n_inputs, 2.0)
+    kept = [r for r in recs if r["action"] == "keep"]
+    loose = [r for r in recs if r["action"] == "loosen"]
+    assert all("uncalibrated robots past" in r["reason"] for r in kept)
+    # fewest forward effects first: every kept band moves the uncalibrated
+    # robots more than every loosened one
+    assert min(r["effect_before_mm"] for r in kept) >= max(r["effect_before_mm"] for r in loose)
+    # Independent check, other robots (another seed): with the proposed bands
+    # they keep the after-calibration promise, and uncalibrated the spec.
+    scale = np.array([r["factor"] for r in recs])
     from tolerance.decisions import scaled_tolerances
-    res = sim.run(case, 60, val, scale=scale,
+    from tolerance.analysis import design_poses
+    from tolerance.propagate import propagate
+    sim = Simulator(d, seed=12345)
+    val = sim.validation_poses(200)
+    res = sim.run(sim.base_case(), 60, val, scale=scale,
                   tolerance_cov=scaled_tolerances(d.tolerances, scale).delta_cov)
     figure = np.quantile(robot_metric_of(res.error_after, d.spec.metric), d.spec.yield_required)
     assert figure <= d.spec.after_calibration
-    before = np.quantile(robot_metric_of(res.error_before, d.spec.metric), d.spec.yield_required)
-    assert before > 3 * figure                         # calibration did the work
+    fwd = propagate(d.model, scaled_tolerances(d.tolerances, scale), design_poses(d, 5),
+                    samples=4000, seed=5, metric=d.spec.metric, accuracy=d.spec.accuracy,
+                    yield_required=d.spec.yield_required)
+    # 2 %: the 0.99 quantile of 4,000 other robots vs the 2,000-robot estimate
+    # the decision was made on (its sampling spread is about 1 %)
+    assert np.quantile(fwd.metric_per_robot, d.spec.yield_required) <= d.spec.accuracy * 1.02
 
 
 def test_weak_directions_leave_their_tolerances_and_the_simulator_agrees(noisy):
