@@ -257,16 +257,8 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
         kw = dict(samples=samples, seed=seed, sensitivity=sensitivity, sobol_n=sobol_n,
                   sensitivity_method="rbd_fast" if fast_sensitivity else None,
                   method="linear" if linear else "exact", physical=not geometry_only)
-        client = None
-        if scheduler is not None:
-            try:
-                from distributed import Client
-            except ImportError:
-                raise InputError("--scheduler needs dask.distributed: pip install 'robot-tolerance[dask]'")
-            try:
-                client = Client(scheduler, timeout="5s")
-            except (OSError, TimeoutError) as e:
-                raise InputError(f"--scheduler {scheduler}: cannot connect ({e})")
+        client = _client(scheduler)
+        if client is not None:
             kw["client"] = client
         try:
             bar, cb = _progress(quiet)
@@ -452,6 +444,170 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
         met = cal["after"].get("spec_met")
         return EXIT_NOT_MET if met is False else EXIT_MET
     _run(job, debug)
+
+
+@app.command()
+def check(designs: list[Path] = typer.Argument(..., help="design files (a shell glob works)"),
+          baseline: Optional[Path] = typer.Option(
+              None, "--baseline", help="the JSON of an earlier `tolerance check`: flag figures "
+                                       "worse than it by more than spec.regression_margin (5 %)"),
+          samples: Optional[int] = typer.Option(None, "--samples", min=100,
+                                                help="simulated robots per design"),
+          with_calibration: bool = typer.Option(
+              False, "--calibration", help="also judge the after-calibration promise"),
+          json_out: Optional[Path] = typer.Option(None, "--json", help="write the batch result here"),
+          junit: Optional[Path] = typer.Option(None, "--junit", help="write JUnit XML here"),
+          scheduler: Optional[str] = typer.Option(
+              None, "--scheduler", help="Dask scheduler address: one task per design"),
+          quiet: bool = typer.Option(False, "--quiet"),
+          debug: bool = typer.Option(False, "--debug")):
+    """Batch check for a design-review pipeline: every design's spec, and regressions against
+    a baseline. Exit 0 all pass, 1 a spec missed or a regression, 2 an invalid design file,
+    3 an internal error (the worst one wins)."""
+    def job():
+        from .checks import check_designs, junit_xml, load_baseline
+        base = None
+        if baseline is not None:
+            try:
+                base = load_baseline(baseline)
+            except (OSError, ValueError) as e:
+                raise InputError(f"--baseline {baseline}: {e}")
+        client = _client(scheduler)
+        bar, cb = _progress(quiet)
+        try:
+            kw = dict(baseline=base, samples=samples, calibration=with_calibration,
+                      client=client, progress=cb)
+            if bar:
+                with bar:
+                    res = check_designs(designs, **kw)
+            else:
+                res = check_designs(designs, **kw)
+        finally:
+            if client is not None:
+                client.close()
+        if json_out is not None:
+            write_atomic(json_out, json.dumps(res, indent=1, allow_nan=False))
+        if junit is not None:
+            write_atomic(junit, junit_xml(res))
+        if not quiet:
+            print_check(res)
+        return res["exit_code"]
+    _run(job, debug)
+
+
+def _client(scheduler):
+    if scheduler is None:
+        return None
+    try:
+        from distributed import Client
+    except ImportError:
+        raise InputError("--scheduler needs dask.distributed: pip install 'robot-tolerance[dask]'")
+    try:
+        return Client(scheduler, timeout="5s")
+    except (OSError, TimeoutError) as e:
+        raise InputError(f"--scheduler {scheduler}: cannot connect ({e})")
+
+
+CHECK_STYLE = {"met": "green", "not_met": "red", "regression": "red", "invalid": "yellow",
+               "error": "magenta"}
+
+
+def print_check(res: dict) -> None:
+    t = Table(title="Design check", title_justify="left")
+    for c in ("design", "status", "mean (mm)", "P99.73 (mm)", "yield", "regressions"):
+        t.add_column(c, justify="left" if c in ("design", "status", "regressions") else "right")
+    for e in res["designs"]:
+        f = e["figures"]
+        regs = ", ".join(f"{r['figure']} {r['baseline']:.4g} → {r['now']:.4g}"
+                         for r in e["regressions"])
+        t.add_row(Text(e["name"] or e["file"]), Text(e["status"], style=CHECK_STYLE[e["status"]]),
+                  _fmt_mm(f.get("mean_mm")), _fmt_mm(f.get("p99_73_mm")),
+                  format_yield(f["yield"]) if "yield" in f else "", Text(regs))
+    out.print(t)
+    for e in res["designs"]:
+        if e["status"] in ("invalid", "error"):
+            out.print(e["message"].rstrip(), markup=False, soft_wrap=True)
+    s = res["summary"]
+    out.print(", ".join(f"{v} {k.replace('_', ' ')}" for k, v in s.items() if v)
+              + f" — exit {res['exit_code']}", markup=False)
+    if res["baseline_designs_not_checked"]:
+        out.print("in the baseline but not checked: " + ", ".join(res["baseline_designs_not_checked"]),
+                  markup=False, soft_wrap=True)
+
+
+@app.command()
+def asbuilt(design: Path = typer.Argument(..., help="the design the robots were built to"),
+            measurements: Path = typer.Argument(..., help="end-of-line measurements (CSV)"),
+            json_out: Optional[Path] = typer.Option(None, "--json"),
+            quiet: bool = typer.Option(False, "--quiet"),
+            debug: bool = typer.Option(False, "--debug")):
+    """As-built feedback: identify each measured robot and judge whether production holds
+    the tolerances the design assumed. Exit 0 holding, 1 not holding, 2 bad input.
+
+    CSV: robot,<joint>_deg|_rad|_mm …,x_mm,y_mm,z_mm — one row per configuration, every robot
+    at the same configurations, points in the instrument frame of the design's calibration."""
+    def job():
+        from calibration.asbuilt import production_check
+        from .analysis import SCHEMA_VERSION, design_poses
+        from .measurements import MeasurementError, read_end_of_line
+        from .schema import load_design
+        d = load_design(design)
+        if d.calibration is None:
+            raise InputError(f"{design}: the as-built check needs the design's `calibration` "
+                             f"section (instrument frame and noise)")
+        try:
+            eol = read_end_of_line(measurements, d.model)
+        except MeasurementError as e:
+            raise InputError(str(e))
+        from threadpoolctl import threadpool_limits
+        with threadpool_limits(limits=1, user_api="blas"):
+            res = production_check(d, eol.q, eol.positions, robot_ids=eol.robots,
+                                   poses=design_poses(d, d.analysis.seed))
+        data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
+                "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
+                "measurements": str(measurements), "as_built": res.to_dict()}
+        if json_out is not None:
+            write_atomic(json_out, json.dumps(data, indent=1, allow_nan=False))
+        if not quiet:
+            print_asbuilt(data)
+        return EXIT_MET if res.holding else EXIT_NOT_MET
+    _run(job, debug)
+
+
+def print_asbuilt(data: dict) -> None:
+    a = data["as_built"]
+    verdict = "[green]holding[/green]" if a["holding"] else "[red]not holding[/red]"
+    out.print(f"[bold]{data['design']['name']}[/bold] — {a['robots']} measured robots, "
+              f"{a['directions_judged']} identified directions: production is {verdict} the "
+              f"design's tolerances", soft_wrap=True)
+    m, sp = a["mean_test"], a["spread_test"]
+    out.print(f"  centre: χ² {m['chi2']:.1f} on {m['dof']} (p = {m['p']:.3g}); spread: ratio "
+              f"{sp['ratio']:.3f} of the assumed (p = {sp['p']:.3g})", markup=False,
+              soft_wrap=True)
+    ms = a["mean_shift"]
+    if ms.get("most_like") and m["p"] < 0.001:
+        like = ms["most_like"][0]
+        out.print(f"  off-centre like {like['input']} off by {like['shift']:+.3g} {like['unit']} "
+                  f"(match {like['cos2']:.0%}); combination {ms['components']}", markup=False,
+                  soft_wrap=True)
+    if sp["p"] < 0.001:
+        for dirn in a["widest_directions"][:2]:
+            like = dirn["most_like"][0]
+            out.print(f"  spread ×{dirn['variance_ratio']:.2f} in variance (chance alone "
+                      f"≈ ×{dirn['chance_edge']:.2f}) along {dirn['components']} — most like "
+                      f"{like['input']} (match {like['cos2']:.0%})", markup=False, soft_wrap=True)
+    flagged = a["robots_out_of_family"]
+    out.print(f"  robots out of family (p < 0.0027): {', '.join(map(str, flagged)) or 'none'}",
+              markup=False, soft_wrap=True)
+    acc = a.get("accuracy")
+    if acc:
+        out.print(f"  workspace accuracy ({acc['metric']}, geometry): as built mean "
+                  f"{acc['as_built']['mean_mm']:.3f} mm, P95 {acc['as_built']['p95_mm']:.3f} mm; "
+                  f"design mean {acc['design']['mean_mm']:.3f} mm, P95 "
+                  f"{acc['design']['p95_mm']:.3f} mm (KS p = {acc['ks_p']:.3g})", markup=False,
+                  soft_wrap=True)
+    for n in a["notes"]:
+        out.print(f"  note: {n}", markup=False, soft_wrap=True)
 
 
 @app.command()
