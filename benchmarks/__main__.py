@@ -108,6 +108,7 @@ def main(argv=None):
           f"median {np.median(ts):.3f} s (last: sampling {parts.sampling:.3f}, evaluation "
           f"{parts.evaluation:.3f}, analysis {parts.analysis:.3f} s)")
     calibration_timings(rep)
+    inverse_timings()
     cli_timings()
     if not args.quick:
         scaling()
@@ -136,6 +137,22 @@ def calibration_timings(rep):
     print(f"identification, PUMA, 80 positions, σ 0.05 mm: one robot best {one.min() * 1e3:.2f} ms, "
           f"median {np.median(one) * 1e3:.2f} ms; 1,000 robots best {pop.min():.3f} s, "
           f"median {np.median(pop):.3f} s (BLAS on one thread)")
+
+
+def inverse_timings():
+    """The inverse mode on the PUMA example: calibration of its 200 robots,
+    the rigid run, the loosening check, each step's share (one run)."""
+    import tolerance
+    from tolerance.decisions import calibration_and_decisions
+    d = tolerance.load_design(os.path.join(os.getcwd(), "examples/puma560.yaml"))
+    marks = []
+    t0 = time.perf_counter()
+    calibration_and_decisions(d, progress=lambda step: marks.append((step, time.perf_counter())))
+    total = time.perf_counter() - t0
+    steps = [(a[0], b[1] - a[1]) for a, b in zip(marks, marks[1:] + [("end", t0 + total)])]
+    print(f"inverse mode, PUMA example (200 robots, 1,000 validation poses, with the "
+          f"calibration block): {total:.1f} s — " +
+          ", ".join(f"{name} {dt:.1f} s" for name, dt in steps))
 
 
 def cli_timings():
