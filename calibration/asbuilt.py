@@ -26,7 +26,7 @@ from typing import Optional
 import numpy as np
 from scipy.stats import chi2, ks_2samp
 
-from .identify import _describe_direction, identify_population
+from .identify import _describe_direction, identify, identify_population
 from .transfer import linear_estimator
 
 ROBOT_ALPHA = 0.0027        # a robot out of family: beyond the 3σ-equivalent χ² quantile
@@ -75,9 +75,11 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
                      identify_compliance: Optional[bool] = None) -> ProductionCheck:
     """Judge R measured robots against the design's tolerances.
 
-    q : (m, n) the configurations every robot was measured at (joint
-        readings) [rad, m]; measured_positions : (R, m, 3) tool points in the
-        instrument frame of the design's `calibration` section [m].
+    q : (m, n) the configurations every robot was measured at, or (R, m, n)
+        each robot's own readings of the same program (identified at them;
+        the expected spread is taken at their mean) [rad, m];
+    measured_positions : (R, m, 3) tool points in the instrument frame of
+        the design's `calibration` section [m].
     poses : (P, n) workspace poses for the robots' as-built accuracy (None: skip).
     identify_compliance : default the design's setting.
     """
@@ -87,19 +89,34 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
                          "and frame are needed to read the measurements")
     model, tol = design.model, design.tolerances
     meas = np.asarray(measured_positions, dtype=float)
-    if meas.ndim != 3 or meas.shape[1:] != (np.shape(q)[0], 3):
-        raise ValueError(f"measured_positions must have shape (robots, {np.shape(q)[0]}, 3), "
+    q = np.asarray(q, dtype=float)
+    m = q.shape[-2] if q.ndim >= 2 else 0
+    if meas.ndim != 3 or meas.shape[1:] != (m, 3):
+        raise ValueError(f"measured_positions must have shape (robots, {m}, 3), "
                          f"got {meas.shape}")
     R = meas.shape[0]
     if R < 2:
         raise ValueError("the population tests need at least 2 robots")
+    if q.ndim == 3 and q.shape[0] != R:
+        raise ValueError(f"q must have shape ({m}, n) or ({R}, {m}, n), got {q.shape}")
     robot_ids = tuple(range(R)) if robot_ids is None else tuple(robot_ids)
-    kw = _compliance(design, q, cal.identify_compliance if identify_compliance is None
-                     else identify_compliance)
+    identify_c = cal.identify_compliance if identify_compliance is None else identify_compliance
     cov = tol.delta_cov
-    pop = identify_population(model, q, meas, noise_position=cal.noise_position,
-                              tolerance_cov=cov, T_instrument_base=cal.T_instrument_base, **kw)
-    est = linear_estimator(model, q, noise_position=cal.noise_position, tolerance_cov=cov,
+    shared = q.ndim == 2 or bool(np.all(q == q[:1]))
+    q_mean = q if q.ndim == 2 else q.mean(axis=0)
+    common = dict(noise_position=cal.noise_position, tolerance_cov=cov,
+                  T_instrument_base=cal.T_instrument_base)
+    if shared:
+        q0 = q if q.ndim == 2 else q[0]
+        delta_hat = identify_population(model, q0, meas, **common,
+                                        **_compliance(design, q0, identify_c)).delta
+    else:
+        # each robot at its own readings (they differ by encoder counts)
+        delta_hat = np.array([identify(model, q[r], meas[r], **common,
+                                       **_compliance(design, q[r], identify_c)).delta
+                              for r in range(R)])
+    kw = _compliance(design, q_mean, identify_c)
+    est = linear_estimator(model, q_mean, noise_position=cal.noise_position, tolerance_cov=cov,
                            scale_length=None, **kw)
     M = est.geometric_gain
     Eg = est.E[:est.n_params]
@@ -111,7 +128,7 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
     k = int(lam.size)
     if k == 0:
         raise ValueError("the measurements identify nothing the tolerances move")
-    z = ((pop.delta - mu) @ U) / np.sqrt(lam)                 # (R, k)
+    z = ((delta_hat - mu) @ U) / np.sqrt(lam)                 # (R, k)
     d2 = np.sum(z * z, axis=1)
     zbar = z.mean(axis=0)
     t_mean = float(R * zbar @ zbar)
@@ -170,12 +187,12 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
         notes.append("the design has drives whose compliance is not identified: their "
                      "deflection is read as geometry and can look like a spread")
     notes.append("encoder quantisation is not in the expected spread (it widens it slightly)")
-    acc = _accuracy(design, poses, pop.delta) if poses is not None else None
-    settings = {"measurements": int(np.shape(q)[0]), "noise_position_mm": cal.noise_position * 1e3,
+    acc = _accuracy(design, poses, delta_hat) if poses is not None else None
+    settings = {"measurements": int(m), "own_readings": not shared, "noise_position_mm": cal.noise_position * 1e3,
                 "identify_compliance": bool(kw), "robot_alpha": ROBOT_ALPHA,
                 "population_alpha": POPULATION_ALPHA, "identifiable": est.rank,
                 "fitted": est.fitted}
-    return ProductionCheck(robot_ids, pop.delta, k, d2, mean_test, spread_test,
+    return ProductionCheck(robot_ids, delta_hat, k, d2, mean_test, spread_test,
                            tuple(directions), mean_shift, acc, tuple(notes), settings)
 
 

@@ -10,8 +10,10 @@ One row per measured configuration:
 design's joint name with its unit (`_deg` or `_rad` for revolute joints, `_mm`
 or `_m` for prismatic ones) — the controller's readings; `x`, `y`, `z` the
 measured tool point in the instrument frame of the design's `calibration`
-section (`_mm` or `_m`). Every robot is measured at the same configurations,
-in the same order (an end-of-line program). Errors name the file, the line
+section (`_mm` or `_m`). Every robot runs the same end-of-line program: the
+same configurations in the same order, its readings within SAME_PROGRAM of
+the first robot's (encoders of real robots read a count or two apart; each
+robot is identified at its own readings). Errors name the file, the line
 and the column.
 """
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 
 _LENGTH = {"mm": 1e-3, "m": 1.0}
 _ANGLE = {"deg": np.pi / 180.0, "rad": 1.0}
-SAME_POSE = 1e-6          # [rad, m]: readings closer than this are the same configuration
+SAME_PROGRAM = 0.01       # [rad, m]: readings this close belong to one program configuration
 
 
 class MeasurementError(ValueError):
@@ -38,7 +40,7 @@ class MeasurementError(ValueError):
 @dataclass(frozen=True)
 class EndOfLine:
     robots: tuple               # robot names in file order
-    q: np.ndarray               # (m, n) configurations [rad, m]
+    q: np.ndarray               # (R, m, n) each robot's joint readings [rad, m]
     positions: np.ndarray       # (R, m, 3) measured tool points [m]
 
 
@@ -94,22 +96,22 @@ def read_end_of_line(path, model) -> EndOfLine:
         raise MeasurementError(path, [(2, f"{len(per_robot)} robot(s): the as-built check "
                                           f"needs at least 2")])
     names = list(per_robot)
-    first = np.array([v for _, v in per_robot[names[0]]])
     n = model.n_joints
-    q = first[:, :n]
+    q0 = np.array([v[:n] for _, v in per_robot[names[0]]])
     for name in names[1:]:
         rows_r = per_robot[name]
-        if len(rows_r) != len(q):
+        if len(rows_r) != len(q0):
             problems.append((rows_r[0][0], f"robot {name!r}: {len(rows_r)} measurements, "
-                                           f"robot {names[0]!r} has {len(q)}"))
+                                           f"robot {names[0]!r} has {len(q0)}"))
             continue
         for k, (lineno, v) in enumerate(rows_r):
-            if np.max(np.abs(np.array(v[:n]) - q[k])) > SAME_POSE:
-                problems.append((lineno, f"robot {name!r}: configuration {k + 1} differs from "
-                                         f"robot {names[0]!r}'s (every robot is measured at the "
-                                         f"same configurations)"))
+            gap = np.max(np.abs(np.array(v[:n]) - q0[k]))
+            if gap > SAME_PROGRAM:
+                problems.append((lineno, f"robot {name!r}: configuration {k + 1} is "
+                                         f"{gap:.3g} rad/m from robot {names[0]!r}'s (every "
+                                         f"robot runs the same end-of-line program)"))
                 break
     if problems:
         raise MeasurementError(path, problems)
-    pos = np.array([[v[n:] for _, v in per_robot[name]] for name in names])
-    return EndOfLine(tuple(names), q, pos)
+    vals = np.array([[v for _, v in per_robot[name]] for name in names])
+    return EndOfLine(tuple(names), vals[..., :n], vals[..., n:])

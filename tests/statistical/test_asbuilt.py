@@ -105,3 +105,26 @@ def test_bad_measurements_are_refused():
         production_check(PUMA, q, np.zeros((3, 4, 3)))
     with pytest.raises(ValueError, match="at least 2 robots"):
         production_check(PUMA, q, np.zeros((1, 5, 3)))
+
+
+def test_each_robot_at_its_own_readings():
+    # real controllers read the same program a count or two apart: robot r is
+    # measured, and identified, at its own readings
+    sim = Simulator(PUMA, seed=91)
+    q0 = sim.measurement_poses(sim.base_case())
+    res = sim.resolution
+    rng = np.random.default_rng(5)
+    n_rob = 60
+    q = q0[None] + rng.integers(-2, 3, (n_rob,) + q0.shape) * res
+    tol, cal = PUMA.tolerances, PUMA.calibration
+    deltas = tol.to_deltas(draw_inputs(tol, seed=91, start=0, stop=n_rob))
+    meas = []
+    for r in range(n_rob):
+        _, cm = sim.robot(r)
+        meas.append(simulate_measurements(
+            PUMA.model, deltas[r], q[r], encoder_resolution=res, compliance=cm,
+            noise_position=cal.noise_position, T_instrument_base=cal.T_instrument_base,
+            rng=block_rng(91, Stream.NOISE, r)).positions)
+    out = production_check(PUMA, q, np.array(meas)).to_dict()
+    assert out["settings"]["own_readings"]
+    assert out["holding"] and out["spread_test"]["p"] > 0.01 and out["mean_test"]["p"] > 0.01

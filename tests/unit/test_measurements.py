@@ -24,7 +24,7 @@ def test_units_and_layout(tmp_path):
             ["B", 10, 20, 30, 40, 50, 60, 1001, 2, 3], ["B", 0, 0, 0, 0, 0, 90, 7, 8, 9]]
     e = read_end_of_line(_write(tmp_path, _header(), rows), MODEL)
     assert e.robots == ("A", "B")
-    np.testing.assert_allclose(e.q[0], np.radians([10, 20, 30, 40, 50, 60]))
+    np.testing.assert_allclose(e.q[1, 0], np.radians([10, 20, 30, 40, 50, 60]))
     np.testing.assert_allclose(e.positions[1, 0], [1.001, 0.002, 0.003])
     rows_rad = [[r[0]] + list(np.radians(r[1:7])) + [v / 1000 for v in r[7:]] for r in rows]
     e2 = read_end_of_line(_write(tmp_path, _header("rad", "m"), rows_rad), MODEL)
@@ -32,12 +32,19 @@ def test_units_and_layout(tmp_path):
     np.testing.assert_allclose(e2.positions, e.positions, atol=1e-15)
 
 
+def test_readings_a_count_apart_are_the_same_program(tmp_path):
+    rows = [["A", 10, 20, 30, 40, 50, 60, 1, 2, 3], ["B", 10.0004, 20, 30, 40, 50, 60, 1, 2, 3]]
+    e = read_end_of_line(_write(tmp_path, _header(), rows), MODEL)
+    assert e.q.shape == (2, 1, 6)
+    assert e.q[1, 0, 0] == pytest.approx(np.radians(10.0004), abs=1e-15)   # its own reading
+
+
 def test_errors_name_the_line(tmp_path):
     rows = [["A", 10, 20, 30, 40, 50, 60, 1, 2, 3], ["B", 10, 20, 30, 40, 50, "x", 1, 2, 3]]
     with pytest.raises(MeasurementError, match=r"eol.csv:3: J6_deg: expected a number, got 'x'"):
         read_end_of_line(_write(tmp_path, _header(), rows), MODEL)
     rows = [["A", 10, 20, 30, 40, 50, 60, 1, 2, 3], ["B", 11, 20, 30, 40, 50, 60, 1, 2, 3]]
-    with pytest.raises(MeasurementError, match=r"eol.csv:3: robot 'B': configuration 1 differs"):
+    with pytest.raises(MeasurementError, match=r"eol.csv:3: robot 'B': configuration 1 is 0.0175"):
         read_end_of_line(_write(tmp_path, _header(), rows), MODEL)
     with pytest.raises(MeasurementError, match=r"eol.csv:1: expected one column J2_deg or J2_rad"):
         read_end_of_line(_write(tmp_path, [h for h in _header() if h != "J2_deg"],
