@@ -545,7 +545,8 @@ def asbuilt(design: Path = typer.Argument(..., help="the design the robots were 
     the tolerances the design assumed. Exit 0 holding, 1 not holding, 2 bad input.
 
     CSV: robot,<joint>_deg|_rad|_mm …,x_mm,y_mm,z_mm — one row per configuration, every robot
-    at the same configurations, points in the instrument frame of the design's calibration."""
+    running the same program (readings within 0.01 rad), points in the instrument frame of the
+    design's calibration section."""
     def job():
         from calibration.asbuilt import production_check
         from .analysis import SCHEMA_VERSION, design_poses
