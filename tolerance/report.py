@@ -289,9 +289,11 @@ def _inverse_contributors_table(inv) -> Table:
     return Table("After calibration: what is left", ("origin", "RMS (mm)",
                                                      "share of the mean square"), tuple(rows),
                  note="RMS position error over the robots and the validation poses after "
-                      "calibration. Each part is estimated on its own (tolerances and noise to "
-                      "first order, the drives and the rest by simulating the robots without "
-                      "them), so the shares need not add up to exactly 100 %.")
+                      "calibration. Tolerances and instrument noise to first order; the drives "
+                      "are what rigid robots with exact encoders, calibrated the same way, do not "
+                      "have; non-linearity and the rest is what those robots have beyond the "
+                      "first order. The shares add up to 100 % (the drives' part is set to 0 "
+                      "should it come out negative by chance).")
 
 
 def _recommendations_table(recs, settings) -> Table:
