@@ -47,6 +47,7 @@ class ProductionCheck:
     accuracy: Optional[dict] = None
     notes: tuple = ()
     settings: dict = field(default_factory=dict)
+    inputs: tuple = ()               # per-input tests: dicts (`_per_input`)
 
     @property
     def robot_p(self) -> np.ndarray:
@@ -57,9 +58,14 @@ class ProductionCheck:
         return tuple(r for r, p in zip(self.robot_ids, self.robot_p) if p < ROBOT_ALPHA)
 
     @property
+    def off_inputs(self) -> tuple:
+        """Inputs whose own spread or centre is off (Bonferroni over the inputs)."""
+        return tuple(r["input"] for r in self.inputs if r["off"])
+
+    @property
     def holding(self) -> bool:
         return bool(self.mean_test["p"] >= POPULATION_ALPHA
-                    and self.spread_test["p"] >= POPULATION_ALPHA)
+                    and self.spread_test["p"] >= POPULATION_ALPHA and not self.off_inputs)
 
     def to_dict(self) -> dict:
         return {"holding": self.holding, "robots": len(self.robot_ids),
@@ -67,6 +73,7 @@ class ProductionCheck:
                 "spread_test": self.spread_test, "widest_directions": list(self.directions),
                 "mean_shift": self.mean_shift,
                 "robots_out_of_family": list(self.flagged),
+                "inputs": list(self.inputs), "inputs_off": list(self.off_inputs),
                 "robot_p": {str(r): float(p) for r, p in zip(self.robot_ids, self.robot_p)},
                 "accuracy": self.accuracy, "notes": list(self.notes), "settings": self.settings}
 
@@ -131,11 +138,30 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
     z = ((delta_hat - mu) @ U) / np.sqrt(lam)                 # (R, k)
     d2 = np.sum(z * z, axis=1)
     zbar = z.mean(axis=0)
-    t_mean = float(R * zbar @ zbar)
+    # Each input's footprint in z: one σ of input j moves z by a_j.
+    C = tol.coefficient_matrix
+    a = ((C * tol.input_sigma[:, None]) @ M.T @ U) / np.sqrt(lam)     # (n_inputs, k)
+    na = np.sum(a * a, axis=1)
+    # An identified instrument pose is taken up by the base errors (the same
+    # for every robot): the centre is then judged away from what they span.
+    P_centre = np.eye(k)
+    k_centre = k
+    if not cal.instrument_known:
+        base = np.array([np.r_[M[:, :6].T @ U][i] / np.sqrt(lam) for i in range(6)])
+        Ub, sb, _ = np.linalg.svd(base.T, full_matrices=False)
+        Ub = Ub[:, sb > 1e-9 * max(sb.max(), 1e-300)]
+        P_centre = np.eye(k) - Ub @ Ub.T
+        k_centre = k - Ub.shape[1]
+    zc = P_centre @ zbar
+    t_mean = float(R * zc @ zc)
     t_spread = float(np.sum((z - zbar) ** 2))
     dof_spread = (R - 1) * k
-    mean_test = {"chi2": t_mean, "dof": k, "p": float(chi2.sf(t_mean, k)),
-                 "reading": "R·|z̄|² ~ χ²_k if the robots are centred as the design assumes"}
+    mean_test = {"chi2": t_mean, "dof": k_centre, "p": float(chi2.sf(t_mean, k_centre))
+                 if k_centre else 1.0,
+                 "reading": "R·|z̄|² ~ χ²_k if the robots are centred as the design assumes"
+                            + ("" if cal.instrument_known else
+                               " (less what the base errors span: the instrument pose is "
+                               "identified with them)")}
     p_wide = float(chi2.sf(t_spread, dof_spread))
     p_narrow = float(chi2.cdf(t_spread, dof_spread))
     spread_test = {"chi2": t_spread, "dof": dof_spread, "p": min(1.0, 2 * min(p_wide, p_narrow)),
@@ -146,11 +172,6 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
     scale = est.D[:est.n_params]                              # angles as lengths (× L)
     to_delta = U * np.sqrt(lam)                               # z-direction → δ-direction
     words = lambda v: _describe_direction(_unit(v * scale), names)
-    # Each input's footprint in z: one σ of input j moves z by a_j.
-    C = tol.coefficient_matrix
-    a = ((C * tol.input_sigma[:, None]) @ M.T @ U) / np.sqrt(lam)     # (n_inputs, k)
-    na = np.sum(a * a, axis=1)
-
     def most_like(v, shift=None):
         """Inputs whose footprint lines up best with the z-direction v."""
         cos2 = np.where(na > 0, (a @ v) ** 2 / np.maximum(na, 1e-300) / max(v @ v, 1e-300), 0.0)
@@ -179,7 +200,14 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
     mean_shift = {"sigma_of_mean": float(shift * np.sqrt(R)), "per_robot_sigma": shift,
                   "components": words(to_delta @ zbar) if shift > 0 else "",
                   "most_like": most_like(zbar, zbar) if shift > 0 else []}
+    inputs, groups = _per_input(tol, a, na, z, zbar, R, P_centre)
     notes = []
+    if groups:
+        notes.append("indistinguishable by these measurements (their footprints coincide): "
+                     + "; ".join(" ≡ ".join(g) for g in groups))
+    if not cal.instrument_known:
+        notes.append("the instrument pose is identified (known: false): the base errors "
+                     "absorb it, so their centre is not judged")
     if R <= k:
         notes.append(f"{R} robots for {k} directions: too few for the widest directions "
                      f"(the tests still hold)")
@@ -193,7 +221,47 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
                 "population_alpha": POPULATION_ALPHA, "identifiable": est.rank,
                 "fitted": est.fitted}
     return ProductionCheck(robot_ids, delta_hat, k, d2, mean_test, spread_test,
-                           tuple(directions), mean_shift, acc, tuple(notes), settings)
+                           tuple(directions), mean_shift, acc, tuple(notes), settings,
+                           tuple(inputs))
+
+
+def _per_input(tol, a, na, z, zbar, R, P_centre):
+    """For each input j, the robots along its own footprint u_j = a_j/|a_j|:
+    their variance there (1 if production holds; 1 + (f² − 1)·|a_j|² if
+    input j's band were f times wider, which gives f) and their centre (the
+    offset of input j that explains it). p-values two-sided; an input is off
+    when one is below POPULATION_ALPHA / (number of inputs judged)."""
+    judged = [j for j in range(len(tol.inputs)) if na[j] > 1e-12]
+    alpha = POPULATION_ALPHA / max(len(judged), 1)
+    rows, seen, groups = [], set(), []
+    zc = z - zbar
+    for j in judged:
+        u = a[j] / np.sqrt(na[j])
+        var = float(np.sum((zc @ u) ** 2) / (R - 1))
+        p_var = float(min(1.0, 2 * min(chi2.sf(var * (R - 1), R - 1), chi2.cdf(var * (R - 1), R - 1))))
+        uc = P_centre @ u
+        centred = float(np.sqrt(uc @ uc))
+        if centred > 1e-6:
+            t = float(np.sqrt(R) * (uc @ zbar) / centred)
+            p_mean = float(chi2.sf(t * t, 1))           # two-sided normal
+        else:
+            t, p_mean = 0.0, 1.0                 # absorbed by the instrument pose
+        inp = tol.inputs[j]
+        unit, conv = ("mm", 1e3) if inp.kind == "length" else ("arcsec", 180 / np.pi * 3600)
+        # the band factor is resolvable only where the input is a fair part
+        # of the spread along its own footprint
+        f = float(np.sqrt(max(1.0 + (var - 1.0) / na[j], 0.0))) if na[j] >= 0.1 else None
+        rows.append({"input": inp.name, "tolerance": inp.text, "footprint": float(np.sqrt(na[j])),
+                     "variance_ratio": var, "band_factor": f, "p_spread": p_var,
+                     "offset": float((u @ zbar) / np.sqrt(na[j]) * inp.sigma * conv),
+                     "offset_unit": unit, "p_centre": p_mean,
+                     "off": bool(p_var < alpha or p_mean < alpha)})
+        twins = [tol.inputs[i].name for i in judged
+                 if i != j and abs(a[i] @ u) / np.sqrt(na[i]) > 0.999]
+        if twins and inp.name not in seen:
+            groups.append([inp.name] + twins)
+            seen.update(groups[-1])
+    return rows, groups
 
 
 def _unit(v):

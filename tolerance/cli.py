@@ -381,7 +381,7 @@ def _print_recommendations(recs: list) -> None:
     for c in ("input", "tolerance", "action", "factor"):     # never cut a name or a band
         t.add_column(c, no_wrap=c != "action", justify="right" if c == "factor" else "left")
     for c in ("before (mm)", "after (mm)", "share after"):
-        t.add_column(c, justify="right")
+        t.add_column(c, justify="right", overflow="fold")     # a narrow log folds, never cuts
     for r in rows[:TERMINAL_ROWS]:
         # Text, not markup: names and bands come from the design file
         t.add_row(Text(r["name"]), Text(r["tolerance"]),
@@ -597,6 +597,14 @@ def print_asbuilt(data: dict) -> None:
             out.print(f"  spread ×{dirn['variance_ratio']:.2f} in variance (chance alone "
                       f"≈ ×{dirn['chance_edge']:.2f}) along {dirn['components']} — most like "
                       f"{like['input']} (match {like['cos2']:.0%})", markup=False, soft_wrap=True)
+    for row in a["inputs"]:
+        if not row["off"]:
+            continue
+        wide = (f"built ×{row['band_factor']:.2f} its band" if row["band_factor"] is not None
+                else f"variance ×{row['variance_ratio']:.2f} along it")
+        out.print(f"  [red]off[/red] {row['input']} ({row['tolerance']}): {wide} "
+                  f"(p = {row['p_spread']:.2g}); centre {row['offset']:+.3g} {row['offset_unit']} "
+                  f"(p = {row['p_centre']:.2g})", soft_wrap=True)
     flagged = a["robots_out_of_family"]
     out.print(f"  robots out of family (p < 0.0027): {', '.join(map(str, flagged)) or 'none'}",
               markup=False, soft_wrap=True)

@@ -53,7 +53,7 @@ def test_production_to_the_design_holds(as_designed):
     # centred and spread as the tolerances say
     res, _, _ = as_designed
     out = res.to_dict()
-    assert out["holding"]
+    assert out["holding"] and out["inputs_off"] == []
     assert out["mean_test"]["p"] > 0.01 and out["spread_test"]["p"] > 0.01
     assert 0.9 < out["spread_test"]["ratio"] < 1.1
     assert len(out["robots_out_of_family"]) <= 4                 # 0.27 % of 150, a few by chance
@@ -86,6 +86,10 @@ def test_a_wider_tolerance_is_found_and_named():
     # arm); which input's tolerance it is most like is said outright
     assert "link2.da" in top["components"]
     assert top["most_like"][0]["input"] == "link2.da" and top["most_like"][0]["cos2"] > 0.8
+    # and the input's own test says how much wider its band is built
+    assert out["inputs_off"] == ["link2.da"]
+    row = next(r for r in out["inputs"] if r["input"] == "link2.da")
+    assert row["band_factor"] == pytest.approx(2.5, rel=0.2) and row["p_spread"] < 1e-10
 
 
 def test_an_offset_parameter_is_found_and_named():
@@ -97,6 +101,9 @@ def test_an_offset_parameter_is_found_and_named():
     like = out["mean_shift"]["most_like"][0]
     assert like["input"] == "link2.da"
     assert like["shift"] == pytest.approx(0.1, rel=0.1)             # [mm], the built-in offset
+    row = next(r for r in out["inputs"] if r["input"] == "link2.da")
+    assert row["p_centre"] < 1e-10 and row["offset"] == pytest.approx(0.1, rel=0.15)
+    assert "link2.da" in out["inputs_off"]
 
 
 def test_bad_measurements_are_refused():
@@ -128,3 +135,26 @@ def test_each_robot_at_its_own_readings():
     out = production_check(PUMA, q, np.array(meas)).to_dict()
     assert out["settings"]["own_readings"]
     assert out["holding"] and out["spread_test"]["p"] > 0.01 and out["mean_test"]["p"] > 0.01
+
+
+def test_an_identified_instrument_pose_is_not_read_as_off_centre(tmp_path):
+    # instrument `known: false`: every robot is measured from the same, really
+    # displaced instrument; the base errors take that up — the check must not
+    # call it an off-centre production
+    text = (ROOT / "examples/puma560.yaml").read_text().replace("known: true", "known: false")
+    path = tmp_path / "puma_unknown.yaml"
+    path.write_text(text)
+    d = tolerance.load_design(path)
+    sim = Simulator(d, seed=77)
+    q = sim.measurement_poses(sim.base_case())
+    T_true = sim.instrument_true()
+    assert not np.allclose(T_true, d.calibration.T_instrument_base)
+    deltas = d.tolerances.to_deltas(draw_inputs(d.tolerances, seed=77, start=0, stop=R))
+    meas = np.array([simulate_measurements(
+        d.model, deltas[r], q, noise_position=d.calibration.noise_position,
+        T_instrument_base=T_true, rng=block_rng(77, Stream.NOISE, r)).positions
+        for r in range(R)])
+    out = production_check(d, q, meas, identify_compliance=False).to_dict()
+    assert out["mean_test"]["dof"] < out["directions_judged"]
+    assert out["holding"], (out["mean_test"], out["inputs_off"])
+    assert any("instrument pose is identified" in n for n in out["notes"])
