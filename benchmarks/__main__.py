@@ -7,7 +7,6 @@ same run (this machine is shared and noisy: compare ratios, not seconds).
 import argparse
 import os
 import platform
-import resource
 import subprocess
 import sys
 import time

@@ -16,17 +16,16 @@ whatever else is simulated. Lengths in m inside; `to_dict` speaks mm.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 from scipy.stats import spearmanr
 
 from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
-from tolerance.stats import mean_estimate, quantile_estimate, wilson_interval
+from tolerance.stats import quantile_estimate, wilson_interval
 
 from .identify import identify, identify_population
-from .observability import observability_indices
 from .physical import compliance_model, encoder_resolutions, gravity_model
 from .poses import select_poses
 from .simulate import simulate_measurements, true_positions

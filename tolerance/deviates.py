@@ -28,7 +28,7 @@ import operator
 
 import numpy as np
 
-from .jit import BACKENDS, HAVE_NUMBA, njit, prange, resolve_backend
+from .jit import HAVE_NUMBA, njit, prange, resolve_backend
 
 R = 3.6541528853610088          # start of the normal tail (256 layers)
 V_PUBLISHED = 4.92867323399e-3  # area per layer as usually quoted for R

@@ -177,7 +177,6 @@ class KinematicModel:
         θ (its `offset`) is constant and joins the shape transform after it.
         """
         d, a, alpha, offset, joint_types, pris = _dh_table(d, a, alpha, offset, joint_types)
-        n = d.size
         rows = trans(a, 0.0, d) @ homogeneous(rot_x(alpha), np.zeros(3))
         rows[pris] = homogeneous(rot_z(offset[pris]), np.zeros(3)) @ rows[pris]
         shapes = np.concatenate([_as_pose(base, "base")[None], rows])
@@ -218,7 +217,6 @@ class KinematicModel:
         shapes = chain.shapes.copy()
         shapes[0] = _as_pose(mount, "mount") @ shapes[0]
         shapes[-1] = shapes[-1] @ _as_pose(tool, "tool")
-        n = len(chain.joint_types)
         aliases = {chain.base: "base"}
         for i, link in enumerate(chain.child_links[:-1]):
             aliases[link] = f"link{i + 1}"

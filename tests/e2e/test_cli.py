@@ -299,7 +299,7 @@ def inverse_data(n_loosen=14):
 def test_terminal_summary_of_the_inverse_mode(monkeypatch):
     import io
     from rich.console import Console
-    import tolerance.cli as cli
+    import tolerance.cli.summary as cli
     buf = io.StringIO()
     # a colour terminal wide enough for one line per row
     monkeypatch.setattr(cli, "out", Console(file=buf, width=200, force_terminal=True,

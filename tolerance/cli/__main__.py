@@ -1,0 +1,4 @@
+"""`python -m tolerance.cli`."""
+from . import main
+
+main()

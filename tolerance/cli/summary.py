@@ -1,0 +1,279 @@
+"""The terminal summaries of the commands (rich tables on stdout, errors on
+stderr): part of the command line, the only place besides it that prints."""
+from __future__ import annotations
+
+from rich.console import Console
+from rich.table import Table
+from rich.text import Text
+
+from ..report import fmt_pct as format_yield
+from ..report import (allocation_sentences, changed_tolerances, contributor_label, fmt_factor,
+                      fmt_mm_sig, fmt_share, loosen_check_sentence, ordered_recommendations)
+
+out = Console(highlight=False)
+err = Console(stderr=True, highlight=False)
+
+
+def _fmt_mm(x, digits=3):
+    return "—" if x is None else f"{x:.{digits}f}"
+
+
+def print_summary(result: dict) -> None:
+    acc = result["accuracy"]
+    s = result["settings"]
+    out.print(f"[bold]{result['design']['name']}[/bold] — {s['samples']} simulated robots × "
+              f"{s['poses']} workspace poses, seed {result['seed']}, metric: {acc['metric']} "
+              f"position error over the poses")
+    eff = s["effects"]
+    parts = [name for key, name in (("compliance", "drive compliance under gravity and payload"),
+                                    ("bearing_tilt", "base-bearing tilt"),
+                                    ("encoder_quantisation", "encoder quantisation"))
+             if eff.get(key)]
+    out.print("Geometric errors from the tolerances" + (", " + ", ".join(parts) if parts else "")
+              + "; random repeatability (backlash, friction) is not modelled.", markup=False)
+    t = Table(title="Position error of the tool point (mm), over the population", title_justify="left")
+    for c in ("figure", "value", "95 % interval"):
+        t.add_column(c, justify="right" if c != "figure" else "left")
+    for label, key in (("mean", "mean"), ("P95", "p95"), ("P99.73", "p99_73")):
+        lo, hi = acc[f"{key}_ci_mm"]
+        t.add_row(label, _fmt_mm(acc[f"{key}_mm"]), f"{_fmt_mm(lo)} … {_fmt_mm(hi)}")
+    t.add_row("max", _fmt_mm(acc["max_mm"]), "")
+    lo, hi = acc["yield_ci"]
+    t.add_row(f"yield (≤ {acc['spec_accuracy_mm']:g} mm)", format_yield(acc["yield"]),
+              f"{format_yield(lo)} … {format_yield(hi)}")
+    out.print(t)
+    an = acc["analytic"]
+    out.print(f"First-order cross-check: RMS over poses {an['rms_over_poses_mm']:.4f} mm analytic vs "
+              f"{an['monte_carlo_rms_over_poses_mm']:.4f} mm Monte Carlo; worst case over the "
+              f"tolerance limits {an['worst_case_max_mm']:.3f} mm.")
+    top = Table(title="Largest first-order contributors (share of the mean-square error)",
+                title_justify="left")
+    for c in ("tolerance input", "tolerance", "linear share", "mean offset (mm)"):
+        top.add_column(c, justify="left" if c == "tolerance input" else "right")
+    for c in an["contributions"][:8]:
+        top.add_row(c["name"], c["tolerance"], f"{100 * c['linear_share']:.1f} %",
+                    _fmt_mm(c["mean_offset_mm"], 4))
+    out.print(top)
+    if "sensitivity" in result:
+        print_sensitivity(result)
+    for note in result.get("notes", []):
+        out.print(f"note: {note}", markup=False)
+    verdict = "[green]SPEC MET[/green]" if acc["spec_met"] else "[red]SPEC NOT MET[/red]"
+    req = acc["yield_required"]
+    line = (f"{verdict}: yield {format_yield(acc['yield'])} against the required "
+            f"{format_yield(req)} for {acc['metric']} error ≤ {acc['spec_accuracy_mm']:g} mm.")
+    if acc["spec_met"] and not acc["yield_lower_bound_clears"]:
+        n = acc["robots_needed_for_confidence"]
+        line += (" The 95 % interval's lower bound does not clear it"
+                 + (f": about {n} simulated robots would at this rate." if n else "."))
+    out.print(line)
+
+
+def _pm(v, conf):
+    if v is None:
+        return "—"
+    return f"{v:.3f}" + ("" if conf is None else f" ± {conf:.3f}")
+
+
+def print_sensitivity(result: dict, top: int = 10) -> None:
+    det = result["sensitivity_details"]
+    rows = sorted(result["sensitivity"], key=lambda r: -(r["ST"] if r["ST"] is not None
+                                                         else (r["S1"] or 0.0)))
+    t = Table(title=f"Top contributors — {det['output']}; {det['method']}, N = {det['n']}"
+                    f" ({det['n_evaluations']} model runs)", title_justify="left")
+    for c in ("input", "on the drawing", "S1 ± CI", "ST ± CI", "linear share"):
+        t.add_column(c, justify="left" if c in ("input", "on the drawing") else "right")
+    for r in rows[:top]:
+        share = r["linear_share"]
+        t.add_row(r["name"], det["short_descriptions"].get(r["name"], ""), _pm(r["S1"], r["S1_conf"]),
+                  _pm(r["ST"], r["ST_conf"]), "—" if share is None else f"{100 * share:.1f} %")
+    out.print(t)
+    out.print("S1, ST: Sobol indices of the output named above; linear share: "
+              + det["linear_share_is"] + ".", markup=False)
+    for g, recs in det.get("groups", {}).items():
+        parts = ", ".join(f"{r['name']} {_pm(r['ST'], r['ST_conf'])}"
+                          for r in sorted(recs, key=lambda r: -(r["ST"] or 0))[:6])
+        out.print(f"by {g} (ST): {parts}", markup=False)
+
+
+def print_calibration(result: dict) -> None:
+    c = result["calibration"]
+    s = c["settings"]
+    out.print(f"[bold]{result['design']['name']}[/bold] — simulated calibration: {s['robots']} robots, "
+              f"{s['measurements']} {s['measure']} measurements ({s['pose_selection']}, {s['index']}), "
+              f"noise σ {s['noise_position_mm']:g} mm, validated on {s['validation_poses']} "
+              f"configurations over the workspace")
+    out.print(f"identifiable parameters: {c['parameters_identifiable']} of {c['parameters_total']} "
+              f"(literature count {c['literature_count']}); condition number "
+              f"{c['condition_number']:.3g}; O1 {c['observability']['O1']:.4g}", markup=False)
+    for note in c["notes"]:
+        out.print(f"  note: {note}", markup=False, soft_wrap=True)
+    for w in c["weak_directions"]:
+        out.print(f"  weak: {w}", markup=False, soft_wrap=True)
+    t = Table(title="Position error at the validation configurations (mm)", title_justify="left")
+    for col in ("", "mean", "RMS", "max", f"robot {c['before']['metric']} (mean)", "yield"):
+        t.add_column(col, justify="left" if col == "" else "right")
+    for label in ("before", "after"):
+        b = c[label]
+        t.add_row(label, f"{b['mean_mm']:.3f}", f"{b['rms_mm']:.3f}",
+                  f"{b['max_mm']:.3f}", f"{b['robot_metric_mean_mm']:.3f}",
+                  format_yield(b["yield"]) + f" (≤ {b['spec_mm']:g})" if "yield" in b else "—")
+    out.print(t)
+    for name, rows in c["studies"].items():
+        if isinstance(rows, dict):          # observability study
+            corr = ", ".join(f"{k} {v:+.2f}" if v is not None else f"{k} —"
+                             for k, v in rows["spearman_vs_after_rms"].items())
+            out.print(f"study observability: Spearman correlation of index and RMS after "
+                      f"calibration over {len(rows['sets'])} random sets: {corr}", markup=False)
+            continue
+        st = Table(title=f"study: {name} (mm; the JSON has every column)", title_justify="left")
+        keys = [k for k in rows[0] if not k.startswith("before_")]
+        for k in keys:
+            st.add_column(k.replace("_mm", "").replace("_", " "),
+                          justify="left" if isinstance(rows[0][k], str) else "right")
+        for r in rows:
+            st.add_row(*[f"{r[k]:.4g}" if isinstance(r[k], float) else str(r[k]) for k in keys])
+        out.print(st)
+
+
+TERMINAL_ROWS = 15      # longer tables are cut here: the JSON and the report have every row
+ACTION_STYLE = {"tighten": "red", "loosen": "green"}
+
+
+def _more(n_shown: int, n_all: int) -> None:
+    if n_all > n_shown:
+        out.print(f"… {n_all - n_shown} more in the JSON/report", markup=False)
+
+
+def print_inverse(result: dict) -> None:
+    """The inverse mode: what is left after calibration, the recommendations,
+    the loosening check and the allocation."""
+    inv = result["inverse"]
+    _print_contributors(inv)
+    _print_recommendations(result["recommendations"])
+    for note in inv.get("notes", ()):
+        out.print(f"note: {note}", markup=False, soft_wrap=True)
+    out.print(loosen_check_sentence(inv["loosen_check"], inv["settings"], inv.get("after")),
+              markup=False, soft_wrap=True)
+    if result.get("allocation") is not None:
+        _print_allocation(result["allocation"], inv["settings"].get("robots"))
+
+
+def _print_contributors(inv: dict) -> None:
+    rms, share = inv["contributors_rms_mm"], inv["contributors_share"]
+    t = Table(title="After calibration: what is left — RMS over the robots and validation "
+                    "poses, share of the mean square", title_justify="left")
+    for c in ("origin", "RMS (mm)", "share"):
+        t.add_column(c, justify="left" if c == "origin" else "right")
+    for k in share:
+        t.add_row(contributor_label(k), fmt_mm_sig(rms[k]), fmt_share(share[k]))
+    t.add_row("total (the simulated robots)", fmt_mm_sig(rms["total"]), "")
+    out.print(t)
+
+
+def _print_recommendations(recs: list) -> None:
+    rows = ordered_recommendations(recs)
+    t = Table(title="Recommendations — effect: RMS error each input alone brings at the "
+                    "validation poses (first order), before and after calibration",
+              title_justify="left")
+    for c in ("input", "tolerance", "action", "factor"):     # never cut a name or a band
+        t.add_column(c, no_wrap=c != "action", justify="right" if c == "factor" else "left")
+    for c in ("before (mm)", "after (mm)", "share after"):
+        t.add_column(c, justify="right", overflow="fold")     # a narrow log folds, never cuts
+    for r in rows[:TERMINAL_ROWS]:
+        # Text, not markup: names and bands come from the design file
+        t.add_row(Text(r["name"]), Text(r["tolerance"]),
+                  Text(r["action"], style=ACTION_STYLE.get(r["action"], "")),
+                  fmt_factor(r["factor"]), fmt_mm_sig(r["effect_before_mm"]),
+                  fmt_mm_sig(r["effect_after_mm"]), fmt_share(r["share_after"]))
+    out.print(t)
+    _more(TERMINAL_ROWS, len(rows))
+
+
+def _print_allocation(alloc: dict, robots) -> None:
+    for line in allocation_sentences(alloc, robots):
+        out.print(line, markup=False, soft_wrap=True)
+    changed = changed_tolerances(alloc)
+    if not changed:
+        return
+    t = Table(title="Allocated tolerances (the bands that change)", title_justify="left")
+    for c in ("input", "design", "allocated", "factor"):
+        t.add_column(c, justify="right" if c == "factor" else "left")
+    for row in changed[:TERMINAL_ROWS]:
+        t.add_row(Text(row["name"]), Text(row["design"]), Text(row["allocated"]),
+                  fmt_factor(row["factor"]))
+    out.print(t)
+    _more(TERMINAL_ROWS, len(changed))
+
+
+CHECK_STYLE = {"met": "green", "not_met": "red", "regression": "red", "invalid": "yellow",
+               "error": "magenta"}
+
+
+def print_check(res: dict) -> None:
+    t = Table(title="Design check", title_justify="left")
+    for c in ("design", "status", "mean (mm)", "P99.73 (mm)", "yield", "regressions"):
+        t.add_column(c, justify="left" if c in ("design", "status", "regressions") else "right")
+    for e in res["designs"]:
+        f = e["figures"]
+        regs = ", ".join(f"{r['figure']} {r['baseline']:.4g} → {r['now']:.4g}"
+                         for r in e["regressions"])
+        t.add_row(Text(e["name"] or e["file"]), Text(e["status"], style=CHECK_STYLE[e["status"]]),
+                  _fmt_mm(f.get("mean_mm")), _fmt_mm(f.get("p99_73_mm")),
+                  format_yield(f["yield"]) if "yield" in f else "", Text(regs))
+    out.print(t)
+    for e in res["designs"]:
+        if e["status"] in ("invalid", "error"):
+            out.print(e["message"].rstrip(), markup=False, soft_wrap=True)
+    s = res["summary"]
+    out.print(", ".join(f"{v} {k.replace('_', ' ')}" for k, v in s.items() if v)
+              + f" — exit {res['exit_code']}", markup=False)
+    if res["baseline_designs_not_checked"]:
+        out.print("in the baseline but not checked: " + ", ".join(res["baseline_designs_not_checked"]),
+                  markup=False, soft_wrap=True)
+
+
+def print_asbuilt(data: dict) -> None:
+    a = data["as_built"]
+    verdict = "[green]holding[/green]" if a["holding"] else "[red]not holding[/red]"
+    out.print(f"[bold]{data['design']['name']}[/bold] — {a['robots']} measured robots, "
+              f"{a['directions_judged']} identified directions: production is {verdict} the "
+              f"design's tolerances", soft_wrap=True)
+    m, sp = a["mean_test"], a["spread_test"]
+    out.print(f"  centre: χ² {m['chi2']:.1f} on {m['dof']} (p = {m['p']:.3g}); spread: ratio "
+              f"{sp['ratio']:.3f} of the assumed (p = {sp['p']:.3g})", markup=False,
+              soft_wrap=True)
+    ms = a["mean_shift"]
+    if ms.get("most_like") and m["p"] < 0.001:
+        like = ms["most_like"][0]
+        out.print(f"  off-centre like {like['input']} off by {like['shift']:+.3g} {like['unit']} "
+                  f"(match {like['cos2']:.0%}); combination {ms['components']}", markup=False,
+                  soft_wrap=True)
+    if sp["p"] < 0.001:
+        for dirn in a["widest_directions"][:2]:
+            like = dirn["most_like"][0]
+            out.print(f"  spread ×{dirn['variance_ratio']:.2f} in variance (chance alone "
+                      f"≈ ×{dirn['chance_edge']:.2f}) along {dirn['components']} — most like "
+                      f"{like['input']} (match {like['cos2']:.0%})", markup=False, soft_wrap=True)
+    for row in a["inputs"]:
+        if not row["off"]:
+            continue
+        wide = (f"built ×{row['band_factor']:.2f} its band" if row["band_factor"] is not None
+                else f"variance ×{row['variance_ratio']:.2f} along it")
+        out.print(f"  [red]off[/red] {row['input']} ({row['tolerance']}): {wide} "
+                  f"(p = {row['p_spread']:.2g}); centre {row['offset']:+.3g} {row['offset_unit']} "
+                  f"(p = {row['p_centre']:.2g})", soft_wrap=True)
+    flagged = a["robots_out_of_family"]
+    out.print(f"  robots out of family (p < 0.0027): {', '.join(map(str, flagged)) or 'none'}",
+              markup=False, soft_wrap=True)
+    acc = a.get("accuracy")
+    if acc:
+        out.print(f"  workspace accuracy ({acc['metric']}, geometry): as built mean "
+                  f"{acc['as_built']['mean_mm']:.3f} mm, P95 {acc['as_built']['p95_mm']:.3f} mm; "
+                  f"design mean {acc['design']['mean_mm']:.3f} mm, P95 "
+                  f"{acc['design']['p95_mm']:.3f} mm (KS p = {acc['ks_p']:.3g})", markup=False,
+                  soft_wrap=True)
+    for n in a["notes"]:
+        out.print(f"  note: {n}", markup=False, soft_wrap=True)
+
+
