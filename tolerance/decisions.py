@@ -424,7 +424,9 @@ def _allocate(design, sim, case, q, val, R, effects, contributors, base_fig, acc
     # design's robots); the uncalibrated one as F² = F0² + gain·(geometric
     # mean square added), gain from a short forward run with every band ×2.
     ratio = base_fig / np.sqrt(total) if total > 0 else 1.0
-    target = spec.after_calibration if spec.after_calibration is not None else base_fig
+    # without a promise: today's figure, with the growth a loosening may take
+    target = spec.after_calibration if spec.after_calibration is not None else \
+        base_fig * (1.0 + GROWTH_WITHOUT_SPEC)
     constraints = [(h, (target / ratio) ** 2 - (total - h.sum()))]
     fwd0 = fwd_limit = None
     if forward is not None and g.sum() > 0:

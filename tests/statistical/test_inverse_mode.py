@@ -16,7 +16,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _design(tmp, noise, measurements, promise="0.3 mm", costs=""):
     src = (ROOT / "examples/ur5.yaml").read_text()
-    src = src.replace("  yield: 0.99\n", f"  yield: 0.99\n  after_calibration: {promise}\n")
+    if promise:
+        src = src.replace("  yield: 0.99\n", f"  yield: 0.99\n  after_calibration: {promise}\n")
     src = src.replace("tolerances:\n", "tolerances:\n" + costs) if costs else src
     src += (f"\ncalibration:\n  measurements: {measurements}\n  measure: position\n"
             f"  noise: {{position: {noise}}}\n"
@@ -128,3 +129,16 @@ def test_allocation_with_costs_is_cheaper_and_simulated(tmp_path):
     b = {"length": 0.05e-3, "angle": np.radians(0.01)}
     hand = sum(1 + b[i.kind] / i.half_width for i in tol.inputs)
     assert al["cost_design"] == pytest.approx(hand, rel=1e-12)
+
+
+def test_allocation_without_an_after_calibration_promise(tmp_path):
+    # the target is then today's after-calibration figure + 10 %: feasible
+    # whatever the rounding of a budget that is all floor
+    costs = "  costs: {length: {a: 1, b: 0.05 mm}, angle: {a: 1, b: 0.01 deg}}\n"
+    d = _design(tmp_path, "0.05 mm", 40, promise=None, costs=costs)
+    cal, inv = calibration_and_decisions(d)
+    al = inv.to_dict()["allocation"]
+    assert al["feasible"] and al["verified"]
+    fig = inv.to_dict()["loosen_check"]["after_mm"]
+    assert al["target_mm"] == pytest.approx(1.1 * fig, rel=1e-9)
+    assert al["simulated_after_mm"] <= al["target_mm"]
