@@ -52,3 +52,15 @@ def test_errors_name_the_line(tmp_path):
     with pytest.raises(MeasurementError, match=r"needs at least 2"):
         read_end_of_line(_write(tmp_path, _header(), [["A", 10, 20, 30, 40, 50, 60, 1, 2, 3]]),
                          MODEL)
+
+
+def test_prismatic_joints_read_lengths(tmp_path):
+    from pathlib import Path
+    from tolerance.kinematics import KinematicModel
+    gantry = KinematicModel.from_urdf(Path(__file__).resolve().parents[1] / "data/urdf/gantry.urdf")
+    header = ["robot", "px_mm", "py_mm", "pz_m", "rc_deg", "ru_rad", "x_mm", "y_mm", "z_mm"]
+    rows = [["A", 100, 200, 0.3, 90, 1.0, 1, 2, 3], ["B", 100, 200, 0.3, 90, 1.0, 4, 5, 6]]
+    e = read_end_of_line(_write(tmp_path, header, rows), gantry)
+    np.testing.assert_allclose(e.q[0, 0], [0.1, 0.2, 0.3, np.pi / 2, 1.0])
+    with pytest.raises(MeasurementError, match="expected one column px_mm or px_m"):
+        read_end_of_line(_write(tmp_path, ["robot", "px_deg"] + header[2:], rows), gantry)
