@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Callable, Optional
 
 import numpy as np
@@ -32,9 +33,7 @@ TIGHTEN_SHARE = 0.10     # of the after-calibration mean square: a driver worth 
 LOOSEN_SHARE = 0.01      # below this share an input is a candidate to loosen
 LOOSEN_FACTOR = 2.0      # the band a loosening proposes (checked by simulation)
 TIGHTEN_FACTOR = 0.5
-MAX_FACTOR = 4.0         # allocation bounds, relative to the design's bands
-MIN_FACTOR = 0.25
-GROWTH_WITHOUT_SPEC = 0.10   # without an after-calibration spec: tolerated growth of its figure
+GROWTH_WITHOUT_SPEC = 0.10   # without a spec (or when it is missed already): tolerated growth
 
 
 @dataclass(frozen=True)
@@ -57,72 +56,6 @@ def input_effects(tolerances: ToleranceSet, transfer) -> list:
             for inp, b, a in zip(tolerances.inputs, before, after)]
 
 
-def scaled_tolerances(tolerances: ToleranceSet, scale) -> ToleranceSet:
-    """The same inputs with their bands scaled: [low, high] → scale·[low, high]
-    (so with the same deviates every input value scales by its factor)."""
-    scale = np.broadcast_to(np.asarray(scale, dtype=float), (tolerances.n_inputs,))
-    inputs = tuple(dataclasses.replace(inp, low=inp.low * f, high=inp.high * f,
-                                       text=_band_text(inp, f))
-                   for inp, f in zip(tolerances.inputs, scale))
-    return ToleranceSet(inputs, tolerances.param_names)
-
-
-_UNITS = {"length": {"mm": 1e3, "µm": 1e6, "um": 1e6, "m": 1.0},
-          "angle": {"deg": 180 / np.pi, "°": 180 / np.pi, "arcsec": 180 / np.pi * 3600,
-                    "arcmin": 180 / np.pi * 60, "mrad": 1e3, "µrad": 1e6, "urad": 1e6,
-                    "rad": 1.0}}
-
-
-def _band_text(inp, f) -> str:
-    """The band ×f, in the unit the design wrote it in (mm / arcsec if unknown)."""
-    if f == 1.0:
-        return inp.text
-    units = _UNITS["length" if inp.kind == "length" else "angle"]
-    words = inp.text.replace("/", " ").split()
-    unit = next((w for w in reversed(words) if w in units),
-                "mm" if inp.kind == "length" else "arcsec")
-    conv = units[unit]
-    lo, hi = inp.low * f * conv, inp.high * f * conv
-    if np.isclose(lo, -hi):
-        return f"±{hi:.3g} {unit}"
-    return f"+{hi:.3g}/{lo:+.3g} {unit}"
-
-
-# -- allocation ---------------------------------------------------------------------------
-def allocate_factors(b, t0, constraints, *, lo=MIN_FACTOR, hi=MAX_FACTOR):
-    """Factors f minimising Σ b_j/(f_j·t0_j) — the cost a + b/t of a band ±t
-    — subject to Σ_j h_j·f_j² ≤ B for every (h, B) in `constraints` (mean
-    squares that grow with the square of the band) and lo ≤ f_j ≤ hi.
-
-    Returns (f, feasible); not feasible when even f = lo everywhere breaks a
-    constraint. SLSQP with exact gradients from the design's bands (f = 1),
-    or from lo when those break a constraint.
-    """
-    from scipy.optimize import minimize
-    b, t0 = np.asarray(b, dtype=float), np.asarray(t0, dtype=float)
-    cons = [(np.asarray(h, dtype=float), float(B)) for h, B in constraints]
-    K = b.size
-    if any(np.sum(h) * lo ** 2 > B for h, B in cons):
-        return np.full(K, lo), False
-    w = b / t0                                     # cost per unit of 1/f
-    scale = max(np.sum(w), 1e-300)
-    x0 = np.ones(K) if all(np.sum(h) <= B for h, B in cons) else np.full(K, lo)
-    res = minimize(lambda f: np.sum(w / f) / scale, x0, jac=lambda f: -w / f ** 2 / scale,
-                   method="SLSQP", bounds=[(lo, hi)] * K,
-                   constraints=[{"type": "ineq", "fun": (lambda f, h=h, B=B: (B - h @ (f * f)) / B),
-                                 "jac": (lambda f, h=h, B=B: -2.0 * h * f / B)}
-                                for h, B in cons if B > 0],
-                   options={"ftol": 1e-13, "maxiter": 500})
-    f = np.clip(res.x, lo, hi)
-    # SLSQP may end a hair outside a constraint: shrink onto it
-    for h, B in cons:
-        ms = h @ (f * f)
-        if ms > B > 0:
-            f = np.maximum(f * np.sqrt(B / ms), lo)
-    return f, True
-
-
-# -- the inverse mode ---------------------------------------------------------------------
 @dataclass(frozen=True)
 class Recommendation:
     name: str
@@ -165,23 +98,6 @@ class InverseResult:
         }
 
 
-def _within_forward_budget(removable, effects, gain, fwd0, fwd_limit):
-    """The removable inputs, fewest forward effects first, while the
-    uncalibrated figure F stays within fwd_limit, with F² = F0² + gain·(the
-    geometric mean square added) (all of them without a forward figure)."""
-    if fwd0 is None or gain is None or gain <= 0:
-        return list(removable)
-    allowed = (fwd_limit ** 2 - fwd0 ** 2) / gain
-    out, grown = [], 0.0
-    for j in sorted(removable, key=lambda j: effects[j].ms_before):
-        extra = (LOOSEN_FACTOR ** 2 - 1.0) * effects[j].ms_before
-        if grown + extra > allowed:
-            break
-        out.append(j)
-        grown += extra
-    return out
-
-
 def _mm(x) -> str:
     """A length [m] as mm for a sentence; below a nanometre it is 0."""
     return "0" if abs(x) < 1e-9 else f"{x * 1e3:#.3g}"
@@ -196,158 +112,177 @@ def _figure(errors, metric, yield_required):
                                    assume_sorted=True).value)
 
 
-def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = None,
-                 forward: Optional[Callable] = None, prepared=None,
-                 progress: Optional[Callable[[str], None]] = None) -> InverseResult:
-    """Recommendations (and allocation, with costs) for a design with a
-    `calibration` section.
+@dataclass(eq=False)
+class _Study:
+    """The design's calibrated robots and what is known of them, for the
+    decisions: the first-order effects, the figures, and simulated variants."""
+    design: object
+    prepared: object             # calibration.studies.Prepared
+    effects: list
+    transfer: object
+    forward: Optional[Callable]
+    say: Callable
 
-    forward : optional callable(ToleranceSet) → forward accuracy figure [m]
-        of the uncalibrated robots, to say what a loosening costs before
-        calibration (the CLI passes a short Monte Carlo).
-    prepared : `calibration.studies.Prepared` — the design's robots already
-        calibrated (shared with the calibration block).
-    """
-    from calibration.studies import accuracy_block, prepare_calibration
-    from calibration.transfer import calibration_transfer
+    @property
+    def promise(self):
+        return self.design.spec.after_calibration
 
-    say = progress or (lambda _: None)
-    if prepared is None:
-        say("calibration of the design's robots")
-        prepared = prepare_calibration(design, seed=seed, robots=robots)
-    sim, case, q, val, R, base = (prepared.sim, prepared.case, prepared.q, prepared.validation,
-                                  prepared.robots, prepared.main)
-    tol, spec = design.tolerances, design.spec
-    kw = {}
-    if case.identify_compliance and sim.drive_joints:
-        kw = dict(compliance_torques=sim._torques(q), compliance_torques_validation=sim._torques(val),
-                  compliance_joints=np.array(sim.drive_joints))
-    transfer = calibration_transfer(
-        design.model, q, val, measure=case.measure, noise_position=case.noise_position,
-        noise_orientation=case.noise_orientation if case.measure == "pose" else None,
-        tolerance_cov=tol.delta_cov, **kw)
-    effects = input_effects(tol, transfer)
+    @cached_property
+    def total(self) -> float:
+        return float(np.mean(self.prepared.main.error_after ** 2))
 
-    say("rigid robots with exact encoders")
-    rigid = sim.run(dataclasses.replace(case, compliance=False, encoder=False), R, val,
-                    q_measured=q)
-    total = float(np.mean(base.error_after ** 2))
-    rigid_ms = float(np.mean(rigid.error_after ** 2))
-    noise = float(np.mean(transfer.noise_ms))
-    first = float(sum(e.ms_after for e in effects))
-    # By simulation: drives = what the rigid robots with exact encoders do
-    # not have; the rest of the rigid robots' error is noise (first order, at
-    # most what is there) and non-linearity. The parts then add up to the
-    # total unless the drives' part is negative by chance (then 0).
-    rigid_rest = max(rigid_ms - first, 0.0)
-    contributors = {"total": total, "tolerances_first_order": first,
-                    "instrument_noise": min(noise, rigid_rest),
-                    "drives": max(total - rigid_ms, 0.0),
-                    "non_linearity_and_rest": rigid_rest - min(noise, rigid_rest)}
-    metric, yreq, promise = spec.metric, spec.yield_required, spec.after_calibration
-    after = accuracy_block(base.error_after, metric, promise, yreq if promise else None)
-    base_fig = _figure(base.error_after, metric, yreq)
+    @cached_property
+    def base_fig(self) -> float:
+        s = self.design.spec
+        return _figure(self.prepared.main.error_after, s.metric, s.yield_required)
 
-    def acceptable(errors):
-        fig = _figure(errors, metric, yreq)
-        if promise is not None:
-            return fig <= promise, fig
-        return fig <= base_fig * (1.0 + GROWTH_WITHOUT_SPEC), fig
+    @property
+    def met(self) -> bool:
+        return self.promise is None or self.base_fig <= self.promise
 
-    K = len(effects)
-    ms_fwd = sum(e.ms_before for e in effects)
-    met = promise is None or base_fig <= promise
-    notes = []
-    if transfer.n_fitted < transfer.n_identifiable:
-        notes.append(f"{transfer.n_identifiable - transfer.n_fitted} of {transfer.n_identifiable} "
-                     f"identifiable directions are left out of the fit: the instrument noise "
-                     f"would make their estimate wider than the tolerances spread them, so what "
-                     f"they carry stays after calibration")
-    # Tighten: with a promise that is missed, the fewest top drivers whose
-    # halving (¾ of their mean square) closes the gap; without one, the drivers.
-    tighten, reach = set(), True
-    if not met:
-        need = total * (1.0 - (promise / base_fig) ** 2)    # the figure scales as the RMS
-        removed = 0.0
-        for j in sorted(range(K), key=lambda j: -effects[j].ms_after):
+    @cached_property
+    def forward_now(self) -> float:
+        return self.forward(self.design.tolerances)
+
+    @cached_property
+    def forward_limit(self) -> float:
+        """The uncalibrated robots' limit: their spec, or today's figure +
+        GROWTH_WITHOUT_SPEC when they miss it already."""
+        acc = self.design.spec.accuracy
+        return acc if self.forward_now <= acc else self.forward_now * (1 + GROWTH_WITHOUT_SPEC)
+
+    def acceptable(self, errors):
+        fig = _figure(errors, self.design.spec.metric, self.design.spec.yield_required)
+        if self.promise is not None:
+            return fig <= self.promise, fig
+        return fig <= self.base_fig * (1.0 + GROWTH_WITHOUT_SPEC), fig
+
+    def simulate(self, scale):
+        """The same robots with bands ×scale, calibrated with the looser bands
+        as the identification's prior: (within every limit, after-calibration
+        figure, uncalibrated figure or None)."""
+        p, tol = self.prepared, self.design.tolerances
+        looser = tol.scaled(scale)
+        res = p.sim.run(p.case, p.robots, p.validation, q_measured=p.q, scale=scale,
+                        tolerance_cov=looser.delta_cov)
+        ok, fig = self.acceptable(res.error_after)
+        fwd = None
+        if self.forward is not None:
+            fwd = self.forward(looser)
+            ok = ok and fwd <= self.forward_limit * (1 + 1e-12)
+        return ok, fig, fwd
+
+    def contributors(self) -> dict:
+        """After-calibration mean square by origin. By simulation: drives =
+        what rigid robots with exact encoders do not have; the rest of the
+        rigid robots' error is noise (first order, at most what is there) and
+        non-linearity. The parts add up to the total unless the drives' part
+        comes out negative by chance (then 0)."""
+        p = self.prepared
+        self.say("rigid robots with exact encoders")
+        rigid = p.sim.run(dataclasses.replace(p.case, compliance=False, encoder=False),
+                          p.robots, p.validation, q_measured=p.q)
+        rigid_ms = float(np.mean(rigid.error_after ** 2))
+        noise = float(np.mean(self.transfer.noise_ms))
+        first = float(sum(e.ms_after for e in self.effects))
+        rigid_rest = max(rigid_ms - first, 0.0)
+        return {"total": self.total, "tolerances_first_order": first,
+                "instrument_noise": min(noise, rigid_rest),
+                "drives": max(self.total - rigid_ms, 0.0),
+                "non_linearity_and_rest": rigid_rest - min(noise, rigid_rest)}
+
+    def tighten(self, contributors):
+        """(inputs to tighten, whether halving them closes the gap, notes):
+        with a promise that is missed, the fewest top drivers whose halving
+        (¾ of their mean square) closes the gap; without one, the drivers."""
+        effects, total, promise = self.effects, self.total, self.promise
+        if promise is None:
+            return {j for j, e in enumerate(effects) if e.ms_after >= TIGHTEN_SHARE * total}, \
+                True, []
+        if self.met:
+            return set(), True, []
+        need = total * (1.0 - (promise / self.base_fig) ** 2)    # the figure scales as the RMS
+        chosen, removed = set(), 0.0
+        for j in sorted(range(len(effects)), key=lambda j: -effects[j].ms_after):
             if removed >= need or effects[j].ms_after < LOOSEN_SHARE * total:
                 break
-            tighten.add(j)
+            chosen.add(j)
             removed += effects[j].ms_after * (1.0 - TIGHTEN_FACTOR ** 2)
-        reach = removed >= need
         parts = {k: v for k, v in contributors.items() if k != "total"}
         top = max(parts, key=parts.get)
-        notes.append(f"after calibration the robots reach {base_fig * 1e3:.3g} mm, not the "
-                     f"promised {promise * 1e3:.3g} mm; the largest part of the mean square is "
-                     f"{top.replace('_', ' ')} ({parts[top] / total:.0%})")
-        if not reach:
+        notes = [f"after calibration the robots reach {self.base_fig * 1e3:.3g} mm, not the "
+                 f"promised {promise * 1e3:.3g} mm; the largest part of the mean square is "
+                 f"{top.replace('_', ' ')} ({parts[top] / total:.0%})"]
+        if removed < need:
             notes.append("halving the tolerances that matter would not be enough: what limits "
                          "the calibrated robots is the instrument noise, the drives or the "
                          "non-linearity — measure more or better, identify the compliance")
-    elif promise is None:
-        tighten = {j for j, e in enumerate(effects) if e.ms_after >= TIGHTEN_SHARE * total}
-    # Loosen (only while the after-calibration promise is kept) what
-    # calibration removes, as far as the uncalibrated robots allow: within
-    # their spec, or — when they miss it already — within GROWTH_WITHOUT_SPEC
-    # of their figure. Fewest forward effects first; simulated on the same
-    # robots, both sides, and cut back while the simulation disagrees.
-    removable = [j for j, e in enumerate(effects) if e.ms_after < LOOSEN_SHARE * total] \
-        if met else []
-    fwd0 = forward(tol) if (forward is not None and removable) else None
-    fwd_limit = None
-    if fwd0 is not None:
-        fwd_limit = spec.accuracy if fwd0 <= spec.accuracy else fwd0 * (1 + GROWTH_WITHOUT_SPEC)
-    gain = None
-    if fwd0 is not None and removable:
-        # how the uncalibrated figure really grows with the geometric mean
-        # square (the drives dilute it): one short forward run, all ×factor
-        scale = np.ones(tol.n_inputs)
-        scale[removable] = LOOSEN_FACTOR
-        grown = (LOOSEN_FACTOR ** 2 - 1.0) * sum(effects[j].ms_before for j in removable)
-        if grown > 0:
-            gain = (forward(scaled_tolerances(tol, scale)) ** 2 - fwd0 ** 2) / grown
-    cand = _within_forward_budget(removable, effects, gain, fwd0, fwd_limit)
-    loosen_ok, check = False, None
-    for attempt in range(3):
-        if not cand:
-            break
-        scale = np.ones(tol.n_inputs)
-        scale[cand] = LOOSEN_FACTOR
-        say(f"loosening check ({len(cand)} inputs ×{LOOSEN_FACTOR:g})")
-        # the calibration then knows the looser bands too (its weak-direction test)
-        loose = sim.run(case, R, val, q_measured=q, scale=scale,
-                        tolerance_cov=scaled_tolerances(tol, scale).delta_cov)
-        loosen_ok, fig = acceptable(loose.error_after)
-        check = {"inputs": [effects[j].name for j in cand], "factor": LOOSEN_FACTOR,
-                 "robots": R, "figure": f"{metric} over the validation poses at the "
-                                        f"{yreq:.4g} quantile of {R} robots",
-                 "after_mm": base_fig * 1e3, "after_loosened_mm": fig * 1e3,
-                 "promise_mm": None if promise is None else promise * 1e3,
-                 "passed": bool(loosen_ok), "attempt": attempt + 1,
-                 "left_out": [effects[j].name for j in removable if j not in cand]}
-        if fwd0 is not None:
-            fwd1 = forward(scaled_tolerances(tol, scale))
-            check.update({"before_mm": fwd0 * 1e3, "before_loosened_mm": fwd1 * 1e3,
-                          "before_limit_mm": fwd_limit * 1e3,
-                          "before_spec_mm": spec.accuracy * 1e3})
-            loosen_ok = loosen_ok and fwd1 <= fwd_limit * (1 + 1e-12)
-            check["passed"] = bool(loosen_ok)
-        if loosen_ok:
-            break
-        # keep the half with the smaller forward effects and try again
-        cand = sorted(cand, key=lambda j: effects[j].ms_before)[:len(cand) // 2]
-    if removable and not cand and check is None:
-        notes.append("no band that calibration removes can be loosened without the "
-                     "uncalibrated robots passing their limit")
-    elif not met:
-        notes.append("nothing is proposed looser while the after-calibration promise is missed")
+        return chosen, removed >= need, notes
 
-    recs = []
-    for j, e in enumerate(effects):
+    def loosen(self):
+        """Loosen (only while the after-calibration promise is kept) what
+        calibration removes, as far as the uncalibrated robots allow, fewest
+        uncalibrated effects first; simulated on the same robots and cut back
+        while the simulation disagrees.
+        Returns (removable, candidates, passed, check or None, notes)."""
+        effects, tol, total = self.effects, self.design.tolerances, self.total
+        removable = [j for j, e in enumerate(effects) if e.ms_after < LOOSEN_SHARE * total] \
+            if self.met else []
+        gain = None
+        if self.forward is not None and removable:
+            # how the uncalibrated figure really grows with the geometric mean
+            # square (the drives dilute it): one short forward run, all ×factor
+            scale = np.ones(tol.n_inputs)
+            scale[removable] = LOOSEN_FACTOR
+            grown = (LOOSEN_FACTOR ** 2 - 1.0) * sum(effects[j].ms_before for j in removable)
+            if grown > 0:
+                gain = (self.forward(tol.scaled(scale)) ** 2 - self.forward_now ** 2) / grown
+        cand = _within_forward_budget(removable, effects, gain,
+                                      self.forward_now if gain is not None else None,
+                                      self.forward_limit if gain is not None else None)
+        ok, check = False, None
+        spec, R = self.design.spec, self.prepared.robots
+        for attempt in range(3):
+            if not cand:
+                break
+            scale = np.ones(tol.n_inputs)
+            scale[cand] = LOOSEN_FACTOR
+            self.say(f"loosening check ({len(cand)} inputs ×{LOOSEN_FACTOR:g})")
+            ok, fig, fwd = self.simulate(scale)
+            check = {"inputs": [effects[j].name for j in cand], "factor": LOOSEN_FACTOR,
+                     "robots": R, "figure": f"{spec.metric} over the validation poses at the "
+                                            f"{spec.yield_required:.4g} quantile of {R} robots",
+                     "after_mm": self.base_fig * 1e3, "after_loosened_mm": fig * 1e3,
+                     "promise_mm": None if self.promise is None else self.promise * 1e3,
+                     "passed": bool(ok), "attempt": attempt + 1,
+                     "left_out": [effects[j].name for j in removable if j not in cand]}
+            if fwd is not None:
+                check.update({"before_mm": self.forward_now * 1e3,
+                              "before_loosened_mm": fwd * 1e3,
+                              "before_limit_mm": self.forward_limit * 1e3,
+                              "before_spec_mm": spec.accuracy * 1e3})
+            if ok:
+                break
+            # keep the half with the smaller uncalibrated effects and try again
+            cand = sorted(cand, key=lambda j: effects[j].ms_before)[:len(cand) // 2]
+        notes = []
+        if removable and not cand and check is None:
+            notes.append("no band that calibration removes can be loosened without the "
+                         "uncalibrated robots passing their limit")
+        elif not self.met:
+            notes.append("nothing is proposed looser while the after-calibration promise is "
+                         "missed")
+        return removable, cand, ok, check, notes
+
+    def recommendation(self, j, tighten, reach, removable, cand, loosen_ok, check):
+        e, promise, total, spec = self.effects[j], self.promise, self.total, self.design.spec
+        ms_fwd = sum(x.ms_before for x in self.effects)
         share_b = e.ms_before / ms_fwd if ms_fwd > 0 else 0.0
         share_a = e.ms_after / total if total > 0 else 0.0
         eb, ea = np.sqrt(e.ms_before), np.sqrt(e.ms_after)
-        left = f"{_mm(ea)} mm RMS after calibration ({_mm(eb)} before), {share_a:.0%} of its mean square"
+        left = (f"{_mm(ea)} mm RMS after calibration ({_mm(eb)} before), {share_a:.0%} of its "
+                f"mean square")
+        action, f = "keep", 1.0
         if j in tighten:
             action, f = "tighten", TIGHTEN_FACTOR
             reason = (f"calibration cannot remove it here: {left}" +
@@ -365,36 +300,97 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
             if "before_mm" in check:
                 reason += (f"; uncalibrated they reach {check['before_loosened_mm']:#.3g} mm "
                            f"({check['before_mm']:#.3g} now, limit {check['before_limit_mm']:#.3g})")
-        elif j in removable and j not in cand and fwd_limit is not None:
-            action, f = "keep", 1.0
+        elif j in removable and j not in cand and self.forward is not None:
+            limit = self.forward_limit
             reason = (f"calibration removes it ({_mm(eb)} → {_mm(ea)} mm RMS), but its "
                       f"{_mm(eb)} mm RMS before calibration, loosened as well, would take the "
-                      f"uncalibrated robots past {fwd_limit * 1e3:#.3g} mm" +
-                      (" (their spec)" if fwd_limit == spec.accuracy else
-                       f" ({GROWTH_WITHOUT_SPEC:.0%} above today's {fwd0 * 1e3:#.3g} mm; they "
-                       f"miss their spec {spec.accuracy * 1e3:#.3g} mm already)"))
+                      f"uncalibrated robots past {limit * 1e3:#.3g} mm" +
+                      (" (their spec)" if limit == spec.accuracy else
+                       f" ({GROWTH_WITHOUT_SPEC:.0%} above today's {self.forward_now * 1e3:#.3g} "
+                       f"mm; they miss their spec {spec.accuracy * 1e3:#.3g} mm already)"))
         elif j in cand:
-            action, f = "keep", 1.0
             reason = (f"calibration removes it to first order ({_mm(eb)} → {_mm(ea)} mm RMS), "
                       f"but with the {len(cand)} such bands ×{LOOSEN_FACTOR:g} the simulation "
                       f"misses a limit (after calibration {check['after_loosened_mm']:#.3g} mm" +
-                      (f", uncalibrated {check['before_loosened_mm']:#.3g} mm" if "before_mm" in check
-                       else "") + ")")
-        elif not met:
-            action, f = "keep", 1.0
+                      (f", uncalibrated {check['before_loosened_mm']:#.3g} mm"
+                       if "before_mm" in check else "") + ")")
+        elif not self.met:
             reason = f"{left}: a smaller part of what misses the promise"
         else:
-            action, f = "keep", 1.0
             reason = left + ("; the promise is met" if promise is not None else "")
-        recs.append(Recommendation(e.name, e.text, action, f, float(eb), float(ea),
-                                   float(share_b), float(share_a), reason))
+        return Recommendation(e.name, e.text, action, f, float(eb), float(ea), float(share_b),
+                              float(share_a), reason)
 
+
+def _within_forward_budget(removable, effects, gain, fwd0, fwd_limit):
+    """The removable inputs, fewest forward effects first, while the
+    uncalibrated figure F stays within fwd_limit, with F² = F0² + gain·(the
+    geometric mean square added) (all of them without a forward figure)."""
+    if fwd0 is None or gain is None or gain <= 0:
+        return list(removable)
+    allowed = (fwd_limit ** 2 - fwd0 ** 2) / gain
+    out, grown = [], 0.0
+    for j in sorted(removable, key=lambda j: effects[j].ms_before):
+        extra = (LOOSEN_FACTOR ** 2 - 1.0) * effects[j].ms_before
+        if grown + extra > allowed:
+            break
+        out.append(j)
+        grown += extra
+    return out
+
+
+def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = None,
+                 forward: Optional[Callable] = None, prepared=None,
+                 progress: Optional[Callable[[str], None]] = None) -> InverseResult:
+    """Recommendations (and allocation, with costs) for a design with a
+    `calibration` section.
+
+    forward : optional callable(ToleranceSet) → forward accuracy figure [m]
+        of the uncalibrated robots, to say what a loosening costs before
+        calibration (the CLI passes a short Monte Carlo).
+    prepared : `calibration.studies.Prepared` — the design's robots already
+        calibrated (shared with the calibration block).
+    """
+    from calibration.studies import accuracy_block, prepare_calibration
+    from calibration.transfer import calibration_transfer
+    from .allocation import allocate
+
+    say = progress or (lambda _: None)
+    if prepared is None:
+        say("calibration of the design's robots")
+        prepared = prepare_calibration(design, seed=seed, robots=robots)
+    sim, case, q, val = prepared.sim, prepared.case, prepared.q, prepared.validation
+    tol, spec = design.tolerances, design.spec
+    kw = {}
+    if case.identify_compliance and sim.drive_joints:
+        kw = dict(compliance_torques=sim._torques(q), compliance_torques_validation=sim._torques(val),
+                  compliance_joints=np.array(sim.drive_joints))
+    transfer = calibration_transfer(
+        design.model, q, val, measure=case.measure, noise_position=case.noise_position,
+        noise_orientation=case.noise_orientation if case.measure == "pose" else None,
+        tolerance_cov=tol.delta_cov, **kw)
+    study = _Study(design, prepared, input_effects(tol, transfer), transfer, forward, say)
+    contributors = study.contributors()
+    notes = []
+    if transfer.n_fitted < transfer.n_identifiable:
+        notes.append(f"{transfer.n_identifiable - transfer.n_fitted} of {transfer.n_identifiable} "
+                     f"identifiable directions are left out of the fit: the instrument noise "
+                     f"would make their estimate wider than the tolerances spread them, so what "
+                     f"they carry stays after calibration")
+    tighten, reach, more = study.tighten(contributors)
+    notes += more
+    removable, cand, loosen_ok, check, more = study.loosen()
+    notes += more
+    recs = [study.recommendation(j, tighten, reach, removable, cand, loosen_ok, check)
+            for j in range(len(study.effects))]
     allocation = None
     if design.costs:
         say("allocation")
-        allocation = _allocate(design, sim, case, q, val, R, effects, contributors, base_fig,
-                               acceptable, forward)
-    settings = {"robots": R, "validation_poses": int(val.shape[0]),
+        allocation = allocate(study)
+    promise = spec.after_calibration
+    after = accuracy_block(prepared.main.error_after, spec.metric, promise,
+                           spec.yield_required if promise else None)
+    settings = {"robots": prepared.robots, "validation_poses": int(val.shape[0]),
                 "measurements": int(q.shape[0]), "seed": sim.seed,
                 "tighten_share": TIGHTEN_SHARE, "loosen_share": LOOSEN_SHARE,
                 "loosen_factor": LOOSEN_FACTOR,
@@ -402,81 +398,6 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
                 "identifiable": transfer.n_identifiable, "fitted": transfer.n_fitted}
     return InverseResult(tuple(recs), contributors, after, check, allocation, settings,
                          tuple(notes))
-
-
-def _allocate(design, sim, case, q, val, R, effects, contributors, base_fig, acceptable,
-              forward):
-    """Cheapest bands within [MIN_FACTOR, MAX_FACTOR] of the design's that the
-    first-order model says keep the promise, then simulated; the upper bound
-    is halved (up to three times) while the simulation disagrees."""
-    tol, spec = design.tolerances, design.spec
-    costs = design.costs
-    idx = [j for j, inp in enumerate(tol.inputs) if inp.kind in costs]
-    if not idx:
-        return {"note": "no cost is given for the kinds of these tolerances"}
-    t0 = np.array([tol.inputs[j].half_width for j in idx])
-    a = np.array([costs[tol.inputs[j].kind].a for j in idx])
-    b = np.array([costs[tol.inputs[j].kind].b for j in idx])
-    h = np.array([effects[j].ms_after for j in idx])
-    g = np.array([effects[j].ms_before for j in idx])
-    total = contributors["total"]
-    # The after-calibration figure scales as the RMS does (ratio from the
-    # design's robots); the uncalibrated one as F² = F0² + gain·(geometric
-    # mean square added), gain from a short forward run with every band ×2.
-    ratio = base_fig / np.sqrt(total) if total > 0 else 1.0
-    # without a promise: today's figure, with the growth a loosening may take
-    target = spec.after_calibration if spec.after_calibration is not None else \
-        base_fig * (1.0 + GROWTH_WITHOUT_SPEC)
-    constraints = [(h, (target / ratio) ** 2 - (total - h.sum()))]
-    fwd0 = fwd_limit = None
-    if forward is not None and g.sum() > 0:
-        fwd0 = forward(tol)
-        fwd_limit = spec.accuracy if fwd0 <= spec.accuracy else fwd0 * (1 + GROWTH_WITHOUT_SPEC)
-        two = np.ones(tol.n_inputs)
-        two[idx] = 2.0
-        gain = (forward(scaled_tolerances(tol, two)) ** 2 - fwd0 ** 2) / (3.0 * g.sum())
-        if gain > 0:
-            constraints.append((g, g.sum() + (fwd_limit ** 2 - fwd0 ** 2) / gain))
-    hi, tries = MAX_FACTOR, []
-    for _ in range(4):
-        f, feasible = allocate_factors(b, t0, constraints, hi=hi)
-        if not feasible:
-            return {"feasible": False,
-                    "note": f"the after-calibration floor (noise, drives, non-linearity: "
-                            f"{np.sqrt(total - h.sum()) * 1e3:.3g} mm RMS) leaves no room for "
-                            f"the tolerances: tighter bands cannot keep the promise"}
-        scale = np.ones(tol.n_inputs)
-        scale[idx] = f
-        res = sim.run(case, R, val, q_measured=q, scale=scale,
-                      tolerance_cov=scaled_tolerances(tol, scale).delta_cov)
-        ok, fig = acceptable(res.error_after)
-        row = {"max_factor": hi, "after_mm": fig * 1e3}
-        if fwd0 is not None:
-            fwd1 = forward(scaled_tolerances(tol, scale))
-            row["before_mm"] = fwd1 * 1e3
-            ok = ok and fwd1 <= fwd_limit * (1 + 1e-12)
-        row["passed"] = bool(ok)
-        tries.append(row)
-        if ok:
-            break
-        hi = max(1.0, hi / 2.0)
-    cost = lambda ff: float(np.sum(a + b / (ff * t0)))
-    new = scaled_tolerances(tol, scale)
-    out = {
-        "feasible": True, "verified": bool(ok), "target_mm": target * 1e3,
-        "predicted_after_mm": float(ratio * np.sqrt(total - h.sum() + np.sum(h * f ** 2)) * 1e3),
-        "simulated_after_mm": fig * 1e3, "tries": tries,
-        "cost_design": cost(np.ones(len(idx))), "cost_allocated": cost(f),
-        "bounds": [MIN_FACTOR, MAX_FACTOR],
-        "tolerances": [{"name": tol.inputs[j].name, "design": tol.inputs[j].text,
-                        "allocated": new.inputs[j].text, "factor": float(fk)}
-                       for j, fk in zip(idx, f)],
-    }
-    if fwd0 is not None:
-        out["before_design_mm"] = fwd0 * 1e3
-        out["before_allocated_mm"] = tries[-1]["before_mm"]
-        out["before_limit_mm"] = fwd_limit * 1e3
-    return out
 
 
 FORWARD_ROBOTS = 2000     # the short forward Monte Carlo that prices a loosening before calibration

@@ -162,6 +162,16 @@ class ToleranceSet:
                 x[:, j] = inp.low + (inp.high - inp.low) * u[:, j]
         return x
 
+    def scaled(self, scale) -> "ToleranceSet":
+        """The same inputs with their bands scaled: [low, high] → f·[low, high]
+        (so with the same deviates every input value scales by its f); the
+        texts say the new bands in the design's units."""
+        from dataclasses import replace
+        scale = np.broadcast_to(np.asarray(scale, dtype=float), (self.n_inputs,))
+        return ToleranceSet(tuple(replace(inp, low=inp.low * f, high=inp.high * f,
+                                          text=band_text(inp, f))
+                                  for inp, f in zip(self.inputs, scale)), self.param_names)
+
     def inputs_from_unit(self, u: np.ndarray) -> np.ndarray:
         """Map unit-cube samples (n, n_inputs) through each input's inverse CDF."""
         u = np.asarray(u, dtype=float)
@@ -187,3 +197,29 @@ class ToleranceSet:
             for p, c in inp.coefficients.items():
                 d[..., self._index[p]] += x[..., j] * c
         return d
+
+
+_UNITS = {"length": {"mm": 1e3, "µm": 1e6, "um": 1e6, "m": 1.0},
+          "angle": {"deg": 180 / np.pi, "°": 180 / np.pi, "arcsec": 180 / np.pi * 3600,
+                    "arcmin": 180 / np.pi * 60, "mrad": 1e3, "µrad": 1e6, "urad": 1e6,
+                    "rad": 1.0}}
+
+
+def band_text(inp: ToleranceInput, f: float) -> str:
+    """Input inp's band ×f as text, in the unit its text uses (mm / arcsec
+    when it names none).
+
+    >>> band_text(ToleranceInput("a", "length", "normal", -1e-4, 1e-4, text="±0.1 mm"), 2.0)
+    '±0.2 mm'
+    """
+    if f == 1.0:
+        return inp.text
+    units = _UNITS["length" if inp.kind == "length" else "angle"]
+    words = inp.text.replace("/", " ").split()
+    unit = next((w for w in reversed(words) if w in units),
+                "mm" if inp.kind == "length" else "arcsec")
+    conv = units[unit]
+    lo, hi = inp.low * f * conv, inp.high * f * conv
+    if np.isclose(lo, -hi):
+        return f"±{hi:.3g} {unit}"
+    return f"+{hi:.3g}/{lo:+.3g} {unit}"

@@ -58,16 +58,15 @@ def test_a_precise_calibration_loosens_what_the_uncalibrated_spec_allows(precise
     # Independent check, other robots (another seed): with the proposed bands
     # they keep the after-calibration promise, and uncalibrated the spec.
     scale = np.array([r["factor"] for r in recs])
-    from tolerance.decisions import scaled_tolerances
     from tolerance.analysis import design_poses
     from tolerance.propagate import propagate
     sim = Simulator(d, seed=12345)
     val = sim.validation_poses(200)
     res = sim.run(sim.base_case(), 60, val, scale=scale,
-                  tolerance_cov=scaled_tolerances(d.tolerances, scale).delta_cov)
+                  tolerance_cov=d.tolerances.scaled(scale).delta_cov)
     figure = np.quantile(robot_metric_of(res.error_after, d.spec.metric), d.spec.yield_required)
     assert figure <= d.spec.after_calibration
-    fwd = propagate(d.model, scaled_tolerances(d.tolerances, scale), design_poses(d, 5),
+    fwd = propagate(d.model, d.tolerances.scaled(scale), design_poses(d, 5),
                     samples=4000, seed=5, metric=d.spec.metric, accuracy=d.spec.accuracy,
                     yield_required=d.spec.yield_required)
     # 2 %: the 0.99 quantile of 4,000 other robots vs the 2,000-robot estimate

@@ -8,7 +8,9 @@ import pytest
 
 from helpers import puma, uniform_tolerances
 from calibration.transfer import calibration_transfer
-from tolerance.decisions import _band_text, allocate_factors, input_effects, scaled_tolerances
+from tolerance.allocation import allocate_factors
+from tolerance.decisions import input_effects
+from tolerance.tolerances import band_text
 from tolerance.sampling import draw_inputs, workspace_poses
 from tolerance.tolerances import ToleranceInput, ToleranceSet
 
@@ -72,15 +74,15 @@ def test_scaled_bands_scale_every_robot_s_inputs():
     tol = ToleranceSet(base.inputs[:-1] + (one_sided,), base.param_names)
     f = np.linspace(0.5, 3.0, tol.n_inputs)
     x = draw_inputs(tol, seed=3, start=0, stop=500)
-    xs = draw_inputs(scaled_tolerances(tol, f), seed=3, start=0, stop=500)
+    xs = draw_inputs(tol.scaled(f), seed=3, start=0, stop=500)
     np.testing.assert_allclose(xs, f * x, rtol=1e-14, atol=1e-20)
-    assert _band_text(one_sided, 2.0) == "+0.4/-0.2 mm"
+    assert band_text(one_sided, 2.0) == "+0.4/-0.2 mm"
     deg = ToleranceInput("link1.dalpha", "angle", "normal", -np.radians(0.03), np.radians(0.03),
                          coefficients={"link1.dalpha": 1.0}, text="±0.03 deg")
-    assert _band_text(deg, 4.0) == "±0.12 deg"                  # the design's unit kept
+    assert band_text(deg, 4.0) == "±0.12 deg"                  # the design's unit kept
     sec = dataclasses.replace(deg, text="±108 arcsec")
-    assert _band_text(sec, 0.5) == "±54 arcsec"
-    assert scaled_tolerances(tol, 1.0).inputs[0].text == tol.inputs[0].text
+    assert band_text(sec, 0.5) == "±54 arcsec"
+    assert tol.scaled(1.0).inputs[0].text == tol.inputs[0].text
 
 
 def test_first_order_effects_before_match_the_exact_model():
@@ -88,7 +90,7 @@ def test_first_order_effects_before_match_the_exact_model():
     # at the validation poses vs E[x²]·mean|J·c|²
     m = puma((0.05, 0.03, 0.1))
     tol = uniform_tolerances(m)
-    tol = scaled_tolerances(tol, 1e-2)
+    tol = tol.scaled(1e-2)
     qm = workspace_poses(m.limits, 40, "random", seed=1)
     qv = workspace_poses(m.limits, 30, "random", seed=2)
     tr = calibration_transfer(m, qm, qv, noise_position=5e-5)
