@@ -353,7 +353,7 @@ if HAVE_NUMBA:
             for c in range(3):
                 Rout[s, p, r, c] = R[r, c]
             pout[s, p, r] = t[r]
-        for k in range(K):
+        for k in range(K if rows > 0 else 0):        # rows = 0: the pose only
             e0, e1, e2 = Et[s, k, 0], Et[s, k, 1], Et[s, k, 2]
             # u: from the point where E_k's rotation acts to the tool point
             ux = t[0] - pF[k, 0] - (RF[k, 0, 0] * e0 + RF[k, 0, 1] * e1 + RF[k, 0, 2] * e2)
@@ -460,6 +460,31 @@ def _chain_fast(model, q, deltas, *, pose, joint=False):
          model.prismatic, np.asarray(model.offsets, dtype=float), ER, Et, AL, rows,
          bool(joint), Rout, pout, Jd, Jq)
     return Rout, pout, Jd, (Jq if joint else None)
+
+
+def tool_poses(model, q, deltas):
+    """Tool rotations (S, P, 3, 3) and positions (S, P, 3) [m] of S robots,
+    robot s at its own configurations q[s] (S, P, n) or all at q (P, n):
+    the identification's exact chain without its Jacobians (numba, parallel
+    over robots; numpy without numba)."""
+    deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
+    q = np.asarray(q, dtype=float)
+    if not HAVE_NUMBA:
+        T = model.tool_pose(q if q.ndim == 3 else q[None], deltas[:, None, :])
+        return T[..., :3, :3], T[..., :3, 3]
+    n, K = model.n_joints, model.n_joints + 1
+    S = deltas.shape[0]
+    q3 = np.ascontiguousarray(q if q.ndim == 3 else q[None], dtype=float)
+    P = q3.shape[1]
+    ER, AL = np.empty((S, K, 3, 3)), np.empty((S, K, 3, 3))
+    _error_rotations_nb(np.ascontiguousarray(deltas), ER, AL)
+    Et = np.ascontiguousarray(deltas.reshape(S, K, 6)[..., 3:])
+    Rout, pout = np.empty((S, P, 3, 3)), np.empty((S, P, 3))
+    kern = _chain_nb_parallel if S > 1 else _chain_nb_serial
+    kern(q3, np.ascontiguousarray(model.shapes), np.ascontiguousarray(model.axes),
+         model.prismatic, np.asarray(model.offsets, dtype=float), ER, Et, AL, 0, False,
+         Rout, pout, np.empty((1, 1, 0, 6 * K)), np.empty((1, 1, 6, n)))
+    return Rout, pout
 
 
 def _chain(model, q, deltas, *, pose, joint=False):

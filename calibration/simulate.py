@@ -37,6 +37,7 @@ from scipy.spatial.transform import Rotation
 from tolerance.transforms import homogeneous, rot_x, rot_y
 
 from .compliance import ComplianceModel, encoder_resolution as encoder_resolution  # noqa: F401
+from .identify import tool_poses
 
 __all__ = ["Measurements", "MeasurementSettings", "simulate_measurements", "true_positions",
            "true_poses", "draw_encoder_errors", "encoder_resolution", "MEASURES"]
@@ -149,7 +150,9 @@ def true_poses(model, true_deltas, q_read, *, compliance=None, encoder_errors=No
     else:
         d = compliance.deflect(q_motor)
         q_link, tilt = d.q_link, d.tilt
-    T = model.tool_pose(q_link, deltas)
+    R, p = tool_poses(model, q_link, deltas)          # the compiled chain: 10× tool_pose
+    T = np.zeros((q_link.shape[0], 4, 4))
+    T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = R[0], p[0], 1.0
     if np.any(tilt != 0.0):
         T = homogeneous(rot_x(tilt[:, 0]) @ rot_y(tilt[:, 1]), np.zeros(3)) @ T
     return T, q_link, tilt

@@ -25,7 +25,7 @@ from scipy.stats import spearmanr
 from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
 from tolerance.stats import quantile_estimate, wilson_interval
 
-from .identify import identify, identify_population
+from .identify import identify, identify_population, tool_poses
 from .physical import compliance_model, encoder_resolutions, gravity_model
 from .poses import select_poses
 from .simulate import simulate_measurements, true_positions
@@ -266,7 +266,7 @@ class Simulator:
         if pop.compliance is not None:
             tau = self._torques(validation)                           # (V, k)
             q_val[..., self.drive_joints] -= pop.compliance[:, None, :] * tau[None]
-        pred = model.tool_position(q_val, pop.delta[:, None, :])
+        pred = tool_poses(model, q_val, pop.delta)[1]
         after = np.linalg.norm(truth - pred, axis=-1)
         return CaseResult(case, q, self.observability(case, q), before, after, pop.converged,
                           np.array(deltas), pop.delta, pop.compliance)

@@ -61,7 +61,9 @@ def test_all_effects_off_gives_the_exact_model():
     np.testing.assert_array_equal(meas.q_link, q)
     np.testing.assert_array_equal(meas.encoder_errors, 0.0)
     np.testing.assert_array_equal(meas.tilt, 0.0)
-    np.testing.assert_array_equal(meas.true_positions_base, MODEL.tool_position(q, d))
+    # the simulator's compiled chain: the same exact arithmetic in another order
+    np.testing.assert_allclose(meas.true_positions_base, MODEL.tool_position(q, d), rtol=0,
+                               atol=1e-15)
     # with an rng but every effect at zero the result is the same
     again = simulate_measurements(MODEL, d, q, measure="pose", T_instrument_base=T_ib,
                                   encoder_resolution=[None] * 6, noise_position=0.0,
@@ -223,7 +225,8 @@ def test_true_positions_match_the_campaign():
     np.testing.assert_array_equal(p1, true_positions(MODEL, d, q, compliance=comp,
                                                      encoder_errors=e))
     T, q_link, tilt = true_poses(MODEL, d, q)
-    np.testing.assert_array_equal(T, MODEL.tool_pose(q, d))
+    # the compiled chain against the model's own: equal to rounding (1 m arm)
+    np.testing.assert_allclose(T, MODEL.tool_pose(q, d), rtol=0, atol=1e-15)
 
 
 def test_results_do_not_depend_on_the_batch():
