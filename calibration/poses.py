@@ -212,12 +212,14 @@ def select_poses(model, candidates, m, *, index="O1", measure="position",
     member[S] = True
 
     # -- greedy construction ---------------------------------------------------
+    # Candidates are scored all at once and the members masked out: copying
+    # the free ones' (N, L, L) blocks at every step cost more than scoring.
     while len(S) < m:
-        free = np.flatnonzero(~member)
         full = bool(S) and np.linalg.eigvalsh(M)[0] > 1e-12 * max(np.trace(M), 1e-300)
-        vals = _scores_added(M, cand.B[free], info[free], index, len(S) + 1, None) if full \
-            else _proxy(M + info[free], cand.ridge)
-        best = free[int(np.argmax(vals))]
+        vals = _scores_added(M, cand.B, info, index, len(S) + 1, None) if full \
+            else _proxy(M + info, cand.ridge)
+        vals = np.where(member, -np.inf, vals)
+        best = int(np.argmax(vals))
         S.append(int(best))
         member[best] = True
         M = M + info[best]
@@ -231,17 +233,16 @@ def select_poses(model, candidates, m, *, index="O1", measure="position",
         improved = False
         order = np.arange(m) if rng is None else rng.permutation(m)
         for j in order:
-            free = np.flatnonzero(~member)
-            if not free.size:
+            if member.all():
                 break
             M_minus = M - info[S[j]]
-            vals = _scores_added(M_minus, cand.B[free], info[free], index, m, None)
+            vals = np.where(member, -np.inf, _scores_added(M_minus, cand.B, info, index, m, None))
             k = int(np.argmax(vals))
             if vals[k] > current * (1.0 + _IMPROVE_RTOL) and vals[k] > current:
                 member[S[j]] = False
-                member[free[k]] = True
-                S[j] = int(free[k])
-                M = M_minus + info[free[k]]
+                member[k] = True
+                S[j] = k
+                M = M_minus + info[k]
                 current = float(vals[k])
                 swaps += 1
                 improved = True
