@@ -400,6 +400,58 @@ def build_view(result: dict, generated_at: str, calibration: Optional[dict] = No
                       notes=tuple(result.get("notes", ())), inverse=inverse_view(result))
 
 
+def build_asbuilt_view(data: dict, generated_at: str) -> ReportView:
+    """The as-built check (`tolerance asbuilt --json`'s data) as a report:
+    the verdict, the population tests, every input's own test, the widest
+    directions, the robots out of family and the workspace accuracy."""
+    a = data["as_built"]
+    m, sp = a["mean_test"], a["spread_test"]
+    off = a["inputs_off"]
+    verdict = (f"Production is {'holding' if a['holding'] else 'not holding'} the design's "
+               f"tolerances ({a['robots']} measured robots" +
+               (f"; off: {', '.join(off)})" if off else ")"))
+    facts = (("measurements", data["measurements"]), ("robots", str(a["robots"])),
+             ("identified directions judged", str(a["directions_judged"])),
+             ("centre", f"χ² {m['chi2']:.1f} on {m['dof']}, p = {m['p']:.3g}"),
+             ("spread", f"{sp['ratio']:.3f} of the assumed, p = {sp['p']:.3g}"),
+             ("robots out of family (p < 0.0027)",
+              ", ".join(map(str, a["robots_out_of_family"])) or "none"))
+    rows = []
+    for r in sorted(a["inputs"], key=lambda r: min(r["p_spread"], r["p_centre"])):
+        band = "" if r["band_factor"] is None else fmt_factor(r["band_factor"])
+        rows.append(Row((r["input"], r["tolerance"], "off" if r["off"] else "holding", band,
+                         f"{r['p_spread']:.2g}", f"{r['offset']:+.3g} {r['offset_unit']}",
+                         f"{r['p_centre']:.2g}"), kind="tighten" if r["off"] else ""))
+    inputs = Table("Each tolerance input along its own footprint",
+                   ("input", "tolerance", "verdict", "band built", "p (spread)", "centre offset",
+                    "p (centre)"), tuple(rows), left=3,
+                   note="band built: the band the robots' spread along the input's footprint "
+                        "implies, relative to the design's (shown where the input is a fair "
+                        "part of that spread); an input is off when a p-value is below 0.001 "
+                        "divided by the number of inputs.")
+    tables = [inputs]
+    if a["widest_directions"]:
+        tables.append(Table("Widest directions of the spread", (
+            "variance ratio", "by chance up to", "combination (angles × L, as lengths)",
+            "most like"), tuple(Row((f"{d['variance_ratio']:.2f}", f"{d['chance_edge']:.2f}",
+                                     d["components"], d["most_like"][0]["input"]))
+                                for d in a["widest_directions"]), left=0, trailing=2))
+    acc = a.get("accuracy")
+    if acc:
+        tables.append(Table(f"Workspace accuracy ({acc['metric']} over the poses, geometry), mm",
+                            ("robots", "mean", "P95"),
+                            (Row(("as built (identified)", fmt_mm(acc["as_built"]["mean_mm"]),
+                                  fmt_mm(acc["as_built"]["p95_mm"]))),
+                             Row(("design (Monte Carlo)", fmt_mm(acc["design"]["mean_mm"]),
+                                  fmt_mm(acc["design"]["p95_mm"])))),
+                            note=f"two-sample KS p = {acc['ks_p']:.3g}"))
+    return ReportView(title=f"{data['design']['name']} — as built", design_file=data["design"]["file"],
+                      sha256=data["design"]["sha256"], generated_at=generated_at,
+                      tool_version=data["tool_version"], verdict=verdict,
+                      verdict_ok=bool(a["holding"]), facts=facts, tables=tuple(tables),
+                      plot_svg="", notes=tuple(a["notes"]))
+
+
 def render_html(view: ReportView) -> str:
     import jinja2
     from markupsafe import Markup

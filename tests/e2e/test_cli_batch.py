@@ -1,5 +1,6 @@
 """`tolerance check` and `tolerance asbuilt` from the command line."""
 import json
+import re
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -54,9 +55,15 @@ def test_asbuilt_holding_and_not_holding(tmp_path):
     assert r.exit_code == 0, r.output
     a = json.loads(js.read_text())["as_built"]
     assert a["holding"] and a["robots"] == 40
-    r = run("asbuilt", EXAMPLES / "puma560.yaml", wide)
+    html = tmp_path / "wide.html"
+    r = run("asbuilt", EXAMPLES / "puma560.yaml", wide, "--html", html)
     assert r.exit_code == 1, r.output
     assert "not holding" in r.output and "link2.da" in r.output
+    page = html.read_text()
+    assert "Production is not holding the design&#39;s tolerances" in page
+    row = re.search(r'<tr class="tighten"><td>link2\.da</td><td>±0.05 mm</td><td>off</td>'
+                    r'<td class="num">×([0-9.]+)</td>', page)
+    assert row and 2.0 < float(row.group(1)) < 4.0             # built ×3 in this file
 
 
 def test_asbuilt_bad_file_is_exit_2_with_the_line(tmp_path):

@@ -315,6 +315,7 @@ def _client(scheduler):
 def asbuilt(design: Path = typer.Argument(..., help="the design the robots were built to"),
             measurements: Path = typer.Argument(..., help="end-of-line measurements (CSV)"),
             json_out: Optional[Path] = typer.Option(None, "--json"),
+            html_out: Optional[Path] = typer.Option(None, "--html", help="write an HTML report"),
             quiet: bool = typer.Option(False, "--quiet"),
             debug: bool = typer.Option(False, "--debug")):
     """As-built feedback: identify each measured robot and judge whether production holds
@@ -343,8 +344,16 @@ def asbuilt(design: Path = typer.Argument(..., help="the design the robots were 
         data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
                 "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
                 "measurements": str(measurements), "as_built": res.to_dict()}
+        html = None
+        if html_out is not None:
+            from datetime import datetime, timezone
+            from ..report import build_asbuilt_view, render_html
+            html = render_html(build_asbuilt_view(
+                data, datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")))
         if json_out is not None:
             write_atomic(json_out, json.dumps(data, indent=1, allow_nan=False))
+        if html is not None:
+            write_atomic(html_out, html)
         if not quiet:
             print_asbuilt(data)
         return EXIT_MET if res.holding else EXIT_NOT_MET
