@@ -4,7 +4,7 @@
 >>> tolerance.KinematicModel.__name__
 'KinematicModel'
 """
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 from .kinematics import KinematicModel  # noqa: E402
 
