@@ -230,10 +230,19 @@ def _per_input(tol, a, na, z, zbar, R, P_centre):
     their variance there (1 if production holds; 1 + (f² − 1)·|a_j|² if
     input j's band were f times wider, which gives f) and their centre (the
     offset of input j that explains it). p-values two-sided; an input is off
-    when one is below POPULATION_ALPHA / (number of inputs judged)."""
+    when one is below POPULATION_ALPHA / (number of distinct footprints)."""
     judged = [j for j in range(len(tol.inputs)) if na[j] > 1e-12]
-    alpha = POPULATION_ALPHA / max(len(judged), 1)
-    rows, seen, groups = [], set(), []
+    unit = {j: a[j] / np.sqrt(na[j]) for j in judged}
+    groups, seen = [], set()
+    for j in judged:
+        twins = [i for i in judged if i != j and abs(a[i] @ unit[j]) / np.sqrt(na[i]) > 0.999]
+        if twins and tol.inputs[j].name not in seen:
+            groups.append([tol.inputs[j].name] + [tol.inputs[i].name for i in twins])
+            seen.update(groups[-1])
+    # inputs with one footprint are one test: Bonferroni over the distinct ones
+    distinct = len(judged) - sum(len(g) - 1 for g in groups)
+    alpha = POPULATION_ALPHA / max(distinct, 1)
+    rows = []
     zc = z - zbar
     for j in judged:
         u = a[j] / np.sqrt(na[j])
@@ -256,11 +265,6 @@ def _per_input(tol, a, na, z, zbar, R, P_centre):
                      "offset": float((u @ zbar) / np.sqrt(na[j]) * inp.sigma * conv),
                      "offset_unit": unit, "p_centre": p_mean,
                      "off": bool(p_var < alpha or p_mean < alpha)})
-        twins = [tol.inputs[i].name for i in judged
-                 if i != j and abs(a[i] @ u) / np.sqrt(na[i]) > 0.999]
-        if twins and inp.name not in seen:
-            groups.append([inp.name] + twins)
-            seen.update(groups[-1])
     return rows, groups
 
 
