@@ -428,7 +428,8 @@ def build_asbuilt_view(data: dict, generated_at: str) -> ReportView:
                    note="band built: the band the robots' spread along the input's footprint "
                         "implies, relative to the design's (shown where the input is a fair "
                         "part of that spread); an input is off when a p-value is below 0.001 "
-                        "divided by the number of distinct footprints (inputs the measurements cannot tell apart count once).")
+                        "divided by the number of distinct footprints (inputs the measurements "
+                        "cannot tell apart count once).")
     tables = [inputs]
     if a["widest_directions"]:
         tables.append(Table("Widest directions of the spread", (
