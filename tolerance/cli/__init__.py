@@ -77,15 +77,15 @@ def _run(fn, debug: bool):
     raise typer.Exit(code)
 
 
-def _progress(quiet: bool):
+def _progress(quiet: bool, what: str = "Monte Carlo", unit: str = "robots"):
     """A rich progress bar on a terminal; nothing in CI logs or pipes."""
     if quiet or not sys.stderr.isatty() or os.environ.get("CI"):
         return None, None
     from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
                                TimeRemainingColumn)
     bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                   TextColumn("robots"), TimeRemainingColumn(), console=err, transient=True)
-    task = bar.add_task("Monte Carlo", total=None)
+                   TextColumn(unit), TimeRemainingColumn(), console=err, transient=True)
+    task = bar.add_task(what, total=None)
     return bar, (lambda done, total: bar.update(task, completed=done, total=total))
 
 
@@ -276,7 +276,7 @@ def check(designs: list[Path] = typer.Argument(..., help="design files (a shell 
             except (OSError, ValueError) as e:
                 raise InputError(f"--baseline {baseline}: {e}")
         client = _client(scheduler)
-        bar, cb = _progress(quiet)
+        bar, cb = _progress(quiet, "checking", "designs")
         try:
             kw = dict(baseline=base, samples=samples, calibration=with_calibration,
                       client=client, progress=cb)
