@@ -206,6 +206,10 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             if cal is not None:
                 print_calibration(data)
                 print_inverse(data)
+            elif d.calibration is not None:
+                out.print("The design has a calibration section: `--calibration` adds the "
+                          "simulated calibration and which tolerances to tighten, keep or "
+                          "loosen once the robots are calibrated.", markup=False, soft_wrap=True)
         met = res.spec_met and (cal is None or cal["after"].get("spec_met") is not False)
         return EXIT_MET if met else EXIT_NOT_MET
     _run(job, debug)
