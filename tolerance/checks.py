@@ -157,12 +157,16 @@ def check_designs(paths, *, baseline: Optional[dict] = None, samples: Optional[i
                                         calibration=calibration))
             if progress:
                 progress(i + 1, len(paths))
+    named = [e.name for e in entries if e.name]
+    twins = sorted({n for n in named if named.count(n) > 1})
     counts = {s: sum(e.status == s for e in entries) for s in EXIT}
     code = max((EXIT[e.status] for e in entries), default=0)
     missing = [] if baseline is None else sorted(set(baseline) - {e.name for e in entries})
     return {"kind": "tolerance-check", "schema_version": CHECK_SCHEMA, "tool_version": __version__,
             "designs": [e.to_dict() for e in entries], "summary": counts,
-            "baseline_designs_not_checked": missing, "exit_code": code}
+            "baseline_designs_not_checked": missing, "exit_code": code,
+            "notes": [f"several designs are named {n!r}: a baseline matches designs by name"
+                      for n in twins]}
 
 
 def _names_by_file(paths) -> dict:

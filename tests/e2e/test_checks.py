@@ -82,3 +82,11 @@ def test_a_dask_cluster_gives_the_same_numbers(designs):
         remote = check_designs([good, tight], samples=500, client=client)
     assert [d["figures"] for d in remote["designs"]] == [d["figures"] for d in local["designs"]]
     assert remote["exit_code"] == local["exit_code"]
+
+
+def test_designs_with_one_name_are_pointed_out(designs, tmp_path):
+    good, _, _ = designs
+    twin = tmp_path / "twin.yaml"
+    twin.write_text(good.read_text())
+    res = check_designs([good, twin], samples=300)
+    assert any("several designs are named" in n for n in res["notes"])
