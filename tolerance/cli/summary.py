@@ -228,6 +228,8 @@ def print_check(res: dict) -> None:
     s = res["summary"]
     out.print(", ".join(f"{v} {k.replace('_', ' ')}" for k, v in s.items() if v)
               + f" — exit {res['exit_code']}", markup=False)
+    for n in res.get("notes", ()):
+        out.print(f"note: {n}", markup=False, soft_wrap=True)
     if res["baseline_designs_not_checked"]:
         out.print("in the baseline but not checked: " + ", ".join(res["baseline_designs_not_checked"]),
                   markup=False, soft_wrap=True)
