@@ -47,6 +47,7 @@ from typing import Mapping, Optional
 import numpy as np
 import pinocchio as pin
 
+from tolerance.jit import HAVE_NUMBA, njit
 from tolerance.kinematics import KinematicModel
 from tolerance.transforms import error_transform
 
@@ -182,6 +183,86 @@ def _joint_model(axis, prismatic):
     return pin.JointModelRevoluteUnaligned(np.asarray(axis, float))
 
 
+if HAVE_NUMBA:
+    @njit(cache=True, nogil=True)
+    def _gravity_nb(qq, chain, gvec, out):
+        """Point-mass statics, row by row: the torque of a joint is
+        −(a × (S − M·o))·g for a revolute joint (a, o its axis and origin, M
+        the mass beyond it, S that mass's first moment) and −M·(a·g) for a
+        prismatic one; the bearing joints (about x, then the tilted y, at the
+        mounting origin) carry all of it."""
+        shapes, axes, prismatic, masses, coms = chain
+        n = axes.shape[0]
+        R = np.empty((3, 3))
+        Rn = np.empty((3, 3))
+        t = np.empty(3)
+        ax = np.empty((n + 2, 3))
+        org = np.zeros((n + 2, 3))
+        first = np.empty((n, 3))
+        for k in range(qq.shape[0]):
+            cx, sx, cy, sy = np.cos(qq[k, 0]), np.sin(qq[k, 0]), np.cos(qq[k, 1]), np.sin(qq[k, 1])
+            R[0, 0], R[0, 1], R[0, 2] = cy, 0.0, sy
+            R[1, 0], R[1, 1], R[1, 2] = sx * sy, cx, -sx * cy
+            R[2, 0], R[2, 1], R[2, 2] = -cx * sy, sx, cx * cy
+            t[:] = 0.0
+            ax[0, 0], ax[0, 1], ax[0, 2] = 1.0, 0.0, 0.0
+            ax[1, 0], ax[1, 1], ax[1, 2] = 0.0, cx, sx
+            for i in range(n):
+                # frame before joint i: T·shape_i
+                for r in range(3):
+                    for c in range(3):
+                        Rn[r, c] = R[r, 0] * shapes[i, 0, c] + R[r, 1] * shapes[i, 1, c] \
+                            + R[r, 2] * shapes[i, 2, c]
+                for r in range(3):
+                    org[i + 2, r] = t[r] + R[r, 0] * shapes[i, 0, 3] + R[r, 1] * shapes[i, 1, 3] \
+                        + R[r, 2] * shapes[i, 2, 3]
+                for r in range(3):
+                    ax[i + 2, r] = Rn[r, 0] * axes[i, 0] + Rn[r, 1] * axes[i, 1] \
+                        + Rn[r, 2] * axes[i, 2]
+                a0, a1, a2 = ax[i + 2, 0], ax[i + 2, 1], ax[i + 2, 2]
+                th = qq[k, 2 + i]
+                for r in range(3):
+                    t[r] = org[i + 2, r]
+                if prismatic[i]:
+                    t[0] += a0 * th
+                    t[1] += a1 * th
+                    t[2] += a2 * th
+                    for r in range(3):
+                        for c in range(3):
+                            R[r, c] = Rn[r, c]
+                else:
+                    cq, sq = np.cos(th), np.sin(th)
+                    v = 1.0 - cq
+                    J00, J01, J02 = cq + a0 * a0 * v, a0 * a1 * v - a2 * sq, a0 * a2 * v + a1 * sq
+                    J10, J11, J12 = a1 * a0 * v + a2 * sq, cq + a1 * a1 * v, a1 * a2 * v - a0 * sq
+                    J20, J21, J22 = a2 * a0 * v - a1 * sq, a2 * a1 * v + a0 * sq, cq + a2 * a2 * v
+                    for c in range(3):
+                        x, y, z = Rn[0, c], Rn[1, c], Rn[2, c]
+                        R[0, c] = J00 * x + J01 * y + J02 * z
+                        R[1, c] = J10 * x + J11 * y + J12 * z
+                        R[2, c] = J20 * x + J21 * y + J22 * z
+                for r in range(3):
+                    first[i, r] = masses[i] * (t[r] + R[r, 0] * coms[i, 0] + R[r, 1] * coms[i, 1]
+                                               + R[r, 2] * coms[i, 2])
+            Sx, Sy, Sz, Mb = 0.0, 0.0, 0.0, 0.0
+            for j in range(n + 1, -1, -1):
+                if j >= 2:
+                    Sx += first[j - 2, 0]
+                    Sy += first[j - 2, 1]
+                    Sz += first[j - 2, 2]
+                    Mb += masses[j - 2]
+                if j >= 2 and prismatic[j - 2]:
+                    # 0.0 − x, not −x: a torque that is zero is +0 (as Pinocchio's)
+                    out[k, j] = 0.0 - Mb * (ax[j, 0] * gvec[0] + ax[j, 1] * gvec[1]
+                                            + ax[j, 2] * gvec[2])
+                else:
+                    lx, ly, lz = Sx - Mb * org[j, 0], Sy - Mb * org[j, 1], Sz - Mb * org[j, 2]
+                    cx_ = ax[j, 1] * lz - ax[j, 2] * ly
+                    cy_ = ax[j, 2] * lx - ax[j, 0] * lz
+                    cz_ = ax[j, 0] * ly - ax[j, 1] * lx
+                    out[k, j] = 0.0 - (cx_ * gvec[0] + cy_ * gvec[1] + cz_ * gvec[2])
+
+
 def _inertia(mass, com):
     return pin.Inertia(float(mass), np.asarray(com, float), _POINT_INERTIA * np.eye(3))
 
@@ -247,6 +328,7 @@ class GravityModel:
                                  f"{d.shape}")
             object.__setattr__(self, "deltas", d.copy())
         object.__setattr__(self, "_pin", self._build())
+        object.__setattr__(self, "_chain_arrays", self._arrays())
 
     @staticmethod
     def _mass_com(entry, where):
@@ -262,6 +344,24 @@ class GravityModel:
         if com.shape != (3,) or not np.all(np.isfinite(com)):
             raise ValueError(f"{where}: com must be a finite 3-vector [m], got {com!r}")
         return (mass, tuple(float(v) for v in com))
+
+    def _arrays(self):
+        """Shapes (n+1, 4, 4), axes (n, 3), prismatic (n,), masses (n,) and
+        centres (n, 3) with the payload lumped into the last link (a point
+        mass at their common centre: the same static torques)."""
+        m = self.model
+        shapes = m.shapes.copy()
+        if self.deltas is not None:
+            shapes = shapes @ error_transform(self.deltas.reshape(m.n_joints + 1, 6))
+        masses = np.array([mc[0] for mc in self.links], dtype=float)
+        coms = np.array([mc[1] for mc in self.links], dtype=float).reshape(-1, 3)
+        if self.payload is not None and self.payload[0] > 0:
+            mp, cp = self.payload[0], np.asarray(self.payload[1])
+            total = masses[-1] + mp
+            coms[-1] = (masses[-1] * coms[-1] + mp * cp) / total
+            masses[-1] = total
+        return (np.ascontiguousarray(shapes), np.ascontiguousarray(m.axes, dtype=float),
+                np.asarray(m.prismatic, dtype=np.bool_), masses, np.ascontiguousarray(coms))
 
     def _build(self):
         m = self.model
@@ -327,11 +427,23 @@ class GravityModel:
         qq = np.concatenate([np.broadcast_to(tilt, shape + (2,)),
                              np.broadcast_to(q + self.model.offsets, shape + q.shape[-1:])],
                             axis=-1).reshape(-1, 2 + self.model.n_joints)
+        return self._gravity(qq).reshape(shape + (2 + self.model.n_joints,))
+
+    def _gravity(self, qq):
+        """[M_x, M_y, τ] for rows qq = [t_x, t_y, q + offsets] (K, 2 + n): a
+        compiled loop over the rows where numba is importable (the same
+        point-mass statics, checked against Pinocchio's
+        computeGeneralizedGravity in the tests), Pinocchio row by row otherwise."""
+        qq = np.ascontiguousarray(qq, dtype=float)
+        if HAVE_NUMBA:
+            out = np.empty_like(qq)
+            _gravity_nb(qq, self._chain_arrays, np.asarray(self.gravity), out)
+            return out
         data = self._pin.createData()
         out = np.empty_like(qq)
         for k, row in enumerate(qq):
-            out[k] = pin.computeGeneralizedGravity(self._pin, data, np.ascontiguousarray(row))
-        return out.reshape(shape + (2 + self.model.n_joints,))
+            out[k] = pin.computeGeneralizedGravity(self._pin, data, row)
+        return out
 
     def torques(self, q, tilt=None):
         """Static joint torques g(q) the drives supply, shape (..., n) [N·m | N].
@@ -556,16 +668,13 @@ class ComplianceModel:
             torques[:], moments[:] = gg[:, 2:], gg[:, :2]
             return self._pack(q_motor.shape, q_link, tilt, torques, moments, iters, resid)
         kb = None if self.bearing_stiffness is None else np.asarray(self.bearing_stiffness)
-        pm = self.gravity.pin_model
-        data = pm.createData()
         offsets = self.gravity.model.offsets
         g = np.zeros((P, n + 2))
         active = np.arange(P)
         # Each configuration stops on its own test, so the batch does not matter.
         for it in range(1, MAX_PASSES + 1):
             qq = np.concatenate([tilt[active], q_link[active] + offsets], axis=1)
-            for k, row in zip(active, qq):
-                g[k] = pin.computeGeneralizedGravity(pm, data, row)
+            g[active] = self.gravity._gravity(qq)
             ga = g[active]
             ql_new = flat[active] - self._phi(ga[:, 2:])
             t_new = -ga[:, :2] / kb if kb is not None else tilt[active]

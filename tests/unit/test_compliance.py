@@ -508,3 +508,20 @@ def test_perturb_masses():
     assert cp.drives == cm.drives
     with pytest.raises(ValueError, match="rng must be"):
         perturb_masses(gm, 0.1, rng=1)
+
+
+def test_tilted_gravity_and_bearing_tilt_match_pinocchio():
+    # a gravity vector off the mounting z (an arm on an inclined base) and a
+    # tilted bearing: every axis component of the statics enters here
+    g = (1.3, -0.8, -9.6)
+    model = puma()
+    gm = GravityModel(model, _puma_links(), payload=(PAYLOAD, model.shapes[-1][:3, 3]), gravity=g)
+    ref = pin.buildModelFromXML(_puma_urdf())
+    ref.gravity = pin.Motion(np.r_[g, 0.0, 0.0, 0.0])
+    data = ref.createData()
+    rng = np.random.default_rng(12)
+    q = rng.uniform(-np.pi, np.pi, (100, 6))
+    tilt = rng.uniform(-0.05, 0.05, (100, 2))
+    want = np.array([pin.computeGeneralizedGravity(ref, data, np.r_[t, qq])
+                     for t, qq in zip(tilt, q)])
+    np.testing.assert_allclose(gm.generalized_gravity(q, tilt), want, rtol=0, atol=ATOL_PIN)
