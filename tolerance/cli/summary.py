@@ -2,6 +2,8 @@
 stderr): part of the command line, the only place besides it that prints."""
 from __future__ import annotations
 
+from pathlib import Path
+
 from rich.console import Console
 from rich.table import Table
 from rich.text import Text
@@ -212,13 +214,14 @@ CHECK_STYLE = {"met": "green", "not_met": "red", "regression": "red", "invalid":
 
 def print_check(res: dict) -> None:
     t = Table(title="Design check", title_justify="left")
-    for c in ("design", "status", "mean (mm)", "P99.73 (mm)", "yield", "regressions"):
-        t.add_column(c, justify="left" if c in ("design", "status", "regressions") else "right")
+    for c in ("file", "status", "mean (mm)", "P99.73 (mm)", "yield", "regressions"):
+        t.add_column(c, justify="left" if c in ("file", "status", "regressions") else "right")
     for e in res["designs"]:
         f = e["figures"]
         regs = ", ".join(f"{r['figure']} {r['baseline']:.4g} → {r['now']:.4g}"
                          for r in e["regressions"])
-        t.add_row(Text(e["name"] or e["file"]), Text(e["status"], style=CHECK_STYLE[e["status"]]),
+        # the file, not the design's (often long) name: what a pipeline log points at
+        t.add_row(Text(Path(e["file"]).name), Text(e["status"], style=CHECK_STYLE[e["status"]]),
                   _fmt_mm(f.get("mean_mm")), _fmt_mm(f.get("p99_73_mm")),
                   format_yield(f["yield"]) if "yield" in f else "", Text(regs))
     out.print(t)
