@@ -10,7 +10,10 @@ One row per measured configuration:
 design's joint name with its unit (`_deg` or `_rad` for revolute joints, `_mm`
 or `_m` for prismatic ones) — the controller's readings; `x`, `y`, `z` the
 measured tool point in the instrument frame of the design's `calibration`
-section (`_mm` or `_m`). Every robot runs the same end-of-line program: the
+section (`_mm` or `_m`); `J1 [deg]`, `J1 (deg)` and `J1/deg` are read too, a
+`serial` (or `robot_id`, `sn`) column names the robot, lines starting with `#`
+are comments, and a file separated by `;` is read with decimal commas. Every
+robot runs the same end-of-line program: the
 same configurations in the same order, its readings within SAME_PROGRAM of
 the first robot's (encoders of real robots read a count or two apart; each
 robot is identified at its own readings). Errors name the file, the line
@@ -19,6 +22,7 @@ and the column.
 from __future__ import annotations
 
 import csv
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,15 +48,37 @@ class EndOfLine:
     positions: np.ndarray       # (R, m, 3) measured tool points [m]
 
 
+_UNIT_RE = re.compile(r"^(?P<name>.*?)\s*(?:_|\[|\(|/|\s)\s*(?P<unit>deg|rad|mm|m)\s*[\])]?$")
+ROBOT_COLUMNS = ("robot", "robot_id", "serial", "serial_number", "sn")
+
+
+def _split(h):
+    """'J1_deg', 'J1 [deg]', 'J1 (deg)', 'J1/deg' → ('J1', 'deg'); else (h, None)."""
+    m = _UNIT_RE.match(h)
+    return (m.group("name"), m.group("unit")) if m else (h, None)
+
+
 def _column(header, name, units, path):
-    found = [(h, units[h.rsplit("_", 1)[1]]) for h in header
-             if h.rsplit("_", 1)[0] == name and "_" in h and h.rsplit("_", 1)[1] in units]
+    found = [(h, units[u]) for h in header for nm, u in [_split(h)] if nm == name and u in units]
     if len(found) != 1:
         want = " or ".join(f"{name}_{u}" for u in units)
-        raise MeasurementError(path, [(1, f"expected one column {want}, found "
-                                          f"{[h for h, _ in found] or 'none'}")])
+        raise MeasurementError(path, [(1, f"expected one column {want} (or `{name} [unit]`), "
+                                          f"found {[h for h, _ in found] or 'none'}")])
     h, scale = found[0]
     return header.index(h), scale
+
+
+def _rows(text):
+    """(line number, fields) of the non-blank, non-comment lines; `;` as the
+    separator (with decimal commas) when the header has no comma — the way
+    spreadsheets export in much of Europe."""
+    numbered = [(i + 1, line) for i, line in enumerate(text.splitlines())
+                if line.strip() and not line.lstrip().startswith("#")]
+    if not numbered:
+        return [], False
+    semicolon = ";" in numbered[0][1] and "," not in numbered[0][1]
+    delim = ";" if semicolon else ","
+    return [(no, next(csv.reader([line], delimiter=delim))) for no, line in numbered], semicolon
 
 
 def read_end_of_line(path, model) -> EndOfLine:
@@ -62,25 +88,28 @@ def read_end_of_line(path, model) -> EndOfLine:
         text = path.read_text(encoding="utf-8-sig")
     except OSError as e:
         raise MeasurementError(path, [(0, f"cannot read: {e.strerror or e}")]) from None
-    rows = list(csv.reader(line for line in text.splitlines() if line.strip()))
+    rows, decimal_comma = _rows(text)
     if not rows:
         raise MeasurementError(path, [(1, "empty file")])
-    header = [h.strip() for h in rows[0]]
-    if "robot" not in header:
-        raise MeasurementError(path, [(1, "no `robot` column")])
+    head_line, header = rows[0]
+    header = [h.strip() for h in header]
+    ir = next((i for i, h in enumerate(header) if h.lower() in ROBOT_COLUMNS), None)
+    if ir is None:
+        raise MeasurementError(path, [(head_line, f"no robot column (one of "
+                                                   f"{', '.join(ROBOT_COLUMNS)})")])
     cols = [_column(header, name, _LENGTH if p else _ANGLE, path)
             for name, p in zip(model.joint_names, model.prismatic)]
     cols += [_column(header, axis, _LENGTH, path) for axis in ("x", "y", "z")]
-    ir = header.index("robot")
     problems, per_robot = [], {}
-    for lineno, row in enumerate(rows[1:], start=2):
+    for lineno, row in rows[1:]:
         if len(row) != len(header):
             problems.append((lineno, f"{len(row)} fields, the header has {len(header)}"))
             continue
         vals = []
         for (i, scale), name in zip(cols, list(model.joint_names) + ["x", "y", "z"]):
+            field = row[i].strip().replace(",", ".") if decimal_comma else row[i].strip()
             try:
-                v = float(row[i])
+                v = float(field)
             except ValueError:
                 problems.append((lineno, f"{header[i]}: expected a number, got {row[i]!r}"))
                 break

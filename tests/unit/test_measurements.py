@@ -64,3 +64,20 @@ def test_prismatic_joints_read_lengths(tmp_path):
     np.testing.assert_allclose(e.q[0, 0], [0.1, 0.2, 0.3, np.pi / 2, 1.0])
     with pytest.raises(MeasurementError, match="expected one column px_mm or px_m"):
         read_end_of_line(_write(tmp_path, ["robot", "px_deg"] + header[2:], rows), gantry)
+
+
+def test_spreadsheet_exports_are_read(tmp_path):
+    # units in brackets, a `serial` column, `;` with decimal commas, comments
+    # and blank lines — and error lines still count every line of the file
+    p = tmp_path / "export.csv"
+    p.write_text("# end-of-line export\n"
+                 "serial;" + ";".join(f"{j} [deg]" for j in J) + ";x (mm);y (mm);z (mm)\n"
+                 "A;10;20;30;40;50;60;1000,5;2;3\n\n"
+                 "B;10;20;30;40;50;60;1001,25;2;3\n")
+    e = read_end_of_line(p, MODEL)
+    assert e.robots == ("A", "B")
+    np.testing.assert_allclose(e.positions[:, 0, 0], [1.0005, 1.00125])
+    np.testing.assert_allclose(e.q[0, 0, 5], np.radians(60))
+    p.write_text(p.read_text().replace("1001,25", "1001,x"))
+    with pytest.raises(MeasurementError, match=r"export.csv:5: x \(mm\): expected a number"):
+        read_end_of_line(p, MODEL)
