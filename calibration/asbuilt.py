@@ -59,8 +59,12 @@ class ProductionCheck:
 
     @property
     def off_inputs(self) -> tuple:
-        """Inputs whose own spread or centre is off (Bonferroni over the inputs)."""
-        return tuple(r["input"] for r in self.inputs if r["off"])
+        """Inputs whose own spread or centre is off (Bonferroni over the
+        distinct footprints), most significant first: a band built wider
+        also widens the inputs whose footprints overlap its own."""
+        off = [r for r in self.inputs if r["off"]]
+        return tuple(r["input"] for r in sorted(off, key=lambda r: min(r["p_spread"],
+                                                                         r["p_centre"])))
 
     @property
     def holding(self) -> bool:
@@ -127,7 +131,12 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
                            scale_length=None, **kw)
     M = est.geometric_gain
     Eg = est.E[:est.n_params]
-    mu = M @ tol.delta_mean
+    # What the design's own drives make the identification read even on a
+    # perfect robot (compliance it does not model exactly, or not at all) is
+    # an offset of every robot's δ̂, not production's: take it from the
+    # nominal robot, simulated without errors or noise.
+    bias = _drive_bias(design, q_mean, common, _compliance(design, q_mean, identify_c))
+    mu = M @ tol.delta_mean + bias
     S = M @ cov @ M.T + Eg @ Eg.T
     lam, U = np.linalg.eigh(S)
     keep = lam > _RANK_RTOL * max(lam[-1], 1e-300)
@@ -266,6 +275,20 @@ def _per_input(tol, a, na, z, zbar, R, P_centre):
                      "offset_unit": unit, "p_centre": p_mean,
                      "off": bool(p_var < alpha or p_mean < alpha)})
     return rows, groups
+
+
+def _drive_bias(design, q, common, kw):
+    """δ̂ of the nominal robot (no errors, nominal masses, no noise, exact
+    encoders) measured with the design's drives: zero without drives."""
+    from .physical import compliance_model, gravity_model
+    from .simulate import simulate_measurements
+    cm = compliance_model(design, gravity_model(design)) if design.drives or \
+        design.base_bearing is not None else None
+    if cm is None or cm.is_rigid:
+        return np.zeros(design.model.n_params)
+    meas = simulate_measurements(design.model, np.zeros(design.model.n_params), q,
+                                 compliance=cm, T_instrument_base=common["T_instrument_base"])
+    return identify(design.model, q, meas.positions, **common, **kw).delta
 
 
 def _unit(v):

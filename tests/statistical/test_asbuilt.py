@@ -17,7 +17,7 @@ PUMA = tolerance.load_design(ROOT / "examples/puma560.yaml")
 R = 150
 
 
-def _production(design, *, seed=77, widen=None, shift=None):
+def _production(design, *, seed=77, widen=None, shift=None, T_instrument_base=None):
     """R robots of another seed, measured at the design's calibration poses;
     widen = (input, factor) builds one tolerance wider than drawn, shift =
     (parameter, metres) offsets one parameter on every robot."""
@@ -36,7 +36,9 @@ def _production(design, *, seed=77, widen=None, shift=None):
         _, cm = sim.robot(r)
         meas.append(simulate_measurements(
             design.model, deltas[r], q, encoder_resolution=sim.resolution, compliance=cm,
-            noise_position=cal.noise_position, T_instrument_base=cal.T_instrument_base,
+            noise_position=cal.noise_position,
+            T_instrument_base=cal.T_instrument_base if T_instrument_base is None
+            else T_instrument_base,
             rng=block_rng(seed, Stream.NOISE, r)).positions)
     return q, np.array(meas), deltas
 
@@ -145,16 +147,24 @@ def test_an_identified_instrument_pose_is_not_read_as_off_centre(tmp_path):
     path = tmp_path / "puma_unknown.yaml"
     path.write_text(text)
     d = tolerance.load_design(path)
-    sim = Simulator(d, seed=77)
-    q = sim.measurement_poses(sim.base_case())
-    T_true = sim.instrument_true()
+    T_true = Simulator(d, seed=77).instrument_true()
     assert not np.allclose(T_true, d.calibration.T_instrument_base)
-    deltas = d.tolerances.to_deltas(draw_inputs(d.tolerances, seed=77, start=0, stop=R))
-    meas = np.array([simulate_measurements(
-        d.model, deltas[r], q, noise_position=d.calibration.noise_position,
-        T_instrument_base=T_true, rng=block_rng(77, Stream.NOISE, r)).positions
-        for r in range(R)])
-    out = production_check(d, q, meas, identify_compliance=False).to_dict()
+    q, meas, _ = _production(d, T_instrument_base=T_true)
+    out = production_check(d, q, meas).to_dict()
     assert out["mean_test"]["dof"] < out["directions_judged"]
     assert out["holding"], (out["mean_test"], out["inputs_off"])
     assert any("instrument pose is identified" in n for n in out["notes"])
+
+
+def test_the_drives_own_reading_is_not_production_s(tmp_path):
+    # compliance not identified: the drives' deflection is read as geometry,
+    # the same offset on every robot — the design's, not production's
+    text = (ROOT / "examples/puma560.yaml").read_text().replace(
+        "identify_compliance: true", "identify_compliance: false")
+    path = tmp_path / "puma_geometric.yaml"
+    path.write_text(text)
+    d = tolerance.load_design(path)
+    assert not d.calibration.identify_compliance
+    q, meas, _ = _production(d)
+    out = production_check(d, q, meas).to_dict()
+    assert out["holding"], (out["mean_test"], out["inputs_off"])
