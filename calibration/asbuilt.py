@@ -48,6 +48,7 @@ class ProductionCheck:
     notes: tuple = ()
     settings: dict = field(default_factory=dict)
     inputs: tuple = ()               # per-input tests: dicts (`_per_input`)
+    attribution: tuple = ()          # the wider bands that explain the spread (`_attribute`)
 
     @property
     def robot_p(self) -> np.ndarray:
@@ -78,6 +79,7 @@ class ProductionCheck:
                 "mean_shift": self.mean_shift,
                 "robots_out_of_family": list(self.flagged),
                 "inputs": list(self.inputs), "inputs_off": list(self.off_inputs),
+                "attribution": list(self.attribution),
                 "robot_p": {str(r): float(p) for r, p in zip(self.robot_ids, self.robot_p)},
                 "accuracy": self.accuracy, "notes": list(self.notes), "settings": self.settings}
 
@@ -210,6 +212,7 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
                   "components": words(to_delta @ zbar) if shift > 0 else "",
                   "most_like": most_like(zbar, zbar) if shift > 0 else []}
     inputs, groups = _per_input(tol, a, na, z, zbar, R, P_centre)
+    attribution = _attribute(tol, a, na, z, zbar, R, groups) if R > 2 else []
     notes = []
     if groups:
         notes.append("indistinguishable by these measurements (their footprints coincide): "
@@ -231,7 +234,7 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
                 "fitted": est.fitted}
     return ProductionCheck(robot_ids, delta_hat, k, d2, mean_test, spread_test,
                            tuple(directions), mean_shift, acc, tuple(notes), settings,
-                           tuple(inputs))
+                           tuple(inputs), tuple(attribution))
 
 
 def _per_input(tol, a, na, z, zbar, R, P_centre):
@@ -289,6 +292,44 @@ def _drive_bias(design, q, common, kw):
     meas = simulate_measurements(design.model, np.zeros(design.model.n_params), q,
                                  compliance=cm, T_instrument_base=common["T_instrument_base"])
     return identify(design.model, q, meas.positions, **common, **kw).delta
+
+
+def _attribute(tol, a, na, z, zbar, R, groups, max_inputs=5):
+    """Which wider bands explain the spread, one at a time: the most
+    significant input along its own footprint is given the band factor f
+    the robots show there, the expected covariance of z becomes
+    I + Σ (f² − 1)·a_j·a_jᵀ, and the others are judged again against it —
+    so inputs that were off only because their footprints overlap a wider
+    one drop out. Stops when none is off (same Bonferroni level)."""
+    judged = [j for j in range(len(tol.inputs)) if na[j] > 1e-12]
+    twins = {name for g in groups for name in g[1:]}
+    judged = [j for j in judged if tol.inputs[j].name not in twins]    # one per footprint
+    alpha = POPULATION_ALPHA / max(len(judged), 1)
+    k = z.shape[1]
+    Sobs = (z - zbar).T @ (z - zbar) / (R - 1)
+    C = np.eye(k)
+    out, chosen = [], set()
+    for _ in range(max_inputs):
+        best = None
+        for j in judged:
+            if j in chosen:
+                continue
+            u = a[j] / np.sqrt(na[j])
+            e, v = float(u @ C @ u), float(u @ Sobs @ u)
+            p = float(chi2.sf(v * (R - 1) / e, R - 1))               # wider than expected
+            if p < alpha and (best is None or p < best[1]):
+                best = (j, p, v, e)
+        if best is None:
+            break
+        j, p, v, e = best
+        f2 = max(1.0 + (v - e) / na[j], 1.0)
+        C = C + (f2 - 1.0) * np.outer(a[j], a[j])
+        chosen.add(j)
+        group = next((g for g in groups if g[0] == tol.inputs[j].name), [tol.inputs[j].name])
+        out.append({"input": tol.inputs[j].name, "tolerance": tol.inputs[j].text,
+                    "band_factor": float(np.sqrt(f2)), "p": p,
+                    "indistinguishable_from": group[1:]})
+    return out
 
 
 def _unit(v):

@@ -410,7 +410,10 @@ def build_asbuilt_view(data: dict, generated_at: str) -> ReportView:
     verdict = (f"Production is {'holding' if a['holding'] else 'not holding'} the design's "
                f"tolerances ({a['robots']} measured robots" +
                (f"; off: {', '.join(off)})" if off else ")"))
+    explained = "; ".join(f"{x['input']} ({x['tolerance']}) built {fmt_factor(x['band_factor'])}"
+                          for x in a.get("attribution", ())) or "nothing is off"
     facts = (("measurements", data["measurements"]), ("robots", str(a["robots"])),
+             ("the spread is explained by", explained),
              ("identified directions judged", str(a["directions_judged"])),
              ("centre", f"χ² {m['chi2']:.1f} on {m['dof']}, p = {m['p']:.3g}"),
              ("spread", f"{sp['ratio']:.3f} of the assumed, p = {sp['p']:.3g}"),

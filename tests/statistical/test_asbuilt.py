@@ -89,7 +89,9 @@ def test_a_wider_tolerance_is_found_and_named():
     assert "link2.da" in top["components"]
     assert top["most_like"][0]["input"] == "link2.da" and top["most_like"][0]["cos2"] > 0.8
     # and the input's own test says how much wider its band is built
-    assert out["inputs_off"] == ["link2.da"]
+    assert out["inputs_off"][0] == "link2.da"
+    assert [x["input"] for x in out["attribution"]] == ["link2.da"]
+    assert out["attribution"][0]["band_factor"] == pytest.approx(2.5, rel=0.2)
     row = next(r for r in out["inputs"] if r["input"] == "link2.da")
     assert row["band_factor"] == pytest.approx(2.5, rel=0.2) and row["p_spread"] < 1e-10
 
@@ -168,3 +170,30 @@ def test_the_drives_own_reading_is_not_production_s(tmp_path):
     q, meas, _ = _production(d)
     out = production_check(d, q, meas).to_dict()
     assert out["holding"], (out["mean_test"], out["inputs_off"])
+
+
+def test_two_wider_bands_are_told_apart_from_their_overlaps():
+    # two bands built wider: each flags inputs whose footprints overlap its
+    # own; the attribution, one input at a time, keeps just the two
+    q, meas, _ = _production(PUMA, widen=("link3.dalpha", 3.0))
+    out = production_check(PUMA, q, meas).to_dict()
+    assert len(out["inputs_off"]) > 1                       # the overlaps are flagged too
+    assert [x["input"] for x in out["attribution"]] == ["link3.dalpha"]
+    # and with a second one
+    tol = PUMA.tolerances
+    sim = Simulator(PUMA, seed=78)
+    qq = sim.measurement_poses(sim.base_case())
+    x = draw_inputs(tol, seed=78, start=0, stop=R)
+    x[:, tol.names.index("link3.dalpha")] *= 3.0
+    x[:, tol.names.index("base.da")] *= 2.5
+    deltas = tol.to_deltas(x)
+    cal = PUMA.calibration
+    meas = np.array([simulate_measurements(
+        PUMA.model, deltas[r], qq, encoder_resolution=sim.resolution, compliance=sim.robot(r)[1],
+        noise_position=cal.noise_position, T_instrument_base=cal.T_instrument_base,
+        rng=block_rng(78, Stream.NOISE, r)).positions for r in range(R)])
+    out = production_check(PUMA, qq, meas).to_dict()
+    got = {x["input"]: x["band_factor"] for x in out["attribution"]}
+    assert set(got) == {"link3.dalpha", "base.da"}
+    assert got["link3.dalpha"] == pytest.approx(3.0, rel=0.2)
+    assert got["base.da"] == pytest.approx(2.5, rel=0.2)

@@ -268,6 +268,11 @@ def print_asbuilt(data: dict) -> None:
         out.print(f"  [red]off[/red] {row['input']} ({row['tolerance']}): {wide} "
                   f"(p = {row['p_spread']:.2g}); centre {row['offset']:+.3g} {row['offset_unit']} "
                   f"(p = {row['p_centre']:.2g})", soft_wrap=True)
+    if a.get("attribution"):
+        out.print("  the spread is explained by: " + "; ".join(
+            f"{x['input']} ({x['tolerance']}) built ×{x['band_factor']:.2f}"
+            + (f" (or {', '.join(x['indistinguishable_from'])})" if x["indistinguishable_from"]
+               else "") for x in a["attribution"]), markup=False, soft_wrap=True)
     flagged = a["robots_out_of_family"]
     out.print(f"  robots out of family (p < 0.0027): {', '.join(map(str, flagged)) or 'none'}",
               markup=False, soft_wrap=True)
