@@ -50,6 +50,21 @@ def write_atomic(path: Path, text: str) -> None:
         raise
 
 
+def _write_results(data: dict, json_out, html_out, view) -> None:
+    """The JSON and (with view: generated-at text → report view) the HTML
+    report. The report is rendered before anything is written, so a failure
+    there leaves no file behind; each file is written atomically."""
+    html = None
+    if html_out is not None:
+        from datetime import datetime, timezone
+        from ..report import render_html
+        html = render_html(view(datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")))
+    if json_out is not None:
+        write_atomic(json_out, json.dumps(data, indent=1, allow_nan=False))
+    if html is not None:
+        write_atomic(html_out, html)
+
+
 def _run(fn, debug: bool):
     """Map outcomes to exit codes: a crash never looks like a failed spec."""
     from ..schema import DesignError
@@ -191,16 +206,9 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             cal, inv = _calibrate_and_decide(d, seed=seed, physical=not geometry_only,
                                              quiet=quiet)
             add_calibration(data, cal, inv)
-        html = None
-        if html_out is not None:
-            from datetime import datetime, timezone
-            from ..report import build_view, render_html
-            html = render_html(build_view(data, datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-                                          calibration=cal))
-        if json_out is not None:
-            write_atomic(json_out, json.dumps(data, indent=1, allow_nan=False))
-        if html is not None:
-            write_atomic(html_out, html)
+        from ..report import build_view
+        _write_results(data, json_out, html_out,
+                       lambda when: build_view(data, when, calibration=cal))
         if not quiet:
             print_summary(data)
             if cal is not None:
@@ -348,16 +356,8 @@ def asbuilt(design: Path = typer.Argument(..., help="the design the robots were 
         data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
                 "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
                 "measurements": str(measurements), "as_built": res.to_dict()}
-        html = None
-        if html_out is not None:
-            from datetime import datetime, timezone
-            from ..report import build_asbuilt_view, render_html
-            html = render_html(build_asbuilt_view(
-                data, datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")))
-        if json_out is not None:
-            write_atomic(json_out, json.dumps(data, indent=1, allow_nan=False))
-        if html is not None:
-            write_atomic(html_out, html)
+        from ..report import build_asbuilt_view
+        _write_results(data, json_out, html_out, lambda when: build_asbuilt_view(data, when))
         if not quiet:
             print_asbuilt(data)
         return EXIT_MET if res.holding else EXIT_NOT_MET
