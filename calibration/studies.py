@@ -22,6 +22,7 @@ from typing import Optional
 import numpy as np
 from scipy.stats import spearmanr
 
+from tolerance.propagate import robot_metric
 from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
 from tolerance.stats import quantile_estimate, wilson_interval
 
@@ -71,17 +72,9 @@ class CaseResult:
                 "after": accuracy_block(self.error_after, metric)}
 
 
-def robot_metric_of(errors, metric):
-    if metric == "max":
-        return errors.max(axis=1)
-    if metric == "rms":
-        return np.sqrt(np.mean(errors**2, axis=1))
-    return np.percentile(errors, 95, axis=1)
-
-
 def accuracy_block(errors, metric="max", spec=None, yield_required=None) -> dict:
     """Position-error figures of a population at validation poses, in mm."""
-    per_robot = robot_metric_of(errors, metric)
+    per_robot = robot_metric(errors, metric)
     out = {"mean_mm": float(errors.mean() * 1e3),
            "rms_mm": float(np.sqrt(np.mean(errors**2)) * 1e3),
            "max_mm": float(errors.max() * 1e3),

@@ -106,8 +106,8 @@ def _mm(x) -> str:
 def _figure(errors, metric, yield_required):
     """The after-calibration figure a promise is judged on: the robot-level
     metric at the required yield [m]."""
-    from calibration.studies import robot_metric_of
-    per_robot = robot_metric_of(errors, metric)
+    from .propagate import robot_metric
+    per_robot = robot_metric(errors, metric)
     return float(quantile_estimate(np.sort(per_robot), min(yield_required, 1.0),
                                    assume_sorted=True).value)
 

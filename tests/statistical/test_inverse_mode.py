@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import tolerance
-from calibration.studies import Simulator, robot_metric_of
+from calibration.studies import Simulator
+from tolerance.propagate import robot_metric
 from tolerance.decisions import calibration_and_decisions
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -64,7 +65,7 @@ def test_a_precise_calibration_loosens_what_the_uncalibrated_spec_allows(precise
     val = sim.validation_poses(200)
     res = sim.run(sim.base_case(), 60, val, scale=scale,
                   tolerance_cov=d.tolerances.scaled(scale).delta_cov)
-    figure = np.quantile(robot_metric_of(res.error_after, d.spec.metric), d.spec.yield_required)
+    figure = np.quantile(robot_metric(res.error_after, d.spec.metric), d.spec.yield_required)
     assert figure <= d.spec.after_calibration
     fwd = propagate(d.model, d.tolerances.scaled(scale), design_poses(d, 5),
                     samples=4000, seed=5, metric=d.spec.metric, accuracy=d.spec.accuracy,
