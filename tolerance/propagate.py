@@ -152,8 +152,8 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
         chunks = _distributed_chunks(client, model, tolerances, poses, seed, samples, chunk,
                                      metric, effects, backend, starts)
     else:
-        chunks = _local_chunks(kernel, tolerances, poses, seed, samples, chunk, metric, effects,
-                               starts)
+        chunks = (evaluate_chunk(model, tolerances, poses, seed, start, min(samples, start + chunk),
+                                 metric, effects, kernel=kernel) for start in starts)
     for start, st in zip(starts, chunks):
         stop = min(samples, start + chunk)
         metric_all[start:stop] = st.metric
@@ -195,14 +195,6 @@ def robot_deltas(tolerances, seed, start, stop):
     """Error vectors δ of robots start … stop−1 (stream ROBOTS)."""
     x = draw_inputs(tolerances, seed=seed, start=start, stop=stop, stream=Stream.ROBOTS)
     return tolerances.to_deltas(x)
-
-
-def _local_chunks(kernel, tolerances, poses, seed, samples, chunk, metric, effects, starts):
-    """Chunks evaluated here, in order."""
-    for start in starts:
-        stop = min(samples, start + chunk)
-        yield kernel.evaluate(poses, robot_deltas(tolerances, seed, start, stop), metric,
-                              effects=effects, robot0=start)
 
 
 def _distributed_chunks(client, model, tolerances, poses, seed, samples, chunk, metric,
