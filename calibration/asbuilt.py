@@ -115,6 +115,7 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
     robot_ids = tuple(range(R)) if robot_ids is None else tuple(robot_ids)
     identify_c = cal.identify_compliance if identify_compliance is None else identify_compliance
     cov = tol.delta_cov
+    drives = _drive_model(design)        # built once: each build makes a Pinocchio model
     shared = q.ndim == 2 or bool(np.all(q == q[:1]))
     q_mean = q if q.ndim == 2 else q.mean(axis=0)
     common = dict(noise_position=cal.noise_position, tolerance_cov=cov,
@@ -122,13 +123,13 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
     if shared:
         q0 = q if q.ndim == 2 else q[0]
         delta_hat = identify_population(model, q0, meas, **common,
-                                        **_compliance(design, q0, identify_c)).delta
+                                        **_compliance(drives, q0, identify_c)).delta
     else:
         # each robot at its own readings (they differ by encoder counts)
         delta_hat = np.array([identify(model, q[r], meas[r], **common,
-                                       **_compliance(design, q[r], identify_c)).delta
+                                       **_compliance(drives, q[r], identify_c)).delta
                               for r in range(R)])
-    kw = _compliance(design, q_mean, identify_c)
+    kw = _compliance(drives, q_mean, identify_c)
     est = linear_estimator(model, q_mean, noise_position=cal.noise_position, tolerance_cov=cov,
                            scale_length=None, **kw)
     M = est.geometric_gain
@@ -137,7 +138,7 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
     # perfect robot (compliance it does not model exactly, or not at all) is
     # an offset of every robot's δ̂, not production's: take it from the
     # nominal robot, simulated without errors or noise.
-    bias = _drive_bias(design, q_mean, common, _compliance(design, q_mean, identify_c))
+    bias = _drive_bias(design, drives, q_mean, common, kw)
     mu = M @ tol.delta_mean + bias
     S = M @ cov @ M.T + Eg @ Eg.T
     lam, U = np.linalg.eigh(S)
@@ -280,17 +281,22 @@ def _per_input(tol, a, na, z, zbar, R, P_centre):
     return rows, groups
 
 
-def _drive_bias(design, q, common, kw):
+def _drive_model(design):
+    """The design's drives and bearing under its nominal masses, or None."""
+    from .physical import compliance_model, gravity_model
+    if not design.drives and design.base_bearing is None:
+        return None
+    return compliance_model(design, gravity_model(design))
+
+
+def _drive_bias(design, drives, q, common, kw):
     """δ̂ of the nominal robot (no errors, nominal masses, no noise, exact
     encoders) measured with the design's drives: zero without drives."""
-    from .physical import compliance_model, gravity_model
     from .simulate import simulate_measurements
-    cm = compliance_model(design, gravity_model(design)) if design.drives or \
-        design.base_bearing is not None else None
-    if cm is None or cm.is_rigid:
+    if drives is None or drives.is_rigid:
         return np.zeros(design.model.n_params)
     meas = simulate_measurements(design.model, np.zeros(design.model.n_params), q,
-                                 compliance=cm, T_instrument_base=common["T_instrument_base"])
+                                 compliance=drives, T_instrument_base=common["T_instrument_base"])
     return identify(design.model, q, meas.positions, **common, **kw).delta
 
 
@@ -338,15 +344,12 @@ def _unit(v):
     return v / big if big > 0 else v
 
 
-def _compliance(design, q, identify):
-    from .physical import compliance_model, gravity_model
-    if not identify or not design.drives:
+def _compliance(drives, q, identify):
+    """identify's compliance arguments: the drives' torques at q (nominal masses)."""
+    if not identify or drives is None or not drives.drives:
         return {}
-    cm = compliance_model(design, gravity_model(design))
-    if cm is None or not cm.drives:
-        return {}
-    joints = sorted(cm.drives)
-    tau = cm.gravity.torques(np.asarray(q, dtype=float))[:, joints]
+    joints = sorted(drives.drives)
+    tau = drives.gravity.torques(np.asarray(q, dtype=float))[:, joints]
     return dict(compliance_torques=tau, compliance_joints=np.array(joints))
 
 
