@@ -24,7 +24,7 @@ DEFAULT_MARGIN = 0.05
 CHECK_SCHEMA = 1
 # figure key → (where in a design's entry, better is "lower" | "higher")
 FIGURES = {"mean_mm": "lower", "p95_mm": "lower", "p99_73_mm": "lower", "max_mm": "lower",
-           "yield": "higher", "after_calibration_p99_73_mm": "lower"}
+           "yield": "higher", "after_calibration_p95_mm": "lower"}
 EXIT = {"met": 0, "not_met": 1, "regression": 1, "invalid": 2, "error": 3}
 
 
@@ -53,8 +53,9 @@ def figures_of(result: dict) -> dict:
     out = {k: acc[k] for k in ("mean_mm", "p95_mm", "p99_73_mm", "max_mm", "yield")}
     after = result.get("accuracy_after_calibration")
     if after is not None and after.get("robot_metric_p95_mm") is not None:
-        # the after-calibration population is small: its P95 of the robot metric
-        out["after_calibration_p99_73_mm"] = after.get("robot_metric_p95_mm")
+        # the after-calibration population is small: its P95 of the robot metric,
+        # named for what it is
+        out["after_calibration_p95_mm"] = after.get("robot_metric_p95_mm")
     return out
 
 

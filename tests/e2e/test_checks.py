@@ -90,3 +90,10 @@ def test_designs_with_one_name_are_pointed_out(designs, tmp_path):
     twin.write_text(good.read_text())
     res = check_designs([good, twin], samples=300)
     assert any("several designs are named" in n for n in res["notes"])
+
+
+def test_the_after_calibration_figure_is_named_for_what_it_is():
+    from tolerance.checks import figures_of
+    acc = {"mean_mm": 1.0, "p95_mm": 1.5, "p99_73_mm": 2.0, "max_mm": 2.5, "yield": 0.9}
+    f = figures_of({"accuracy": acc, "accuracy_after_calibration": {"robot_metric_p95_mm": 0.12}})
+    assert f["after_calibration_p95_mm"] == 0.12 and "after_calibration_p99_73_mm" not in f
