@@ -132,6 +132,11 @@ class _Study:
         return float(np.mean(self.prepared.main.error_after ** 2))
 
     @cached_property
+    def ms_forward(self) -> float:
+        """First-order mean square of all inputs before calibration [m²]."""
+        return float(sum(e.ms_before for e in self.effects))
+
+    @cached_property
     def base_fig(self) -> float:
         s = self.design.spec
         return _figure(self.prepared.main.error_after, s.metric, s.yield_required)
@@ -276,8 +281,7 @@ class _Study:
 
     def recommendation(self, j, tighten, reach, removable, cand, loosen_ok, check):
         e, promise, total, spec = self.effects[j], self.promise, self.total, self.design.spec
-        ms_fwd = sum(x.ms_before for x in self.effects)
-        share_b = e.ms_before / ms_fwd if ms_fwd > 0 else 0.0
+        share_b = e.ms_before / self.ms_forward if self.ms_forward > 0 else 0.0
         share_a = e.ms_after / total if total > 0 else 0.0
         eb, ea = np.sqrt(e.ms_before), np.sqrt(e.ms_after)
         left = (f"{_mm(ea)} mm RMS after calibration ({_mm(eb)} before), {share_a:.0%} of its "
