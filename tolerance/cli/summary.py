@@ -10,14 +10,11 @@ from rich.text import Text
 
 from ..report import fmt_pct as format_yield
 from ..report import (allocation_sentences, changed_tolerances, contributor_label, fmt_factor,
-                      fmt_mm_sig, fmt_share, loosen_check_sentence, ordered_recommendations)
+                      fmt_mm, fmt_mm_sig, fmt_share, loosen_check_sentence,
+                      ordered_recommendations)
 
 out = Console(highlight=False)
 err = Console(stderr=True, highlight=False)
-
-
-def _fmt_mm(x, digits=3):
-    return "—" if x is None else f"{x:.{digits}f}"
 
 
 def print_summary(result: dict) -> None:
@@ -38,8 +35,8 @@ def print_summary(result: dict) -> None:
         t.add_column(c, justify="right" if c != "figure" else "left")
     for label, key in (("mean", "mean"), ("P95", "p95"), ("P99.73", "p99_73")):
         lo, hi = acc[f"{key}_ci_mm"]
-        t.add_row(label, _fmt_mm(acc[f"{key}_mm"]), f"{_fmt_mm(lo)} … {_fmt_mm(hi)}")
-    t.add_row("max", _fmt_mm(acc["max_mm"]), "")
+        t.add_row(label, fmt_mm(acc[f"{key}_mm"]), f"{fmt_mm(lo)} … {fmt_mm(hi)}")
+    t.add_row("max", fmt_mm(acc["max_mm"]), "")
     lo, hi = acc["yield_ci"]
     t.add_row(f"yield (≤ {acc['spec_accuracy_mm']:g} mm)", format_yield(acc["yield"]),
               f"{format_yield(lo)} … {format_yield(hi)}")
@@ -54,7 +51,7 @@ def print_summary(result: dict) -> None:
         top.add_column(c, justify="left" if c == "tolerance input" else "right")
     for c in an["contributions"][:8]:
         top.add_row(c["name"], c["tolerance"], f"{100 * c['linear_share']:.1f} %",
-                    _fmt_mm(c["mean_offset_mm"], 4))
+                    fmt_mm(c["mean_offset_mm"], 4))
     out.print(top)
     if "sensitivity" in result:
         print_sensitivity(result)
@@ -222,7 +219,7 @@ def print_check(res: dict) -> None:
                          for r in e["regressions"])
         # the file, not the design's (often long) name: what a pipeline log points at
         t.add_row(Text(Path(e["file"]).name), Text(e["status"], style=CHECK_STYLE[e["status"]]),
-                  _fmt_mm(f.get("mean_mm")), _fmt_mm(f.get("p99_73_mm")),
+                  fmt_mm(f.get("mean_mm")), fmt_mm(f.get("p99_73_mm")),
                   format_yield(f["yield"]) if "yield" in f else "", Text(regs))
     out.print(t)
     for e in res["designs"]:
