@@ -199,12 +199,6 @@ class ToleranceSet:
         return d
 
 
-_UNITS = {"length": {"mm": 1e3, "µm": 1e6, "um": 1e6, "m": 1.0},
-          "angle": {"deg": 180 / np.pi, "°": 180 / np.pi, "arcsec": 180 / np.pi * 3600,
-                    "arcmin": 180 / np.pi * 60, "mrad": 1e3, "µrad": 1e6, "urad": 1e6,
-                    "rad": 1.0}}
-
-
 def band_text(inp: ToleranceInput, f: float) -> str:
     """Input inp's band ×f as text, in the unit its text uses (mm / arcsec
     when it names none).
@@ -212,14 +206,18 @@ def band_text(inp: ToleranceInput, f: float) -> str:
     >>> band_text(ToleranceInput("a", "length", "normal", -1e-4, 1e-4, text="±0.1 mm"), 2.0)
     '±0.2 mm'
     """
+    from .units import parse_quantity
     if f == 1.0:
         return inp.text
-    units = _UNITS["length" if inp.kind == "length" else "angle"]
+    dimension = "length" if inp.kind == "length" else "angle"
+    unit, per_unit = ("mm", 1e-3) if dimension == "length" else ("arcsec", np.pi / 648000)
     words = inp.text.replace("/", " ").split()
-    unit = next((w for w in reversed(words) if w in units),
-                "mm" if inp.kind == "length" else "arcsec")
-    conv = units[unit]
-    lo, hi = inp.low * f * conv, inp.high * f * conv
+    if words:
+        try:                                  # the design's own unit, as the loader reads it
+            per_unit, unit = parse_quantity(f"1 {words[-1]}", dimension), words[-1]
+        except ValueError:
+            pass
+    lo, hi = inp.low * f / per_unit, inp.high * f / per_unit
     if np.isclose(lo, -hi):
         return f"±{hi:.3g} {unit}"
     return f"+{hi:.3g}/{lo:+.3g} {unit}"
