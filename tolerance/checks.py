@@ -76,10 +76,14 @@ def compare(figures: dict, base: dict, margin: float) -> list:
     return out
 
 
-def check_design(path, *, baseline: Optional[dict] = None, samples: Optional[int] = None,
+def check_design(path, *, baselines: Optional[dict] = None, samples: Optional[int] = None,
                  calibration: bool = False) -> DesignCheck:
     """One design: analyse it (forward; with the simulated calibration when
-    asked and the design has a `calibration` section) and judge it."""
+    asked and the design has a `calibration` section) and judge it.
+
+    baselines : an earlier check's entries by design name (`load_baseline`);
+        this design's is found by its name once it is loaded.
+    """
     import time
     from .analysis import analyse
     from .schema import DesignError, load_design
@@ -113,7 +117,8 @@ def check_design(path, *, baseline: Optional[dict] = None, samples: Optional[int
         met = met and after["spec_met"]
     if not met:
         entry.status = "not_met"
-    if baseline is not None:
+    if baselines is not None:
+        baseline = baselines.get(d.name, {})
         margin = d.spec.regression_margin if d.spec.regression_margin is not None else DEFAULT_MARGIN
         entry.baseline = {"figures": baseline.get("figures", {}), "sha256": baseline.get("sha256"),
                           "margin": margin}
@@ -141,10 +146,8 @@ def check_designs(paths, *, baseline: Optional[dict] = None, samples: Optional[i
     client : a `dask.distributed.Client` — one task per design on its workers.
     """
     paths = [str(p) for p in paths]
-    names = _names_by_file(paths)
-    base_of = lambda p: None if baseline is None else baseline.get(names.get(p), {})
     if client is not None:
-        futures = [client.submit(check_design, p, baseline=base_of(p), samples=samples,
+        futures = [client.submit(check_design, p, baselines=baseline, samples=samples,
                                  calibration=calibration, pure=False) for p in paths]
         entries = []
         for i, f in enumerate(futures):
@@ -154,7 +157,7 @@ def check_designs(paths, *, baseline: Optional[dict] = None, samples: Optional[i
     else:
         entries = []
         for i, p in enumerate(paths):
-            entries.append(check_design(p, baseline=base_of(p), samples=samples,
+            entries.append(check_design(p, baselines=baseline, samples=samples,
                                         calibration=calibration))
             if progress:
                 progress(i + 1, len(paths))
@@ -168,21 +171,6 @@ def check_designs(paths, *, baseline: Optional[dict] = None, samples: Optional[i
             "baseline_designs_not_checked": missing, "exit_code": code,
             "notes": [f"several designs are named {n!r}: a baseline matches designs by name"
                       for n in twins]}
-
-
-def _names_by_file(paths) -> dict:
-    """Design names by file, read cheaply (only the `name:` key) to find a
-    design's baseline entry before it is analysed (maybe on a worker)."""
-    import yaml
-    out = {}
-    for p in paths:
-        try:
-            doc = yaml.safe_load(Path(p).read_text())
-            if isinstance(doc, dict) and isinstance(doc.get("name"), str):
-                out[p] = doc["name"]
-        except (OSError, yaml.YAMLError):
-            pass                                         # check_design reports it properly
-    return out
 
 
 def junit_xml(result: dict) -> str:
