@@ -148,6 +148,13 @@ class Simulator:
         return workspace_poses(ws.limits, n, "random", seed=self.seed,
                                stream=Stream.VALIDATION_POSES)
 
+    def compliance_arguments(self, case: Case, q) -> dict:
+        """identify's compliance arguments for configurations q: the drives'
+        torques there when the case identifies compliance (else none)."""
+        if case.identify_compliance and self.drive_joints:
+            return dict(compliance_torques=self._torques(q), compliance_joints=self.drive_joints)
+        return {}
+
     def _torques(self, q):
         if not self.drive_joints:
             return None
@@ -171,9 +178,7 @@ class Simulator:
                 self._random_set(case, variant)
         cands = workspace_poses(case.region, case.candidates, "random", seed=self.seed,
                                 stream=Stream.CANDIDATE_POSES)
-        kw = {}
-        if case.identify_compliance and self.drive_joints:
-            kw = dict(compliance_torques=self._torques(cands), compliance_joints=self.drive_joints)
+        kw = self.compliance_arguments(case, cands)
         # O1 has a determinant-lemma update; the others need a spectrum per
         # candidate and swap, so their exchange phase gets fewer sweeps.
         sel = select_poses(self.model, cands, case.measurements, index=case.index,
@@ -238,9 +243,7 @@ class Simulator:
                                             encoder_resolution=res,
                                             rng=block_rng(self.seed, Stream.ENCODER, r)))
             deltas.append(delta)
-        kw = {}
-        if case.identify_compliance and self.drive_joints:
-            kw = dict(compliance_torques=self._torques(q), compliance_joints=self.drive_joints)
+        kw = self.compliance_arguments(case, q)
         pop = identify_population(model, q, np.array(meas_p),
                                   measured_rotations=np.array(meas_R) if pose else None,
                                   noise_position=case.noise_position,
@@ -276,9 +279,7 @@ def identification_report(sim: Simulator, case: Case, q) -> dict:
                               noise_orientation=case.noise_orientation if pose else 0.0,
                               T_instrument_base=sim.cal.T_instrument_base,
                               rng=block_rng(sim.seed, Stream.NOISE, 0))
-    kw = {}
-    if case.identify_compliance and sim.drive_joints:
-        kw = dict(compliance_torques=sim._torques(q), compliance_joints=sim.drive_joints)
+    kw = sim.compliance_arguments(case, q)
     res = identify(sim.model, q, m.positions, measured_rotations=m.rotations if pose else None,
                    noise_position=case.noise_position,
                    noise_orientation=case.noise_orientation if pose else None,

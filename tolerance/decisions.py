@@ -365,10 +365,9 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
         prepared = prepare_calibration(design, seed=seed, robots=robots)
     sim, case, q, val = prepared.sim, prepared.case, prepared.q, prepared.validation
     tol, spec = design.tolerances, design.spec
-    kw = {}
-    if case.identify_compliance and sim.drive_joints:
-        kw = dict(compliance_torques=sim._torques(q), compliance_torques_validation=sim._torques(val),
-                  compliance_joints=np.array(sim.drive_joints))
+    kw = sim.compliance_arguments(case, q)
+    if kw:
+        kw["compliance_torques_validation"] = sim._torques(val)
     transfer = calibration_transfer(
         design.model, q, val, measure=case.measure, noise_position=case.noise_position,
         noise_orientation=case.noise_orientation if case.measure == "pose" else None,
