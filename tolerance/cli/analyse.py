@@ -1,0 +1,127 @@
+"""`tolerance analyse` and what it shares with `calibrate`: the calibration and
+inverse mode on the design's robots, and their keys in the JSON."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .common import (
+    EXIT_MET,
+    EXIT_NOT_MET,
+    InputError,
+    _client,
+    _progress,
+    _run,
+    _spinner,
+    _write_results,
+    app,
+)
+from .summary import out, print_calibration, print_inverse, print_summary
+
+
+def _calibrate_and_decide(d, *, seed, robots=None, studies=(), physical=True, quiet=False):
+    """The calibration block and the inverse mode on the same robots:
+    (calibration dict, inverse-mode dict). calibration_and_decisions keeps
+    BLAS on one thread itself (identification matrices are tiny)."""
+    from ..decisions import calibration_and_decisions
+    bar, say = _spinner(quiet)
+    kw = dict(seed=seed, robots=robots, studies=studies, physical=physical, progress=say)
+    if bar is None:
+        cal, inv = calibration_and_decisions(d, **kw)
+    else:
+        with bar:
+            cal, inv = calibration_and_decisions(d, **kw)
+    return cal, inv.to_dict()
+
+
+INVERSE_KEYS = ("settings", "after", "contributors_rms_mm", "contributors_share", "loosen_check")
+
+
+def add_calibration(data: dict, cal: dict, inv: dict) -> None:
+    """The calibration and the inverse mode's keys of the JSON result."""
+    data["calibration"] = cal
+    data["accuracy_after_calibration"] = cal["after"]
+    data["recommendations"] = inv["recommendations"]
+    data["allocation"] = inv["allocation"]
+    data["inverse"] = {k: inv[k] for k in INVERSE_KEYS}
+    data["inverse"]["notes"] = inv.get("notes", [])    # the engine's warnings, kept beside them
+
+
+@app.command()
+def analyse(design: Path = typer.Argument(..., help="design.yaml"),
+            samples: Optional[int] = typer.Option(None, "--samples", min=1,
+                                                  help="simulated robots (overrides the file)"),
+            seed: Optional[int] = typer.Option(None, "--seed", min=0, help="random seed"),
+            json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
+            html_out: Optional[Path] = typer.Option(None, "--html", help="write the HTML design report here"),
+            sensitivity: Optional[bool] = typer.Option(
+                None, "--sensitivity/--no-sensitivity",
+                help="Sobol sensitivity (default: when the design asks for it)"),
+            sobol_n: Optional[int] = typer.Option(None, "--sobol-n", min=2,
+                                                  help="Sobol base sample N (a power of two)"),
+            fast_sensitivity: bool = typer.Option(
+                False, "--fast-sensitivity",
+                help="RBD-FAST from the Monte-Carlo sample instead of Sobol (S1 only)"),
+            linear: bool = typer.Option(
+                False, "--linear", help="first-order model where a check shows it within 1 %% "
+                                        "of the exact one (else the exact model runs)"),
+            with_calibration: bool = typer.Option(
+                False, "--calibration",
+                help="also run the simulated calibration and the inverse mode: which "
+                     "tolerances to tighten, keep or loosen (no studies; same JSON and report)"),
+            scheduler: Optional[str] = typer.Option(
+                None, "--scheduler",
+                help="address of a Dask scheduler (tcp://host:8786) to run the Monte Carlo on"),
+            geometry_only: bool = typer.Option(
+                False, "--geometry-only",
+                help="leave out drive compliance, bearing tilt and encoder quantisation"),
+            quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress bar"),
+            debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
+    """Forward mode: Monte-Carlo accuracy of robots built to the design."""
+    def job():
+        from ..analysis import analyse as run
+        from ..schema import load_design
+        if sobol_n is not None and sobol_n & (sobol_n - 1):
+            raise InputError(f"--sobol-n must be a power of two such as 1024, got {sobol_n}")
+        d = load_design(design)
+        kw = dict(samples=samples, seed=seed, sensitivity=sensitivity, sobol_n=sobol_n,
+                  sensitivity_method="rbd_fast" if fast_sensitivity else None,
+                  method="linear" if linear else "exact", physical=not geometry_only)
+        client = _client(scheduler)
+        if client is not None:
+            kw["client"] = client
+        try:
+            bar, cb = _progress(quiet)
+            if bar:
+                with bar:
+                    res = run(d, progress=cb, **kw)
+            else:
+                res = run(d, **kw)
+        finally:
+            if client is not None:
+                client.close()
+        data = res.to_dict()
+        cal = None
+        if with_calibration:
+            if d.calibration is None:
+                raise InputError(f"{design}: --calibration needs a `calibration` section")
+            cal, inv = _calibrate_and_decide(d, seed=seed, physical=not geometry_only,
+                                             quiet=quiet)
+            add_calibration(data, cal, inv)
+        from ..report import build_view
+        _write_results(data, json_out, html_out,
+                       lambda when: build_view(data, when, calibration=cal))
+        if not quiet:
+            print_summary(data)
+            if cal is not None:
+                print_calibration(data)
+                print_inverse(data)
+            elif d.calibration is not None:
+                out.print("The design has a calibration section: `--calibration` adds the "
+                          "simulated calibration and which tolerances to tighten, keep or "
+                          "loosen once the robots are calibrated.", markup=False, soft_wrap=True)
+        met = res.spec_met and (cal is None or cal["after"].get("spec_met") is not False)
+        return EXIT_MET if met else EXIT_NOT_MET
+    _run(job, debug)

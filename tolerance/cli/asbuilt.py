@@ -1,0 +1,60 @@
+"""`tolerance asbuilt`: as-built feedback from end-of-line measurements."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .. import __version__
+from .common import (
+    EXIT_MET,
+    EXIT_NOT_MET,
+    InputError,
+    _run,
+    _write_results,
+    app,
+)
+from .summary import print_asbuilt
+
+
+@app.command()
+def asbuilt(design: Path = typer.Argument(..., help="the design the robots were built to"),
+            measurements: Path = typer.Argument(..., help="end-of-line measurements (CSV)"),
+            json_out: Optional[Path] = typer.Option(None, "--json"),
+            html_out: Optional[Path] = typer.Option(None, "--html", help="write an HTML report"),
+            quiet: bool = typer.Option(False, "--quiet"),
+            debug: bool = typer.Option(False, "--debug")):
+    """As-built feedback: identify each measured robot and judge whether production holds
+    the tolerances the design assumed. Exit 0 holding, 1 not holding, 2 bad input.
+
+    CSV: robot,<joint>_deg|_rad|_mm …,x_mm,y_mm,z_mm — one row per configuration, every robot
+    running the same program (readings within 0.01 rad), points in the instrument frame of the
+    design's calibration section."""
+    def job():
+        from calibration.asbuilt import production_check
+
+        from ..analysis import SCHEMA_VERSION, design_poses
+        from ..measurements import MeasurementError, read_end_of_line
+        from ..schema import load_design
+        d = load_design(design)
+        if d.calibration is None:
+            raise InputError(f"{design}: the as-built check needs the design's `calibration` "
+                             f"section (instrument frame and noise)")
+        try:
+            eol = read_end_of_line(measurements, d.model)
+        except MeasurementError as e:
+            raise InputError(str(e))
+        from threadpoolctl import threadpool_limits
+        with threadpool_limits(limits=1, user_api="blas"):
+            res = production_check(d, eol.q, eol.positions, robot_ids=eol.robots,
+                                   poses=design_poses(d, d.analysis.seed))
+        data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
+                "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
+                "measurements": str(measurements), "as_built": res.to_dict()}
+        from ..report import build_asbuilt_view
+        _write_results(data, json_out, html_out, lambda when: build_asbuilt_view(data, when))
+        if not quiet:
+            print_asbuilt(data)
+        return EXIT_MET if res.holding else EXIT_NOT_MET
+    _run(job, debug)

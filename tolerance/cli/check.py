@@ -1,0 +1,67 @@
+"""`tolerance check`: batch checks for a design-review pipeline."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .common import (
+    InputError,
+    _client,
+    _progress,
+    _run,
+    app,
+    write_atomic,
+)
+from .summary import print_check
+
+
+@app.command()
+def check(designs: list[Path] = typer.Argument(..., help="design files (a shell glob works)"),
+          baseline: Optional[Path] = typer.Option(
+              None, "--baseline", help="the JSON of an earlier `tolerance check`: flag figures "
+                                       "worse than it by more than spec.regression_margin (5 %)"),
+          samples: Optional[int] = typer.Option(None, "--samples", min=100,
+                                                help="simulated robots per design"),
+          with_calibration: bool = typer.Option(
+              False, "--calibration", help="also judge the after-calibration promise"),
+          json_out: Optional[Path] = typer.Option(None, "--json", help="write the batch result here"),
+          junit: Optional[Path] = typer.Option(None, "--junit", help="write JUnit XML here"),
+          scheduler: Optional[str] = typer.Option(
+              None, "--scheduler", help="Dask scheduler address: one task per design"),
+          quiet: bool = typer.Option(False, "--quiet"),
+          debug: bool = typer.Option(False, "--debug")):
+    """Batch check for a design-review pipeline: every design's spec, and regressions against
+    a baseline. Exit 0 all pass, 1 a spec missed or a regression, 2 an invalid design file,
+    3 an internal error (the worst one wins)."""
+    def job():
+        from ..checks import check_designs, junit_xml, load_baseline
+        base = None
+        if baseline is not None:
+            try:
+                base = load_baseline(baseline)
+            except (OSError, ValueError) as e:
+                raise InputError(f"--baseline {baseline}: {e}")
+        client = _client(scheduler)
+        bar, cb = _progress(quiet, "checking", "designs")
+        try:
+            kw = dict(baseline=base, samples=samples, calibration=with_calibration,
+                      client=client, progress=cb)
+            if bar:
+                with bar:
+                    res = check_designs(designs, **kw)
+            else:
+                res = check_designs(designs, **kw)
+        finally:
+            if client is not None:
+                client.close()
+        if json_out is not None:
+            write_atomic(json_out, json.dumps(res, indent=1, allow_nan=False))
+        if junit is not None:
+            write_atomic(junit, junit_xml(res))
+        if not quiet:
+            print_check(res)
+        return res["exit_code"]
+    _run(job, debug)
