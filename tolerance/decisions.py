@@ -78,6 +78,7 @@ class InverseResult:
     allocation: Optional[dict]
     settings: dict = field(default_factory=dict)
     notes: tuple = ()
+    factors: Optional[dict] = None   # factors.FactorsResult.to_dict(): what to buy
 
     def to_dict(self) -> dict:
         mm = lambda x: float(np.sqrt(max(x, 0.0)) * 1e3)
@@ -95,6 +96,7 @@ class InverseResult:
             "loosen_check": self.loosen_check,
             "allocation": self.allocation,
             "notes": list(self.notes),
+            **(self.factors or {}),
         }
 
 
@@ -399,8 +401,10 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
                 "loosen_factor": LOOSEN_FACTOR,
                 "first_order": "calibration.transfer (linearised identification)",
                 "identifiable": transfer.n_identifiable, "fitted": transfer.n_fitted}
+    from .factors import what_to_buy
+    factors = what_to_buy(design, prepared, transfer, progress=say).to_dict()
     return InverseResult(tuple(recs), contributors, after, check, allocation, settings,
-                         tuple(notes))
+                         tuple(notes), factors)
 
 
 FORWARD_ROBOTS = 2000     # the short forward Monte Carlo that prices a loosening before calibration

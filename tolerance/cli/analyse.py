@@ -36,7 +36,8 @@ def _calibrate_and_decide(d, *, seed, robots=None, studies=(), physical=True, qu
     return cal, inv.to_dict()
 
 
-INVERSE_KEYS = ("settings", "after", "contributors_rms_mm", "contributors_share", "loosen_check")
+INVERSE_KEYS = ("settings", "after", "contributors_rms_mm", "contributors_share", "loosen_check",
+                "factors", "after_split")
 
 
 def add_calibration(data: dict, cal: dict, inv: dict) -> None:
@@ -45,7 +46,7 @@ def add_calibration(data: dict, cal: dict, inv: dict) -> None:
     data["accuracy_after_calibration"] = cal["after"]
     data["recommendations"] = inv["recommendations"]
     data["allocation"] = inv["allocation"]
-    data["inverse"] = {k: inv[k] for k in INVERSE_KEYS}
+    data["inverse"] = {k: inv[k] for k in INVERSE_KEYS if k in inv}
     data["inverse"]["notes"] = inv.get("notes", [])    # the engine's warnings, kept beside them
 
 

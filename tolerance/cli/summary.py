@@ -156,6 +156,36 @@ def print_inverse(result: dict) -> None:
               markup=False, soft_wrap=True)
     if result.get("allocation") is not None:
         _print_allocation(result["allocation"], inv["settings"].get("robots"))
+    if inv.get("factors"):
+        print_factors(inv)
+
+
+FACTOR_ROWS = 5     # upgrades shown, and as many savings
+
+
+def factor_sentence(row: dict) -> str:
+    """One variant in words: "J2 drive stiffness ×2: −21 % RMS after calibration …"."""
+    pct = lambda x: f"{'−' if x < 0 else '+'}{abs(x):.0f} %"
+    text = (f"{row['change']}: {pct(row['change_rms_pct'])} RMS after calibration "
+            f"({fmt_mm_sig(row['after_rms_mm'])} mm), figure {fmt_mm_sig(row['figure_mm'])} mm")
+    sim = row.get("simulated")
+    if sim is not None:
+        text += f"; simulated {fmt_mm_sig(sim['after_rms_mm'])} mm RMS, {pct(sim['change_rms_pct'])}"
+    return text
+
+
+def print_factors(inv: dict) -> None:
+    """What to buy: the best upgrades and what the savings would cost, in words."""
+    rows = inv["factors"]
+    ups = [r for r in rows if not r.get("saving")][:FACTOR_ROWS]
+    downs = [r for r in rows if r.get("saving")][:FACTOR_ROWS]
+    out.print("What to buy (same robots, first order; the top ones simulated):", markup=False)
+    for r in ups:
+        out.print(f"  {factor_sentence(r)}", markup=False, soft_wrap=True)
+    if downs:
+        out.print("What the savings would cost:", markup=False)
+        for r in downs:
+            out.print(f"  {factor_sentence(r)}", markup=False, soft_wrap=True)
 
 
 def _print_contributors(inv: dict) -> None:
