@@ -26,6 +26,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from .allocation import GROWTH_WITHOUT_SPEC
 from .stats import quantile_estimate
 from .tolerances import ToleranceSet
 
@@ -33,7 +34,6 @@ TIGHTEN_SHARE = 0.10     # of the after-calibration mean square: a driver worth 
 LOOSEN_SHARE = 0.01      # below this share an input is a candidate to loosen
 LOOSEN_FACTOR = 2.0      # the band a loosening proposes (checked by simulation)
 TIGHTEN_FACTOR = 0.5
-GROWTH_WITHOUT_SPEC = 0.10   # without a spec (or when it is missed already): tolerated growth
 
 
 @dataclass(frozen=True)

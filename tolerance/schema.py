@@ -39,7 +39,7 @@ from .yamlload import DesignLoader, DuplicateKeyError, line_of, load, path_to
 
 __all__ = ["load_design", "DesignError", "Design", "Workspace", "Spec", "Analysis",
            "SensitivitySettings", "ConvergeSettings", "Drive", "BaseBearing", "Gravity",
-           "PointMass", "Cost", "Calibration", "DesignFile", "SCHEMA_VERSION"]
+           "PointMass", "Cost", "CostOptions", "Calibration", "DesignFile", "SCHEMA_VERSION"]
 
 SCHEMA_VERSION = 1
 PARAMS = ("dalpha", "dbeta", "dgamma", "da", "db", "dc")   # the model's order per transform
@@ -427,9 +427,22 @@ class AngleCost(_Model):
     b: PositiveAngle
 
 
+class CostOption(_Model):
+    tolerance: FeatureTolerance          # a band of the input's kind, "±0.01 deg"
+    cost: NonNegativeFloat
+
+
+class InputCost(_Model):
+    """One input's cost: a + b/t (b in the input's unit), or discrete options."""
+    a: NonNegativeFloat = 0.0
+    b: Optional[Coefficient] = None
+    options: Optional[list[CostOption]] = Field(None, min_length=1)
+
+
 class Costs(_Model):
     length: Optional[LengthCost] = None
     angle: Optional[AngleCost] = None
+    inputs: dict[Name, InputCost] = {}
 
 
 class Tolerances(_Model):
@@ -632,6 +645,13 @@ class Cost:
     b: float
 
 
+@dataclass(frozen=True)
+class CostOptions:
+    """Discrete options of one tolerance: half widths t (SI, increasing) and their costs."""
+    half_widths: tuple
+    costs: tuple
+
+
 @dataclass(frozen=True, eq=False)
 class Calibration:
     measurements: int
@@ -671,7 +691,7 @@ class Design:
     drives: tuple = ()                     # Drive per listed joint
     base_bearing: Optional[BaseBearing] = None
     calibration: Optional[Calibration] = None
-    costs: dict = field(default_factory=dict)   # 'length' | 'angle' → Cost
+    costs: dict = field(default_factory=dict)   # 'length' | 'angle' | input name → Cost, CostOptions
 
 
 # ---------------------------------------------------------------- errors
@@ -1057,7 +1077,49 @@ def _build_tolerances(tol: Tolerances, model, err):
             c = getattr(tol.costs, kind)
             if c is not None:
                 costs[kind] = Cost(float(c.a), _si(c.b, kind))
+        costs.update(_input_costs(tol.costs.inputs, inputs, err))
     return ToleranceSet(tuple(inputs), tuple(model.param_names)), costs
+
+
+def _input_costs(given, inputs, err) -> dict:
+    """tolerances.costs.inputs: name → Cost (a + b/t) or CostOptions."""
+    by_name = {inp.name: inp for inp in inputs}
+    out = {}
+    for name, c in given.items():
+        where = ("tolerances", "costs", "inputs", name)
+        inp = by_name.get(name)
+        if inp is None:
+            err.add(where, _unknown("tolerance input", name, by_name))
+            continue
+        if (c.b is None) == (c.options is None):
+            err.add(where, "give either b (cost a + b/t) or options (a list of "
+                           "{tolerance, cost}), not both or neither")
+            continue
+        if c.b is not None:
+            b = err.guard(where + ("b",), _si, c.b, inp.kind)
+            if b is not None and not b > 0:
+                err.add(where + ("b",), f"must be positive, got {c.b!r}")
+            elif b is not None:
+                out[name] = Cost(float(c.a), float(b))
+            continue
+        rows = []
+        for i, o in enumerate(c.options):
+            band = err.guard(where + ("options", i, "tolerance"), units.parse_tolerance,
+                             o.tolerance, inp.kind)
+            if band is not None:
+                t = 0.5 * (band[1] - band[0])
+                if not t > 0:
+                    err.add(where + ("options", i, "tolerance"), "an option needs a band wider "
+                                                                 "than 0")
+                rows.append((t, float(o.cost)))
+        ts = [t for t, _ in rows]
+        if len(rows) == len(c.options) and all(t > 0 for t in ts):
+            if len(set(ts)) != len(ts):
+                err.add(where + ("options",), "two options have the same band")
+            else:
+                rows.sort()
+                out[name] = CostOptions(tuple(t for t, _ in rows), tuple(k for _, k in rows))
+    return out
 
 
 def _narrowed_limits(model, block: dict, path, err) -> np.ndarray:

@@ -188,6 +188,31 @@ def print_factors(inv: dict) -> None:
             out.print(f"  {factor_sentence(r)}", markup=False, soft_wrap=True)
 
 
+def print_allocation_at_edge(alloc: dict) -> None:
+    """`tolerance allocate`: each allocation's constraints at their edge and its bands."""
+    for key, res in alloc.items():
+        what = key.replace("_", " ")
+        if not res.get("feasible"):
+            out.print(f"Allocation {what}: not feasible — {res.get('note', '')}", markup=False,
+                      soft_wrap=True)
+            continue
+        out.print(f"Allocation {what}: cost {res['cost_design']:.4g} → {res['cost_allocated']:.4g}"
+                  f"; at its edge: {'yes' if res['at_edge'] else 'NO'}; exchange test "
+                  f"{'passed' if res['exchange_passed'] else 'NOT passed'}", markup=False)
+        for c in res["constraints"]:
+            out.print(f"  {c['name'].replace('_', ' ')}: simulated {fmt_mm_sig(c['simulated_mm'])} "
+                      f"mm = {c['ratio']:.3f} × limit {fmt_mm_sig(c['limit_mm'])} mm (first order "
+                      f"{fmt_mm_sig(c['first_order_mm'])})" + ("" if c["active"] else ", not active"),
+                      markup=False)
+        t = Table(title=f"Bands {what}", title_justify="left")
+        for c in ("input", "design", "allocated", "factor", "held at"):
+            t.add_column(c, no_wrap=True, justify="right" if c == "factor" else "left")
+        for b in res["tolerances"]:
+            t.add_row(Text(b["name"]), Text(b["design"]), Text(b["allocated"]),
+                      fmt_factor(b["factor"]), b["at_bound"] or "")
+        out.print(t)
+
+
 def _print_contributors(inv: dict) -> None:
     rms, share = inv["contributors_rms_mm"], inv["contributors_share"]
     t = Table(title="After calibration: what is left — RMS over the robots and validation "

@@ -1,0 +1,106 @@
+"""`tolerance allocate`: the cheapest bands that keep every binding spec,
+with and without calibration, simulated at their edge."""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .common import EXIT_MET, EXIT_NOT_MET, InputError, _run, _spinner, _write_results, app
+from .summary import print_allocation_at_edge
+
+
+def allocation_tables(alloc: dict) -> list:
+    """The allocations as report tables (`report.Table`)."""
+    from ..report import Row, Table, fmt_factor, fmt_mm_sig
+    out = []
+    for key, res in alloc.items():
+        what = key.replace("_", " ")
+        if not res.get("feasible"):
+            out.append(Table(f"Allocation {what}: not feasible", ("note",),
+                             (Row((res.get("note", ""),)),)))
+            continue
+        out.append(Table(
+            f"Allocation {what}: constraints (cost {res['cost_design']:.4g} → "
+            f"{res['cost_allocated']:.4g})",
+            ("constraint", "limit (mm)", "first order (mm)", "simulated (mm)", "× limit", "active"),
+            tuple(Row((c["name"].replace("_", " "), fmt_mm_sig(c["limit_mm"]),
+                       fmt_mm_sig(c["first_order_mm"]), fmt_mm_sig(c["simulated_mm"]),
+                       f"{c['ratio']:.3f}", "yes" if c["active"] else "no"))
+                  for c in res["constraints"]),
+            note=f"At its edge: {'yes' if res['at_edge'] else 'NO'} (every active constraint "
+                 f"simulated within {res['edge_window'][0]:g}–1.00 × its limit); exchange "
+                 f"test {'passed' if res['exchange_passed'] else 'NOT passed'}."))
+        out.append(Table(f"Allocation {what}: bands", ("input", "design", "allocated", "factor",
+                                                       "held at"),
+                         tuple(Row((t["name"], t["design"], t["allocated"],
+                                    fmt_factor(t["factor"]), t["at_bound"] or ""))
+                               for t in res["tolerances"]), left=3, trailing=1))
+    return out
+
+
+@app.command()
+def allocate(design: Path = typer.Argument(..., help="design.yaml with tolerances.costs"),
+             seed: Optional[int] = typer.Option(None, "--seed", min=0, help="random seed"),
+             json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
+             html_out: Optional[Path] = typer.Option(None, "--html",
+                                                     help="write the HTML design report here"),
+             quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress"),
+             debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
+    """Allocation: the widest, cheapest bands (tolerances.costs) that keep every binding
+    spec, with and without calibration, simulated at their edge."""
+    def job():
+        from threadpoolctl import threadpool_limits
+
+        from ..allocation import allocate_at_edge, design_problems
+        from ..analysis import analyse as run
+        from ..decisions import forward_figure
+        from ..schema import load_design
+        d = load_design(design)
+        if not d.costs:
+            raise InputError(f"{design}: tolerances.costs: the design gives no costs to allocate "
+                             f"with (a + b/t per kind or per input, or options per input)")
+        bar, say = _spinner(quiet)
+        res = run(d, seed=seed)
+        data = res.to_dict()
+
+        def work():
+            with threadpool_limits(limits=1, user_api="blas"):
+                prep = tr = None
+                if d.calibration is not None:
+                    from calibration.studies import prepare_calibration
+                    from calibration.transfer import calibration_transfer
+                    (say or (lambda _: None))("calibration of the design's robots")
+                    prep = prepare_calibration(d, seed=seed)
+                    sim, case, q, val = prep.sim, prep.case, prep.q, prep.validation
+                    kw = sim.compliance_arguments(case, q)
+                    if kw:
+                        kw["compliance_torques_validation"] = sim._torques(val)
+                    tr = calibration_transfer(
+                        d.model, q, val, measure=case.measure,
+                        noise_position=case.noise_position,
+                        noise_orientation=case.noise_orientation if case.measure == "pose"
+                        else None, tolerance_cov=d.tolerances.delta_cov, **kw)
+                probs = design_problems(d, prepared=prep, transfer=tr,
+                                        forward=forward_figure(d, seed=seed))
+                return {k: allocate_at_edge(p, progress=say) for k, p in probs.items()}
+        if bar is None:
+            alloc = work()
+        else:
+            with bar:
+                alloc = work()
+        data["allocation_at_edge"] = alloc
+
+        def view(when):
+            from ..report import build_view
+            v = build_view(data, when)
+            return dataclasses.replace(v, tables=v.tables + tuple(allocation_tables(alloc)))
+        _write_results(data, json_out, html_out, view)
+        if not quiet:
+            print_allocation_at_edge(alloc)
+        ok = all(r.get("feasible") and r.get("verified") and r.get("at_edge")
+                 for r in alloc.values())
+        return EXIT_MET if ok and alloc else EXIT_NOT_MET
+    _run(job, debug)
