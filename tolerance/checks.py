@@ -173,6 +173,28 @@ def check_designs(paths, *, baseline: Optional[dict] = None, samples: Optional[i
                       for n in twins]}
 
 
+def _pct(y) -> str:
+    return f"{100.0 * y:.2f} %"
+
+
+def spec_missed_text(entry: dict) -> str:
+    """What a design missed, in words: 'spec not met: yield 97.10 % of robots
+    within 1.2 mm (max error), 99.73 % required'."""
+    spec, fig = entry["spec"], entry["figures"]
+    parts = []
+    if not spec.get("spec_met", True):
+        got = f"yield {_pct(fig['yield'])}" if fig.get("yield") is not None else "the yield"
+        parts.append(f"{got} of robots within {spec['accuracy_mm']:g} mm ({spec['metric']} "
+                     f"error), {_pct(spec['yield_required'])} required")
+    if spec.get("after_calibration_met") is False:
+        after = fig.get("after_calibration_p95_mm")
+        got = "" if after is None else f"P95 {after:.4g} mm "
+        limit = spec.get("after_calibration_mm")
+        parts.append(f"after calibration {got}against "
+                     + ("its spec" if limit is None else f"{limit:g} mm"))
+    return "spec not met: " + ("; ".join(parts) or "see the figures")
+
+
 def junit_xml(result: dict) -> str:
     """The batch as JUnit XML (one test case per design), for CI dashboards."""
     cases = []
@@ -180,7 +202,7 @@ def junit_xml(result: dict) -> str:
         name = quoteattr(e["name"] or e["file"])
         body = ""
         if e["status"] in ("not_met", "regression"):
-            what = ("spec not met: " + json.dumps(e["spec"])) if e["status"] == "not_met" else \
+            what = spec_missed_text(e) if e["status"] == "not_met" else \
                 "regression: " + "; ".join(f"{r['figure']} {r['baseline']:.4g} → {r['now']:.4g}"
                                            for r in e["regressions"])
             body = f'<failure message={quoteattr(what)}>{escape(json.dumps(e["figures"]))}</failure>'

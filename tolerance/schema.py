@@ -23,6 +23,7 @@ import hashlib
 import math
 import re
 import types
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Literal, Optional, Union, get_args, get_origin
@@ -37,7 +38,7 @@ from .kinematics import KinematicModel, pose_from_xyz_rpy
 from .tolerances import ToleranceInput, ToleranceSet
 from .yamlload import DesignLoader, DuplicateKeyError, line_of, load, path_to
 
-__all__ = ["load_design", "DesignError", "Design", "Workspace", "Spec", "Analysis",
+__all__ = ["load_design", "DesignError", "DesignWarning", "Design", "Workspace", "Spec", "Analysis",
            "SensitivitySettings", "ConvergeSettings", "Drive", "BaseBearing", "Gravity",
            "PointMass", "Cost", "Calibration", "DesignFile", "SCHEMA_VERSION"]
 
@@ -126,6 +127,19 @@ def _whole(value, minimum: int) -> int:
 
 
 Count = Annotated[int, PlainValidator(lambda v: _whole(v, 1))]
+# The counter-based generators key a stream by seed and stream id in 64 bits
+# (deviates.stream_key) and the kernels take it as a signed int64.
+MAX_SEED = (1 << 62) - 1
+
+
+def _seed(value):
+    value = _whole(value, 0)
+    if value > MAX_SEED:
+        raise ValueError(f"expected a seed from 0 to 2^62 - 1 = {MAX_SEED}, got {value}")
+    return value
+
+
+Seed = Annotated[int, PlainValidator(_seed)]
 NonNegativeInt = Annotated[int, PlainValidator(lambda v: _whole(v, 0))]
 
 
@@ -487,7 +501,7 @@ class SensitivityBlock(_Model):
 
 class AnalysisBlock(_Model):
     samples: Count = 10000
-    seed: NonNegativeInt = 0
+    seed: Seed = 0
     sensitivity: Optional[SensitivityBlock] = None
 
 
@@ -675,6 +689,16 @@ class Design:
 
 
 # ---------------------------------------------------------------- errors
+class DesignWarning(UserWarning):
+    """Something valid but probably not meant ('design.yaml:12: tolerances:
+    …'); the CLI prints it, the analysis goes on."""
+
+
+def _warn(shown, line, path, message):
+    where = shown if line is None else f"{shown}:{line}"
+    warnings.warn(DesignWarning(f"{where}: warning: {path}: {message}"), stacklevel=3)
+
+
 class DesignError(ValueError):
     """Everything wrong with a design file.
 

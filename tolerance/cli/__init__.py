@@ -2,19 +2,16 @@
 their terminal summaries in `summary`).
 
 Exit codes: 0 done and spec met, 1 done and spec not met, 2 invalid input or
-usage, 3 internal error (a bug; traceback only with --debug).
+usage, and an output that cannot be written, 3 internal error (a bug; traceback
+only with --debug), 130 interrupted (SIGINT, Ctrl-C), 143 terminated (SIGTERM).
 """
 from __future__ import annotations
 
 # each module registers its commands on `app`
 from . import analyse, asbuilt, basic, calibrate, check  # noqa: F401
 from .common import (EXIT_INPUT, EXIT_INTERNAL, EXIT_MET, EXIT_NOT_MET, InputError, app,  # noqa: F401
-                     write_atomic)
+                     main, write_atomic, write_outputs)
 from .analyse import add_calibration  # noqa: F401
-
-
-def main():  # console script
-    app()
 
 
 if __name__ == "__main__":

@@ -8,10 +8,13 @@ from typing import Optional
 import typer
 
 from .common import (
+    MAX_SEED,
     EXIT_MET,
     EXIT_NOT_MET,
     InputError,
     _client,
+    check_outputs,
+    close_client,
     _progress,
     _run,
     _spinner,
@@ -53,7 +56,7 @@ def add_calibration(data: dict, cal: dict, inv: dict) -> None:
 def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             samples: Optional[int] = typer.Option(None, "--samples", min=1,
                                                   help="simulated robots (overrides the file)"),
-            seed: Optional[int] = typer.Option(None, "--seed", min=0, help="random seed"),
+            seed: Optional[int] = typer.Option(None, "--seed", min=0, max=MAX_SEED, help="random seed"),
             json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
             html_out: Optional[Path] = typer.Option(None, "--html", help="write the HTML design report here"),
             sensitivity: Optional[bool] = typer.Option(
@@ -65,7 +68,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                 False, "--fast-sensitivity",
                 help="RBD-FAST from the Monte-Carlo sample instead of Sobol (S1 only)"),
             linear: bool = typer.Option(
-                False, "--linear", help="first-order model where a check shows it within 1 %% "
+                False, "--linear", help="first-order model where a check shows it within 1 % "
                                         "of the exact one (else the exact model runs)"),
             with_calibration: bool = typer.Option(
                 False, "--calibration",
@@ -85,6 +88,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
         from ..schema import load_design
         if sobol_n is not None and sobol_n & (sobol_n - 1):
             raise InputError(f"--sobol-n must be a power of two such as 1024, got {sobol_n}")
+        check_outputs(json_out, html_out)
         d = load_design(design)
         kw = dict(samples=samples, seed=seed, sensitivity=sensitivity, sobol_n=sobol_n,
                   sensitivity_method="rbd_fast" if fast_sensitivity else None,
@@ -100,8 +104,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             else:
                 res = run(d, **kw)
         finally:
-            if client is not None:
-                client.close()
+            close_client(client)
         data = res.to_dict()
         cal = None
         if with_calibration:

@@ -14,6 +14,7 @@ from .common import (
     _run,
     _write_results,
     app,
+    check_outputs,
 )
 from .summary import print_asbuilt
 
@@ -21,12 +22,14 @@ from .summary import print_asbuilt
 @app.command()
 def asbuilt(design: Path = typer.Argument(..., help="the design the robots were built to"),
             measurements: Path = typer.Argument(..., help="end-of-line measurements (CSV)"),
-            json_out: Optional[Path] = typer.Option(None, "--json"),
+            json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
             html_out: Optional[Path] = typer.Option(None, "--html", help="write an HTML report"),
-            quiet: bool = typer.Option(False, "--quiet"),
-            debug: bool = typer.Option(False, "--debug")):
-    """As-built feedback: identify each measured robot and judge whether production holds
-    the tolerances the design assumed. Exit 0 holding, 1 not holding, 2 bad input.
+            quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress"),
+            debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
+    """As-built feedback: is production holding the design's tolerances?
+
+    Identify each measured robot and judge whether production holds the
+    tolerances the design assumed. Exit 0 holding, 1 not holding, 2 bad input.
 
     CSV: robot,<joint>_deg|_rad|_mm …,x_mm,y_mm,z_mm — one row per configuration, every robot
     running the same program (readings within 0.01 rad), points in the instrument frame of the
@@ -37,6 +40,7 @@ def asbuilt(design: Path = typer.Argument(..., help="the design the robots were 
         from ..analysis import SCHEMA_VERSION, design_poses
         from ..measurements import MeasurementError, read_end_of_line
         from ..schema import load_design
+        check_outputs(json_out, html_out)
         d = load_design(design)
         if d.calibration is None:
             raise InputError(f"{design}: the as-built check needs the design's `calibration` "

@@ -18,8 +18,8 @@ from .summary import out
 
 @app.command()
 def validate(design: Path = typer.Argument(..., help="design.yaml"),
-             debug: bool = typer.Option(False, "--debug")):
-    """Load and check a design file only."""
+             debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
+    """Load and check a design file, and list its transform names."""
     def job():
         from ..schema import load_design
         d = load_design(design)

@@ -10,12 +10,14 @@ import typer
 from .. import __version__
 from .analyse import _calibrate_and_decide, add_calibration
 from .common import (
+    MAX_SEED,
     EXIT_MET,
     EXIT_NOT_MET,
     InputError,
     _run,
     app,
-    write_atomic,
+    check_outputs,
+    write_outputs,
 )
 from .summary import print_calibration, print_inverse
 
@@ -24,14 +26,17 @@ from .summary import print_calibration, print_inverse
 def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibration section"),
               robots: Optional[int] = typer.Option(None, "--robots", min=1,
                                                    help="simulated robots (overrides the file)"),
-              seed: Optional[int] = typer.Option(None, "--seed", min=0),
+              seed: Optional[int] = typer.Option(None, "--seed", min=0, max=MAX_SEED,
+                                                 help="random seed (overrides the file)"),
               studies: str = typer.Option("selection,measurements,noise,compliance,region,observability",
                                           "--studies", help="comma-separated, or 'none'"),
-              json_out: Optional[Path] = typer.Option(None, "--json"),
-              quiet: bool = typer.Option(False, "--quiet"),
-              debug: bool = typer.Option(False, "--debug")):
-    """Simulated calibration: identifiability, accuracy before and after, the studies, and
-    the inverse mode (which tolerances to tighten, keep or loosen)."""
+              json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
+              quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress"),
+              debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
+    """Simulated calibration, its studies and which tolerances to tighten.
+
+    Identifiability, accuracy before and after calibration, the studies, and the
+    inverse mode (which tolerances to tighten, keep or loosen)."""
     def job():
         from calibration.studies import STUDIES
 
@@ -41,6 +46,7 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
         bad = [x for x in chosen if x not in STUDIES]
         if bad:
             raise InputError(f"--studies: unknown {', '.join(bad)}; choose from {', '.join(STUDIES)}")
+        check_outputs(json_out)
         d = load_design(design)
         if d.calibration is None:
             raise InputError(f"{design}: the design has no `calibration` section")
@@ -50,7 +56,7 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
                 "seed": cal["settings"]["seed"]}
         add_calibration(data, cal, inv)
         if json_out is not None:
-            write_atomic(json_out, json.dumps(data, indent=1, allow_nan=False))
+            write_outputs({json_out: json.dumps(data, indent=1, allow_nan=False)})
         if not quiet:
             print_calibration(data)
             print_inverse(data)

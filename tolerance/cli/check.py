@@ -13,7 +13,9 @@ from .common import (
     _progress,
     _run,
     app,
-    write_atomic,
+    check_outputs,
+    close_client,
+    write_outputs,
 )
 from .summary import print_check
 
@@ -31,13 +33,16 @@ def check(designs: list[Path] = typer.Argument(..., help="design files (a shell 
           junit: Optional[Path] = typer.Option(None, "--junit", help="write JUnit XML here"),
           scheduler: Optional[str] = typer.Option(
               None, "--scheduler", help="Dask scheduler address: one task per design"),
-          quiet: bool = typer.Option(False, "--quiet"),
-          debug: bool = typer.Option(False, "--debug")):
-    """Batch check for a design-review pipeline: every design's spec, and regressions against
-    a baseline. Exit 0 all pass, 1 a spec missed or a regression, 2 an invalid design file,
-    3 an internal error (the worst one wins)."""
+          quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress"),
+          debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
+    """Batch check of many designs for a design-review pipeline.
+
+    Every design's spec, and regressions against a baseline. Exit 0 all pass, 1 a
+    spec missed or a regression, 2 an invalid design file, 3 an internal error
+    (the worst one wins)."""
     def job():
         from ..checks import check_designs, junit_xml, load_baseline
+        check_outputs(json_out, junit)
         base = None
         if baseline is not None:
             try:
@@ -55,12 +60,10 @@ def check(designs: list[Path] = typer.Argument(..., help="design files (a shell 
             else:
                 res = check_designs(designs, **kw)
         finally:
-            if client is not None:
-                client.close()
-        if json_out is not None:
-            write_atomic(json_out, json.dumps(res, indent=1, allow_nan=False))
-        if junit is not None:
-            write_atomic(junit, junit_xml(res))
+            close_client(client)
+        write_outputs({json_out: None if json_out is None else
+                       json.dumps(res, indent=1, allow_nan=False),
+                       junit: None if junit is None else junit_xml(res)})
         if not quiet:
             print_check(res)
         return res["exit_code"]

@@ -17,6 +17,21 @@ out = Console(highlight=False)
 err = Console(stderr=True, highlight=False)
 
 
+
+def yield_interval(lo, hi) -> str:
+    """A yield interval with both ends to the digits the lower one needs: an
+    upper end of 0.9999999999 reads '100.00 %', not '100.00000000 %'.
+
+    >>> yield_interval(0.998107, 0.9999999999), yield_interval(0.9, 1.0)
+    ('99.81 % … 100.00 %', '90.00 % … 100 %')
+    """
+    low = format_yield(lo)
+    if lo is None or hi is None or lo >= 1.0:
+        return f"{low} … {format_yield(hi)}"
+    digits = len(low.split()[0].partition(".")[2])
+    high = "100 %" if hi >= 1.0 else f"{100.0 * hi:.{digits}f} %"
+    return f"{low} … {high}"
+
 def print_summary(result: dict) -> None:
     acc = result["accuracy"]
     s = result["settings"]
@@ -39,7 +54,7 @@ def print_summary(result: dict) -> None:
     t.add_row("max", fmt_mm(acc["max_mm"]), "")
     lo, hi = acc["yield_ci"]
     t.add_row(f"yield (≤ {acc['spec_accuracy_mm']:g} mm)", format_yield(acc["yield"]),
-              f"{format_yield(lo)} … {format_yield(hi)}")
+              yield_interval(lo, hi))
     out.print(t)
     an = acc["analytic"]
     out.print(f"First-order cross-check: RMS over poses {an['rms_over_poses_mm']:.4f} mm analytic vs "
