@@ -24,7 +24,7 @@ from scipy.stats import spearmanr
 
 from tolerance.propagate import robot_metric
 from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
-from tolerance.stats import quantile_estimate, wilson_interval
+from tolerance.stats import quantile_estimate, wilson_interval, yield_judgement
 
 from .identify import identify, identify_population, tool_poses
 from .physical import compliance_model, encoder_resolutions, gravity_model
@@ -72,8 +72,10 @@ class CaseResult:
                 "after": accuracy_block(self.error_after, metric)}
 
 
-def accuracy_block(errors, metric="max", spec=None, yield_required=None) -> dict:
-    """Position-error figures of a population at validation poses, in mm."""
+def accuracy_block(errors, metric="max", spec=None, yield_required=None, *, looks=1) -> dict:
+    """Position-error figures of a population at validation poses, in mm;
+    with a required yield, its verdict (`tolerance.stats.yield_judgement`,
+    `looks` planned looks at a growing population)."""
     per_robot = robot_metric(errors, metric)
     out = {"mean_mm": float(errors.mean() * 1e3),
            "rms_mm": float(np.sqrt(np.mean(errors**2)) * 1e3),
@@ -88,7 +90,7 @@ def accuracy_block(errors, metric="max", spec=None, yield_required=None) -> dict
         out.update({"spec_mm": spec * 1e3, "yield": y.value, "yield_ci": [y.low, y.high]})
         if yield_required is not None:
             out["yield_required"] = yield_required
-            out["spec_met"] = bool(y.value >= yield_required)
+            out.update(yield_judgement(k, per_robot.size, yield_required, looks=looks))
     return out
 
 

@@ -11,6 +11,7 @@ from . import __version__
 from .describe import describe_input, short_description
 from .propagate import PropagationResult, propagate
 from .sampling import Stream, workspace_poses
+from .stats import yield_judgement
 
 SCHEMA_VERSION = 1
 
@@ -105,9 +106,8 @@ class AnalysisResult:
                 "yield": acc.yield_fraction.value,
                 "yield_ci": [acc.yield_fraction.low, acc.yield_fraction.high],
                 "yield_required": acc.yield_required,
-                "spec_met": acc.spec_met,
-                "yield_lower_bound_clears": acc.yield_lower_clears,
-                "robots_needed_for_confidence": acc.robots_needed,
+                **yield_judgement(int(np.count_nonzero(acc.metric_per_robot <= acc.accuracy_spec)),
+                                  acc.n_samples, acc.yield_required),
                 "per_pose": {
                     "q": np.round(q_h, 6).tolist(), "q_units": q_units,
                     "rms_mm": _mm_list(pm.rms), "max_mm": _mm_list(pm.max),

@@ -26,14 +26,15 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .stats import quantile_estimate
+from .stats import quantile_estimate, verdict, wilson_interval
 from .tolerances import ToleranceSet
 
 TIGHTEN_SHARE = 0.10     # of the after-calibration mean square: a driver worth tightening
 LOOSEN_SHARE = 0.01      # below this share an input is a candidate to loosen
 LOOSEN_FACTOR = 2.0      # the band a loosening proposes (checked by simulation)
 TIGHTEN_FACTOR = 0.5
-GROWTH_WITHOUT_SPEC = 0.10   # without a spec (or when it is missed already): tolerated growth
+GROWTH_WITHOUT_SPEC = 0.10   # without an after-calibration promise: tolerated growth
+LOOSEN_ATTEMPTS = 3      # planned looks of the loosening check (Bonferroni over them)
 
 
 @dataclass(frozen=True)
@@ -143,23 +144,51 @@ class _Study:
 
     @property
     def met(self) -> bool:
-        return self.promise is None or self.base_fig <= self.promise
+        """The promise is shown met by the design's robots (its interval
+        clears the required yield), or there is no promise."""
+        return self.promise is None or self.after_verdict == "met"
+
+    @cached_property
+    def after_verdict(self) -> Optional[str]:
+        if self.promise is None:
+            return None
+        return _verdict_of(self.prepared.main.error_after, self.design.spec, self.promise,
+                           looks=getattr(self.prepared, "looks", 1))
 
     @cached_property
     def forward_now(self) -> float:
         return self.forward(self.design.tolerances)
 
     @cached_property
+    def forward_met(self) -> bool:
+        """The uncalibrated robots of the short forward run show their spec met."""
+        return self.forward.verdict(self.design.tolerances) == "met"
+
+    @cached_property
     def forward_limit(self) -> float:
-        """The uncalibrated robots' limit: their spec, or today's figure +
-        GROWTH_WITHOUT_SPEC when they miss it already."""
-        acc = self.design.spec.accuracy
-        return acc if self.forward_now <= acc else self.forward_now * (1 + GROWTH_WITHOUT_SPEC)
+        """The uncalibrated robots' limit on a proposal: their spec while it is
+        shown met; when it is missed (or not shown), today's figure on the
+        same robots — no proposal makes a missed spec worse."""
+        return self.design.spec.accuracy if self.forward_met else self.forward_now
+
+    def forward_ok(self, tolerances):
+        """(the uncalibrated robots with these bands keep their limit, figure):
+        the spec shown met again (its interval, the same robots), or today's
+        figure not exceeded when the spec is missed already."""
+        fwd = self.forward(tolerances)
+        if self.forward_met:
+            return self.forward.verdict(tolerances) == "met", fwd
+        return fwd <= self.forward_now * (1 + 1e-12), fwd
 
     def acceptable(self, errors):
+        """(the after-calibration errors keep the promise, figure): with a
+        promise, its verdict on these robots is `met` (Bonferroni over the
+        loosening check's attempts); without one, the figure grows by at most
+        GROWTH_WITHOUT_SPEC on the same robots (a paired comparison)."""
         fig = _figure(errors, self.design.spec.metric, self.design.spec.yield_required)
         if self.promise is not None:
-            return fig <= self.promise, fig
+            return _verdict_of(errors, self.design.spec, self.promise,
+                               looks=LOOSEN_ATTEMPTS) == "met", fig
         return fig <= self.base_fig * (1.0 + GROWTH_WITHOUT_SPEC), fig
 
     def simulate(self, scale):
@@ -171,10 +200,11 @@ class _Study:
         res = p.sim.run(p.case, p.robots, p.validation, q_measured=p.q, scale=scale,
                         tolerance_cov=looser.delta_cov)
         ok, fig = self.acceptable(res.error_after)
+        self.last_errors = res.error_after
         fwd = None
         if self.forward is not None:
-            fwd = self.forward(looser)
-            ok = ok and fwd <= self.forward_limit * (1 + 1e-12)
+            fwd_ok, fwd = self.forward_ok(looser)
+            ok = ok and fwd_ok
         return ok, fig, fwd
 
     def contributors(self) -> dict:
@@ -206,6 +236,12 @@ class _Study:
                 True, []
         if self.met:
             return set(), True, []
+        if self.base_fig <= promise:
+            R = self.prepared.robots
+            return set(), True, [
+                f"the {R} calibrated robots cannot show the promise {promise * 1e3:.3g} mm at "
+                f"the required yield (their interval does not clear it): nothing is proposed "
+                f"looser; more robots (calibration.max_robots) would decide it"]
         need = total * (1.0 - (promise / self.base_fig) ** 2)    # the figure scales as the RMS
         chosen, removed = set(), 0.0
         for j in sorted(range(len(effects)), key=lambda j: -effects[j].ms_after):
@@ -247,7 +283,7 @@ class _Study:
                                       self.forward_limit if gain is not None else None)
         ok, check = False, None
         spec, R = self.design.spec, self.prepared.robots
-        for attempt in range(3):
+        for attempt in range(LOOSEN_ATTEMPTS):
             if not cand:
                 break
             scale = np.ones(tol.n_inputs)
@@ -255,12 +291,13 @@ class _Study:
             self.say(f"loosening check ({len(cand)} inputs ×{LOOSEN_FACTOR:g})")
             ok, fig, fwd = self.simulate(scale)
             check = {"inputs": [effects[j].name for j in cand], "factor": LOOSEN_FACTOR,
-                     "robots": R, "figure": f"{spec.metric} over the validation poses at the "
-                                            f"{spec.yield_required:.4g} quantile of {R} robots",
+                     "robots": R, "figure": self._check_figure_text(),
                      "after_mm": self.base_fig * 1e3, "after_loosened_mm": fig * 1e3,
                      "promise_mm": None if self.promise is None else self.promise * 1e3,
                      "passed": bool(ok), "attempt": attempt + 1,
                      "left_out": [effects[j].name for j in removable if j not in cand]}
+            if self.promise is not None:
+                check.update(_yield_keys(self.last_errors, spec, self.promise, LOOSEN_ATTEMPTS))
             if fwd is not None:
                 check.update({"before_mm": self.forward_now * 1e3,
                               "before_loosened_mm": fwd * 1e3,
@@ -278,6 +315,14 @@ class _Study:
             notes.append("nothing is proposed looser while the after-calibration promise is "
                          "missed")
         return removable, cand, ok, check, notes
+
+    def _check_figure_text(self) -> str:
+        spec, R = self.design.spec, self.prepared.robots
+        if self.promise is None:
+            return (f"{spec.metric} over the validation poses at the {spec.yield_required:.4g} "
+                    f"quantile of the same {R} robots (paired)")
+        return (f"{spec.metric} over the validation poses; passed when the yield's interval "
+                f"(Bonferroni over {LOOSEN_ATTEMPTS} attempts) clears {spec.yield_required:.4g}")
 
     def recommendation(self, j, tighten, reach, removable, cand, loosen_ok, check):
         e, promise, total, spec = self.effects[j], self.promise, self.total, self.design.spec
@@ -309,9 +354,9 @@ class _Study:
             reason = (f"calibration removes it ({_mm(eb)} → {_mm(ea)} mm RMS), but its "
                       f"{_mm(eb)} mm RMS before calibration, loosened as well, would take the "
                       f"uncalibrated robots past {limit * 1e3:#.3g} mm" +
-                      (" (their spec)" if limit == spec.accuracy else
-                       f" ({GROWTH_WITHOUT_SPEC:.0%} above today's {self.forward_now * 1e3:#.3g} "
-                       f"mm; they miss their spec {spec.accuracy * 1e3:#.3g} mm already)"))
+                      (" (their spec)" if self.forward_met else
+                       f" (today's figure: they do not show their spec "
+                       f"{spec.accuracy * 1e3:#.3g} mm, and no proposal makes it worse)"))
         elif j in cand:
             reason = (f"calibration removes it to first order ({_mm(eb)} → {_mm(ea)} mm RMS), "
                       f"but with the {len(cand)} such bands ×{LOOSEN_FACTOR:g} the simulation "
@@ -324,6 +369,22 @@ class _Study:
             reason = left + ("; the promise is met" if promise is not None else "")
         return Recommendation(e.name, e.text, action, f, float(eb), float(ea), float(share_b),
                               float(share_a), reason)
+
+
+def _verdict_of(errors, spec, limit, *, looks=1) -> str:
+    from .propagate import robot_metric
+    per_robot = robot_metric(errors, spec.metric)
+    return verdict(int(np.count_nonzero(per_robot <= limit)), per_robot.size,
+                   spec.yield_required, looks=looks)
+
+
+def _yield_keys(errors, spec, limit, looks) -> dict:
+    from .propagate import robot_metric
+    per_robot = robot_metric(errors, spec.metric)
+    k, n = int(np.count_nonzero(per_robot <= limit)), per_robot.size
+    y = wilson_interval(k, n)
+    return {"after_loosened_yield": y.value, "after_loosened_yield_ci": [y.low, y.high],
+            "after_loosened_verdict": verdict(k, n, spec.yield_required, looks=looks)}
 
 
 def _within_forward_budget(removable, effects, gain, fwd0, fwd_limit):
@@ -406,26 +467,51 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
 FORWARD_ROBOTS = 2000     # the short forward Monte Carlo that prices a loosening before calibration
 
 
-def forward_figure(design, *, seed: Optional[int] = None, samples: int = FORWARD_ROBOTS,
-                   physical: bool = True) -> Callable:
-    """callable(ToleranceSet) → the uncalibrated robots' metric at the
-    required yield [m]: the same poses, drives and robots for every set."""
-    from .analysis import design_poses
-    from .propagate import propagate
-    seed = design.analysis.seed if seed is None else int(seed)
-    poses = design_poses(design, seed)
-    effects = None
-    if physical:
-        from calibration.physical import forward_effects
-        effects = forward_effects(design, poses, seed=seed)
-    spec = design.spec
+class ForwardFigure:
+    """The uncalibrated robots of a short forward Monte Carlo for any set of
+    bands: the same poses, drives and robots for every set (common random
+    numbers). `figure(tol)` is their metric at the required yield [m],
+    `figure.verdict(tol)` the spec's verdict with its interval."""
 
-    def figure(tolerances):
-        r = propagate(design.model, tolerances, poses, samples=samples, seed=seed,
-                      metric=spec.metric, accuracy=spec.accuracy, effects=effects)
-        return float(quantile_estimate(np.sort(r.metric_per_robot), spec.yield_required,
+    def __init__(self, design, *, seed: Optional[int] = None, samples: int = FORWARD_ROBOTS,
+                 physical: bool = True):
+        from .analysis import design_poses
+        self.design, self.samples = design, samples
+        self.seed = design.analysis.seed if seed is None else int(seed)
+        self.poses = design_poses(design, self.seed)
+        self.effects = None
+        if physical:
+            from calibration.physical import forward_effects
+            self.effects = forward_effects(design, self.poses, seed=self.seed)
+        self._cache = {}
+
+    def robots(self, tolerances) -> np.ndarray:
+        """Each robot's metric over the poses (samples,) [m]."""
+        from .propagate import propagate
+        key = (tuple(tolerances.input_sigma), tuple(tolerances.input_mean),
+               tuple(inp.half_width for inp in tolerances.inputs))
+        if key not in self._cache:
+            spec = self.design.spec
+            r = propagate(self.design.model, tolerances, self.poses, samples=self.samples,
+                          seed=self.seed, metric=spec.metric, accuracy=spec.accuracy,
+                          effects=self.effects)
+            self._cache[key] = r.metric_per_robot        # 8 bytes a robot: keep them all
+        return self._cache[key]
+
+    def __call__(self, tolerances) -> float:
+        m = self.robots(tolerances)
+        return float(quantile_estimate(np.sort(m), self.design.spec.yield_required,
                                        assume_sorted=True).value)
-    return figure
+
+    def verdict(self, tolerances) -> str:
+        m, spec = self.robots(tolerances), self.design.spec
+        return verdict(int(np.count_nonzero(m <= spec.accuracy)), m.size, spec.yield_required)
+
+
+def forward_figure(design, *, seed: Optional[int] = None, samples: int = FORWARD_ROBOTS,
+                   physical: bool = True) -> ForwardFigure:
+    """`ForwardFigure` of the design (kept as the name callers know)."""
+    return ForwardFigure(design, seed=seed, samples=samples, physical=physical)
 
 
 def calibration_and_decisions(design, *, seed: Optional[int] = None,

@@ -63,6 +63,39 @@ def wilson_interval(k: int, n: int, z: float = Z95) -> Estimate:
     return Estimate(float(p), float(max(0.0, centre - half)), float(min(1.0, centre + half)))
 
 
+VERDICTS = ("met", "not_met", "not_shown")
+
+
+def bonferroni_z(looks: int = 1, confidence: float = 0.95) -> float:
+    """Two-sided normal quantile of a 95 % interval shared over `looks`
+    planned looks at a growing sample (Bonferroni: each look at 1 − α/looks),
+    so that the chance of any false verdict over all looks stays within α."""
+    if looks < 1:
+        raise ValueError(f"looks must be at least 1, got {looks}")
+    return float(norm.ppf(1.0 - (1.0 - confidence) / (2 * looks)))
+
+
+def verdict(k: int, n: int, required: float, *, looks: int = 1) -> str:
+    """Whether a sample of n robots, k of them within the spec, shows the
+    required yield: "met" when the Wilson interval's lower bound clears it,
+    "not_met" when its upper bound is below it, else "not_shown" (the sample
+    cannot tell). The interval is widened for `looks` planned looks.
+
+    >>> verdict(200, 200, 0.9973), verdict(3000, 3000, 0.9973)
+    ('not_shown', 'met')
+    >>> verdict(190, 200, 0.9973)
+    'not_met'
+    """
+    if n <= 0:
+        return "not_shown"
+    ci = wilson_interval(k, n, bonferroni_z(looks))
+    if ci.low >= required:
+        return "met"
+    if ci.high < required:
+        return "not_met"
+    return "not_shown"
+
+
 def robots_needed(p_observed: float, required: float, z: float = Z95,
                   limit: int = 10**9) -> Optional[int]:
     """Smallest population at which the Wilson lower bound at the observed
@@ -84,3 +117,22 @@ def robots_needed(p_observed: float, required: float, z: float = Z95,
         else:
             lo = mid
     return hi
+
+
+def yield_judgement(k: int, n: int, required: float, *, looks: int = 1) -> dict:
+    """The keys every accuracy block carries about its yield against the
+    required one: `spec_met` (the point estimate k/n), `verdict` (with the
+    interval over `looks` planned looks, `verdict_yield_ci`),
+    `yield_lower_bound_clears` (the plain 95 % interval) and
+    `robots_needed_for_confidence` (at the observed rate, with the verdict's
+    interval; None when it clears already or the rate does not exceed the
+    requirement)."""
+    y = wilson_interval(k, n)
+    z = bonferroni_z(looks)
+    wide = wilson_interval(k, n, z)
+    v = verdict(k, n, required, looks=looks)
+    return {"spec_met": bool(y.value >= required), "verdict": v, "verdict_looks": int(looks),
+            "verdict_yield_ci": [wide.low, wide.high],
+            "yield_lower_bound_clears": bool(y.low >= required),
+            "robots_needed_for_confidence": None if v == "met"
+            else robots_needed(y.value, required, z)}

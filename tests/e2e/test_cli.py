@@ -35,7 +35,8 @@ def test_analyse_writes_json_with_stable_keys(tmp_path, name):
     for key in ("mean_mm", "p95_mm", "p99_73_mm", "max_mm", "yield", "spec_met"):
         assert key in acc
     assert data["schema_version"] == 1 and data["design"]["name"]
-    assert (r.exit_code == 0) == acc["spec_met"]
+    assert acc["verdict"] in ("met", "not_met", "not_shown")
+    assert (r.exit_code == 0) == (acc["verdict"] == "met")
     assert acc["mean_mm"] <= acc["p95_mm"] <= acc["p99_73_mm"] <= acc["max_mm"]
     assert len(acc["per_pose"]["rms_mm"]) == data["settings"]["poses"]
     an = acc["analytic"]
@@ -51,7 +52,11 @@ def test_exit_code_follows_the_spec(tmp_path):
     loose.write_text(src.replace("accuracy: 1.2 mm", "accuracy: 50 mm"))
     tight = tmp_path / "tight.yaml"
     tight.write_text(src.replace("accuracy: 1.2 mm", "accuracy: 0.01 mm"))
-    assert run("analyse", loose, "--samples", 300, "--quiet").exit_code == 0
+    # every one of 2,000 robots within the spec shows 99.73 % (the interval
+    # clears it); 300 cannot, so the verdict is not shown and the exit code 1
+    assert run("analyse", loose, "--samples", 2000, "--quiet").exit_code == 0
+    r = run("analyse", loose, "--samples", 300)
+    assert r.exit_code == 1 and "SPEC NOT SHOWN" in r.output
     r = run("analyse", tight, "--samples", 300)
     assert r.exit_code == 1 and "SPEC NOT MET" in r.output
 
@@ -152,7 +157,7 @@ def test_calibrate_json_and_exit_code(tmp_path):
     assert 0 < c["parameters_identifiable"] < c["parameters_total"]
     assert set(c["observability"]) == {"O1", "O2", "O3", "O4", "O5"}
     assert c["after"]["rms_mm"] < c["before"]["rms_mm"]
-    assert (r.exit_code == 0) == c["after"]["spec_met"]
+    assert (r.exit_code == 0) == (c["after"].get("verdict") in (None, "met"))
     assert data["accuracy_after_calibration"] == c["after"]
     # the inverse mode runs on the same robots and lands under the same keys as in `analyse`
     assert data["inverse"]["settings"]["robots"] == c["settings"]["robots"] == 6
@@ -214,7 +219,8 @@ def inverse_run(tmp_path_factory):
 def test_analyse_calibration_runs_the_inverse_mode(inverse_run):
     r, data, _ = inverse_run
     assert r.exit_code in (0, 1), r.output
-    met = data["accuracy"]["spec_met"] and data["accuracy_after_calibration"]["spec_met"] is not False
+    met = data["accuracy"]["verdict"] == "met" and \
+        data["accuracy_after_calibration"].get("verdict") in (None, "met")
     assert (r.exit_code == 0) == met
     for key in ("calibration", "accuracy_after_calibration", "recommendations", "allocation",
                 "inverse"):

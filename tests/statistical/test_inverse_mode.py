@@ -17,14 +17,16 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _design(tmp, noise, measurements, promise="0.3 mm", costs=""):
     src = (ROOT / "examples/ur5.yaml").read_text()
+    # a 95 % yield: 128 robots that all pass show it (99 % would take ~600)
+    src = src.replace("  yield: 0.99\n", "  yield: 0.95\n")
     if promise:
-        src = src.replace("  yield: 0.99\n", f"  yield: 0.99\n  after_calibration: {promise}\n")
+        src = src.replace("  yield: 0.95\n", f"  yield: 0.95\n  after_calibration: {promise}\n")
     src = src.replace("tolerances:\n", "tolerances:\n" + costs) if costs else src
     src += (f"\ncalibration:\n  measurements: {measurements}\n  measure: position\n"
             f"  noise: {{position: {noise}}}\n"
             "  instrument: {known: true, xyz: [2000, 0, 0], rpy: [0, 0, 180], "
             "units: {length: mm, angle: deg}}\n"
-            "  poses: {select: random}\n  validation_poses: 200\n  robots: 60\n")
+            "  poses: {select: random}\n  validation_poses: 200\n  robots: 128\n")
     path = Path(tmp) / f"ur5_{noise.replace(' ', '')}_{measurements}.yaml"
     path.write_text(src)
     return tolerance.load_design(path)

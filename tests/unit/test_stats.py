@@ -36,3 +36,19 @@ def test_quantile_interval_covers_true_quantile():
 def test_mean_estimate_interval():
     e = mean_estimate(np.arange(10.0))
     assert e.value == 4.5 and e.low < 4.5 < e.high
+
+
+def test_verdict_against_scipy_wilson_with_bonferroni():
+    # independent route: scipy's Wilson interval at confidence 1 − 0.05/looks
+    from tolerance.stats import verdict
+    for k, n, req, looks in [(200, 200, 0.9973, 1), (1500, 1500, 0.9973, 1),
+                             (1500, 1500, 0.9973, 5), (4096, 4096, 0.9973, 6),
+                             (190, 200, 0.9973, 1), (995, 1000, 0.99, 3), (980, 1000, 0.99, 3)]:
+        ci = binomtest(k, n).proportion_ci(confidence_level=1 - 0.05 / looks, method="wilson")
+        expect = "met" if ci.low >= req else "not_met" if ci.high < req else "not_shown"
+        assert verdict(k, n, req, looks=looks) == expect, (k, n, looks)
+    assert verdict(200, 200, 0.9973) == "not_shown"
+    assert verdict(190, 200, 0.9973) == "not_met"
+    # more looks widen the interval: 1500 of 1500 shows 99.73 % at one look, not at five
+    assert verdict(1500, 1500, 0.9973) == "met"
+    assert verdict(1500, 1500, 0.9973, looks=5) == "not_shown"

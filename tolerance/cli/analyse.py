@@ -49,6 +49,21 @@ def add_calibration(data: dict, cal: dict, inv: dict) -> None:
     data["inverse"]["notes"] = inv.get("notes", [])    # the engine's warnings, kept beside them
 
 
+def binding_verdicts(data: dict) -> dict:
+    """The verdicts that set the exit code: {block: verdict}. The forward
+    block, and the after-calibration block when it judges a promise."""
+    out = {"accuracy": data["accuracy"]["verdict"]}
+    after = data.get("accuracy_after_calibration")
+    if after is not None and after.get("verdict") is not None:
+        out["accuracy_after_calibration"] = after["verdict"]
+    return out
+
+
+def all_binding_met(data: dict) -> bool:
+    """Exit 0 only when every binding verdict is `met` (shown by its interval)."""
+    return all(v == "met" for v in binding_verdicts(data).values())
+
+
 @app.command()
 def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             samples: Optional[int] = typer.Option(None, "--samples", min=1,
@@ -122,6 +137,5 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                 out.print("The design has a calibration section: `--calibration` adds the "
                           "simulated calibration and which tolerances to tighten, keep or "
                           "loosen once the robots are calibrated.", markup=False, soft_wrap=True)
-        met = res.spec_met and (cal is None or cal["after"].get("spec_met") is not False)
-        return EXIT_MET if met else EXIT_NOT_MET
+        return EXIT_MET if all_binding_met(data) else EXIT_NOT_MET
     _run(job, debug)

@@ -54,6 +54,7 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
         if not quiet:
             print_calibration(data)
             print_inverse(data)
-        met = cal["after"].get("spec_met")
-        return EXIT_NOT_MET if met is False else EXIT_MET
+        # with a promise: exit 0 only when its verdict is `met` (shown by its interval)
+        verdict = cal["after"].get("verdict")
+        return EXIT_NOT_MET if verdict not in (None, "met") else EXIT_MET
     _run(job, debug)

@@ -57,15 +57,29 @@ def print_summary(result: dict) -> None:
         print_sensitivity(result)
     for note in result.get("notes", []):
         out.print(f"note: {note}", markup=False)
-    verdict = "[green]SPEC MET[/green]" if acc["spec_met"] else "[red]SPEC NOT MET[/red]"
-    req = acc["yield_required"]
-    line = (f"{verdict}: yield {format_yield(acc['yield'])} against the required "
-            f"{format_yield(req)} for {acc['metric']} error ≤ {acc['spec_accuracy_mm']:g} mm.")
-    if acc["spec_met"] and not acc["yield_lower_bound_clears"]:
-        n = acc["robots_needed_for_confidence"]
-        line += (" The 95 % interval's lower bound does not clear it"
-                 + (f": about {n} simulated robots would at this rate." if n else "."))
-    out.print(line)
+    out.print(verdict_line(acc, "SPEC"))
+
+
+VERDICT_WORDS = {"met": "[green]{} MET[/green]", "not_met": "[red]{} NOT MET[/red]",
+                 "not_shown": "[yellow]{} NOT SHOWN[/yellow]"}
+
+
+def verdict_line(block: dict, what: str) -> str:
+    """One line on an accuracy block's verdict, with the interval it rests on."""
+    req = block["yield_required"]
+    spec = block.get("spec_accuracy_mm", block.get("spec_mm"))
+    lo, hi = block["verdict_yield_ci"]
+    looks = block.get("verdict_looks", 1)
+    line = (f"{VERDICT_WORDS[block['verdict']].format(what)}: yield "
+            f"{format_yield(block['yield'])} (interval {format_yield(lo)} … {format_yield(hi)}"
+            + (f", Bonferroni over {looks} looks" if looks > 1 else "")
+            + f") against the required {format_yield(req)} for {block['metric']} error ≤ "
+            f"{spec:g} mm.")
+    if block["verdict"] == "not_shown":
+        n = block["robots_needed_for_confidence"]
+        line += (" The sample cannot tell"
+                 + (f": about {n} simulated robots would show it at this rate." if n else "."))
+    return line
 
 
 def _pm(v, conf):
@@ -156,6 +170,9 @@ def print_inverse(result: dict) -> None:
               markup=False, soft_wrap=True)
     if result.get("allocation") is not None:
         _print_allocation(result["allocation"], inv["settings"].get("robots"))
+    after = result.get("accuracy_after_calibration") or {}
+    if after.get("verdict") is not None:
+        out.print(verdict_line(after, "PROMISE AFTER CALIBRATION"), soft_wrap=True)
 
 
 def _print_contributors(inv: dict) -> None:
