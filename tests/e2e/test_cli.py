@@ -28,7 +28,7 @@ def test_examples_validate(name):
 @pytest.mark.parametrize("name", ["puma560.yaml", "ur5.yaml", "arm6_urdf.yaml"])
 def test_analyse_writes_json_with_stable_keys(tmp_path, name):
     out = tmp_path / "r.json"
-    r = run("analyse", EXAMPLES / name, "--samples", 600, "--json", out)
+    r = run("analyse", EXAMPLES / name, "--samples", 600, "--json", out, "--no-calibration")
     assert r.exit_code in (0, 1), r.output
     data = json.loads(out.read_text())
     acc = data["accuracy"]
@@ -54,17 +54,19 @@ def test_exit_code_follows_the_spec(tmp_path):
     tight.write_text(src.replace("accuracy: 1.2 mm", "accuracy: 0.01 mm"))
     # every one of 2,000 robots within the spec shows 99.73 % (the interval
     # clears it); 300 cannot, so the verdict is not shown and the exit code 1
-    assert run("analyse", loose, "--samples", 2000, "--quiet").exit_code == 0
-    r = run("analyse", loose, "--samples", 300)
+    assert run("analyse", loose, "--samples", 2000, "--quiet", "--no-calibration").exit_code == 0
+    r = run("analyse", loose, "--samples", 300, "--no-calibration")
     assert r.exit_code == 1 and "SPEC NOT SHOWN" in r.output
-    r = run("analyse", tight, "--samples", 300)
+    r = run("analyse", tight, "--samples", 300, "--no-calibration")
     assert r.exit_code == 1 and "SPEC NOT MET" in r.output
 
 
 def test_same_seed_same_json_numbers(tmp_path):
     a, b = tmp_path / "a.json", tmp_path / "b.json"
-    run("analyse", EXAMPLES / "puma560.yaml", "--samples", 500, "--seed", 4, "--json", a, "--quiet")
-    run("analyse", EXAMPLES / "puma560.yaml", "--samples", 500, "--seed", 4, "--json", b, "--quiet")
+    run("analyse", EXAMPLES / "puma560.yaml", "--samples", 500, "--seed", 4, "--json", a, "--quiet",
+        "--no-calibration")
+    run("analyse", EXAMPLES / "puma560.yaml", "--samples", 500, "--seed", 4, "--json", b, "--quiet",
+        "--no-calibration")
     ja, jb = json.loads(a.read_text()), json.loads(b.read_text())
     ja.pop("timing"), jb.pop("timing")
     assert ja == jb
@@ -96,10 +98,10 @@ def test_internal_error_exit_3_without_traceback(monkeypatch, tmp_path):
     def boom(*a, **k):
         raise RuntimeError("kaboom")
     monkeypatch.setattr(analysis, "analyse", boom)
-    r = run("analyse", EXAMPLES / "puma560.yaml", "--samples", 10)
+    r = run("analyse", EXAMPLES / "puma560.yaml", "--samples", 10, "--no-calibration")
     assert r.exit_code == 3
     assert "internal error" in r.output and "kaboom" in r.output and "Traceback" not in r.output
-    r = run("analyse", EXAMPLES / "puma560.yaml", "--samples", 10, "--debug")
+    r = run("analyse", EXAMPLES / "puma560.yaml", "--samples", 10, "--debug", "--no-calibration")
     assert r.exit_code == 3 and "Traceback" in r.output
 
 
@@ -120,7 +122,8 @@ def test_urdf_design_copied_elsewhere_resolves_relative_path(tmp_path):
 
 def test_sensitivity_in_json_and_terminal(tmp_path):
     out = tmp_path / "s.json"
-    r = run("analyse", EXAMPLES / "puma560.yaml", "--samples", 300, "--sobol-n", 256, "--json", out)
+    r = run("analyse", EXAMPLES / "puma560.yaml", "--samples", 300, "--sobol-n", 256, "--json", out,
+            "--no-calibration")
     assert r.exit_code in (0, 1), r.output
     assert "Top contributors" in r.output and "not a Sobol index" in r.output
     data = json.loads(out.read_text())
@@ -211,9 +214,20 @@ def small_calibration_design(tmp_path, robots=40):
 def inverse_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("inverse")
     out, html = d / "out.json", d / "out.html"
-    r = run("analyse", small_calibration_design(d), "--samples", 300, "--calibration",
+    # no flag: a design with a calibration section runs the inverse mode by default
+    r = run("analyse", small_calibration_design(d), "--samples", 300,
             "--json", out, "--html", html, "--quiet")
     return r, json.loads(out.read_text()), html.read_text()
+
+
+def test_no_calibration_leaves_the_inverse_mode_out(tmp_path):
+    out = tmp_path / "f.json"
+    r = run("analyse", small_calibration_design(tmp_path, robots=4), "--samples", 300,
+            "--json", out, "--no-calibration")
+    assert r.exit_code in (0, 1), r.output
+    data = json.loads(out.read_text())
+    assert "calibration" not in data and "recommendations" not in data
+    assert "--no-calibration" in r.output
 
 
 def test_analyse_calibration_runs_the_inverse_mode(inverse_run):

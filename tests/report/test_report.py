@@ -28,7 +28,7 @@ def report(tmp_path_factory):
     d = tmp_path_factory.mktemp("rep")
     r = runner.invoke(app, ["analyse", str(ROOT / "examples/puma560.yaml"), "--samples", "400",
                             "--sobol-n", "128", "--html", str(d / "r.html"), "--json",
-                            str(d / "r.json"), "--quiet"])
+                            str(d / "r.json"), "--quiet", "--no-calibration"])
     assert r.exit_code in (0, 1), r.output
     return (d / "r.html").read_text(), json.loads((d / "r.json").read_text())
 
@@ -53,7 +53,8 @@ def test_report_is_offline_and_escaped(report, tmp_path):
     p = tmp_path / "x.yaml"
     p.write_text(bad)
     out = tmp_path / "x.html"
-    runner.invoke(app, ["analyse", str(p), "--samples", "100", "--html", str(out), "--quiet"])
+    runner.invoke(app, ["analyse", str(p), "--samples", "100", "--html", str(out), "--quiet",
+                         "--no-calibration"])
     text = out.read_text()
     assert "<script>alert(1)</script>" not in text and "&lt;script&gt;" in text
 

@@ -82,10 +82,11 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             linear: bool = typer.Option(
                 False, "--linear", help="first-order model where a check shows it within 1 %% "
                                         "of the exact one (else the exact model runs)"),
-            with_calibration: bool = typer.Option(
-                False, "--calibration",
-                help="also run the simulated calibration and the inverse mode: which "
-                     "tolerances to tighten, keep or loosen (no studies; same JSON and report)"),
+            with_calibration: Optional[bool] = typer.Option(
+                None, "--calibration/--no-calibration",
+                help="the simulated calibration and the inverse mode — which tolerances to "
+                     "tighten, keep or loosen (no studies; same JSON and report). Default: "
+                     "on when the design has a `calibration` section"),
             scheduler: Optional[str] = typer.Option(
                 None, "--scheduler",
                 help="address of a Dask scheduler (tcp://host:8786) to run the Monte Carlo on"),
@@ -94,7 +95,8 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                 help="leave out drive compliance, bearing tilt and encoder quantisation"),
             quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress bar"),
             debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
-    """Forward mode: Monte-Carlo accuracy of robots built to the design."""
+    """Monte-Carlo accuracy of robots built to the design; with a `calibration`
+    section, also calibrated and the inverse mode (unless --no-calibration)."""
     def job():
         from ..analysis import analyse as run
         from ..schema import load_design
@@ -119,9 +121,11 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                 client.close()
         data = res.to_dict()
         cal = None
-        if with_calibration:
-            if d.calibration is None:
-                raise InputError(f"{design}: --calibration needs a `calibration` section")
+        if with_calibration and d.calibration is None:
+            raise InputError(f"{design}: --calibration needs a `calibration` section")
+        run_calibration = d.calibration is not None if with_calibration is None \
+            else with_calibration
+        if run_calibration:
             cal, inv = _calibrate_and_decide(d, seed=seed, physical=not geometry_only,
                                              quiet=quiet)
             add_calibration(data, cal, inv)
@@ -134,8 +138,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                 print_calibration(data)
                 print_inverse(data)
             elif d.calibration is not None:
-                out.print("The design has a calibration section: `--calibration` adds the "
-                          "simulated calibration and which tolerances to tighten, keep or "
-                          "loosen once the robots are calibrated.", markup=False, soft_wrap=True)
+                out.print("The simulated calibration and the inverse mode were left out "
+                          "(--no-calibration).", markup=False, soft_wrap=True)
         return EXIT_MET if all_binding_met(data) else EXIT_NOT_MET
     _run(job, debug)
