@@ -95,6 +95,7 @@ class AnalysisResult:
                 "method_check": acc.extras.get("linear_check"),
                 "effects": self._effects_summary(),
                 "not_modelled": "random repeatability (backlash, friction)",
+                "spec_applies_to": d.spec.applies_to,
             },
             "accuracy": {
                 "metric": acc.metric,
@@ -108,6 +109,7 @@ class AnalysisResult:
                 "yield_required": acc.yield_required,
                 **yield_judgement(int(np.count_nonzero(acc.metric_per_robot <= acc.accuracy_spec)),
                                   acc.n_samples, acc.yield_required),
+                "binding": d.spec.applies_to != "calibrated",
                 "per_pose": {
                     "q": np.round(q_h, 6).tolist(), "q_units": q_units,
                     "rms_mm": _mm_list(pm.rms), "max_mm": _mm_list(pm.max),

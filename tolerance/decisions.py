@@ -125,11 +125,37 @@ class _Study:
     say: Callable
 
     @property
+    def applies_to(self) -> str:
+        return getattr(self.design.spec, "applies_to", "both")
+
+    @property
+    def forward_only(self) -> bool:
+        """`spec.applies_to: uncalibrated`: only the uncalibrated spec binds, and
+        the decisions reduce to the forward ones (effects before calibration)."""
+        return self.applies_to == "uncalibrated"
+
+    @property
+    def forward_binds(self) -> bool:
+        """The uncalibrated robots limit the proposals (not with `calibrated`)."""
+        return self.forward is not None and self.applies_to != "calibrated"
+
+    @property
     def promise(self):
+        """The limit the decisions judge: the after-calibration promise, or the
+        uncalibrated spec when only it binds."""
+        if self.forward_only:
+            return self.design.spec.accuracy
         return self.design.spec.after_calibration
+
+    def ms(self, j) -> float:
+        """Input j's first-order mean square on the figure that binds [m²]."""
+        e = self.effects[j]
+        return e.ms_before if self.forward_only else e.ms_after
 
     @cached_property
     def total(self) -> float:
+        if self.forward_only:
+            return self.ms_forward
         return float(np.mean(self.prepared.main.error_after ** 2))
 
     @cached_property
@@ -139,6 +165,8 @@ class _Study:
 
     @cached_property
     def base_fig(self) -> float:
+        if self.forward_only:
+            return self.forward_now
         s = self.design.spec
         return _figure(self.prepared.main.error_after, s.metric, s.yield_required)
 
@@ -146,6 +174,8 @@ class _Study:
     def met(self) -> bool:
         """The promise is shown met by the design's robots (its interval
         clears the required yield), or there is no promise."""
+        if self.forward_only:
+            return self.forward_met
         return self.promise is None or self.after_verdict == "met"
 
     @cached_property
@@ -197,6 +227,9 @@ class _Study:
         figure, uncalibrated figure or None)."""
         p, tol = self.prepared, self.design.tolerances
         looser = tol.scaled(scale)
+        if self.forward_only:
+            ok, fwd = self.forward_ok(looser)
+            return ok, fwd, fwd
         res = p.sim.run(p.case, p.robots, p.validation, q_measured=p.q, scale=scale,
                         tolerance_cov=looser.delta_cov)
         ok, fig = self.acceptable(res.error_after)
@@ -204,7 +237,7 @@ class _Study:
         fwd = None
         if self.forward is not None:
             fwd_ok, fwd = self.forward_ok(looser)
-            ok = ok and fwd_ok
+            ok = ok and (fwd_ok or not self.forward_binds)
         return ok, fig, fwd
 
     def contributors(self) -> dict:
@@ -221,9 +254,10 @@ class _Study:
         noise = float(np.mean(self.transfer.noise_ms))
         first = float(sum(e.ms_after for e in self.effects))
         rigid_rest = max(rigid_ms - first, 0.0)
-        return {"total": self.total, "tolerances_first_order": first,
+        total = self.prepared_total
+        return {"total": total, "tolerances_first_order": first,
                 "instrument_noise": min(noise, rigid_rest),
-                "drives": max(self.total - rigid_ms, 0.0),
+                "drives": max(total - rigid_ms, 0.0),
                 "non_linearity_and_rest": rigid_rest - min(noise, rigid_rest)}
 
     def tighten(self, contributors):
@@ -232,7 +266,7 @@ class _Study:
         (¾ of their mean square) closes the gap; without one, the drivers."""
         effects, total, promise = self.effects, self.total, self.promise
         if promise is None:
-            return {j for j, e in enumerate(effects) if e.ms_after >= TIGHTEN_SHARE * total}, \
+            return {j for j in range(len(effects)) if self.ms(j) >= TIGHTEN_SHARE * total}, \
                 True, []
         if self.met:
             return set(), True, []
@@ -244,13 +278,18 @@ class _Study:
                 f"looser; more robots (calibration.max_robots) would decide it"]
         need = total * (1.0 - (promise / self.base_fig) ** 2)    # the figure scales as the RMS
         chosen, removed = set(), 0.0
-        for j in sorted(range(len(effects)), key=lambda j: -effects[j].ms_after):
-            if removed >= need or effects[j].ms_after < LOOSEN_SHARE * total:
+        for j in sorted(range(len(effects)), key=lambda j: -self.ms(j)):
+            if removed >= need or self.ms(j) < LOOSEN_SHARE * total:
                 break
             chosen.add(j)
-            removed += effects[j].ms_after * (1.0 - TIGHTEN_FACTOR ** 2)
+            removed += self.ms(j) * (1.0 - TIGHTEN_FACTOR ** 2)
+        if self.forward_only:
+            return chosen, removed >= need, [
+                f"uncalibrated the robots reach {self.base_fig * 1e3:.3g} mm, not their spec "
+                f"{promise * 1e3:.3g} mm (spec.applies_to: uncalibrated: only it binds)"]
         parts = {k: v for k, v in contributors.items() if k != "total"}
         top = max(parts, key=parts.get)
+        total = contributors["total"]
         notes = [f"after calibration the robots reach {self.base_fig * 1e3:.3g} mm, not the "
                  f"promised {promise * 1e3:.3g} mm; the largest part of the mean square is "
                  f"{top.replace('_', ' ')} ({parts[top] / total:.0%})"]
@@ -267,10 +306,10 @@ class _Study:
         while the simulation disagrees.
         Returns (removable, candidates, passed, check or None, notes)."""
         effects, tol, total = self.effects, self.design.tolerances, self.total
-        removable = [j for j, e in enumerate(effects) if e.ms_after < LOOSEN_SHARE * total] \
+        removable = [j for j in range(len(effects)) if self.ms(j) < LOOSEN_SHARE * total] \
             if self.met else []
         gain = None
-        if self.forward is not None and removable:
+        if self.forward_binds and removable:
             # how the uncalibrated figure really grows with the geometric mean
             # square (the drives dilute it): one short forward run, all ×factor
             scale = np.ones(tol.n_inputs)
@@ -296,13 +335,15 @@ class _Study:
                      "promise_mm": None if self.promise is None else self.promise * 1e3,
                      "passed": bool(ok), "attempt": attempt + 1,
                      "left_out": [effects[j].name for j in removable if j not in cand]}
-            if self.promise is not None:
+            if self.promise is not None and not self.forward_only:
                 check.update(_yield_keys(self.last_errors, spec, self.promise, LOOSEN_ATTEMPTS))
             if fwd is not None:
                 check.update({"before_mm": self.forward_now * 1e3,
                               "before_loosened_mm": fwd * 1e3,
-                              "before_limit_mm": self.forward_limit * 1e3,
-                              "before_spec_mm": spec.accuracy * 1e3})
+                              "before_limit_mm": self.forward_limit * 1e3
+                              if self.forward_binds else None,
+                              "before_spec_mm": spec.accuracy * 1e3,
+                              "before_binds": self.forward_binds})
             if ok:
                 break
             # keep the half with the smaller uncalibrated effects and try again
@@ -318,6 +359,9 @@ class _Study:
 
     def _check_figure_text(self) -> str:
         spec, R = self.design.spec, self.prepared.robots
+        if self.forward_only:
+            return (f"{spec.metric} over the workspace poses of the uncalibrated robots; passed "
+                    f"when the spec's verdict on the same robots is met")
         if self.promise is None:
             return (f"{spec.metric} over the validation poses at the {spec.yield_required:.4g} "
                     f"quantile of the same {R} robots (paired)")
@@ -329,6 +373,8 @@ class _Study:
         share_b = e.ms_before / self.ms_forward if self.ms_forward > 0 else 0.0
         share_a = e.ms_after / total if total > 0 else 0.0
         eb, ea = np.sqrt(e.ms_before), np.sqrt(e.ms_after)
+        if self.forward_only:
+            return self._forward_recommendation(j, tighten, cand, loosen_ok, check)
         left = (f"{_mm(ea)} mm RMS after calibration ({_mm(eb)} before), {share_a:.0%} of its "
                 f"mean square")
         action, f = "keep", 1.0
@@ -346,10 +392,14 @@ class _Study:
             reason = (f"{what}; the same robots with this and the other {len(cand) - 1} such "
                       f"bands ×{f:g} calibrate to {check['after_loosened_mm']:#.3g} mm "
                       f"({check['after_mm']:#.3g} now)")
-            if "before_mm" in check:
+            if check.get("before_limit_mm") is not None:
                 reason += (f"; uncalibrated they reach {check['before_loosened_mm']:#.3g} mm "
                            f"({check['before_mm']:#.3g} now, limit {check['before_limit_mm']:#.3g})")
-        elif j in removable and j not in cand and self.forward is not None:
+            elif "before_mm" in check:
+                reason += (f"; uncalibrated they reach {check['before_loosened_mm']:#.3g} mm "
+                           f"({check['before_mm']:#.3g} now; spec.applies_to: calibrated, so "
+                           f"that sets no limit)")
+        elif j in removable and j not in cand and self.forward_binds:
             limit = self.forward_limit
             reason = (f"calibration removes it ({_mm(eb)} → {_mm(ea)} mm RMS), but its "
                       f"{_mm(eb)} mm RMS before calibration, loosened as well, would take the "
@@ -369,6 +419,32 @@ class _Study:
             reason = left + ("; the promise is met" if promise is not None else "")
         return Recommendation(e.name, e.text, action, f, float(eb), float(ea), float(share_b),
                               float(share_a), reason)
+
+
+    def _forward_recommendation(self, j, tighten, cand, loosen_ok, check):
+        """`spec.applies_to: uncalibrated`: the forward decisions alone."""
+        e, spec = self.effects[j], self.design.spec
+        share = e.ms_before / self.ms_forward if self.ms_forward > 0 else 0.0
+        eb, ea = np.sqrt(e.ms_before), np.sqrt(e.ms_after)
+        left = f"{_mm(eb)} mm RMS uncalibrated, {share:.0%} of the first-order mean square"
+        action, f = "keep", 1.0
+        if j in tighten:
+            action, f = "tighten", TIGHTEN_FACTOR
+            reason = f"{left}; among the fewest whose halving closes the gap to the spec"
+        elif j in cand and loosen_ok:
+            action, f = "loosen", LOOSEN_FACTOR
+            reason = (f"{left}; the same uncalibrated robots with this and the other "
+                      f"{len(cand) - 1} such bands ×{f:g} reach {check['before_loosened_mm']:#.3g} "
+                      f"mm ({check['before_mm']:#.3g} now) and still show the spec")
+        else:
+            reason = left + ("; the spec is met" if self.met else "")
+        reason += " (spec.applies_to: uncalibrated)"
+        return Recommendation(e.name, e.text, action, f, float(eb), float(ea), float(share),
+                              float(e.ms_after / max(self.prepared_total, 1e-300)), reason)
+
+    @cached_property
+    def prepared_total(self) -> float:
+        return float(np.mean(self.prepared.main.error_after ** 2))
 
 
 def _verdict_of(errors, spec, limit, *, looks=1) -> str:
@@ -459,6 +535,7 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
                 "tighten_share": TIGHTEN_SHARE, "loosen_share": LOOSEN_SHARE,
                 "loosen_factor": LOOSEN_FACTOR,
                 "first_order": "calibration.transfer (linearised identification)",
+                "spec_applies_to": study.applies_to,
                 "identifiable": transfer.n_identifiable, "fitted": transfer.n_fitted}
     return InverseResult(tuple(recs), contributors, after, check, allocation, settings,
                          tuple(notes))
@@ -529,4 +606,17 @@ def calibration_and_decisions(design, *, seed: Optional[int] = None,
         cal = calibrate_design(design, prepared=prep, studies=studies, progress=progress)
         inv = inverse_mode(design, prepared=prep, progress=progress,
                            forward=forward_figure(design, seed=seed, physical=physical))
+    after = cal["after"]
+    if "verdict" in after:
+        after["binding"] = binds(design.spec, calibrated=True)
+        inv.after["binding"] = after["binding"]
     return cal, inv
+
+
+def binds(spec, *, calibrated: bool) -> bool:
+    """Whether the spec of calibrated (or uncalibrated) robots binds: sets the
+    exit code and limits the proposals (`spec.applies_to`)."""
+    applies = getattr(spec, "applies_to", "both")
+    if calibrated:
+        return spec.after_calibration is not None and applies != "uncalibrated"
+    return applies != "calibrated"

@@ -454,6 +454,14 @@ class SpecBlock(_Model):
     yield_: Annotated[Union[float, str], PlainValidator(_yield)] = Field(0.9973, alias="yield")
     after_calibration: Optional[PositiveLength] = None
     regression_margin: Optional[Fraction] = None
+    applies_to: Literal["both", "calibrated", "uncalibrated"] = "both"
+
+    @model_validator(mode="after")
+    def _calibrated_needs_a_promise(self):
+        if self.applies_to == "calibrated" and self.after_calibration is None:
+            raise ValueError("applies_to: calibrated needs after_calibration (the promise "
+                             "for calibrated robots)")
+        return self
 
 
 class ConvergeBlock(_Model):
@@ -555,6 +563,7 @@ class Spec:
     yield_required: float
     after_calibration: Optional[float] = None    # [m]
     regression_margin: Optional[float] = None    # fraction, 0.05 for 5 %
+    applies_to: str = "both"                     # both | calibrated | uncalibrated: which bind
 
 
 @dataclass(frozen=True)
@@ -1156,7 +1165,7 @@ def _build_spec(spec: SpecBlock) -> Spec:
         after_calibration=None if spec.after_calibration is None
         else _si(spec.after_calibration, "length"),
         regression_margin=None if spec.regression_margin is None
-        else _si(spec.regression_margin, "fraction"))
+        else _si(spec.regression_margin, "fraction"), applies_to=spec.applies_to)
 
 
 def _build(data: dict, sections: dict, design_dir: Path, err: _Errors) -> dict:

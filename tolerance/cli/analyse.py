@@ -50,13 +50,13 @@ def add_calibration(data: dict, cal: dict, inv: dict) -> None:
 
 
 def binding_verdicts(data: dict) -> dict:
-    """The verdicts that set the exit code: {block: verdict}. The forward
-    block, and the after-calibration block when it judges a promise."""
-    out = {"accuracy": data["accuracy"]["verdict"]}
-    after = data.get("accuracy_after_calibration")
-    if after is not None and after.get("verdict") is not None:
-        out["accuracy_after_calibration"] = after["verdict"]
-    return out
+    """The verdicts that set the exit code: {block: verdict} — the forward
+    block and the after-calibration block (with a promise), as far as
+    `spec.applies_to` makes them bind."""
+    blocks = {"accuracy": data["accuracy"],
+              "accuracy_after_calibration": data.get("accuracy_after_calibration") or {}}
+    return {name: b["verdict"] for name, b in blocks.items()
+            if b.get("verdict") is not None and b.get("binding", True)}
 
 
 def all_binding_met(data: dict) -> bool:

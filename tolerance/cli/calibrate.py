@@ -55,6 +55,7 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
             print_calibration(data)
             print_inverse(data)
         # with a promise: exit 0 only when its verdict is `met` (shown by its interval)
-        verdict = cal["after"].get("verdict")
+        after = cal["after"]
+        verdict = after.get("verdict") if after.get("binding", True) else None
         return EXIT_NOT_MET if verdict not in (None, "met") else EXIT_MET
     _run(job, debug)

@@ -75,7 +75,9 @@ def verdict_line(block: dict, what: str) -> str:
             + (f", Bonferroni over {looks} looks" if looks > 1 else "")
             + f") against the required {format_yield(req)} for {block['metric']} error ≤ "
             f"{spec:g} mm.")
-    if block["verdict"] == "not_shown":
+    if block.get("binding") is False:
+        line += " It does not bind (spec.applies_to)."
+    elif block["verdict"] == "not_shown":
         n = block["robots_needed_for_confidence"]
         line += (" The sample cannot tell"
                  + (f": about {n} simulated robots would show it at this rate." if n else "."))
