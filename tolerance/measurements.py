@@ -42,7 +42,7 @@ from typing import Optional
 
 import numpy as np
 
-from .transforms import rot_x, rot_y, rot_z
+from .transforms import rpy_matrix
 
 _LENGTH = {"mm": 1e-3, "m": 1.0}
 _ANGLE = {"deg": np.pi / 180.0, "rad": 1.0}
@@ -110,21 +110,6 @@ def expected_headers(model, *, markers: int = 1) -> str:
     eol = ",".join(["robot"] + [f"{n}_{u}" for n, u in zip(j, eol_u)] + ["x_mm", "y_mm", "z_mm"])
     return (f"{fig}[,phix1,phiy1,phiz1],{','.join(j)} (FIGAROH: metres, radians; or "
             f"joint1…joint{len(j)} by position) | {eol} (end of line)")
-
-
-def rpy_matrix(rpy) -> np.ndarray:
-    """R = Rz(yaw)·Ry(pitch)·Rx(roll) of (..., 3) [roll, pitch, yaw] (URDF, FIGAROH)."""
-    rpy = np.asarray(rpy, dtype=float)
-    return rot_z(rpy[..., 2]) @ rot_y(rpy[..., 1]) @ rot_x(rpy[..., 0])
-
-
-def matrix_rpy(R) -> np.ndarray:
-    """Inverse of :func:`rpy_matrix` (pitch in [−π/2, π/2]), (..., 3)."""
-    R = np.asarray(R, dtype=float)
-    pitch = np.arctan2(-R[..., 2, 0], np.hypot(R[..., 0, 0], R[..., 1, 0]))
-    roll = np.arctan2(R[..., 2, 1], R[..., 2, 2])
-    yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
-    return np.stack([roll, pitch, yaw], axis=-1)
 
 
 # -- reading ----------------------------------------------------------------------------

@@ -25,19 +25,53 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
               robots: Optional[int] = typer.Option(None, "--robots", min=1,
                                                    help="simulated robots (overrides the file)"),
               seed: Optional[int] = typer.Option(None, "--seed", min=0),
-              studies: str = typer.Option("selection,measurements,noise,compliance,region,observability",
-                                          "--studies", help="comma-separated, or 'none'"),
+              studies: Optional[str] = typer.Option(
+                  None, "--studies", help="comma-separated, or 'none' (default: selection,"
+                                          "measurements,noise,compliance,region,observability)"),
+              measurements: Optional[Path] = typer.Option(
+                  None, "--measurements", help="one real robot's measurement file (FIGAROH's "
+                                               "layout or the end-of-line CSV): calibrate it"),
+              validate: Optional[Path] = typer.Option(
+                  None, "--validate", help="held-out measurements of that robot (else 5-fold "
+                                           "cross-validation)"),
+              drop_outliers: bool = typer.Option(False, "--drop-outliers",
+                                                 help="leave outlying measurements out"),
               json_out: Optional[Path] = typer.Option(None, "--json"),
+              html_out: Optional[Path] = typer.Option(None, "--html",
+                                                      help="HTML report (with --measurements)"),
+              export_parameters: Optional[Path] = typer.Option(
+                  None, "--export-parameters", help="identified.yaml (with --measurements)"),
+              export_urdf: Optional[Path] = typer.Option(
+                  None, "--export-urdf", help="calibrated.urdf (with --measurements)"),
               quiet: bool = typer.Option(False, "--quiet"),
               debug: bool = typer.Option(False, "--debug")):
     """Simulated calibration: identifiability, accuracy before and after, the studies, and
-    the inverse mode (which tolerances to tighten, keep or loosen)."""
+    the inverse mode (which tolerances to tighten, keep or loosen). With --measurements: one
+    real robot calibrated from its file; exit 0 when its validated accuracy meets
+    spec.after_calibration, 1 when not."""
     def job():
+        if measurements is not None:
+            from .measured import calibrate_measured
+            clash = [o for o, v in (("--robots", robots), ("--studies", studies)) if v is not None]
+            if clash:
+                raise InputError(f"--measurements calibrates one measured robot: "
+                                 f"{' and '.join(clash)} belong to the simulated calibration")
+            return calibrate_measured(design, measurements, validate=validate,
+                                      drop_outliers=drop_outliers, json_out=json_out,
+                                      html_out=html_out, export_parameters=export_parameters,
+                                      export_urdf=export_urdf, quiet=quiet)
+        only = [o for o, v in (("--validate", validate), ("--drop-outliers", drop_outliers),
+                               ("--html", html_out), ("--export-parameters", export_parameters),
+                               ("--export-urdf", export_urdf)) if v]
+        if only:
+            raise InputError(f"{', '.join(only)}: only with --measurements (a measured robot)")
         from calibration.studies import STUDIES
 
         from ..analysis import SCHEMA_VERSION
         from ..schema import load_design
-        chosen = () if studies.strip() == "none" else tuple(x.strip() for x in studies.split(",") if x.strip())
+        studies_ = studies if studies is not None else \
+            "selection,measurements,noise,compliance,region,observability"
+        chosen = () if studies_.strip() == "none" else tuple(x.strip() for x in studies_.split(",") if x.strip())
         bad = [x for x in chosen if x not in STUDIES]
         if bad:
             raise InputError(f"--studies: unknown {', '.join(bad)}; choose from {', '.join(STUDIES)}")

@@ -284,3 +284,46 @@ def print_asbuilt(data: dict) -> None:
         out.print(f"  note: {n}", markup=False, soft_wrap=True)
 
 
+
+
+def print_measured_robot(data: dict) -> None:
+    """One robot calibrated from its measurement file."""
+    c = data["calibration"]
+    v = c["validation"]
+    m = data["measurements"]
+    out.print(f"[bold]{data['design']['name']}[/bold] — one measured robot, {m['file']} "
+              f"({m['layout']} layout, {m['rows']} configurations)", soft_wrap=True)
+    out.print(f"  identified {c['parameters_fitted']} of {c['parameters_total']} geometric "
+              f"parameters and compliances ({c['parameters_identifiable']} identifiable, "
+              f"condition number {c['condition_number']:.3g}); {c['message']}", markup=False,
+              soft_wrap=True)
+    out.print(f"  residual RMS {fmt_mm(c['residual_rms_mm'])} mm (nominal model: "
+              f"{fmt_mm(c['residual_rms_before_mm'])} mm)", markup=False)
+    t = Table(title="Identified parameters (largest relative to their std)", title_justify="left")
+    for col in ("parameter", "value", "std", "unit", "status"):
+        t.add_column(col, justify="left" if col in ("parameter", "unit", "status") else "right")
+    shown = sorted((p for p in c["identified"] if p["status"] in ("alone", "in_combination")),
+                   key=lambda p: -abs(p["value"]) / max(p["std"], 1e-300))
+    for p in shown[:12]:
+        t.add_row(p["name"], f"{p['value']:+.4g}", f"{p['std']:.2g}", p["unit"], p["status"])
+    out.print(t)
+    _more(min(12, len(shown)), len(shown))
+    for x in c["identified_compliance"]:
+        k = x["stiffness_N_m_per_rad"]
+        out.print(f"  compliance {x['joint']}: {x['value']:.4g} ± {x['std']:.2g} rad/(N·m)"
+                  + (f" (stiffness {k:.4g} N·m/rad)" if k else ""), markup=False)
+    for o in c["outliers"]:
+        out.print(f"  outlier: line {o['line']} (configuration {o['configuration']}, "
+                  f"p = {o['p']:.2g} < {o['threshold_p']:.2g})"
+                  + (" — left out" if o["dropped"] else ""), markup=False)
+    out.print(f"  validation ({v['method']}, instrument noise included): mean "
+              f"{fmt_mm(v['mean_mm'])}, RMS {fmt_mm(v['rms_mm'])}, max {fmt_mm(v['max_mm'])} mm",
+              markup=False, soft_wrap=True)
+    for n in c["notes"]:
+        out.print(f"  note: {n}", markup=False, soft_wrap=True)
+    for what, path in data.get("exports", {}).items():
+        out.print(f"  wrote {what}: {path}", markup=False)
+    if "spec_met" in v:
+        verdict = "[green]SPEC MET[/green]" if v["spec_met"] else "[red]SPEC NOT MET[/red]"
+        out.print(f"{verdict}: validated {v['metric']} {fmt_mm(v['metric_mm'])} mm against "
+                  f"{v['spec_mm']:g} mm after calibration")

@@ -1,0 +1,174 @@
+"""One robot calibrated from its measurement file (`calibrate --measurements`),
+round trip: a robot with known errors is simulated with the project's
+measurement simulation, its measurements written in both layouts by the
+test's own writers, calibrated from the file, and its accuracy compared
+with the true robot; the exported URDF (Pinocchio) and `analyse
+--identified` give the calibrated positions."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from calibration.simulate import simulate_measurements, true_positions
+from calibration.studies import Simulator
+from tolerance.cli import app
+from tolerance.sampling import workspace_poses
+from tolerance.schema import load_design
+
+ROOT = Path(__file__).resolve().parents[2]
+DESIGN = ROOT / "examples" / "puma560.yaml"
+runner = CliRunner()
+SIGMA = 5e-5                  # the design's tracker σ per axis [m]
+
+
+def run(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def write_figaroh(path, names, q, p):
+    lines = [",".join(["x1", "y1", "z1"] + list(names))]
+    lines += [",".join(repr(float(v)) for v in np.r_[pk, qk]) for qk, pk in zip(q, p)]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def write_eol(path, names, q, p):
+    lines = [",".join(["robot"] + [f"{n}_deg" for n in names] + ["x_mm", "y_mm", "z_mm"])]
+    lines += [",".join(["SN7"] + [repr(float(v)) for v in np.r_[np.degrees(qk), pk * 1e3]])
+              for qk, pk in zip(q, p)]
+    path.write_text("\n".join(lines) + "\n")
+
+
+@pytest.fixture(scope="module")
+def robot(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("robot")
+    d = load_design(DESIGN)
+    sim = Simulator(d, seed=31)
+    q = sim.measurement_poses(sim.base_case())
+    delta, cm = sim.robot(0)
+    cal = d.calibration
+    kw = dict(encoder_resolution=sim.resolution, compliance=cm, noise_position=SIGMA,
+              T_instrument_base=cal.T_instrument_base)
+    meas = simulate_measurements(d.model, delta, q, rng=np.random.default_rng(5), **kw)
+    q_h = workspace_poses(d.workspace.limits, 60, "random", seed=77)
+    held = simulate_measurements(d.model, delta, q_h, rng=np.random.default_rng(6), **kw)
+    write_figaroh(tmp / "robot_fig.csv", d.model.joint_names, meas.q_read, meas.positions)
+    write_eol(tmp / "robot_eol.csv", d.model.joint_names, meas.q_read, meas.positions)
+    write_figaroh(tmp / "held.csv", d.model.joint_names, held.q_read, held.positions)
+    q_f = workspace_poses(d.workspace.limits, 200, "random", seed=78)
+    truth = true_positions(d.model, delta, q_f, compliance=cm,
+                           encoder_resolution=sim.resolution, rng=np.random.default_rng(7))
+    return dict(tmp=tmp, design=d, sim=sim, q=meas.q_read, p=meas.positions, q_f=q_f,
+                truth=truth)
+
+
+def _calibrate(robot, name, *extra):
+    tmp = robot["tmp"]
+    out = tmp / f"{name}.json"
+    r = run("calibrate", DESIGN, "--measurements", tmp / name, "--json", out, *extra)
+    assert r.exit_code in (0, 1), r.output
+    data = json.loads(out.read_text())
+    met = data["calibration"]["validation"]["spec_met"]
+    assert r.exit_code == (0 if met else 1)
+    return data, r.output
+
+
+def test_both_layouts_identify_the_same_robot(robot):
+    a, text = _calibrate(robot, "robot_fig.csv")
+    b, _ = _calibrate(robot, "robot_eol.csv")
+    assert a["measurements"]["layout"] == "figaroh" and b["measurements"]["layout"] == "end_of_line"
+    ca, cb = a["calibration"], b["calibration"]
+    assert ca["kind"] == "measured-robot" and len(ca["identified"]) == 42 + 2
+    for pa, pb in zip(ca["identified"], cb["identified"]):
+        assert pa["name"] == pb["name"] and pa["status"] == pb["status"]
+        assert pa["value"] == pytest.approx(pb["value"], rel=1e-8, abs=1e-10)
+    assert {p["status"] for p in ca["identified"]} <= {"alone", "in_combination",
+                                                       "not_identified", "weak"}
+    assert ca["validation"]["method"] == "5-fold cross-validation"
+    # compliances printed, and the two drives of the design identified
+    assert [x["joint"] for x in ca["identified_compliance"]] == ["J2", "J3"]
+    assert "compliance J2:" in text and "compliance J3:" in text
+    # residuals at the noise: √3·σ for a 3-D point, within sampling (80 points, 25+2 fitted)
+    assert 0.8 * np.sqrt(3) * SIGMA * 1e3 < ca["residual_rms_mm"] < 1.1 * np.sqrt(3) * SIGMA * 1e3
+
+
+def _calibrated_positions(d, ident, q):
+    """The calibrated model of identified.yaml at readings q: δ and the
+    compliances, torques from the design's masses (Pinocchio's gravity)."""
+    delta = np.array(ident["si"]["delta"])
+    c = np.array(ident["si"]["compliance"])
+    sim = Simulator(d)
+    q_eff = np.array(q, dtype=float)
+    if c.size:
+        tau = sim.gravity.torques(q_eff)[:, sim.drive_joints]
+        q_eff[:, sim.drive_joints] -= c * tau
+    return d.model.tool_position(q_eff, delta)
+
+
+def test_round_trip_accuracy_urdf_and_identified(robot):
+    tmp, d = robot["tmp"], robot["design"]
+    data, _ = _calibrate(robot, "robot_fig.csv", "--validate", tmp / "held.csv",
+                         "--export-parameters", tmp / "identified.yaml",
+                         "--export-urdf", tmp / "calibrated.urdf")
+    ident = yaml.safe_load((tmp / "identified.yaml").read_text())
+    assert len(ident["parameters"]) == 42
+    assert ident["measurements"]["sha256"] == data["measurements"]["sha256"]
+    # the calibrated model against the true robot over the workspace (no noise)
+    err = np.linalg.norm(_calibrated_positions(d, ident, robot["q_f"]) - robot["truth"], axis=-1)
+    before = np.linalg.norm(d.model.tool_position(robot["q_f"]) - robot["truth"], axis=-1)
+    rms = np.sqrt(np.mean(err ** 2))
+    assert rms < SIGMA and np.sqrt(np.mean(before ** 2)) > 10 * rms
+    # held-out residuals: the model's error and the instrument's noise together
+    v = data["calibration"]["validation"]
+    assert v["method"] == "held_out" and v["configurations"] == 60
+    expected = np.sqrt(3 * SIGMA ** 2 + rms ** 2) * 1e3
+    assert v["rms_mm"] == pytest.approx(expected, rel=0.2)
+    # the URDF: Pinocchio's forward kinematics = the identified geometric model
+    pm = pin.buildModelFromUrdf(str(tmp / "calibrated.urdf"))
+    pd_ = pm.createData()
+    fid = pm.getFrameId("tool_point")
+    q = robot["q_f"][:50]
+    p_pin = []
+    for qk in q:
+        pin.framesForwardKinematics(pm, pd_, qk)
+        p_pin.append(pd_.oMf[fid].translation.copy())
+    np.testing.assert_allclose(np.array(p_pin), d.model.tool_position(q, np.array(ident["si"]["delta"])),
+                               atol=1e-9, rtol=0)
+
+
+def test_measurements_do_not_combine_with_the_simulation(robot):
+    r = run("calibrate", DESIGN, "--measurements", robot["tmp"] / "robot_fig.csv", "--robots", 5)
+    assert r.exit_code == 2 and "--robots" in r.output
+    r = run("calibrate", DESIGN, "--export-urdf", robot["tmp"] / "x.urdf")
+    assert r.exit_code == 2 and not (robot["tmp"] / "x.urdf").exists()
+
+
+def test_bad_file_exit_2_located_nothing_written(robot):
+    tmp = robot["tmp"]
+    text = (tmp / "robot_fig.csv").read_text().splitlines()
+    fields = text[3].split(",")
+    fields[1] = "nan"
+    text[3] = ",".join(fields)
+    (tmp / "bad.csv").write_text("\n".join(text) + "\n")
+    out = tmp / "bad.json"
+    r = run("calibrate", DESIGN, "--measurements", tmp / "bad.csv", "--json", out,
+            "--export-urdf", tmp / "bad.urdf")
+    assert r.exit_code == 2
+    assert "bad.csv:4:2: y1: not a finite number" in r.output
+    assert not out.exists() and not (tmp / "bad.urdf").exists()
+
+
+def test_an_outlier_is_flagged_and_dropped(robot):
+    tmp, q, p = robot["tmp"], robot["q"], robot["p"].copy()
+    p[17] += [0.0, 0.0, 1.5e-3]                          # a 1.5 mm blunder on configuration 18
+    write_figaroh(tmp / "blunder.csv", robot["design"].model.joint_names, q, p)
+    data, _ = _calibrate(robot, "blunder.csv")
+    out = data["calibration"]["outliers"]
+    assert [o["line"] for o in out] == [19] and not out[0]["dropped"]       # header is line 1
+    kept, _ = _calibrate(robot, "blunder.csv", "--drop-outliers")
+    assert kept["calibration"]["outliers"][0]["dropped"]
+    assert kept["calibration"]["settings"]["used"] == 79
+    assert kept["calibration"]["residual_rms_mm"] < 0.8 * data["calibration"]["residual_rms_mm"]
