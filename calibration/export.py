@@ -189,6 +189,8 @@ def identified_yaml(design, robot, *, measurement_sha256: str, measurement_file:
         "si": {"delta": [float(v) for v in robot.delta],
                "compliance": [] if robot.compliance is None else
                [float(v) for v in robot.compliance],
-               "covariance_delta": robot.covariance[:len(robot.delta), :len(robot.delta)].tolist()},
+               "compliance_joints": list(robot.compliance_joints),
+               "names": list(robot.names),
+               "covariance": robot.covariance.tolist()},
     }
     return yaml.safe_dump(doc, sort_keys=False, allow_unicode=True, width=100)

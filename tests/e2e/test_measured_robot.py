@@ -172,3 +172,42 @@ def test_an_outlier_is_flagged_and_dropped(robot):
     assert kept["calibration"]["outliers"][0]["dropped"]
     assert kept["calibration"]["settings"]["used"] == 79
     assert kept["calibration"]["residual_rms_mm"] < 0.8 * data["calibration"]["residual_rms_mm"]
+
+
+def test_analyse_identified_gives_the_calibrated_positions(robot):
+    from tolerance.analysis import design_poses
+    tmp, d = robot["tmp"], robot["design"]
+    ident_path = tmp / "identified2.yaml"
+    _calibrate(robot, "robot_fig.csv", "--export-parameters", ident_path)
+    out = tmp / "an.json"
+    r = run("analyse", DESIGN, "--identified", ident_path, "--json", out)
+    assert r.exit_code in (0, 1), r.output
+    c = json.loads(out.read_text())["calibrated_robot"]
+    ident = yaml.safe_load(ident_path.read_text())
+    poses = design_poses(d, d.analysis.seed)
+    p_cal = _calibrated_positions(d, ident, poses)
+    np.testing.assert_allclose(np.array(c["deviation_from_nominal"]["per_pose_mm"]) / 1e3,
+                               np.linalg.norm(p_cal - d.model.tool_position(poses), axis=-1),
+                               atol=1e-12)
+    # prediction std √trace(JΣJᵀ) with J by central differences of the calibrated model
+    theta = np.r_[ident["si"]["delta"], ident["si"]["compliance"]]
+    cov = np.array(ident["si"]["covariance"])
+    n = len(ident["si"]["delta"])
+    J = np.empty((len(poses), 3, theta.size))
+    for k in range(theta.size):
+        h = 1e-7 if k < n else 1e-9
+        for sgn in (1, -1):
+            t = theta.copy()
+            t[k] += sgn * h
+            pk = _calibrated_positions(d, {"si": {"delta": t[:n], "compliance": t[n:]}}, poses)
+            J[:, :, k] = pk / (2 * h) if sgn == 1 else J[:, :, k] - pk / (2 * h)
+    std = np.sqrt(np.einsum("pik,kl,pil->p", J, cov, J))
+    np.testing.assert_allclose(np.array(c["prediction_std"]["per_pose_mm"]) / 1e3, std,
+                               rtol=1e-4, atol=1e-9)
+    # a design with other tolerances is refused
+    other = tmp / "other.yaml"
+    other.write_text(DESIGN.read_text().replace("±0.05 mm", "±0.06 mm"))
+    for f in (ROOT / "examples").glob("*.urdf"):
+        (tmp / f.name).write_text(f.read_text())
+    r = run("analyse", other, "--identified", ident_path)
+    assert r.exit_code == 2 and "identified with other tolerances" in r.output

@@ -77,10 +77,16 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             geometry_only: bool = typer.Option(
                 False, "--geometry-only",
                 help="leave out drive compliance, bearing tilt and encoder quantisation"),
+            identified: Optional[Path] = typer.Option(
+                None, "--identified", help="identified.yaml of one calibrated robot: that robot "
+                                           "over the workspace instead of a population"),
             quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress bar"),
             debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
     """Forward mode: Monte-Carlo accuracy of robots built to the design."""
     def job():
+        if identified is not None:
+            from .measured import analyse_identified
+            return analyse_identified(design, identified, json_out=json_out, quiet=quiet)
         from ..analysis import analyse as run
         from ..schema import load_design
         if sobol_n is not None and sobol_n & (sobol_n - 1):

@@ -103,3 +103,30 @@ def _view(data, generated_at):
                       generated_at=generated_at, tool_version=data["tool_version"],
                       verdict=verdict, verdict_ok=met is not False, facts=facts,
                       tables=tuple(tables), plot_svg="", notes=tuple(c["notes"]))
+
+
+def analyse_identified(design: Path, identified: Path, *, json_out, quiet: bool) -> int:
+    """`analyse --identified`: one calibrated robot over the design's workspace."""
+    from calibration.identified import IdentifiedError, calibrated_workspace, load_identified
+
+    from ..analysis import SCHEMA_VERSION, design_poses
+    from ..schema import load_design
+    from .summary import print_calibrated_robot
+    d = load_design(design)
+    try:
+        ident = load_identified(identified, d)
+    except IdentifiedError as e:
+        raise InputError(str(e))
+    poses = design_poses(d, d.analysis.seed)
+    res = calibrated_workspace(d, ident, poses)
+    data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
+            "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
+            "identified": {"file": str(identified), "measurements_sha256": ident.measurements_sha256},
+            "calibrated_robot": res.to_dict(d.spec)}
+    if json_out is not None:
+        import json
+        write_atomic(json_out, json.dumps(data, indent=1, allow_nan=False))
+    if not quiet:
+        print_calibrated_robot(data)
+    met = data["calibrated_robot"]["deviation_from_nominal"]["spec_met"]
+    return EXIT_MET if met else EXIT_NOT_MET

@@ -327,3 +327,18 @@ def print_measured_robot(data: dict) -> None:
         verdict = "[green]SPEC MET[/green]" if v["spec_met"] else "[red]SPEC NOT MET[/red]"
         out.print(f"{verdict}: validated {v['metric']} {fmt_mm(v['metric_mm'])} mm against "
                   f"{v['spec_mm']:g} mm after calibration")
+
+
+def print_calibrated_robot(data: dict) -> None:
+    """`analyse --identified`: one calibrated robot over the workspace."""
+    c = data["calibrated_robot"]
+    dev, sd = c["deviation_from_nominal"], c["prediction_std"]
+    out.print(f"[bold]{data['design']['name']}[/bold] — the robot calibrated in "
+              f"{data['identified']['file']}, over {c['poses']} workspace poses", soft_wrap=True)
+    out.print(f"  deviation from the nominal model: mean {fmt_mm(dev['mean_mm'])}, max "
+              f"{fmt_mm(dev['max_mm'])} mm ({c['metric']} {fmt_mm(dev['metric_mm'])} mm against "
+              f"the {dev['spec_mm']:g} mm spec: {'met' if dev['spec_met'] else 'not met'} "
+              f"uncalibrated)", markup=False, soft_wrap=True)
+    out.print(f"  prediction std of the calibrated model: mean {fmt_mm(sd['mean_mm'], 4)}, max "
+              f"{fmt_mm(sd['max_mm'], 4)} mm (instrument noise of the calibration)",
+              markup=False, soft_wrap=True)
