@@ -71,6 +71,6 @@ def test_asbuilt_bad_file_is_exit_2_with_the_line(tmp_path):
     bad.write_text("robot,J1_deg,J2_deg,J3_deg,J4_deg,J5_deg,J6_deg,x_mm,y_mm,z_mm\n"
                    "A,0,0,0,0,0,0,1,2,3\nB,0,0,0,0,0,zero,1,2,3\n")
     r = run("asbuilt", EXAMPLES / "puma560.yaml", bad)
-    assert r.exit_code == 2 and "eol.csv:3: J6_deg: expected a number" in r.output
+    assert r.exit_code == 2 and "eol.csv:3:7: J6_deg: expected a number" in r.output
     r = run("asbuilt", EXAMPLES / "ur5.yaml", bad)                # no calibration section
     assert r.exit_code == 2 and "calibration" in r.output
