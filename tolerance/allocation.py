@@ -28,7 +28,7 @@ import numpy as np
 
 MAX_FACTOR = 4.0         # bounds, relative to the design's bands: the first-order
 MIN_FACTOR = 0.25        # model is not trusted beyond them
-GROWTH_WITHOUT_SPEC = 0.10   # without a spec (or when it is missed already): tolerated growth
+GROWTH_WITHOUT_SPEC = 0.10   # without an after-calibration promise: tolerated growth
 EDGE_LOW = 0.98          # an active constraint is at its edge within EDGE_LOW … 1 × its limit
 EDGE_TARGET = 0.99       # where the rescaling aims
 EDGE_ITERATIONS = 8
@@ -363,7 +363,7 @@ def design_problems(design, *, prepared=None, transfer=None, forward=None, seed=
         c = fwd_cons(spec.accuracy)
         out["without_calibration"] = Problem(
             tol, items, [c], lambda s: {c.name: fwd_sim(s)}, " without calibration")
-    if prepared is not None and transfer is not None:
+    if prepared is not None and transfer is not None and binding != "uncalibrated":
         p = prepared
         h = transfer.mean_square(C, m2, after=True)
         total = float(np.mean(p.main.error_after ** 2))

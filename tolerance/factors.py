@@ -36,7 +36,7 @@ import numpy as np
 
 from .propagate import robot_metric
 from .sampling import Stream, block_rng
-from .stats import quantile_estimate, wilson_interval
+from .stats import quantile_estimate, verdict
 
 CONFIRM_TOP = 3          # variants confirmed by a full simulation
 
@@ -412,7 +412,7 @@ def _variant_simulator(sim, scales):
     return out
 
 
-def _figures(errors, spec, promise):
+def _figures(errors, spec, promise, looks=1):
     """The figures of one population of |after| (R, V) [m] → dict (mm)."""
     per_robot = np.sort(robot_metric(errors, spec.metric))
     fig = quantile_estimate(per_robot, spec.yield_required, assume_sorted=True)
@@ -423,19 +423,9 @@ def _figures(errors, spec, promise):
            "figure_ci_mm": [None if not np.isfinite(b) else b * 1e3 for b in (fig.low, fig.high)],
            "verdict": None}
     if promise is not None:
-        out["verdict"] = _verdict(per_robot, promise, spec.yield_required)
+        out["verdict"] = verdict(int(np.count_nonzero(per_robot <= promise)), per_robot.size,
+                                 spec.yield_required, looks=looks)
     return out
-
-
-def _verdict(per_robot, limit, yield_required) -> str:
-    """met when the yield's 95 % lower bound clears the required yield,
-    not_met when its upper bound falls short, else not_shown."""
-    y = wilson_interval(int(np.count_nonzero(per_robot <= limit)), per_robot.size)
-    if y.low >= yield_required:
-        return "met"
-    if y.high < yield_required:
-        return "not_met"
-    return "not_shown"
 
 
 @dataclass(frozen=True)
@@ -462,11 +452,12 @@ def what_to_buy(design, prepared, transfer, *, confirm: int = CONFIRM_TOP,
     st = FactorStudy(design, prepared, transfer)
     spec = design.spec
     promise = spec.after_calibration
-    base = _figures(np.linalg.norm(st.sim_after, axis=-1), spec, promise)
+    looks = getattr(prepared, "looks", 1)       # the population's planned looks (growth)
+    base = _figures(np.linalg.norm(st.sim_after, axis=-1), spec, promise, looks)
     rows = []
     for var in st.variants():
         say(f"what to buy: {var.change}")
-        fig = _figures(st.predict(var), spec, promise)
+        fig = _figures(st.predict(var), spec, promise, looks)
         fig["change_rms_pct"] = 100.0 * (fig["after_rms_mm"] / base["after_rms_mm"] - 1.0)
         rows.append((var, {"factor": var.factor, "change": var.change, **fig,
                            "saving": var.saving}))
@@ -475,7 +466,7 @@ def what_to_buy(design, prepared, transfer, *, confirm: int = CONFIRM_TOP,
     downs = sorted([vr for vr in rows if vr[0].saving], key=key)
     for var, row in ups[:confirm]:
         say(f"what to buy: simulating {var.change}")
-        sim = _figures(st.simulate(var), spec, promise)
+        sim = _figures(st.simulate(var), spec, promise, looks)
         sim["change_rms_pct"] = 100.0 * (sim["after_rms_mm"] / base["after_rms_mm"] - 1.0)
         row["simulated"] = sim
     settings = {"robots": st.R, "base": base, "confirmed": min(confirm, len(ups)),
