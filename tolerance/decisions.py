@@ -80,6 +80,7 @@ class InverseResult:
     settings: dict = field(default_factory=dict)
     notes: tuple = ()
     factors: Optional[dict] = None   # factors.FactorsResult.to_dict(): what to buy
+    sensitivity: Optional[dict] = None   # sensitivity_calibrated: Sobol after calibration
 
     def to_dict(self) -> dict:
         mm = lambda x: float(np.sqrt(max(x, 0.0)) * 1e3)
@@ -98,6 +99,7 @@ class InverseResult:
             "allocation": self.allocation,
             "notes": list(self.notes),
             **(self.factors or {}),
+            **(self.sensitivity or {}),
         }
 
 
@@ -597,9 +599,11 @@ def forward_figure(design, *, seed: Optional[int] = None, samples: int = FORWARD
 
 def calibration_and_decisions(design, *, seed: Optional[int] = None,
                               robots: Optional[int] = None, studies=(), physical: bool = True,
-                              progress: Optional[Callable[[str], None]] = None):
+                              progress: Optional[Callable[[str], None]] = None,
+                              sensitivity=False):
     """The calibration block (`calibration.studies.calibrate_design`) and the
-    inverse mode on the same calibrated robots: (dict, InverseResult)."""
+    inverse mode on the same calibrated robots: (dict, InverseResult);
+    sensitivity (True or a Sobol N): also Sobol after calibration."""
     from calibration.studies import calibrate_design, prepare_calibration
     from threadpoolctl import threadpool_limits
     say = progress or (lambda _: None)
@@ -610,6 +614,12 @@ def calibration_and_decisions(design, *, seed: Optional[int] = None,
         cal = calibrate_design(design, prepared=prep, studies=studies, progress=progress)
         inv = inverse_mode(design, prepared=prep, progress=progress,
                            forward=forward_figure(design, seed=seed, physical=physical))
+        if sensitivity:
+            from .sensitivity_calibrated import sensitivity_after_calibration_json
+            say("Sobol sensitivity after calibration")
+            n = None if sensitivity is True else int(sensitivity)     # True, or its N
+            inv = dataclasses.replace(inv, sensitivity=sensitivity_after_calibration_json(
+                design, prep, n=n))
     after = cal["after"]
     if "verdict" in after:
         after["binding"] = binds(design.spec, calibrated=True)

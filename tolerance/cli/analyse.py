@@ -21,16 +21,19 @@ from .common import (
     _write_results,
     app,
 )
-from .summary import out, print_calibration, print_inverse, print_summary
+from .summary import (out, print_calibration, print_inverse, print_sensitivity_after_calibration,
+                      print_summary)
 
 
-def _calibrate_and_decide(d, *, seed, robots=None, studies=(), physical=True, quiet=False):
+def _calibrate_and_decide(d, *, seed, robots=None, studies=(), physical=True, quiet=False,
+                          sensitivity=False):
     """The calibration block and the inverse mode on the same robots:
     (calibration dict, inverse-mode dict). calibration_and_decisions keeps
     BLAS on one thread itself (identification matrices are tiny)."""
     from ..decisions import calibration_and_decisions
     bar, say = _spinner(quiet)
-    kw = dict(seed=seed, robots=robots, studies=studies, physical=physical, progress=say)
+    kw = dict(seed=seed, robots=robots, studies=studies, physical=physical, progress=say,
+              sensitivity=sensitivity)
     if bar is None:
         cal, inv = calibration_and_decisions(d, **kw)
     else:
@@ -51,6 +54,9 @@ def add_calibration(data: dict, cal: dict, inv: dict) -> None:
     data["allocation"] = inv["allocation"]
     data["inverse"] = {k: inv[k] for k in INVERSE_KEYS if k in inv}
     data["inverse"]["notes"] = inv.get("notes", [])    # the engine's warnings, kept beside them
+    for key in ("sensitivity_after_calibration", "sensitivity_after_calibration_details"):
+        if key in inv:
+            data[key] = inv[key]
 
 
 def binding_verdicts(data: dict) -> dict:
@@ -137,7 +143,9 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             else with_calibration
         if run_calibration:
             cal, inv = _calibrate_and_decide(d, seed=seed, physical=not geometry_only,
-                                             quiet=quiet)
+                                             quiet=quiet,
+                                             sensitivity=("sensitivity_details" in data) and
+                                             (sobol_n or True))
             add_calibration(data, cal, inv)
         from ..report import build_view
         _write_results(data, json_out, html_out,
@@ -147,6 +155,8 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             if cal is not None:
                 print_calibration(data)
                 print_inverse(data)
+                if "sensitivity_after_calibration" in data:
+                    print_sensitivity_after_calibration(data)
             elif d.calibration is not None:
                 out.print("The simulated calibration and the inverse mode were left out "
                           "(--no-calibration).", markup=False, soft_wrap=True)

@@ -126,6 +126,15 @@ def print_sensitivity(result: dict, top: int = 10) -> None:
         out.print(f"by {g} (ST): {parts}", markup=False)
 
 
+def print_sensitivity_after_calibration(result: dict, top: int = 10) -> None:
+    """Sobol after calibration, in the forward table's form."""
+    out.print("Sensitivity after calibration (which tolerances still matter once the robots "
+              "are calibrated):", markup=False)
+    print_sensitivity({"sensitivity": result["sensitivity_after_calibration"],
+                       "sensitivity_details": result["sensitivity_after_calibration_details"]},
+                      top)
+
+
 def print_calibration(result: dict) -> None:
     c = result["calibration"]
     s = c["settings"]

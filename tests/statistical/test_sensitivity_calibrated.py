@@ -1,0 +1,117 @@
+"""Sobol sensitivity after calibration (`tolerance.sensitivity_calibrated`):
+against the closed form of a linear output, and against brute force — every
+row's robot measured, identified and validated again by code written here."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+from SALib.analyze import sobol as sobol_analyze
+from SALib.sample import sobol as sobol_sample
+
+import tolerance
+from calibration.identify import identify_population, tool_poses
+from calibration.simulate import simulate_measurements
+from calibration.studies import prepare_calibration
+from calibration.transfer import calibration_transfer
+from tolerance.sampling import Stream, block_rng
+from tolerance.sensitivity import group_labels
+from tolerance.sensitivity_calibrated import NON_TOLERANCE, after_calibration_sensitivity
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _design(tmp, validation=50, robots=40):
+    """The UR5 example measured at 12 poses with a 0.2 mm instrument: weak
+    directions are left out of the fit, so tolerances stay after calibration
+    beside the noise."""
+    src = (ROOT / "examples/ur5.yaml").read_text()
+    src += ("\ncalibration:\n  measurements: 12\n  measure: position\n"
+            "  noise: {position: 0.2 mm}\n"
+            "  instrument: {known: true, xyz: [2000, 0, 0], rpy: [0, 0, 180], "
+            "units: {length: mm, angle: deg}}\n"
+            f"  poses: {{select: random}}\n  validation_poses: {validation}\n"
+            f"  robots: {robots}\n")
+    path = Path(tmp) / "ur5_noisy.yaml"
+    path.write_text(src)
+    return tolerance.load_design(path)
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    d = _design(tmp_path_factory.mktemp("s"))
+    p = prepare_calibration(d)
+    case = p.case
+    tr = calibration_transfer(d.model, p.q, p.validation, measure=case.measure,
+                              noise_position=case.noise_position,
+                              tolerance_cov=d.tolerances.delta_cov)
+    return d, p, tr
+
+
+def test_one_coordinate_at_one_pose_against_the_closed_form(calibrated):
+    d, p, tr = calibrated
+    v, i = 7, 2
+    res = after_calibration_sensitivity(d, p, tr, n=4096, output="coordinate", pose=v,
+                                        coordinate="z", seed=3)
+    tol = d.tolerances
+    # linear output: each input's variance share; the robot index is uniform
+    # over the R robots, so their non-tolerance parts enter with ddof = 0
+    a = tol.coefficient_matrix @ tr.after[v, i]                        # (D,) [m per unit]
+    part = a ** 2 * tol.input_sigma ** 2
+    e_robot = _vectors(d, p)[:, v, i] - p.main.deltas_true @ tr.after[v, i]
+    var = part.sum() + np.var(e_robot)
+    share = np.append(part, np.var(e_robot)) / var
+    assert res.names[-1] == NON_TOLERANCE
+    assert share[-1] > 0.2 and share[:-1].max() > 0.05               # both kinds matter
+    for est, conf in ((res.S1, res.S1_conf), (res.ST, res.ST_conf)):
+        # 3σ of each estimate (its 95 % half-width is 1.96σ)
+        assert np.all(np.abs(est - share) <= 1.53 * conf + 1e-6), np.abs(est - share) / conf
+
+
+def _vectors(d, p):
+    """The simulated robots' after-calibration error vectors, rebuilt here."""
+    val = p.validation
+    truth = np.stack([d.model.tool_position(val, delta) for delta in p.main.deltas_true])
+    pred = tool_poses(d.model, val, p.main.deltas_hat)[1]
+    e = truth - pred
+    assert np.allclose(np.linalg.norm(e, axis=-1), p.main.error_after, atol=1e-12)
+    return e
+
+
+def test_grouped_indices_against_brute_force(calibrated):
+    d, p, tr = calibrated
+    tol, cal = d.tolerances, d.calibration
+    labels = group_labels(tol, "kind") + [NON_TOLERANCE]
+    names = list(tol.names) + [NON_TOLERANCE]
+    mine = after_calibration_sensitivity(d, p, tr, n=1024, output="rms", groupings=("kind",),
+                                         seed=5)
+    g = mine.groups["kind"]
+    # brute force: the same kind of rows, every robot calibrated again
+    problem = {"num_vars": len(names), "names": names, "bounds": [[0.0, 1.0]] * len(names),
+               "groups": labels}
+    U = sobol_sample.sample(problem, 256, calc_second_order=False, seed=11)
+    x = tol.inputs_from_unit(U[:, :-1])
+    r = np.minimum((U[:, -1] * p.robots).astype(int), p.robots - 1)
+    deltas = tol.to_deltas(x)
+    meas = np.stack([simulate_measurements(
+        d.model, delta, p.q, noise_position=cal.noise_position,
+        T_instrument_base=cal.T_instrument_base,
+        rng=block_rng(p.sim.seed, Stream.NOISE, int(rr))).positions
+        for delta, rr in zip(deltas, r)])
+    pop = identify_population(d.model, p.q, meas, noise_position=cal.noise_position,
+                              tolerance_cov=tol.delta_cov,
+                              T_instrument_base=cal.T_instrument_base)
+    truth = np.stack([d.model.tool_position(p.validation, delta) for delta in deltas])
+    pred = tool_poses(d.model, p.validation, pop.delta)[1]
+    y = np.sqrt(np.mean(np.sum((truth - pred) ** 2, axis=-1), axis=1))    # RMS over the poses
+    bf = sobol_analyze.analyze(problem, y, calc_second_order=False, seed=13)
+    order = list(dict.fromkeys(labels))
+    for k, name in enumerate(order):
+        j = g.names.index(name)
+        for key in ("S1", "ST"):
+            diff = abs(bf[key][k] - getattr(g, key)[j])
+            # 3σ of the difference of two independent estimates
+            bound = 1.53 * np.hypot(bf[f"{key}_conf"][k], getattr(g, f"{key}_conf")[j])
+            assert diff <= bound, (name, key, bf[key][k], getattr(g, key)[j], bound)
+    # what brute force says matters does matter here
+    assert bf["ST"][order.index(NON_TOLERANCE)] > 0.1
+    assert max(bf["ST"][order.index("length")], bf["ST"][order.index("angle")]) > 0.1

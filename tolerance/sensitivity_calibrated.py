@@ -1,0 +1,170 @@
+"""Sobol sensitivity of the accuracy after calibration: which tolerances
+still matter once the robots are calibrated.
+
+Each row of the Saltelli design is a robot whose error at the validation
+poses after calibration is
+
+    e(x, r) = T·δ(x) + N_r
+
+T the first-order transfer of the identification (`calibration.transfer`:
+what calibration leaves of each error), δ(x) the errors of the row's
+tolerance inputs x, and N_r what robot r of the design's calibrated
+population has besides its tolerances — instrument noise, drive deflection
+with its own masses, encoder quantisation, bearing tilt, non-linearity —
+taken from the simulation (its error vector minus T·δ_r). The robot index r
+is one extra input (uniform over the R robots), so noise, masses and encoder
+draws are swapped as one group and do not inflate every ST. The output is
+the design's robot metric (or its sensitivity output) over the validation
+poses; groupings as in the forward mode (`tolerance.sensitivity`), with the
+extra input a group of its own. Indices, intervals and convergence are
+`sensitivity.sobol_for_function`'s (SALib).
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Optional
+
+import numpy as np
+
+from .propagate import robot_metric
+from .sensitivity import (COORDINATES, Convergence, _groupings, group_labels,
+                          sobol_for_function)
+from .tolerances import ToleranceInput, ToleranceSet
+
+NON_TOLERANCE = "non-tolerance (noise, drives, encoders)"
+DEFAULT_N = 1024
+MAX_N = 4096             # the convergence mode doubles N up to here
+
+
+def robot_parts(design, prepared, transfer):
+    """(T (V, 3, n_params), N (R, V, 3)): the transfer and each robot's
+    non-tolerance part of its simulated after-calibration error [m]."""
+    from .factors import FactorStudy
+    st = FactorStudy(design, prepared, transfer)
+    T = transfer.after
+    N = st.sim_after - np.einsum("vip,rp->rvi", T, prepared.main.deltas_true)
+    return T, N
+
+
+def after_function(design, T, N, *, output="metric", pose=None, coordinate=None):
+    """callable(x (rows, D + 1)) → output per row, and its description."""
+    tol = design.tolerances
+    R, V = N.shape[0], N.shape[1]
+    D = tol.n_inputs
+    if output in ("coordinate", "norm"):
+        if pose is None or not 0 <= int(pose) < V:
+            raise ValueError(f"pose must be a validation pose index in 0 … {V - 1}, got {pose!r}")
+        pose = int(pose)
+    if output == "coordinate" and coordinate not in COORDINATES:
+        raise ValueError(f"coordinate must be one of {COORDINATES}, got {coordinate!r}")
+    Tf = T.reshape(V * 3, -1)
+
+    def func(x):
+        r = np.minimum((x[:, D] * R).astype(int), R - 1)
+        delta = tol.to_deltas(x[:, :D])
+        if output == "coordinate":
+            i = COORDINATES.index(coordinate)
+            return delta @ T[pose, i] + N[r, pose, i]
+        if output == "norm":
+            return np.linalg.norm(delta @ T[pose].T + N[r, pose], axis=-1)
+        e = (delta @ Tf.T).reshape(-1, V, 3) + N[r]
+        norms = np.linalg.norm(e, axis=-1)
+        if output == "mean_square":
+            return np.mean(norms ** 2, axis=1)
+        return robot_metric(norms, "rms" if output == "rms" else design.spec.metric)
+
+    what = {"metric": f"{design.spec.metric} position error over the {V} validation poses",
+            "rms": f"RMS position error over the {V} validation poses",
+            "mean_square": f"mean square position error over the {V} validation poses",
+            "coordinate": f"{coordinate} error at validation pose {pose}",
+            "norm": f"position error at validation pose {pose}"}[output]
+    return func, f"after calibration: {what} [m]"
+
+
+def _settings(design, n, converge):
+    """(output, pose, coordinate, n, converge, groupings) from analysis.sensitivity."""
+    st = design.analysis.sensitivity
+    output, pose, coordinate = "metric", None, None
+    if st is not None and st.output == "rms":
+        output = "rms"
+    elif st is not None and st.output == "pose":
+        pose = st.pose
+        output, coordinate = ("norm", None) if st.coordinate == "norm" else \
+            ("coordinate", st.coordinate)
+    if converge is None and n is None and st is not None and st.converge is not None:
+        c = st.converge
+        converge = Convergence(threshold=c.ci, max_n=min(c.max_n, MAX_N), top=c.top)
+    n = n or (st.n if st is not None and st.n else DEFAULT_N)
+    groupings = tuple(st.groups) if st is not None else ()
+    return output, pose, coordinate, n, converge, groupings
+
+
+def after_calibration_sensitivity(design, prepared, transfer, *, n: Optional[int] = None,
+                                  converge=None, seed: Optional[int] = None,
+                                  output: Optional[str] = None, pose=None, coordinate=None,
+                                  groupings=None, progress=None):
+    """Sobol S1/ST of the after-calibration output (module docstring): a
+    `SensitivityResult` over the design's inputs and the non-tolerance input;
+    its linear_share is each input's first-order share of the after-calibration
+    mean square (the non-tolerance input: the rest)."""
+    out0, pose0, coord0, n, converge, groups0 = _settings(design, n, converge)
+    output = output or out0
+    pose = pose0 if pose is None else pose
+    coordinate = coord0 if coordinate is None else coordinate
+    groupings = groups0 if groupings is None else tuple(groupings)
+    tol = design.tolerances
+    T, N = robot_parts(design, prepared, transfer)
+    func, desc = after_function(design, T, N, output=output, pose=pose, coordinate=coordinate)
+    extra = ToleranceInput(NON_TOLERANCE, "length", "uniform", 0.0, 1.0,
+                           text=f"one of the {N.shape[0]} calibrated robots")
+    ts = ToleranceSet(tuple(tol.inputs) + (extra,), tol.param_names)
+    pairs = [(g, list(group_labels(tol, g)) + [NON_TOLERANCE]) if isinstance(g, str) else
+             (g[0], list(g[1]) + [NON_TOLERANCE]) for g in groupings]
+    _groupings(pairs, ts)
+    seed = design.analysis.seed if seed is None else int(seed)
+    res = sobol_for_function(func, ts, n=n, seed=seed, groupings=pairs, converge=converge,
+                             chunk=max(1, (1 << 18) // max(N.shape[1], 1)), description=desc,
+                             progress=progress)
+    C = tol.coefficient_matrix
+    m2 = tol.input_mean ** 2 + tol.input_sigma ** 2
+    ms = transfer.mean_square(C, m2, after=True) if tol.n_inputs else np.zeros(0)
+    total = float(np.mean(np.sum((N + np.einsum("vip,rp->rvi", T, prepared.main.deltas_true))
+                                 ** 2, axis=-1)))
+    share = np.append(ms, max(total - ms.sum(), 0.0)) / max(total, 1e-300)
+    return dataclasses.replace(res, linear_share=share,
+                               methods={**res.methods, "linear_share":
+                                        "first-order share of the after-calibration mean "
+                                        "square (calibration.transfer); the non-tolerance "
+                                        "input: the rest of the simulated robots' mean square"})
+
+
+def design_transfer(design, prepared):
+    """`calibration.transfer` of the design's calibration case (as the inverse mode builds it)."""
+    from calibration.transfer import calibration_transfer
+    sim, case, q, val = prepared.sim, prepared.case, prepared.q, prepared.validation
+    kw = sim.compliance_arguments(case, q)
+    if kw:
+        kw["compliance_torques_validation"] = sim._torques(val)
+    return calibration_transfer(
+        design.model, q, val, measure=case.measure, noise_position=case.noise_position,
+        noise_orientation=case.noise_orientation if case.measure == "pose" else None,
+        tolerance_cov=design.tolerances.delta_cov, **kw)
+
+
+def sensitivity_after_calibration_json(design, prepared, *, n: Optional[int] = None,
+                                       progress=None) -> dict:
+    """{'sensitivity_after_calibration': records (the forward entries' keys),
+    'sensitivity_after_calibration_details': how they were made}."""
+    from .describe import short_description
+    res = after_calibration_sensitivity(design, prepared, design_transfer(design, prepared),
+                                        n=n, progress=progress)
+    details = res.to_dict()
+    details.pop("inputs")
+    details["short_descriptions"] = {inp.name: short_description(inp)
+                                     for inp in design.tolerances.inputs}
+    details["short_descriptions"][NON_TOLERANCE] = (
+        f"one of the {prepared.robots} calibrated robots: its noise, masses, encoders")
+    details["linear_share_is"] = ("first-order share of the after-calibration mean square "
+                                  "(the non-tolerance input: the rest), not a Sobol index")
+    return {"sensitivity_after_calibration": res.to_records(),
+            "sensitivity_after_calibration_details": details}
