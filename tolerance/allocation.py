@@ -310,10 +310,14 @@ def _next_kappa(c: Constraint) -> float:
 
 
 def _constraint_rows(cons, f, sims, lam):
+    """Per constraint: limit, first order, simulated, active; `verdict` is the
+    yield's at the limit (at the edge the sample can seldom show it)."""
+    verdicts = (sims or {}).get("verdicts", {})
     return [{"name": c.name, "limit_mm": c.limit * 1e3, "first_order_mm": c.first_order(f) * 1e3,
              "simulated_mm": None if sims is None else sims[c.name] * 1e3,
              "ratio": None if sims is None else sims[c.name] / c.limit,
-             "active": bool(l > 0) if np.isfinite(l) else True, "kappa": c.kappa}
+             "active": bool(l > 0) if np.isfinite(l) else True, "kappa": c.kappa,
+             "verdict": verdicts.get(c.name)}
             for c, l in zip(cons, lam)]
 
 
@@ -344,7 +348,7 @@ def design_problems(design, *, prepared=None, transfer=None, forward=None, seed=
     and an after-calibration figure to keep). forward: callable(ToleranceSet)
     → uncalibrated figure [m] (`decisions.forward_figure`)."""
     from .propagate import robot_metric
-    from .stats import quantile_estimate
+    from .stats import quantile_estimate, verdict
     tol, spec = design.tolerances, design.spec
     items = band_costs(tol, design.costs)
     C = tol.coefficient_matrix
@@ -358,11 +362,20 @@ def design_problems(design, *, prepared=None, transfer=None, forward=None, seed=
     def fwd_sim(scale):
         return forward(tol.scaled(scale))
 
+    def fwd_verdict(scale, limit):
+        robots = getattr(forward, "robots", None)
+        if robots is None:
+            return None
+        m = robots(tol.scaled(scale))
+        return verdict(int(np.count_nonzero(m <= limit)), m.size, spec.yield_required)
+
     # without calibration: the uncalibrated spec must be met
     if fwd_cons is not None:
         c = fwd_cons(spec.accuracy)
         out["without_calibration"] = Problem(
-            tol, items, [c], lambda s: {c.name: fwd_sim(s)}, " without calibration")
+            tol, items, [c], lambda s: {c.name: fwd_sim(s),
+                                        "verdicts": {c.name: fwd_verdict(s, c.limit)}},
+            " without calibration")
     if prepared is not None and transfer is not None and binding != "uncalibrated":
         p = prepared
         h = transfer.mean_square(C, m2, after=True)
@@ -385,9 +398,14 @@ def design_problems(design, *, prepared=None, transfer=None, forward=None, seed=
         def sim(scale):
             res = p.sim.run(p.case, p.robots, p.validation, q_measured=p.q, scale=scale,
                             tolerance_cov=tol.scaled(scale).delta_cov)
-            got = {"after_calibration": figure(res.error_after)}
+            per = robot_metric(res.error_after, spec.metric)
+            got = {"after_calibration": figure(res.error_after), "verdicts": {
+                "after_calibration": verdict(int(np.count_nonzero(per <= cons[0].limit)),
+                                             per.size, spec.yield_required,
+                                             looks=getattr(p, "looks", 1))}}
             if len(cons) > 1:
                 got["uncalibrated"] = fwd_sim(scale)
+                got["verdicts"]["uncalibrated"] = fwd_verdict(scale, cons[1].limit)
             return got
         out["with_calibration"] = Problem(tol, items, cons, sim, " with calibration")
     return out

@@ -61,8 +61,10 @@ def _cost(d, f):
 def allocated(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("alloc")
     path = _design(tmp)
-    out = tmp / "a.json"
-    r = CliRunner().invoke(app, ["allocate", str(path), "--json", str(out), "--quiet"])
+    out, html = tmp / "a.json", tmp / "a.html"
+    r = CliRunner().invoke(app, ["allocate", str(path), "--json", str(out), "--html", str(html),
+                                 "--quiet"])
+    assert "Allocation with calibration: bands" in html.read_text()
     return tolerance.load_design(path), r, json.loads(out.read_text())
 
 
@@ -81,6 +83,7 @@ def test_every_active_constraint_sits_at_its_edge(allocated):
         for c in res["constraints"]:
             got = sims[c["name"]]()
             limit = c["limit_mm"] * 1e-3
+            assert c["verdict"] in ("met", "not_met", "not_shown")
             assert got <= limit * (1 + 1e-9), (key, c)
             if c["active"]:
                 assert got >= 0.98 * limit, (key, c)

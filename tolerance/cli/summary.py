@@ -245,7 +245,8 @@ def print_allocation_at_edge(alloc: dict) -> None:
         for c in res["constraints"]:
             out.print(f"  {c['name'].replace('_', ' ')}: simulated {fmt_mm_sig(c['simulated_mm'])} "
                       f"mm = {c['ratio']:.3f} × limit {fmt_mm_sig(c['limit_mm'])} mm (first order "
-                      f"{fmt_mm_sig(c['first_order_mm'])})" + ("" if c["active"] else ", not active"),
+                      f"{fmt_mm_sig(c['first_order_mm'])})" + ("" if c["active"] else ", not active")
+                      + (f"; yield at the limit: {c['verdict']}" if c.get("verdict") else ""),
                       markup=False)
         t = Table(title=f"Bands {what}", title_justify="left")
         for c in ("input", "design", "allocated", "factor", "held at"):
