@@ -39,6 +39,7 @@ from .sampling import Stream, block_rng
 from .stats import quantile_estimate, verdict
 
 CONFIRM_TOP = 3          # variants confirmed by a full simulation
+MAX_ROBOTS = 1024        # robots 0 … MAX_ROBOTS−1 of a grown population are enough to rank
 
 
 @dataclass(frozen=True)
@@ -108,11 +109,11 @@ class FactorStudy:
     """The design's calibrated robots broken into sources once; variants
     recombined from them (module docstring)."""
 
-    def __init__(self, design, prepared, transfer):
+    def __init__(self, design, prepared, transfer, *, max_robots: int = MAX_ROBOTS):
         self.design, self.p, self.transfer = design, prepared, transfer
         sim = prepared.sim
         self.sim, self.case, self.model = sim, prepared.case, design.model
-        self.R = prepared.robots
+        self.R = min(prepared.robots, int(max_robots))
         self.q, self.val = prepared.q, prepared.validation
         cm = sim.compliance if self.case.compliance else None
         self.drives = sorted(cm.drives) if cm is not None else []
@@ -122,7 +123,7 @@ class FactorStudy:
         self.D_instr = np.eye(4) if self.case.instrument_known else \
             np.linalg.solve(T_ib, sim.instrument_true())
         self.R_ib = T_ib[:3, :3]
-        self.deltas = prepared.main.deltas_true                      # (R, n_params)
+        self.deltas = prepared.main.deltas_true[:self.R]             # (R, n_params)
         self._sides, self._est = {}, {}
         self._validation()
 
@@ -161,9 +162,9 @@ class FactorStudy:
         main = self.p.main
         q_val = np.broadcast_to(val, (R,) + val.shape).copy()
         if main.compliance_hat is not None:
-            q_val[..., self.sim.drive_joints] -= main.compliance_hat[:, None, :] * \
+            q_val[..., self.sim.drive_joints] -= main.compliance_hat[:R, None, :] * \
                 self.sim._torques(val)[None]
-        pred = tool_poses(model, q_val, main.deltas_hat)[1]
+        pred = tool_poses(model, q_val, main.deltas_hat[:R])[1]
         self.sim_after = truth - pred                                # (R, V, 3)
         # the linear sum of the design's own estimator; what it misses is n_r
         lin = self._after(self._estimator(self._base_settings()), self._side(self.q), {})

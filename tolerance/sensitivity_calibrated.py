@@ -37,13 +37,13 @@ MAX_N = 4096             # the convergence mode doubles N up to here
 
 
 def robot_parts(design, prepared, transfer):
-    """(T (V, 3, n_params), N (R, V, 3)): the transfer and each robot's
-    non-tolerance part of its simulated after-calibration error [m]."""
+    """(T (V, 3, n_params), N (R, V, 3), E (R, V, 3)): the transfer, each
+    robot's non-tolerance part of its simulated after-calibration error and
+    that error [m] (robots 0 … R−1, at most `factors.MAX_ROBOTS`)."""
     from .factors import FactorStudy
     st = FactorStudy(design, prepared, transfer)
     T = transfer.after
-    N = st.sim_after - np.einsum("vip,rp->rvi", T, prepared.main.deltas_true)
-    return T, N
+    return T, st.sim_after - np.einsum("vip,rp->rvi", T, st.deltas), st.sim_after
 
 
 def after_function(design, T, N, *, output="metric", pose=None, coordinate=None):
@@ -113,7 +113,7 @@ def after_calibration_sensitivity(design, prepared, transfer, *, n: Optional[int
     coordinate = coord0 if coordinate is None else coordinate
     groupings = groups0 if groupings is None else tuple(groupings)
     tol = design.tolerances
-    T, N = robot_parts(design, prepared, transfer)
+    T, N, E = robot_parts(design, prepared, transfer)
     func, desc = after_function(design, T, N, output=output, pose=pose, coordinate=coordinate)
     extra = ToleranceInput(NON_TOLERANCE, "length", "uniform", 0.0, 1.0,
                            text=f"one of the {N.shape[0]} calibrated robots")
@@ -128,8 +128,7 @@ def after_calibration_sensitivity(design, prepared, transfer, *, n: Optional[int
     C = tol.coefficient_matrix
     m2 = tol.input_mean ** 2 + tol.input_sigma ** 2
     ms = transfer.mean_square(C, m2, after=True) if tol.n_inputs else np.zeros(0)
-    total = float(np.mean(np.sum((N + np.einsum("vip,rp->rvi", T, prepared.main.deltas_true))
-                                 ** 2, axis=-1)))
+    total = float(np.mean(np.sum(E ** 2, axis=-1)))
     share = np.append(ms, max(total - ms.sum(), 0.0)) / max(total, 1e-300)
     return dataclasses.replace(res, linear_share=share,
                                methods={**res.methods, "linear_share":
@@ -163,7 +162,7 @@ def sensitivity_after_calibration_json(design, prepared, *, n: Optional[int] = N
     details["short_descriptions"] = {inp.name: short_description(inp)
                                      for inp in design.tolerances.inputs}
     details["short_descriptions"][NON_TOLERANCE] = (
-        f"one of the {prepared.robots} calibrated robots: its noise, masses, encoders")
+        f"one of the calibrated robots: its noise, masses, encoders")
     details["linear_share_is"] = ("first-order share of the after-calibration mean square "
                                   "(the non-tolerance input: the rest), not a Sobol index")
     return {"sensitivity_after_calibration": res.to_records(),

@@ -124,18 +124,42 @@ def test_options_and_per_input_costs(tmp_path):
              "      base.dgamma: {options: [{tolerance: ±0.02 deg, cost: 9}, "
              "{tolerance: ±0.05 deg, cost: 3}, {tolerance: ±0.2 deg, cost: 1}]}\n")
     d = tolerance.load_design(_design(tmp_path, costs))
-    from tolerance.allocation import band_costs, design_problems, allocate_at_edge
-    from tolerance.decisions import forward_figure
+    from tolerance.allocation import band_costs
     items = {it.name: it for it in band_costs(d.tolerances, d.costs)}
+    assert len(items) == d.tolerances.n_inputs
     assert items["base.da"].cost(1.0) == pytest.approx(2 + 0.2 / 0.3)
-    opt = items["base.dgamma"]
+    assert items["link1.da"].cost(1.0) == pytest.approx(1 + 0.05 / 0.1)
+    opt = items["base.dgamma"]                    # the design's band is ±0.05 deg
     assert opt.cost(1.0) == 3 and opt.cost(0.4) == 9 and opt.cost(4.0) == 1
-    prob = design_problems(d, forward=forward_figure(d))["without_calibration"]
-    res = allocate_at_edge(prob)
-    row = next(t for t in res["tolerances"] if t["name"] == "base.dgamma")
-    assert row["factor"] in (pytest.approx(0.4), pytest.approx(1.0), pytest.approx(4.0))
-    assert res["cost_allocated"] == pytest.approx(sum(t["cost_allocated"]
-                                                      for t in res["tolerances"]))
+    assert (opt.tightest, opt.widest) == (pytest.approx(0.4), pytest.approx(4.0))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_discrete_options_solve_to_everett_optimality(seed):
+    """With options only, the Lagrangian's choice is the cheapest of all
+    combinations that use no more of the budget (Everett 1963): checked by
+    enumerating every combination."""
+    import itertools
+    from tolerance.allocation import BandCost, Constraint, solve_bands
+    rng = np.random.default_rng(seed)
+    K = 5
+    items = []
+    for j in range(K):
+        fs = np.sort(rng.uniform(0.3, 3.0, 3))
+        cs = np.sort(rng.uniform(1.0, 10.0, 3))[::-1]        # wider is cheaper
+        items.append(BandCost(j, f"x{j}", 1.0, options=(fs, cs), lo=fs[0], hi=fs[-1]))
+    h = rng.uniform(0.2, 1.0, K)
+    tight = sum(hj * it.options[0][0] ** 2 for hj, it in zip(h, items))
+    wide = sum(hj * it.options[0][-1] ** 2 for hj, it in zip(h, items))
+    B = 0.5 * (tight + wide)                      # between the tightest and the widest
+    c = Constraint("c", h, 0.0, 1.0, limit=np.sqrt(B))
+    f, lam, ok = solve_bands(items, [c], K)
+    assert ok and h @ (f * f) <= B * (1 + 1e-12)
+    use, cost = h @ (f * f), sum(it.cost(f[it.index]) for it in items)
+    for combo in itertools.product(range(3), repeat=K):
+        g = np.array([it.options[0][k] for it, k in zip(items, combo)])
+        if h @ (g * g) <= use * (1 + 1e-12):
+            assert sum(it.options[1][k] for it, k in zip(items, combo)) >= cost - 1e-9
 
 
 def test_bad_costs_name_the_field_and_exit_2(tmp_path):

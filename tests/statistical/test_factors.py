@@ -68,6 +68,9 @@ def test_the_sources_add_up_to_the_simulated_robots(soft):
     assert np.allclose(np.linalg.norm(st.sim_after, axis=-1), p.main.error_after, atol=1e-12)
     # … and the first-order sum of its sources leaves little to the rest
     assert st.split["non_linearity"] < 1e-3 * st.split["total"]
+    # robots 0 … 19 of the population are the same robots
+    few = FactorStudy(d, p, tr, max_robots=20)
+    assert np.array_equal(few.sim_after, st.sim_after[:20])
     drives = [k for k in st.split if k.startswith("drive_J")]
     assert max(st.split, key=lambda k: st.split[k] if k != "total" else -1) == "drive_J2"
     assert drives == ["drive_J2", "drive_J3"]
