@@ -102,8 +102,10 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                                            "over the workspace instead of a population"),
             quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress bar"),
             debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
-    """Monte-Carlo accuracy of robots built to the design; with a `calibration`
-    section, also calibrated and the inverse mode (unless --no-calibration)."""
+    """Accuracy of the robots built to the design, before and after calibration.
+
+    Forward Monte Carlo; with a `calibration` section also the simulated calibration and
+    the inverse mode (unless --no-calibration)."""
     def job():
         if identified is not None:
             from .measured import analyse_identified
