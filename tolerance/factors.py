@@ -132,7 +132,7 @@ class FactorStudy:
         """Validation displacements per source and the linearisation's residual."""
         from calibration.identify import tool_poses
         from calibration.simulate import draw_encoder_errors, true_poses
-        model, val, R, n = self.model, self.val, self.R, self.model.n_joints
+        model, val, R = self.model, self.val, self.R
         J6 = _joint_jacobian6(model, val)
         self.Jq_v = J6[:, :3]                                        # (V, 3, n)
         p0 = model.tool_position(val)
@@ -141,7 +141,7 @@ class FactorStudy:
         drives, enc, bear = np.zeros((R, V, 3, k)), np.zeros((R, V, 3)), np.zeros((R, V, 3))
         truth = np.zeros((R, V, 3))
         for r in range(R):
-            delta, cm = self.sim.robot(r)
+            _, cm = self.sim.robot(r)
             cm = cm if self.case.compliance else None
             e = np.zeros_like(val)
             if self.res is not None:
@@ -387,7 +387,11 @@ class FactorStudy:
 
 def _variant_simulator(sim, scales):
     """The same robots (masses, draws) with drives, bearing or encoders changed."""
-    from calibration.compliance import ComplianceModel, HarmonicDriveStiffness, LinearStiffness
+    from calibration.compliance import (
+        ComplianceModel,
+        HarmonicDriveStiffness,
+        LinearStiffness,
+    )
     out = copy.copy(sim)
     out._robots = {}
     cm = sim.compliance

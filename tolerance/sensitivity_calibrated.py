@@ -27,8 +27,13 @@ from typing import Optional
 import numpy as np
 
 from .propagate import robot_metric
-from .sensitivity import (COORDINATES, Convergence, _groupings, group_labels,
-                          sobol_for_function)
+from .sensitivity import (
+    COORDINATES,
+    Convergence,
+    _groupings,
+    group_labels,
+    sobol_for_function,
+)
 from .tolerances import ToleranceInput, ToleranceSet
 
 NON_TOLERANCE = "non-tolerance (noise, drives, encoders)"
@@ -162,7 +167,7 @@ def sensitivity_after_calibration_json(design, prepared, *, n: Optional[int] = N
     details["short_descriptions"] = {inp.name: short_description(inp)
                                      for inp in design.tolerances.inputs}
     details["short_descriptions"][NON_TOLERANCE] = (
-        f"one of the calibrated robots: its noise, masses, encoders")
+        "one of the calibrated robots: its noise, masses, encoders")
     details["linear_share_is"] = ("first-order share of the after-calibration mean square "
                                   "(the non-tolerance input: the rest), not a Sobol index")
     return {"sensitivity_after_calibration": res.to_records(),

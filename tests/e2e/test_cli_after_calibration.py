@@ -19,9 +19,9 @@ def test_analyse_sensitivity_runs_sobol_after_calibration(tmp_path):
         src = src.replace(old, new)
     path = tmp_path / "puma.yaml"
     path.write_text(src)
-    out = tmp_path / "r.json"
+    out, html = tmp_path / "r.json", tmp_path / "r.html"
     r = CliRunner().invoke(app, ["analyse", str(path), "--samples", "300", "--sensitivity",
-                                 "--sobol-n", "64", "--json", str(out)])
+                                 "--sobol-n", "64", "--json", str(out), "--html", str(html)])
     assert r.exit_code in (0, 1), r.output
     data = json.loads(out.read_text())
     fwd, after = data["sensitivity"], data["sensitivity_after_calibration"]
@@ -36,3 +36,8 @@ def test_analyse_sensitivity_runs_sobol_after_calibration(tmp_path):
     assert top["name"] == NON_TOLERANCE and top["linear_share"] > 0.999
     assert "Sensitivity after calibration" in r.output
     assert "What to buy" in r.output
+    # the report says the best change in words, with the JSON's numbers
+    best = next(f for f in data["inverse"]["factors"] if not f["saving"])
+    page = html.read_text()
+    assert "What to buy: changes, on the same robots after calibration" in page
+    assert f"Best: {best['change']}: " in page

@@ -78,10 +78,9 @@ def test_every_active_constraint_sits_at_its_edge(allocated):
         assert res["cost_allocated"] == pytest.approx(_cost(d, f), rel=1e-12)
         assert res["cost_design"] == pytest.approx(_cost(d, np.ones_like(f)), rel=1e-12)
         assert res["cost_allocated"] < res["cost_design"]
-        sims = {"uncalibrated": lambda: _uncalibrated(d, f),
-                "after_calibration": lambda: _calibrated(d, f)}
+        sims = {"uncalibrated": _uncalibrated, "after_calibration": _calibrated}
         for c in res["constraints"]:
-            got = sims[c["name"]]()
+            got = sims[c["name"]](d, f)
             limit = c["limit_mm"] * 1e-3
             assert c["verdict"] in ("met", "not_met", "not_shown")
             assert got <= limit * (1 + 1e-9), (key, c)
@@ -140,6 +139,7 @@ def test_discrete_options_solve_to_everett_optimality(seed):
     combinations that use no more of the budget (Everett 1963): checked by
     enumerating every combination."""
     import itertools
+
     from tolerance.allocation import BandCost, Constraint, solve_bands
     rng = np.random.default_rng(seed)
     K = 5
@@ -153,7 +153,7 @@ def test_discrete_options_solve_to_everett_optimality(seed):
     wide = sum(hj * it.options[0][-1] ** 2 for hj, it in zip(h, items))
     B = 0.5 * (tight + wide)                      # between the tightest and the widest
     c = Constraint("c", h, 0.0, 1.0, limit=np.sqrt(B))
-    f, lam, ok = solve_bands(items, [c], K)
+    f, _, ok = solve_bands(items, [c], K)
     assert ok and h @ (f * f) <= B * (1 + 1e-12)
     use, cost = h @ (f * f), sum(it.cost(f[it.index]) for it in items)
     for combo in itertools.product(range(3), repeat=K):

@@ -77,7 +77,7 @@ def test_the_sources_add_up_to_the_simulated_robots(soft):
 
 
 def test_a_compliance_dominated_design_ranks_its_drive_first_and_the_design_agrees(soft):
-    tmp, d, p, tr, res = soft
+    tmp, d, p, _, res = soft
     rows = res.factors
     upgrades = [r for r in rows if not r["saving"]]
     figs = [r["figure_mm"] for r in upgrades]
@@ -99,7 +99,7 @@ def test_a_compliance_dominated_design_ranks_its_drive_first_and_the_design_agre
 
 
 def test_finer_encoders_in_the_design_match_their_prediction(soft):
-    tmp, d, p, tr, res = soft
+    tmp, _, _, _, res = soft
     row = next(r for r in res.factors if r["factor"] == "encoder_counts")
     finer = _design(tmp, counts=10000)
     rms, fig = _figures(finer, prepare_calibration(finer).main.error_after)

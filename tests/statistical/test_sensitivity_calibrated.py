@@ -15,7 +15,10 @@ from calibration.studies import prepare_calibration
 from calibration.transfer import calibration_transfer
 from tolerance.sampling import Stream, block_rng
 from tolerance.sensitivity import group_labels
-from tolerance.sensitivity_calibrated import NON_TOLERANCE, after_calibration_sensitivity
+from tolerance.sensitivity_calibrated import (
+    NON_TOLERANCE,
+    after_calibration_sensitivity,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -150,8 +150,10 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                                              (sobol_n or True))
             add_calibration(data, cal, inv)
         from ..report import build_view
+        from .report_tables import factor_tables, with_tables
         _write_results(data, json_out, html_out,
-                       lambda when: build_view(data, when, calibration=cal))
+                       lambda when: with_tables(build_view(data, when, calibration=cal),
+                                                factor_tables(data)))
         if not quiet:
             print_summary(data)
             if cal is not None:
