@@ -247,11 +247,23 @@ def allocate_at_edge(problem: Problem, *, progress=None) -> dict:
     for it in range(EDGE_ITERATIONS):
         f, lam, feasible = solve_bands(items, cons, n)
         if not feasible:
-            broken = [c.name for c, l in zip(cons, lam) if not np.isfinite(l)] or \
-                [c.name for c in cons]
-            return {"feasible": False, "constraints": _constraint_rows(cons, f, None, lam),
-                    "note": f"even the tightest bands miss {', '.join(broken)}: what is not "
-                            f"a tolerance (drives, noise, non-linearity) leaves no room",
+            # the first-order model says no: the simulation at the tightest bands decides
+            say(f"allocation{problem.label}: simulating the tightest bands")
+            sims = problem.simulate(f)
+            broken = [c for c in cons if sims[c.name] > c.limit]
+            if not broken:
+                for c in cons:
+                    if c.first_order(f) > np.sqrt(c.kappa) * c.limit:
+                        c.history.append((c.kappa, sims[c.name]))
+                        c.kappa = _next_kappa(c)
+                iterations.append({"step": it + 1, "tightest_bands": True})
+                continue
+            return {"feasible": False, "constraints": _constraint_rows(cons, f, sims, lam),
+                    "note": "even the tightest bands miss " + ", ".join(
+                        f"{c.name.replace('_', ' ')} (simulated {sims[c.name] * 1e3:.3g} mm, "
+                        f"limit {c.limit * 1e3:.3g} mm)" for c in broken) +
+                            ": what is not a tolerance (drives, encoders, noise, non-linearity) "
+                            "leaves no room",
                     "cost_design": design_cost, "iterations": iterations}
         say(f"allocation{problem.label}: simulating (step {it + 1})")
         sims = problem.simulate(f)
