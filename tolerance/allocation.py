@@ -147,7 +147,8 @@ class Constraint:
     alpha: float                 # [m²]
     beta: float
     limit: float                 # [m]
-    kappa: float = 1.0           # the simulation's correction of the limit (squared)
+    kappa: float = EDGE_TARGET ** 2   # the simulation's correction of the limit (squared);
+    # it starts aiming inside the edge window, not at the limit itself
     history: list = field(default_factory=list)
 
     def budget(self) -> float:
