@@ -100,7 +100,7 @@ def check_design(path, *, baselines: Optional[dict] = None, samples: Optional[in
         data = analyse(d, samples=samples).to_dict()
         if calibration and d.calibration is not None:
             from .decisions import calibration_and_decisions
-            cal, _ = calibration_and_decisions(d)
+            cal, _ = calibration_and_decisions(d, factors=False)   # only its verdict is read
             data["accuracy_after_calibration"] = cal["after"]
     except Exception:                                   # a bug: report it, keep going
         entry.status, entry.message = "error", traceback.format_exc(limit=8)

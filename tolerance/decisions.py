@@ -486,7 +486,8 @@ def _within_forward_budget(removable, effects, gain, fwd0, fwd_limit):
 
 def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = None,
                  forward: Optional[Callable] = None, prepared=None,
-                 progress: Optional[Callable[[str], None]] = None) -> InverseResult:
+                 progress: Optional[Callable[[str], None]] = None,
+                 factors: bool = True) -> InverseResult:
     """Recommendations (and allocation, with costs) for a design with a
     `calibration` section.
 
@@ -541,10 +542,12 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
                 "first_order": "calibration.transfer (linearised identification)",
                 "spec_applies_to": study.applies_to,
                 "identifiable": transfer.n_identifiable, "fitted": transfer.n_fitted}
-    from .factors import what_to_buy
-    factors = what_to_buy(design, prepared, transfer, progress=say).to_dict()
+    bought = None
+    if factors:                   # what to buy (tolerance.factors)
+        from .factors import what_to_buy
+        bought = what_to_buy(design, prepared, transfer, progress=say).to_dict()
     return InverseResult(tuple(recs), contributors, after, check, allocation, settings,
-                         tuple(notes), factors)
+                         tuple(notes), bought)
 
 
 FORWARD_ROBOTS = 2000     # the short forward Monte Carlo that prices a loosening before calibration
@@ -600,10 +603,11 @@ def forward_figure(design, *, seed: Optional[int] = None, samples: int = FORWARD
 def calibration_and_decisions(design, *, seed: Optional[int] = None,
                               robots: Optional[int] = None, studies=(), physical: bool = True,
                               progress: Optional[Callable[[str], None]] = None,
-                              sensitivity=False):
+                              sensitivity=False, factors: bool = True):
     """The calibration block (`calibration.studies.calibrate_design`) and the
     inverse mode on the same calibrated robots: (dict, InverseResult);
-    sensitivity (True or a Sobol N): also Sobol after calibration."""
+    sensitivity (True or a Sobol N): also Sobol after calibration; factors:
+    what to buy (`tolerance.factors`, on by default)."""
     from calibration.studies import calibrate_design, prepare_calibration
     from threadpoolctl import threadpool_limits
     say = progress or (lambda _: None)
@@ -613,7 +617,8 @@ def calibration_and_decisions(design, *, seed: Optional[int] = None,
         prep = prepare_calibration(design, seed=seed, robots=robots)
         cal = calibrate_design(design, prepared=prep, studies=studies, progress=progress)
         inv = inverse_mode(design, prepared=prep, progress=progress,
-                           forward=forward_figure(design, seed=seed, physical=physical))
+                           forward=forward_figure(design, seed=seed, physical=physical),
+                           factors=factors)
         if sensitivity:
             from .sensitivity_calibrated import sensitivity_after_calibration_json
             say("Sobol sensitivity after calibration")
