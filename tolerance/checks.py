@@ -12,6 +12,7 @@ or of the tool, not noise.
 from __future__ import annotations
 
 import json
+import math
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -77,7 +78,7 @@ def compare(figures: dict, base: dict, margin: float) -> list:
 
 
 def check_design(path, *, baselines: Optional[dict] = None, samples: Optional[int] = None,
-                 calibration: bool = False) -> DesignCheck:
+                 calibration: bool = False, allow_large: bool = False) -> DesignCheck:
     """One design: analyse it (forward; with the simulated calibration when
     asked and the design has a `calibration` section) and judge it.
 
@@ -96,6 +97,13 @@ def check_design(path, *, baselines: Optional[dict] = None, samples: Optional[in
     except OSError as e:
         return DesignCheck(str(path), "invalid", message=f"{path}: cannot read: {e.strerror or e}")
     entry = DesignCheck(str(path), "met", name=d.name, sha256=d.sha256)
+    if not allow_large:
+        # on a Dask worker this is the worker's own machine: what it runs on
+        from .budget import estimate, too_large
+        why = too_large(estimate(d, samples=samples, calibration=calibration))
+        if why is not None:
+            entry.status, entry.message = "invalid", f"{path}: {why}"
+            return entry
     try:
         data = analyse(d, samples=samples).to_dict()
         if calibration and d.calibration is not None:
@@ -129,17 +137,74 @@ def check_design(path, *, baselines: Optional[dict] = None, samples: Optional[in
     return entry
 
 
-def load_baseline(path) -> dict:
-    """Entries of a previous check's JSON, by design name."""
-    data = json.loads(Path(path).read_text())
+class _NonFinite(str):
+    """NaN, Infinity or -Infinity as written in a JSON file (Python's json reads them)."""
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _baseline_errors(data) -> list:
+    """What is wrong with a baseline's structure: ['designs[1].figures.mean_mm: …']."""
+    if not isinstance(data, dict):
+        return [f"expected the JSON object of `tolerance check`, got a {type(data).__name__}"]
     if data.get("kind") != "tolerance-check":
-        raise ValueError(f"{path}: not the JSON of `tolerance check` (no \"kind\": "
-                         f"\"tolerance-check\")")
-    return {e["name"]: e for e in data.get("designs", []) if e.get("name")}
+        return ['not the JSON of `tolerance check` (no "kind": "tolerance-check")']
+    errors = []
+    version = data.get("schema_version")
+    if version != CHECK_SCHEMA or isinstance(version, bool):
+        errors.append(f"schema_version: this tool reads {CHECK_SCHEMA}, got {version!r}")
+    designs = data.get("designs")
+    if not isinstance(designs, list):
+        return errors + [f"designs: expected a list of designs, got {designs!r}"]
+    for i, e in enumerate(designs):
+        where = f"designs[{i}]"
+        if not isinstance(e, dict):
+            errors.append(f"{where}: expected an object with name and figures, got {e!r}")
+            continue
+        if e.get("name") is not None and not isinstance(e["name"], str):
+            errors.append(f"{where}.name: expected a string, got {e['name']!r}")
+        figures = e.get("figures", {})
+        if not isinstance(figures, dict):
+            errors.append(f"{where}.figures: expected an object of figures, got {figures!r}")
+            continue
+        for key, v in figures.items():
+            if key in FIGURES and not _is_number(v):
+                shown = str(v) if isinstance(v, _NonFinite) else repr(v)
+                errors.append(f"{where}.figures.{key}: expected a finite number, got {shown}")
+    return errors
+
+
+def load_baseline(path) -> dict:
+    """Entries of a previous check's JSON, by design name, validated as a
+    design is (kind, schema version, shape, finite figures; every error at
+    once). ValueError names the file, the field and, for syntax, the line."""
+    from .limits import DATA, FileTooLarge, read_limited
+    try:
+        raw = read_limited(path, DATA, "a result or baseline JSON file")
+    except FileTooLarge as e:
+        raise ValueError(str(e)) from None
+    except OSError as e:
+        raise ValueError(f"cannot read: {e.strerror or e}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ValueError(f"not UTF-8 text (byte {e.start})") from None
+    try:
+        data = json.loads(text, parse_constant=_NonFinite)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"line {e.lineno} column {e.colno}: not valid JSON: {e.msg}") from None
+    except RecursionError:
+        raise ValueError("not valid JSON: nested too deeply") from None
+    errors = _baseline_errors(data)
+    if errors:
+        raise ValueError("\n".join(errors))
+    return {e["name"]: e for e in data["designs"] if e.get("name")}
 
 
 def check_designs(paths, *, baseline: Optional[dict] = None, samples: Optional[int] = None,
-                  calibration: bool = False, client=None,
+                  calibration: bool = False, client=None, allow_large: bool = False,
                   progress: Optional[Callable[[int, int], None]] = None) -> dict:
     """Check every design; the batch's JSON-ready result with its exit code.
 
@@ -148,17 +213,22 @@ def check_designs(paths, *, baseline: Optional[dict] = None, samples: Optional[i
     paths = [str(p) for p in paths]
     if client is not None:
         futures = [client.submit(check_design, p, baselines=baseline, samples=samples,
-                                 calibration=calibration, pure=False) for p in paths]
+                                 calibration=calibration, allow_large=allow_large, pure=False)
+                   for p in paths]
         entries = []
-        for i, f in enumerate(futures):
-            entries.append(f.result())
-            if progress:
-                progress(i + 1, len(paths))
+        try:
+            for i, f in enumerate(futures):
+                entries.append(f.result())
+                if progress:
+                    progress(i + 1, len(paths))
+        except BaseException:          # an interrupt: the cluster stops the batch too
+            client.cancel(futures, force=True)
+            raise
     else:
         entries = []
         for i, p in enumerate(paths):
             entries.append(check_design(p, baselines=baseline, samples=samples,
-                                        calibration=calibration))
+                                        calibration=calibration, allow_large=allow_large))
             if progress:
                 progress(i + 1, len(paths))
     named = [e.name for e in entries if e.name]

@@ -217,13 +217,16 @@ class KinematicModel:
         shapes = chain.shapes.copy()
         shapes[0] = _as_pose(mount, "mount") @ shapes[0]
         shapes[-1] = shapes[-1] @ _as_pose(tool, "tool")
-        aliases = {chain.base: "base"}
-        for i, link in enumerate(chain.child_links[:-1]):
-            aliases[link] = f"link{i + 1}"
-        aliases[chain.child_links[-1]] = "tool"
-        return cls(shapes, chain.joint_types, chain.axes, limits=chain.limits,
-                   joint_names=chain.joint_names, aliases=aliases, convention="urdf",
-                   urdf=(str(Path(path)), chain.base, chain.tip))
+        # every link of the chain names the transform it is rigid with, fixed-joint
+        # links (tool0, flange) included
+        names = ["base"] + [f"link{i}" for i in range(1, len(chain.joint_types))] + ["tool"]
+        aliases = {link: name for name, group in zip(names, chain.link_groups) for link in group
+                   if link not in names}     # a link named 'tool' elsewhere: the canonical wins
+        model = cls(shapes, chain.joint_types, chain.axes, limits=chain.limits,
+                    joint_names=chain.joint_names, aliases=aliases, convention="urdf",
+                    urdf=(str(Path(path)), chain.base, chain.tip))
+        model.link_groups = chain.link_groups
+        return model
 
     # -- kinematics --------------------------------------------------------
     def _check_q(self, q):

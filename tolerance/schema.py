@@ -33,7 +33,8 @@ import yaml
 from pydantic import (BaseModel, ConfigDict, Field, PlainValidator, StrictBool, TypeAdapter,
                       ValidationError, field_validator, model_validator)
 
-from . import units
+from . import limits, units
+from .limits import FileTooLarge, read_limited
 from .kinematics import KinematicModel, pose_from_xyz_rpy
 from .tolerances import ToleranceInput, ToleranceSet
 from .yamlload import DesignLoader, DuplicateKeyError, line_of, load, path_to
@@ -938,6 +939,33 @@ def _build_model(robot: Robot, design_dir: Path, err: _Errors):
                      limits=limits, joint_names=names, base=base, tool=tool)
 
 
+def _names_model(data, design_dir: Path, err):
+    """The kinematic model of a robot section that failed validation, for its
+    names only: built from the kinematics block when that validates (base and
+    tool left out), else the names the block's joint list implies."""
+    kin_data = _mapping(data, "robot", "kinematics")
+    try:
+        kin = TypeAdapter(Kinematics).validate_python(kin_data)
+    except ValidationError:
+        kin = None
+    if kin is not None:
+        return _build_model(Robot.model_construct(kinematics=kin, base=None, tool=None),
+                            design_dir, err)
+    joints, links = kin_data.get("joints"), kin_data.get("links")
+    if kin_data.get("convention") in ("dh", "mdh") and isinstance(joints, list) and joints:
+        n = len(joints)
+    elif kin_data.get("convention") == "shape" and isinstance(links, list) and len(links) >= 2:
+        n = len(links) - 1
+    else:
+        return None
+    given = joints if isinstance(joints, list) and len(joints) == n else [None] * n
+    names = [j["name"] if isinstance(j, dict) and isinstance(j.get("name"), str) and j["name"]
+             else f"J{i + 1}" for i, j in enumerate(given)]
+    return types.SimpleNamespace(
+        n_joints=n, aliases={}, joint_names=tuple(names),
+        transform_names=tuple(["base"] + [f"link{i}" for i in range(1, n)] + ["tool"]))
+
+
 def _transform(model, name) -> Optional[str]:
     """Canonical transform name of `name` (aliases allowed), or None."""
     canonical = model.aliases.get(name, name)
@@ -949,7 +977,12 @@ def _link_index(model) -> dict:
     and, for URDF robots, the link names)."""
     n = model.n_joints
     index = {f"link{i}": i for i in range(1, n + 1)}
+    # a centre of mass is given in the joint's frame: only the link that is
+    # that frame (a group's first), not the fixed-joint links folded into it
+    heads = {g[0] for g in getattr(model, "link_groups", ())}
     for alias, canonical in model.aliases.items():
+        if heads and alias not in heads:
+            continue
         index.setdefault(alias, n if canonical == "tool"
                          else model.transform_names.index(canonical))
     return index
@@ -1190,6 +1223,12 @@ def _build(data: dict, sections: dict, design_dir: Path, err: _Errors) -> dict:
     model = None if robot is None else _build_model(robot, design_dir, err)
     if model is not None:
         _check_names(data, model, err)
+    elif robot is None:
+        # robot has errors of its own (a mass, the tool): its kinematics still
+        # tell which names exist, so a wrong name is reported in the same pass
+        names = _names_model(data, design_dir, err)
+        if names is not None:
+            _check_names(data, names, err)
     if "spec" in sections:
         out["spec"] = _build_spec(sections["spec"])
     if "analysis" in sections:
@@ -1242,9 +1281,12 @@ def _valid_sections(data: dict) -> dict:
 
 
 def _read(path: Path, shown: str):
-    """(text, sha256) of the file, or DesignError."""
+    """(text, sha256) of the file, or DesignError; a file beyond
+    `limits.DESIGN_YAML` is refused before it is read."""
     try:
-        raw = path.read_bytes()
+        raw = read_limited(path, limits.DESIGN_YAML, "a design file")
+    except FileTooLarge as e:
+        raise DesignError(shown, [("", None, str(e))]) from None
     except FileNotFoundError:
         raise DesignError(shown, [("", None, "design file not found")]) from None
     except IsADirectoryError:
@@ -1269,6 +1311,14 @@ def _parse(text: str, shown: str):
         path = path_to(yaml.compose(text, Loader=DesignLoader), e.problem_mark) or ()
         problem = e.problem.replace("found duplicate key", "duplicate key")
         raise DesignError(shown, [(_dotted(path), e.problem_mark.line + 1, problem)]) from None
+    except yaml.reader.ReaderError as e:
+        # no mark: the reader checks the characters before any parsing
+        line = text.count("\n", 0, e.position) + 1
+        column = e.position - text.rfind("\n", 0, e.position)
+        code = e.character if isinstance(e.character, int) else ord(e.character)
+        what = "a NUL byte (is this a binary file?)" if code == 0 else f"the character U+{code:04X}"
+        raise DesignError(shown, [("", line, f"{what} is not allowed in YAML (column {column})")]) \
+            from None
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
         context = f" ({e.context})" if e.context else ""
@@ -1317,4 +1367,25 @@ def load_design(path) -> Design:
         rows = [(_dotted(p), line_of(root, p), m) for p, m in problems]
         rows.sort(key=lambda r: r[1] or 0)
         raise DesignError(shown, rows)
+    for p, message in _doubts(data, built):
+        _warn(shown, line_of(root, p), _dotted(p), message)
     return Design(name=raw.name, path=path, sha256=sha256, raw=raw, **built)
+
+
+def _doubts(data, built) -> list:
+    """(path, message) of what is valid but probably not meant: no non-zero
+    tolerance at all, a revolute joint's limits beyond one turn either way."""
+    out = []
+    if built["tolerances"].n_inputs == 0:
+        out.append((("tolerances",), "every tolerance is zero or none is given: each simulated "
+                                      "robot is the nominal one, and only the drives (if "
+                                      "any) make an error"))
+    model = built["model"]
+    for i, (t, (lo, hi)) in enumerate(zip(model.joint_types, model.limits)):
+        if t == "revolute" and max(abs(lo), abs(hi)) > math.pi * (2 + 1e-9):
+            path = ("robot", "kinematics", "file") if model.convention == "urdf" \
+                else ("robot", "kinematics", "joints", i, "limits")
+            out.append((path, f"joint {model.joint_names[i]!r} turns beyond ±360° "
+                              f"([{math.degrees(lo):g}°, {math.degrees(hi):g}°]): the poses "
+                              f"sample the same angles again past one turn"))
+    return out

@@ -15,6 +15,10 @@ Two pint traps are handled here, before pint sees the text (DOMAIN.md §3):
   ``radian`` in the unit's root units (deg, arcmin, arcsec, mrad, turn → 1).
 
 A bare 0 is accepted for every dimension: zero is zero in any unit.
+
+Lengths take the units a drawing of a robot arm uses — m, cm, mm, µm (um,
+micron), nm, in (inch) and thou (mil) — and no other: pint knows furlongs
+and megametres, and ``0.05 Mm`` for ``0.05 mm`` is a typo of a factor 10⁹.
 """
 from __future__ import annotations
 
@@ -98,6 +102,12 @@ def _expected(dimension: str, value, hint: str = "") -> ValueError:
     return ValueError(f"expected {d.what} such as {d.example}, got {_shown(value)}{tail}")
 
 
+# pint's names of the length units a design may use (see the module docstring)
+LENGTH_UNITS = {"meter": "m", "centimeter": "cm", "millimeter": "mm", "micrometer": "µm",
+                "micron": "micron", "nanometer": "nm", "inch": "in", "thou": "thou",
+                "mil": "mil"}
+
+
 def _parse_unit(unit_text: str, dimension: str, value) -> pint.Unit:
     try:
         unit = ureg.parse_units(unit_text)
@@ -105,6 +115,9 @@ def _parse_unit(unit_text: str, dimension: str, value) -> pint.Unit:
         raise _expected(dimension, value, f"unknown unit '{unit_text}'") from None
     if _signature(unit) != _SIGNATURES[dimension]:
         raise _expected(dimension, value)
+    if dimension == "length" and str(unit) not in LENGTH_UNITS:
+        raise _expected(dimension, value, f"'{unit_text}' is not one of the length units "
+                                          f"{', '.join(dict.fromkeys(LENGTH_UNITS.values()))}")
     return unit
 
 

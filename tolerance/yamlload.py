@@ -8,6 +8,10 @@ resolves plain scalars by the YAML 1.2 core schema instead (ints are decimal,
 ``0o``/``0x`` prefixed; floats need no dot; booleans are true/false only;
 everything else is a string) and rejects duplicate keys.
 
+Nesting is limited to `MAX_DEPTH` levels (a design needs about ten): the
+composer is recursive, and a file nested 1,000 deep would otherwise end in a
+RecursionError instead of a message with its line.
+
 `line_of` maps a field path (keys and list indices) to the 1-based line in
 the composed node tree, for error messages.
 """
@@ -16,9 +20,13 @@ from __future__ import annotations
 import re
 
 import yaml
+from yaml.composer import ComposerError
 from yaml.constructor import ConstructorError
 
-__all__ = ["DesignLoader", "DuplicateKeyError", "load", "line_of", "path_to"]
+__all__ = ["DesignLoader", "DuplicateKeyError", "TooDeepError", "MAX_DEPTH", "load",
+           "line_of", "path_to"]
+
+MAX_DEPTH = 64
 
 _BOOL = "tag:yaml.org,2002:bool"
 _INT = "tag:yaml.org,2002:int"
@@ -39,12 +47,28 @@ class DuplicateKeyError(ConstructorError):
     """A mapping names the same key twice; `problem_mark` is the second one."""
 
 
+class TooDeepError(ComposerError):
+    """Mappings and lists nested deeper than MAX_DEPTH; `problem_mark` is where."""
+
+
 class DesignLoader(yaml.SafeLoader):
-    """SafeLoader with YAML 1.2 core-schema scalars and no duplicate keys.
+    """SafeLoader with YAML 1.2 core-schema scalars, no duplicate keys and at
+    most MAX_DEPTH levels of nesting.
 
     >>> yaml.load("a: 1e5\\nb: 010\\nc: 90:00", Loader=DesignLoader)
     {'a': 100000.0, 'b': 10, 'c': '90:00'}
     """
+    _depth = 0
+
+    def compose_node(self, parent, index):
+        self._depth += 1
+        try:
+            if self._depth > MAX_DEPTH:
+                raise TooDeepError(None, None, f"nested deeper than {MAX_DEPTH} levels",
+                                   self.peek_event().start_mark)
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
 
     def construct_mapping(self, node, deep=False):
         if isinstance(node, yaml.MappingNode):

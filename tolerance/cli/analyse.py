@@ -12,7 +12,9 @@ from .common import (
     EXIT_MET,
     EXIT_NOT_MET,
     InputError,
+    ALLOW_LARGE_HELP,
     _client,
+    check_budget,
     check_outputs,
     close_client,
     _progress,
@@ -80,6 +82,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             geometry_only: bool = typer.Option(
                 False, "--geometry-only",
                 help="leave out drive compliance, bearing tilt and encoder quantisation"),
+            allow_large: bool = typer.Option(False, "--allow-large", help=ALLOW_LARGE_HELP),
             quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress bar"),
             debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
     """Forward mode: Monte-Carlo accuracy of robots built to the design."""
@@ -97,6 +100,9 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
         if client is not None:
             kw["client"] = client
         try:
+            check_budget(d, allow_large=allow_large, client=client, quiet=quiet, samples=samples,
+                         sensitivity=sensitivity, sobol_n=sobol_n,
+                         calibration=with_calibration)
             bar, cb = _progress(quiet)
             if bar:
                 with bar:

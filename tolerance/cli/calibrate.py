@@ -15,7 +15,9 @@ from .common import (
     EXIT_NOT_MET,
     InputError,
     _run,
+    ALLOW_LARGE_HELP,
     app,
+    check_budget,
     check_outputs,
     write_outputs,
 )
@@ -31,6 +33,7 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
               studies: str = typer.Option("selection,measurements,noise,compliance,region,observability",
                                           "--studies", help="comma-separated, or 'none'"),
               json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
+              allow_large: bool = typer.Option(False, "--allow-large", help=ALLOW_LARGE_HELP),
               quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress"),
               debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
     """Simulated calibration, its studies and which tolerances to tighten.
@@ -50,6 +53,8 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
         d = load_design(design)
         if d.calibration is None:
             raise InputError(f"{design}: the design has no `calibration` section")
+        check_budget(d, allow_large=allow_large, quiet=quiet, samples=0, sensitivity=False,
+                     calibration=True)
         cal, inv = _calibrate_and_decide(d, seed=seed, robots=robots, studies=chosen, quiet=quiet)
         data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
                 "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},

@@ -12,6 +12,7 @@ from .common import (
     _client,
     _progress,
     _run,
+    ALLOW_LARGE_HELP,
     app,
     check_outputs,
     close_client,
@@ -33,6 +34,7 @@ def check(designs: list[Path] = typer.Argument(..., help="design files (a shell 
           junit: Optional[Path] = typer.Option(None, "--junit", help="write JUnit XML here"),
           scheduler: Optional[str] = typer.Option(
               None, "--scheduler", help="Dask scheduler address: one task per design"),
+          allow_large: bool = typer.Option(False, "--allow-large", help=ALLOW_LARGE_HELP),
           quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress"),
           debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
     """Batch check of many designs for a design-review pipeline.
@@ -48,12 +50,13 @@ def check(designs: list[Path] = typer.Argument(..., help="design files (a shell 
             try:
                 base = load_baseline(baseline)
             except (OSError, ValueError) as e:
-                raise InputError(f"--baseline {baseline}: {e}")
+                raise InputError("\n".join(f"--baseline {baseline}: {line}"
+                                           for line in str(e).splitlines()))
         client = _client(scheduler)
         bar, cb = _progress(quiet, "checking", "designs")
         try:
             kw = dict(baseline=base, samples=samples, calibration=with_calibration,
-                      client=client, progress=cb)
+                      client=client, progress=cb, allow_large=allow_large)
             if bar:
                 with bar:
                     res = check_designs(designs, **kw)

@@ -240,6 +240,22 @@ def main(argv: Optional[list] = None):
         sys.exit(_interrupted(e))
 
 
+def check_budget(design, *, allow_large: bool, client=None, quiet: bool = False,
+                 **overrides) -> None:
+    """Refuse a run whose memory estimate is beyond half the machine's (or a
+    worker's) memory, unless allow_large; say the time of a long one."""
+    from ..budget import estimate, too_large
+    est = estimate(design, **overrides)
+    why = too_large(est, client)
+    if why is not None and not allow_large:
+        raise InputError(f"{design.path}: {why}")
+    if not quiet and (why is not None or est.seconds > 60):
+        err.print(f"{design.path}: {est.text()} (an estimate)", markup=False, soft_wrap=True)
+
+
+ALLOW_LARGE_HELP = "run even when the memory estimate is beyond half the machine's memory"
+
+
 def _progress(quiet: bool, what: str = "Monte Carlo", unit: str = "robots"):
     """A rich progress bar on a terminal; nothing in CI logs or pipes."""
     if quiet or not sys.stderr.isatty() or os.environ.get("CI"):
