@@ -171,16 +171,17 @@ def write_atomic(path: Path, text: str) -> None:
     write_outputs({path: text})
 
 
-def _write_results(data: dict, json_out, html_out, view) -> None:
-    """The JSON and (with view: generated-at text → report view) the HTML
-    report, all or none. The report is rendered before anything is written."""
+def _write_results(data: dict, json_out, html_out, view, extra: Optional[dict] = None) -> None:
+    """The JSON, (with view: generated-at text → report view) the HTML report
+    and any `extra` {path: text}, all or none. Everything is rendered before
+    anything is written."""
     html = None
     if html_out is not None:
         from datetime import datetime, timezone
 
         from ..report import render_html
         html = render_html(view(datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")))
-    files = {}
+    files = dict(extra or {})
     if json_out is not None:
         files[json_out] = json.dumps(data, indent=1, allow_nan=False)
     if html is not None:
