@@ -31,7 +31,7 @@ from typing import Annotated, Literal, Optional, Union, get_args, get_origin
 import numpy as np
 import yaml
 from pydantic import (BaseModel, ConfigDict, Field, PlainValidator, StrictBool, TypeAdapter,
-                      ValidationError, field_validator, model_validator)
+                      ValidationError, WithJsonSchema, field_validator, model_validator)
 
 from . import limits, units
 from .limits import FileTooLarge, read_limited
@@ -58,6 +58,34 @@ def _shown(value) -> str:
     return f"'{value}'" if isinstance(value, str) else repr(value)
 
 
+# JSON Schema of the values as a design file writes them (`tolerance schema`):
+# the validators above are plain functions, which pydantic cannot describe.
+_NUM = r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
+_UNUM = r"(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
+_UNIT_TEXT = r"[^0-9\s+/±.-].*"        # a unit starts with a letter, µ, %, ° or (
+QUANTITY_PATTERN = rf"^\s*{_NUM}\s*(?:{_UNIT_TEXT})?$"
+TOLERANCE_PATTERN = (rf"^\s*(?:(?:±|\+/-)\s*{_UNUM}|{_UNUM}|[+-]{_UNUM}\s*/\s*[+-]{_UNUM})"
+                     rf"\s*(?:{_UNIT_TEXT})?$")
+
+
+def _json(schema: dict):
+    return WithJsonSchema(schema)
+
+
+def _quantity_schema(dimension, *, positive=False, nonnegative=False) -> dict:
+    d = units.DIMENSIONS[dimension]
+    number = {"type": "number"}
+    if positive:
+        number["exclusiveMinimum"] = 0
+    elif nonnegative:
+        number["minimum"] = 0
+    extra = f" (lengths in {', '.join(dict.fromkeys(units.LENGTH_UNITS.values()))})" \
+        if dimension == "length" else ""
+    return {"anyOf": [{"type": "string", "pattern": QUANTITY_PATTERN}, number],
+            "description": f"{d.what} with its unit, such as {d.example}{extra}; a bare "
+                           f"number takes the unit of the nearest `units:` block"}
+
+
 def _quantity(dimension, *, positive=False, nonnegative=False):
     """A quantity kept as written (``"0.05 mm"``), checked for its dimension."""
     def check(value):
@@ -67,14 +95,25 @@ def _quantity(dimension, *, positive=False, nonnegative=False):
         if nonnegative and not si >= 0:
             raise ValueError(f"must not be negative, got {_shown(value)}")
         return value
-    return Annotated[Union[str, float, int], PlainValidator(check)]
+    return Annotated[Union[str, float, int], PlainValidator(check),
+                     _json(_quantity_schema(dimension, positive=positive,
+                                            nonnegative=nonnegative))]
+
+
+def _tolerance_schema(kind) -> dict:
+    example = "'±0.05 mm' or '+0.2/-0.1 mm'" if kind == "length" else \
+        "'±30 arcsec' or '+0.02/-0.01 deg'"
+    return {"anyOf": [{"type": "string", "pattern": TOLERANCE_PATTERN},
+                      {"type": "number", "minimum": 0}],
+            "description": f"{'a length' if kind == 'length' else 'an angle'} tolerance such as "
+                           f"{example}; 0 removes the parameter"}
 
 
 def _tolerance(kind):
     def check(value):
         units.parse_tolerance(value, kind)
         return value
-    return Annotated[Union[str, float, int], PlainValidator(check)]
+    return Annotated[Union[str, float, int], PlainValidator(check), _json(_tolerance_schema(kind))]
 
 
 def _feature_tolerance(value):
@@ -90,7 +129,10 @@ def _number_or_quantity(value):
 
 
 def _unit(dimension):
-    return Annotated[str, PlainValidator(lambda v: units.check_unit(v, dimension))]
+    what = "length unit: m, cm, mm, µm, nm, in or thou" if dimension == "length" else \
+        "angle unit such as deg, arcmin, arcsec, rad or mrad"
+    return Annotated[str, PlainValidator(lambda v: units.check_unit(v, dimension)),
+                     _json({"type": "string", "description": f"the {what}"})]
 
 
 Length = _quantity("length")
@@ -106,9 +148,18 @@ Acceleration = _quantity("acceleration", positive=True)
 Fraction = _quantity("fraction", nonnegative=True)
 LengthTolerance = _tolerance("length")
 AngleTolerance = _tolerance("angle")
-FeatureTolerance = Annotated[Union[str, float, int], PlainValidator(_feature_tolerance)]
-JointValue = Annotated[Union[str, float, int], PlainValidator(_number_or_quantity)]
-Coefficient = Annotated[Union[str, float, int], PlainValidator(_number_or_quantity)]
+FeatureTolerance = Annotated[Union[str, float, int], PlainValidator(_feature_tolerance),
+                             _json({"anyOf": [{"type": "string", "pattern": TOLERANCE_PATTERN},
+                                              {"type": "number", "minimum": 0}],
+                                    "description": "a length or angle tolerance such as "
+                                                   "'±0.05 mm' or '±20 arcsec'"})]
+_NUMBER_OR_QUANTITY = _json({"anyOf": [{"type": "number"},
+                                       {"type": "string", "pattern": QUANTITY_PATTERN}],
+                             "description": "a number, or a quantity such as '90 deg'"})
+JointValue = Annotated[Union[str, float, int], PlainValidator(_number_or_quantity),
+                       _NUMBER_OR_QUANTITY]
+Coefficient = Annotated[Union[str, float, int], PlainValidator(_number_or_quantity),
+                        _NUMBER_OR_QUANTITY]
 Name = Annotated[str, Field(min_length=1, strict=True)]
 Real = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 PositiveFloat = Annotated[float, Field(gt=0, strict=True, allow_inf_nan=False)]
@@ -127,7 +178,15 @@ def _whole(value, minimum: int) -> int:
     return value
 
 
-Count = Annotated[int, PlainValidator(lambda v: _whole(v, 1))]
+def _whole_schema(minimum, maximum=None, what="a whole number") -> dict:
+    # YAML 1.2 reads 1e4 as a float: a whole number, not only an integer
+    out = {"type": "number", "multipleOf": 1, "minimum": minimum, "description": what}
+    if maximum is not None:
+        out["maximum"] = maximum
+    return out
+
+
+Count = Annotated[int, PlainValidator(lambda v: _whole(v, 1)), _json(_whole_schema(1))]
 # The counter-based generators key a stream by seed and stream id in 64 bits
 # (deviates.stream_key) and the kernels take it as a signed int64.
 MAX_SEED = (1 << 62) - 1
@@ -140,8 +199,9 @@ def _seed(value):
     return value
 
 
-Seed = Annotated[int, PlainValidator(_seed)]
-NonNegativeInt = Annotated[int, PlainValidator(lambda v: _whole(v, 0))]
+Seed = Annotated[int, PlainValidator(_seed),
+                 _json(_whole_schema(0, MAX_SEED, "the random seed, 0 … 2^62 - 1"))]
+NonNegativeInt = Annotated[int, PlainValidator(lambda v: _whole(v, 0)), _json(_whole_schema(0))]
 
 
 def _yield(value):
@@ -160,7 +220,8 @@ def _power_of_two(value):
     return value
 
 
-PowerOfTwo = Annotated[int, PlainValidator(_power_of_two)]
+PowerOfTwo = Annotated[int, PlainValidator(_power_of_two),
+                       _json(_whole_schema(1, what="a power of two such as 1024"))]
 
 
 def _schema_version(value):
@@ -466,7 +527,11 @@ class WorkspaceBlock(_Model):
 class SpecBlock(_Model):
     accuracy: PositiveLength
     metric: Literal["max", "rms", "p95"] = "max"
-    yield_: Annotated[Union[float, str], PlainValidator(_yield)] = Field(0.9973, alias="yield")
+    yield_: Annotated[Union[float, str], PlainValidator(_yield), _json(
+        {"anyOf": [{"type": "number", "exclusiveMinimum": 0, "maximum": 1},
+                   {"type": "string", "pattern": QUANTITY_PATTERN}],
+         "description": "the share of robots that must meet the accuracy, such as 0.9973 "
+                        "or '99.73 %'"})] = Field(0.9973, alias="yield")
     after_calibration: Optional[PositiveLength] = None
     regression_margin: Optional[Fraction] = None
     applies_to: Literal["both", "calibrated", "uncalibrated"] = "both"
@@ -550,7 +615,8 @@ class CalibrationBlock(_Model):
 class DesignFile(_Model):
     """design.yaml, schema version 1, as written (lengths in the file's units)."""
 
-    schema_version: Annotated[int, PlainValidator(_schema_version)]
+    schema_version: Annotated[int, PlainValidator(_schema_version),
+                              _json({"const": SCHEMA_VERSION})]
     name: Name
     robot: Robot
     drives: dict[Name, DriveBlock] = {}
@@ -560,6 +626,18 @@ class DesignFile(_Model):
     spec: SpecBlock
     analysis: AnalysisBlock = AnalysisBlock()
     calibration: Optional[CalibrationBlock] = None
+
+
+def design_json_schema() -> dict:
+    """The JSON Schema (2020-12) of design.yaml as a file writes it: values as
+    numbers or strings with their units, tolerances in their ± and +a/-b
+    forms; for editors that complete and check a design as it is typed."""
+    schema = DesignFile.model_json_schema(by_alias=True)
+    schema = {"$schema": "https://json-schema.org/draft/2020-12/schema",
+              "$id": f"https://robot-tolerance/design.schema.v{SCHEMA_VERSION}.json",
+              **schema}
+    schema["title"] = f"design.yaml, schema version {SCHEMA_VERSION}"
+    return schema
 
 
 # ---------------------------------------------------------------- SI results

@@ -1,5 +1,7 @@
 # Starter design written by `tolerance init`: a PUMA-560-type arm. Edit it,
-# then run `tolerance validate design.yaml` and `tolerance analyse design.yaml`.
+# then run `tolerance validate design.yaml` (it lists the transform names) and
+# `tolerance analyse design.yaml` (with the calibration section below, the
+# simulated calibration and the inverse mode too; --no-calibration skips them).
 #
 # Units: every value carries its unit ("0.05 mm", "30 arcsec", "0.01 deg"), or a
 #   `units:` block in the same mapping says which unit bare numbers are in.
@@ -81,3 +83,21 @@ spec:
 analysis:
   samples: 10000
   seed: 1
+
+# Simulated end-of-line calibration: each simulated robot is measured in
+# `measurements` poses by an instrument (a laser tracker here), its errors are
+# identified, and its accuracy after calibration is judged against
+# spec.after_calibration. `tolerance calibrate design.yaml` adds the studies.
+calibration:
+  measurements: 80            # poses measured per robot
+  measure: position           # position (tracker, 3 values a pose) or pose (6; needs noise.orientation)
+  noise: {position: 0.05 mm}  # instrument noise, σ per axis; pose: add orientation: 5 arcsec
+  instrument:                 # where the instrument stands: the mounting frame in its frame
+    known: true               # false: its placement is identified with the robot's errors
+    xyz: [2000, 0, 0]
+    rpy: [0, 0, 180]
+    units: {length: mm, angle: deg}
+  poses: {select: optimised, index: O1, candidates: 2000}   # or select: random
+  identify_compliance: true   # also identify one compliance per drive
+  validation_poses: 1000      # poses where the calibrated accuracy is judged
+  robots: 200                 # simulated robots calibrated
