@@ -55,7 +55,10 @@ def param_kind(param: str) -> str:
 
 # ---------------------------------------------------------------- value types
 def _shown(value) -> str:
-    return f"'{value}'" if isinstance(value, str) else repr(value)
+    # control characters escaped: a message is one line, and no terminal codes
+    if isinstance(value, str):
+        return f"'{value}'" if value.isprintable() else repr(value)
+    return repr(value)
 
 
 # JSON Schema of the values as a design file writes them (`tolerance schema`):

@@ -93,7 +93,9 @@ def _dimension(name: str) -> _Dimension:
 
 def _shown(value) -> str:
     """The value as the design wrote it, for messages."""
-    return f"'{value}'" if isinstance(value, str) else repr(value)
+    if isinstance(value, str):
+        return f"'{value}'" if value.isprintable() else repr(value)
+    return repr(value)
 
 
 def _expected(dimension: str, value, hint: str = "") -> ValueError:

@@ -175,7 +175,7 @@ def test_outputs_are_renamed_with_signals_blocked(tmp_path, monkeypatch):
 
 
 # ---------------------------------------------------------------- interrupts
-def _interrupt(args, sig, tmp_path, after=4.0):
+def _interrupt(args, sig, tmp_path, after=3.0):
     p = cli(*args)
     time.sleep(after)
     assert p.poll() is None, p.communicate()
