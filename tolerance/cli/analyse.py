@@ -12,7 +12,9 @@ from .common import (
     EXIT_MET,
     EXIT_NOT_MET,
     InputError,
+    ALLOW_LARGE_HELP,
     _client,
+    check_budget,
     check_outputs,
     close_client,
     _progress,
@@ -97,15 +99,16 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             geometry_only: bool = typer.Option(
                 False, "--geometry-only",
                 help="leave out drive compliance, bearing tilt and encoder quantisation"),
+            allow_large: bool = typer.Option(False, "--allow-large", help=ALLOW_LARGE_HELP),
             identified: Optional[Path] = typer.Option(
                 None, "--identified", help="identified.yaml of one calibrated robot: that robot "
                                            "over the workspace instead of a population"),
             quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress bar"),
             debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
-    """Accuracy of the robots built to the design, before and after calibration.
+    """Monte-Carlo accuracy of robots built to the design, and once calibrated.
 
-    Forward Monte Carlo; with a `calibration` section also the simulated calibration and
-    the inverse mode (unless --no-calibration)."""
+    With a `calibration` section, also the simulated calibration and the inverse
+    mode (unless --no-calibration)."""
     def job():
         if identified is not None:
             from .measured import analyse_identified
@@ -123,6 +126,10 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
         if client is not None:
             kw["client"] = client
         try:
+            check_budget(d, allow_large=allow_large, client=client, quiet=quiet, samples=samples,
+                         sensitivity=sensitivity, sobol_n=sobol_n,
+                         calibration=d.calibration is not None if with_calibration is None
+                         else with_calibration)
             bar, cb = _progress(quiet)
             if bar:
                 with bar:

@@ -15,7 +15,9 @@ from .common import (
     EXIT_NOT_MET,
     InputError,
     _run,
+    ALLOW_LARGE_HELP,
     app,
+    check_budget,
     check_outputs,
     write_outputs,
 )
@@ -40,6 +42,7 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
               drop_outliers: bool = typer.Option(False, "--drop-outliers",
                                                  help="leave outlying measurements out"),
               json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
+              allow_large: bool = typer.Option(False, "--allow-large", help=ALLOW_LARGE_HELP),
               html_out: Optional[Path] = typer.Option(None, "--html",
                                                       help="HTML report (with --measurements)"),
               export_parameters: Optional[Path] = typer.Option(
@@ -84,6 +87,8 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
         d = load_design(design)
         if d.calibration is None:
             raise InputError(f"{design}: the design has no `calibration` section")
+        check_budget(d, allow_large=allow_large, quiet=quiet, samples=0, sensitivity=False,
+                     calibration=True)
         cal, inv = _calibrate_and_decide(d, seed=seed, robots=robots, studies=chosen, quiet=quiet)
         data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
                 "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},

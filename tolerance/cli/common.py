@@ -171,16 +171,17 @@ def write_atomic(path: Path, text: str) -> None:
     write_outputs({path: text})
 
 
-def _write_results(data: dict, json_out, html_out, view) -> None:
-    """The JSON and (with view: generated-at text → report view) the HTML
-    report, all or none. The report is rendered before anything is written."""
+def _write_results(data: dict, json_out, html_out, view, extra: Optional[dict] = None) -> None:
+    """The JSON, (with view: generated-at text → report view) the HTML report
+    and any `extra` {path: text}, all or none. Everything is rendered before
+    anything is written."""
     html = None
     if html_out is not None:
         from datetime import datetime, timezone
 
         from ..report import render_html
         html = render_html(view(datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")))
-    files = {}
+    files = dict(extra or {})
     if json_out is not None:
         files[json_out] = json.dumps(data, indent=1, allow_nan=False)
     if html is not None:
@@ -238,6 +239,22 @@ def main(argv: Optional[list] = None):
         app(args=argv)
     except (KeyboardInterrupt, Interrupted) as e:
         sys.exit(_interrupted(e))
+
+
+def check_budget(design, *, allow_large: bool, client=None, quiet: bool = False,
+                 **overrides) -> None:
+    """Refuse a run whose memory estimate is beyond half the machine's (or a
+    worker's) memory, unless allow_large; say the time of a long one."""
+    from ..budget import estimate, too_large
+    est = estimate(design, **overrides)
+    why = too_large(est, client)
+    if why is not None and not allow_large:
+        raise InputError(f"{design.path}: {why}")
+    if not quiet and (why is not None or est.seconds > 60):
+        err.print(f"{design.path}: {est.text()} (an estimate)", markup=False, soft_wrap=True)
+
+
+ALLOW_LARGE_HELP = "run even when the memory estimate is beyond half the machine's memory"
 
 
 def _progress(quiet: bool, what: str = "Monte Carlo", unit: str = "robots"):

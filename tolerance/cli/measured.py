@@ -63,9 +63,7 @@ def calibrate_measured(design: Path, measurements: Path, *, validate: Optional[P
             texts[export_urdf] = calibrated_urdf(d.model, robot.delta, name=d.name)
         data["exports"] = {k: str(p) for k, p in (("parameters", export_parameters),
                                                   ("urdf", export_urdf)) if p is not None}
-    _write_results(data, json_out, html_out, lambda when: _view(data, when))
-    for path, text in texts.items():
-        write_atomic(path, text)
+    _write_results(data, json_out, html_out, lambda when: _view(data, when), extra=texts)
     if not quiet:
         print_measured_robot(data)
     met = data["calibration"]["validation"].get("spec_met")
