@@ -27,6 +27,7 @@ import numpy as np
 from scipy.stats import chi2, ks_2samp
 
 from .identify import _describe_direction, identify, identify_population
+from .single import _fitted_basis, _status
 from .transfer import linear_estimator
 
 ROBOT_ALPHA = 0.0027        # a robot out of family: beyond the 3σ-equivalent χ² quantile
@@ -49,6 +50,8 @@ class ProductionCheck:
     settings: dict = field(default_factory=dict)
     inputs: tuple = ()               # per-input tests: dicts (`_per_input`)
     attribution: tuple = ()          # the wider bands that explain the spread (`_attribute`)
+    robots_identified: tuple = ()    # per robot: identified parameters, compliances, residuals
+    centre_attribution: tuple = ()   # the offset inputs that explain the centre
 
     @property
     def robot_p(self) -> np.ndarray:
@@ -80,7 +83,9 @@ class ProductionCheck:
                 "robots_out_of_family": list(self.flagged),
                 "inputs": list(self.inputs), "inputs_off": list(self.off_inputs),
                 "attribution": list(self.attribution),
+                "centre_attribution": list(self.centre_attribution),
                 "robot_p": {str(r): float(p) for r, p in zip(self.robot_ids, self.robot_p)},
+                "robots_identified": list(self.robots_identified),
                 "accuracy": self.accuracy, "notes": list(self.notes), "settings": self.settings}
 
 
@@ -88,71 +93,90 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
                      identify_compliance: Optional[bool] = None) -> ProductionCheck:
     """Judge R measured robots against the design's tolerances.
 
-    q : (m, n) the configurations every robot was measured at, or (R, m, n)
-        each robot's own readings of the same program (identified at them;
-        the expected spread is taken at their mean) [rad, m];
-    measured_positions : (R, m, 3) tool points in the instrument frame of
-        the design's `calibration` section [m].
+    q : (m, n) the configurations every robot was measured at, (R, m, n)
+        each robot's own readings of the same program, or a list of R arrays
+        (m_r, n) — robots measured at their own configurations [rad, m];
+    measured_positions : (R, m, 3), or a list of R arrays (m_r, 3): tool
+        points in the instrument frame of the design's `calibration` section [m].
+    Readings within SAME_PROGRAM of each other share one estimator
+    (linearised at their mean); otherwise each robot's estimator is
+    linearised at its own configurations, each robot is whitened by its own
+    expected covariance in the directions of the robots' average one, and
+    the inputs' footprints are the robots' average.
     poses : (P, n) workspace poses for the robots' as-built accuracy (None: skip).
     identify_compliance : default the design's setting.
     """
+    from tolerance.measurements import SAME_PROGRAM
     cal = design.calibration
     if cal is None:
         raise ValueError("the design has no `calibration` section: the instrument, its noise "
                          "and frame are needed to read the measurements")
     model, tol = design.model, design.tolerances
-    meas = np.asarray(measured_positions, dtype=float)
-    q = np.asarray(q, dtype=float)
-    m = q.shape[-2] if q.ndim >= 2 else 0
-    if meas.ndim != 3 or meas.shape[1:] != (m, 3):
-        raise ValueError(f"measured_positions must have shape (robots, {m}, 3), "
-                         f"got {meas.shape}")
-    R = meas.shape[0]
+    qs, meas = _per_robot(q, measured_positions)
+    R = len(meas)
     if R < 2:
         raise ValueError("the population tests need at least 2 robots")
-    if q.ndim == 3 and q.shape[0] != R:
-        raise ValueError(f"q must have shape ({m}, n) or ({R}, {m}, n), got {q.shape}")
     robot_ids = tuple(range(R)) if robot_ids is None else tuple(robot_ids)
     identify_c = cal.identify_compliance if identify_compliance is None else identify_compliance
     cov = tol.delta_cov
     drives = _drive_model(design)        # built once: each build makes a Pinocchio model
-    shared = q.ndim == 2 or bool(np.all(q == q[:1]))
-    q_mean = q if q.ndim == 2 else q.mean(axis=0)
+    same_shape = all(x.shape == qs[0].shape for x in qs)
+    identical = same_shape and all(np.array_equal(x, qs[0]) for x in qs)
+    same_program = same_shape and all(np.max(np.abs(x - qs[0]), initial=0.0) <= SAME_PROGRAM
+                                      for x in qs)
     common = dict(noise_position=cal.noise_position, tolerance_cov=cov,
                   T_instrument_base=cal.T_instrument_base)
-    if shared:
-        q0 = q if q.ndim == 2 else q[0]
-        delta_hat = identify_population(model, q0, meas, **common,
-                                        **_compliance(drives, q0, identify_c)).delta
+    if identical:
+        pop = identify_population(model, qs[0], np.array(meas), **common,
+                                  **_compliance(drives, qs[0], identify_c))
+        delta_hat, comp_hat = pop.delta, pop.compliance
+        rms_after = np.asarray(pop.residual_rms_after["position"])
     else:
-        # each robot at its own readings (they differ by encoder counts)
-        delta_hat = np.array([identify(model, q[r], meas[r], **common,
-                                       **_compliance(drives, q[r], identify_c)).delta
-                              for r in range(R)])
-    kw = _compliance(drives, q_mean, identify_c)
-    est = linear_estimator(model, q_mean, noise_position=cal.noise_position, tolerance_cov=cov,
-                           scale_length=None, **kw)
-    M = est.geometric_gain
-    Eg = est.E[:est.n_params]
-    # What the design's own drives make the identification read even on a
-    # perfect robot (compliance it does not model exactly, or not at all) is
-    # an offset of every robot's δ̂, not production's: take it from the
-    # nominal robot, simulated without errors or noise.
-    bias = _drive_bias(design, drives, q_mean, common, kw)
-    mu = M @ tol.delta_mean + bias
-    S = M @ cov @ M.T + Eg @ Eg.T
-    lam, U = np.linalg.eigh(S)
+        # each robot at its own readings (they differ by encoder counts, or more)
+        fits = [identify(model, qs[r], meas[r], **common, **_compliance(drives, qs[r], identify_c))
+                for r in range(R)]
+        delta_hat = np.array([f.delta for f in fits])
+        comp_hat = None if fits[0].compliance is None else np.array([f.compliance for f in fits])
+        rms_after = np.array([f.residual_rms_after["position"] for f in fits])
+    groups = [np.mean(qs, axis=0)] if same_program else qs
+    ests, mus, Ss, Ms = [], [], [], []
+    for qg in groups:
+        kw = _compliance(drives, qg, identify_c)
+        est = linear_estimator(model, qg, noise_position=cal.noise_position, tolerance_cov=cov,
+                               scale_length=None, **kw)
+        M = est.geometric_gain
+        Eg = est.E[:est.n_params]
+        # What the design's own drives make the identification read even on a
+        # perfect robot (compliance it does not model exactly, or not at all) is
+        # an offset of every robot's δ̂, not production's: take it from the
+        # nominal robot, simulated without errors or noise.
+        bias = _drive_bias(design, drives, qg, common, kw)
+        ests.append(est)
+        Ms.append(M)
+        mus.append(M @ tol.delta_mean + bias)
+        Ss.append(M @ cov @ M.T + Eg @ Eg.T)
+    est, M = ests[0], np.mean(Ms, axis=0)
+    lam, U = np.linalg.eigh(np.mean(Ss, axis=0))
     keep = lam > _RANK_RTOL * max(lam[-1], 1e-300)
     lam, U = lam[keep][::-1], U[:, keep][:, ::-1]
     k = int(lam.size)
     if k == 0:
         raise ValueError("the measurements identify nothing the tolerances move")
-    z = ((delta_hat - mu) @ U) / np.sqrt(lam)                 # (R, k)
+    C = tol.coefficient_matrix
+    foot = (C * tol.input_sigma[:, None])                      # one σ of each input, in δ
+    if same_program:
+        mu = mus[0]
+        z = ((delta_hat - mu) @ U) / np.sqrt(lam)             # (R, k)
+        # Each input's footprint in z: one σ of input j moves z by a_j.
+        a = (foot @ M.T @ U) / np.sqrt(lam)                   # (n_inputs, k)
+    else:
+        z, a = np.empty((R, k)), np.zeros((foot.shape[0], k))
+        for r in range(R):
+            L = np.linalg.cholesky(U.T @ Ss[r] @ U)
+            z[r] = np.linalg.solve(L, U.T @ (delta_hat[r] - mus[r]))
+            a += np.linalg.solve(L, U.T @ Ms[r] @ foot.T).T / R
     d2 = np.sum(z * z, axis=1)
     zbar = z.mean(axis=0)
-    # Each input's footprint in z: one σ of input j moves z by a_j.
-    C = tol.coefficient_matrix
-    a = ((C * tol.input_sigma[:, None]) @ M.T @ U) / np.sqrt(lam)     # (n_inputs, k)
     na = np.sum(a * a, axis=1)
     # An identified instrument pose is taken up by the base errors (the same
     # for every robot): the centre is then judged away from what they span.
@@ -224,18 +248,122 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
     if R <= k:
         notes.append(f"{R} robots for {k} directions: too few for the widest directions "
                      f"(the tests still hold)")
-    if design.drives and not kw:
-        notes.append("the design has drives whose compliance is not identified: their "
-                     "deflection is read as geometry and can look like a spread")
+    if not same_program:
+        notes.append("robots measured at their own configurations: each robot's estimator is "
+                     "linearised at its own, each robot whitened by its own expected covariance "
+                     "(in the directions of the robots' average), the inputs' footprints "
+                     "averaged over the robots")
+    if drives is not None and drives.drives and not identify_c:
+        notes.append("the design has compliant drives whose compliance is not identified: "
+                     "their deflection is read as geometry and can look like a spread")
     notes.append("encoder quantisation is not in the expected spread (it widens it slightly)")
     acc = _accuracy(design, poses, delta_hat) if poses is not None else None
-    settings = {"measurements": int(m), "own_readings": not shared, "noise_position_mm": cal.noise_position * 1e3,
-                "identify_compliance": bool(kw), "robot_alpha": ROBOT_ALPHA,
+    settings = {"measurements": [int(x.shape[0]) for x in qs] if not same_shape
+                else int(qs[0].shape[0]),
+                "own_readings": not identical, "own_configurations": not same_program,
+                "noise_position_mm": cal.noise_position * 1e3,
+                "identify_compliance": bool(identify_c and drives is not None and drives.drives), "robot_alpha": ROBOT_ALPHA,
                 "population_alpha": POPULATION_ALPHA, "identifiable": est.rank,
                 "fitted": est.fitted}
+    if identical:
+        ref = identify(model, qs[0], meas[0], **common, **_compliance(drives, qs[0], identify_c))
+        E = ests[0].E
+        std = [np.sqrt(np.sum(E * E, axis=1))] * R
+        status = [_status(ref, _fitted_basis(ref))] * R
+        names = ref.names
+    else:
+        std = [f.param_std for f in fits]
+        status = [_status(f, _fitted_basis(f)) for f in fits]
+        names = fits[0].names
+    comp_joints = [model.joint_names[j] for j in
+                   _compliance(drives, qs[0], identify_c).get("compliance_joints", [])]
+    detail = tuple(_robot_row(rid, names, delta_hat[r],
+                              None if comp_hat is None else comp_hat[r], comp_joints, std[r],
+                              status[r], rms_after[r])
+                   for r, rid in enumerate(robot_ids))
+    centre = _attribute_centre(tol, a, na, z, zbar, R, groups, P_centre)
     return ProductionCheck(robot_ids, delta_hat, k, d2, mean_test, spread_test,
                            tuple(directions), mean_shift, acc, tuple(notes), settings,
-                           tuple(inputs), tuple(attribution))
+                           tuple(inputs), tuple(attribution), detail, tuple(centre))
+
+
+def _per_robot(q, measured_positions):
+    """(list of (m_r, n) readings, list of (m_r, 3) points), one per robot."""
+    if isinstance(measured_positions, (list, tuple)):
+        meas = [np.asarray(x, dtype=float) for x in measured_positions]
+    else:
+        arr = np.asarray(measured_positions, dtype=float)
+        if arr.ndim != 3 or arr.shape[-1] != 3:
+            raise ValueError(f"measured_positions must have shape (robots, m, 3), got {arr.shape}")
+        meas = list(arr)
+    if isinstance(q, (list, tuple)):
+        qs = [np.asarray(x, dtype=float) for x in q]
+    else:
+        q = np.asarray(q, dtype=float)
+        qs = [q] * len(meas) if q.ndim == 2 else list(q)
+    if len(qs) != len(meas):
+        raise ValueError(f"{len(qs)} robots' readings for {len(meas)} robots' measurements")
+    for r, (qr, pr) in enumerate(zip(qs, meas)):
+        if qr.ndim != 2 or pr.shape != (qr.shape[0], 3):
+            raise ValueError(f"robot {r}: measured_positions must have shape "
+                             f"({qr.shape[0] if qr.ndim == 2 else 'm'}, 3), got {pr.shape}")
+    return qs, meas
+
+
+def _robot_row(rid, names, delta, comp, joints, std, status, rms):
+    from .single import _param_row
+    theta = np.r_[delta, [] if comp is None else comp]
+    n = len(delta)
+    return {"robot": str(rid),
+            "identified": [_param_row(nm, v, s, st) for nm, v, s, st
+                           in zip(names[:n], theta[:n], std[:n], status[:n])],
+            "identified_compliance": [{"joint": j, "value": float(c), "std": float(s),
+                                       "unit": "rad/(N*m)"}
+                                      for j, c, s in zip(joints, theta[n:], std[n:])],
+            "residual_rms_mm": float(rms * 1e3)}
+
+
+def _attribute_centre(tol, a, na, z, zbar, R, groups, P_centre, max_inputs=5):
+    """Which offset inputs explain the centre, one at a time: the most
+    significant input along its own footprint (a t-test against the robots'
+    own spread there, so a band built wider does not pass for an offset) is
+    given the offset the robots show there, its part is taken out of the
+    mean, and the others are judged again — so inputs that were off only
+    through overlap drop out."""
+    from scipy.stats import t as t_dist
+    if R < 3:
+        return []
+    Sobs = (z - zbar).T @ (z - zbar) / (R - 1)
+    twins = {name for g in groups for name in g[1:]}
+    judged = [j for j in range(len(tol.inputs)) if na[j] > 1e-12
+              and tol.inputs[j].name not in twins]
+    alpha = POPULATION_ALPHA / max(len(judged), 1)
+    left = zbar.copy()
+    out, chosen = [], set()
+    for _ in range(max_inputs):
+        best = None
+        for j in judged:
+            if j in chosen:
+                continue
+            uc = P_centre @ a[j]
+            nc = float(np.sqrt(uc @ uc))
+            if nc < 1e-6:
+                continue
+            sd = float(np.sqrt(max(uc @ Sobs @ uc, 1e-300))) / nc
+            t = float(np.sqrt(R) * (uc @ left) / nc / sd)
+            p = float(2 * t_dist.sf(abs(t), R - 1))
+            if p < alpha and (best is None or p < best[1]):
+                best = (j, p, float((uc @ left) / (nc * nc)))
+        if best is None:
+            break
+        j, p, x = best                      # the offset, in σ of input j
+        left = left - x * a[j]
+        chosen.add(j)
+        inp = tol.inputs[j]
+        unit, conv = ("mm", 1e3) if inp.kind == "length" else ("arcsec", 180 / np.pi * 3600)
+        out.append({"input": inp.name, "tolerance": inp.text, "offset": float(x * inp.sigma * conv),
+                    "offset_unit": unit, "offset_si": float(x * inp.sigma), "p": p})
+    return out
 
 
 def _per_input(tol, a, na, z, zbar, R, P_centre):
@@ -373,3 +501,67 @@ def _accuracy(design, poses, delta_hat) -> dict:
             "ks_p": float(ks_2samp(built, ref).pvalue),
             "reading": "the identified robots' errors over the workspace against the design's "
                        "Monte Carlo; the estimate's noise widens the as-built side a little"}
+
+
+def as_built_tolerances(tol, check: ProductionCheck):
+    """The design's tolerances with the spreads and centres production shows
+    where they differ: each input of the attribution gets its band × the
+    factor the robots show, each input of the centre attribution its band
+    moved by the offset they show. Returns (ToleranceSet, changes)."""
+    from dataclasses import replace
+
+    from tolerance.tolerances import ToleranceSet
+    names = tol.names
+    factors = np.ones(tol.n_inputs)
+    for row in check.attribution:
+        factors[names.index(row["input"])] = row["band_factor"]
+    built = tol.scaled(factors)
+    shift = np.zeros(tol.n_inputs)
+    for row in check.centre_attribution:
+        shift[names.index(row["input"])] = row["offset_si"]
+    built = ToleranceSet(tuple(replace(inp, low=inp.low + s, high=inp.high + s) if s else inp
+                               for inp, s in zip(built.inputs, shift)), built.param_names)
+    changes = []
+    for j, inp in enumerate(tol.inputs):
+        if factors[j] != 1.0 or shift[j] != 0.0:
+            unit, conv = ("mm", 1e3) if inp.kind == "length" else ("arcsec", 180 / np.pi * 3600)
+            changes.append({"input": inp.name, "design": inp.text, "as_built": built.inputs[j].text,
+                            "band_factor": float(factors[j]), "offset": float(shift[j] * conv),
+                            "offset_unit": unit})
+    return built, changes
+
+
+def rerun(design, check: ProductionCheck, *, samples: Optional[int] = None,
+          seed: Optional[int] = None) -> dict:
+    """The design's forward analysis again with the tolerances production
+    shows (`as_built_tolerances`), beside the design's own: the same robots'
+    deviates, poses and drive effects (common random numbers), so the
+    difference is the tolerances'. Figures in mm."""
+    from tolerance.propagate import propagate
+    from tolerance.sampling import Stream, workspace_poses
+
+    from .physical import forward_effects
+    samples = design.analysis.samples if samples is None else int(samples)
+    seed = design.analysis.seed if seed is None else int(seed)
+    ws, spec = design.workspace, design.spec
+    poses = workspace_poses(ws.limits, ws.n_poses, ws.sampling, seed=seed, stream=Stream.POSES)
+    effects = forward_effects(design, poses, seed=seed)
+    built, changes = as_built_tolerances(design.tolerances, check)
+    kw = dict(samples=samples, seed=seed, metric=spec.metric, accuracy=spec.accuracy,
+              yield_required=spec.yield_required, effects=effects)
+    fig = {}
+    for what, tol in (("design", design.tolerances), ("as_built", built)):
+        res = propagate(design.model, tol, poses, **kw)
+        m = res.metric_per_robot
+        fig[what] = {"mean_mm": float(m.mean() * 1e3),
+                     "p95_mm": float(np.quantile(m, 0.95) * 1e3),
+                     "p99_73_mm": float(np.quantile(m, 0.9973) * 1e3),
+                     "max_mm": float(m.max() * 1e3),
+                     "yield": float(res.yield_fraction.value),
+                     "yield_ci": [float(res.yield_fraction.low), float(res.yield_fraction.high)],
+                     "spec_met": bool(res.spec_met)}
+    return {"changes": changes, "samples": samples, "seed": seed, "metric": spec.metric,
+            "spec_mm": spec.accuracy * 1e3, "design": fig["design"], "as_built": fig["as_built"],
+            "reading": "the design's Monte Carlo again with the bands and centres production "
+                       "shows where they differ from the design (same robots' deviates, poses "
+                       "and drive effects), beside the design's own"}

@@ -98,8 +98,9 @@ class MeasurementFile:
 @dataclass(frozen=True)
 class EndOfLine:
     robots: tuple               # robot names in file order
-    q: np.ndarray               # (R, m, n) each robot's joint readings [rad, m]
-    positions: np.ndarray       # (R, m, 3) measured tool points [m]
+    q: object                   # (R, m, n) each robot's joint readings [rad, m], or a list
+    positions: object           # (R, m, 3) measured tool points [m], or a list of (m_r, 3)
+    same_program: bool = True   # False: lists, each robot at its own configurations
 
 
 def expected_headers(model, *, markers: int = 1) -> str:
@@ -253,7 +254,6 @@ def read_measurements(path, model, *, T_instrument_base=None) -> MeasurementFile
     n = model.n_joints
     cols = [c for c, _ in layout.joints] + [c for mk in layout.markers for c, _ in mk]
     scales = [s for _, s in layout.joints] + [s for mk in layout.markers for _, s in mk]
-    names = list(model.joint_names) + [header[c] for mk in layout.markers for c, _ in mk]
     data, lines, robots = [], [], []
     for lineno, row in rows[1:]:
         if len(row) != len(header):
@@ -361,10 +361,11 @@ def read_robot(path, model, *, T_instrument_base=None, min_rows: int = 2) -> Mea
 
 
 def read_end_of_line(path, model) -> EndOfLine:
-    """A fleet's end-of-line file: rows grouped by robot, every robot running
-    the same program (same configurations in the same order, readings within
-    SAME_PROGRAM of the first robot's: encoders read a count or two apart;
-    each robot is identified at its own readings)."""
+    """A fleet's end-of-line file: rows grouped by robot. Robots running the
+    same program (same configurations in the same order, readings within
+    SAME_PROGRAM of the first robot's: encoders read a count or two apart)
+    come as arrays (R, m, n); robots measured at their own configurations
+    (other counts or configurations) as lists of per-robot arrays."""
     f = read_measurements(path, model)
     if f.robots is None:
         raise MeasurementError(path, [(1, None, f"no robot column (one of "
@@ -376,31 +377,15 @@ def read_end_of_line(path, model) -> EndOfLine:
     per_robot = {}
     for k, name in enumerate(f.robots):
         per_robot.setdefault(name, []).append(k)
-    problems = []
     if len(per_robot) < 2:
         raise MeasurementError(path, [(int(f.lines[0]), None, f"{len(per_robot)} robot(s): the "
                                                               f"as-built check needs at least 2")])
     names = list(per_robot)
-    first = per_robot[names[0]]
-    q0 = f.q[first]
-    for name in names[1:]:
-        rows_r = per_robot[name]
-        if len(rows_r) != len(first):
-            problems.append((int(f.lines[rows_r[0]]), None,
-                             f"robot {name}: {len(rows_r)} measurements, robot {names[0]} "
-                             f"has {len(first)}"))
-            continue
-        for k, r in enumerate(rows_r):
-            gap = np.abs(f.q[r] - q0[k])
-            j = int(np.argmax(gap))
-            if gap[j] > SAME_PROGRAM:
-                g, u = (gap[j] * 1e3, "mm") if model.prismatic[j] else (np.degrees(gap[j]), "deg")
-                problems.append((int(f.lines[r]), None,
-                                 f"robot {name}: configuration {k + 1} is {g:.3g} {u} from "
-                                 f"robot {names[0]} at joint {model.joint_names[j]} (every robot "
-                                 f"runs the same end-of-line program)"))
-                break
-    if problems:
-        raise MeasurementError(path, problems)
-    idx = np.array([per_robot[n] for n in names])
-    return EndOfLine(tuple(names), f.q[idx], f.positions[idx, 0])
+    rows = [per_robot[n] for n in names]
+    same = all(len(r) == len(rows[0]) for r in rows) and all(
+        np.max(np.abs(f.q[r] - f.q[rows[0]]), initial=0.0) <= SAME_PROGRAM for r in rows)
+    if same:
+        idx = np.array(rows)
+        return EndOfLine(tuple(names), f.q[idx], f.positions[idx, 0], True)
+    return EndOfLine(tuple(names), [f.q[r] for r in rows], [f.positions[r, 0] for r in rows],
+                     False)

@@ -43,9 +43,12 @@ def test_errors_name_the_line(tmp_path):
     rows = [["A", 10, 20, 30, 40, 50, 60, 1, 2, 3], ["B", 10, 20, 30, 40, 50, "x", 1, 2, 3]]
     with pytest.raises(MeasurementError, match=r"eol.csv:3:7: J6_deg: expected a number, got 'x'"):
         read_end_of_line(_write(tmp_path, _header(), rows), MODEL)
-    rows = [["A", 10, 20, 30, 40, 50, 60, 1, 2, 3], ["B", 11, 20, 30, 40, 50, 60, 1, 2, 3]]
-    with pytest.raises(MeasurementError, match=r"eol.csv:3: robot B: configuration 1 is 1 deg from robot A at joint J1"):
-        read_end_of_line(_write(tmp_path, _header(), rows), MODEL)
+    # robots at their own configurations: accepted, each robot's rows apart
+    rows = [["A", 10, 20, 30, 40, 50, 60, 1, 2, 3], ["B", 11, 20, 30, 40, 50, 60, 1, 2, 3],
+            ["B", 12, 20, 30, 40, 50, 60, 1, 2, 3]]
+    e = read_end_of_line(_write(tmp_path, _header(), rows), MODEL)
+    assert not e.same_program and [len(x) for x in e.q] == [1, 2]
+    np.testing.assert_allclose(e.q[1][:, 0], np.radians([11, 12]))
     with pytest.raises(MeasurementError, match=r"eol.csv:1: expected one column J2_deg or J2_rad"):
         read_end_of_line(_write(tmp_path, [h for h in _header() if h != "J2_deg"],
                                 [["A"] + [0] * 8]), MODEL)

@@ -23,20 +23,29 @@ def asbuilt(design: Path = typer.Argument(..., help="the design the robots were 
             measurements: Path = typer.Argument(..., help="end-of-line measurements (CSV)"),
             json_out: Optional[Path] = typer.Option(None, "--json"),
             html_out: Optional[Path] = typer.Option(None, "--html", help="write an HTML report"),
+            rerun: bool = typer.Option(False, "--rerun",
+                                       help="re-run the design analysis with the spreads and "
+                                            "centres production shows where they differ"),
+            samples: Optional[int] = typer.Option(None, "--samples", min=1,
+                                                  help="simulated robots of --rerun (default: "
+                                                       "the design's)"),
             quiet: bool = typer.Option(False, "--quiet"),
             debug: bool = typer.Option(False, "--debug")):
     """As-built feedback: identify each measured robot and judge whether production holds
     the tolerances the design assumed. Exit 0 holding, 1 not holding, 2 bad input.
 
-    CSV: robot,<joint>_deg|_rad|_mm …,x_mm,y_mm,z_mm — one row per configuration, every robot
-    running the same program (readings within 0.01 rad), points in the instrument frame of the
-    design's calibration section."""
+    CSV: robot,<joint>_deg|_rad|_mm …,x_mm,y_mm,z_mm (or FIGAROH's layout with a robot column) —
+    one row per configuration, points in the instrument frame of the design's calibration
+    section; robots running the same program (readings within 0.01 rad) share one estimator,
+    robots measured at their own configurations each have their own."""
     def job():
         from calibration.asbuilt import production_check
 
         from ..analysis import SCHEMA_VERSION, design_poses
         from ..measurements import MeasurementError, read_end_of_line
         from ..schema import load_design
+        if samples is not None and not rerun:
+            raise InputError("--samples: only with --rerun")
         d = load_design(design)
         if d.calibration is None:
             raise InputError(f"{design}: the as-built check needs the design's `calibration` "
@@ -49,9 +58,15 @@ def asbuilt(design: Path = typer.Argument(..., help="the design the robots were 
         with threadpool_limits(limits=1, user_api="blas"):
             res = production_check(d, eol.q, eol.positions, robot_ids=eol.robots,
                                    poses=design_poses(d, d.analysis.seed))
+            rr = None
+            if rerun:
+                from calibration.asbuilt import rerun as rerun_design
+                rr = rerun_design(d, res, samples=samples)
         data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
                 "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
                 "measurements": str(measurements), "as_built": res.to_dict()}
+        if rr is not None:
+            data["as_built"]["rerun"] = rr
         from ..report import build_asbuilt_view
         _write_results(data, json_out, html_out, lambda when: build_asbuilt_view(data, when))
         if not quiet:

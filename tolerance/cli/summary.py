@@ -257,19 +257,55 @@ def print_asbuilt(data: dict) -> None:
             out.print(f"  spread ×{dirn['variance_ratio']:.2f} in variance (chance alone "
                       f"≈ ×{dirn['chance_edge']:.2f}) along {dirn['components']} — most like "
                       f"{like['input']} (match {like['cos2']:.0%})", markup=False, soft_wrap=True)
+    # what explains the spread first: inputs that are off only because their
+    # footprints overlap an attributed one are named after it, without a band
+    named = {x["input"] for x in a.get("attribution", ())} | \
+        {n for x in a.get("attribution", ()) for n in x["indistinguishable_from"]}
+    if a.get("attribution"):
+        out.print("  the spread is explained by: " + "; ".join(
+            f"{x['input']} ({x['tolerance']}) built ×{x['band_factor']:.2f}"
+            + (f" (or {', '.join(x['indistinguishable_from'])})" if x["indistinguishable_from"]
+               else "") for x in a["attribution"]), markup=False, soft_wrap=True)
+    for x in a.get("centre_attribution", ()):
+        out.print(f"  the centre is explained by: {x['input']} ({x['tolerance']}) off by "
+                  f"{x['offset']:+.3g} {x['offset_unit']} (p = {x['p']:.2g})", markup=False,
+                  soft_wrap=True)
+    centred = {x["input"] for x in a.get("centre_attribution", ())}
+    overlap = []
     for row in a["inputs"]:
-        if not row["off"]:
+        if not row["off"] or row["input"] in named or row["input"] in centred:
+            continue
+        if a.get("attribution") or centred:
+            overlap.append(row["input"])
             continue
         wide = (f"built ×{row['band_factor']:.2f} its band" if row["band_factor"] is not None
                 else f"variance ×{row['variance_ratio']:.2f} along it")
         out.print(f"  [red]off[/red] {row['input']} ({row['tolerance']}): {wide} "
                   f"(p = {row['p_spread']:.2g}); centre {row['offset']:+.3g} {row['offset_unit']} "
                   f"(p = {row['p_centre']:.2g})", soft_wrap=True)
-    if a.get("attribution"):
-        out.print("  the spread is explained by: " + "; ".join(
-            f"{x['input']} ({x['tolerance']}) built ×{x['band_factor']:.2f}"
-            + (f" (or {', '.join(x['indistinguishable_from'])})" if x["indistinguishable_from"]
-               else "") for x in a["attribution"]), markup=False, soft_wrap=True)
+    if overlap:
+        out.print(f"  also off along their own footprints, which overlap the above (no band of "
+                  f"their own is shown): {', '.join(overlap)}", markup=False, soft_wrap=True)
+    rob = a.get("robots_identified") or []
+    if rob and rob[0]["identified_compliance"]:
+        import statistics
+        parts = []
+        for i, x in enumerate(rob[0]["identified_compliance"]):
+            vals = [r["identified_compliance"][i]["value"] for r in rob]
+            parts.append(f"{x['joint']} {statistics.fmean(vals):.4g} rad/(N·m) "
+                         f"(robots' sd {statistics.pstdev(vals):.2g})")
+        out.print("  identified compliances: " + "; ".join(parts), markup=False, soft_wrap=True)
+    rr = a.get("rerun")
+    if rr:
+        dsg, blt = rr["design"], rr["as_built"]
+        changed = ", ".join(f"{c['input']} {c['design']} → {c['as_built']}" for c in rr["changes"])
+        out.print(f"  rerun ({rr['samples']} robots, {rr['metric']} over the workspace) with "
+                  f"{changed or 'the design tolerances (nothing differs)'}:", markup=False,
+                  soft_wrap=True)
+        for label, f in (("design", dsg), ("as built", blt)):
+            out.print(f"    {label:9s} mean {f['mean_mm']:.3f}, P95 {f['p95_mm']:.3f}, P99.73 "
+                      f"{f['p99_73_mm']:.3f} mm; yield (≤ {rr['spec_mm']:g} mm) "
+                      f"{format_yield(f['yield'])}", markup=False, soft_wrap=True)
     flagged = a["robots_out_of_family"]
     out.print(f"  robots out of family (p < 0.0027): {', '.join(map(str, flagged)) or 'none'}",
               markup=False, soft_wrap=True)
