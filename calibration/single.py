@@ -112,6 +112,7 @@ class RobotCalibration:
             fig = self.validation[f"{spec.metric}_mm"]
             out["validation"]["spec_mm"] = spec.after_calibration * 1e3
             out["validation"]["spec_met"] = bool(fig <= spec.after_calibration * 1e3)
+            out["validation"]["verdict"] = "met" if out["validation"]["spec_met"] else "not_met"
         return out
 
 

@@ -8,10 +8,13 @@ from typing import Optional
 import typer
 
 from .common import (
+    MAX_SEED,
     EXIT_MET,
     EXIT_NOT_MET,
     InputError,
     _client,
+    check_outputs,
+    close_client,
     _progress,
     _run,
     _spinner,
@@ -36,7 +39,8 @@ def _calibrate_and_decide(d, *, seed, robots=None, studies=(), physical=True, qu
     return cal, inv.to_dict()
 
 
-INVERSE_KEYS = ("settings", "after", "contributors_rms_mm", "contributors_share", "loosen_check")
+INVERSE_KEYS = ("settings", "after", "contributors_rms_mm", "contributors_share", "loosen_check",
+                "factors", "after_split")
 
 
 def add_calibration(data: dict, cal: dict, inv: dict) -> None:
@@ -45,15 +49,30 @@ def add_calibration(data: dict, cal: dict, inv: dict) -> None:
     data["accuracy_after_calibration"] = cal["after"]
     data["recommendations"] = inv["recommendations"]
     data["allocation"] = inv["allocation"]
-    data["inverse"] = {k: inv[k] for k in INVERSE_KEYS}
+    data["inverse"] = {k: inv[k] for k in INVERSE_KEYS if k in inv}
     data["inverse"]["notes"] = inv.get("notes", [])    # the engine's warnings, kept beside them
+
+
+def binding_verdicts(data: dict) -> dict:
+    """The verdicts that set the exit code: {block: verdict} — the forward
+    block and the after-calibration block (with a promise), as far as
+    `spec.applies_to` makes them bind."""
+    blocks = {"accuracy": data["accuracy"],
+              "accuracy_after_calibration": data.get("accuracy_after_calibration") or {}}
+    return {name: b["verdict"] for name, b in blocks.items()
+            if b.get("verdict") is not None and b.get("binding", True)}
+
+
+def all_binding_met(data: dict) -> bool:
+    """Exit 0 only when every binding verdict is `met` (shown by its interval)."""
+    return all(v == "met" for v in binding_verdicts(data).values())
 
 
 @app.command()
 def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             samples: Optional[int] = typer.Option(None, "--samples", min=1,
                                                   help="simulated robots (overrides the file)"),
-            seed: Optional[int] = typer.Option(None, "--seed", min=0, help="random seed"),
+            seed: Optional[int] = typer.Option(None, "--seed", min=0, max=MAX_SEED, help="random seed"),
             json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
             html_out: Optional[Path] = typer.Option(None, "--html", help="write the HTML design report here"),
             sensitivity: Optional[bool] = typer.Option(
@@ -65,12 +84,13 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                 False, "--fast-sensitivity",
                 help="RBD-FAST from the Monte-Carlo sample instead of Sobol (S1 only)"),
             linear: bool = typer.Option(
-                False, "--linear", help="first-order model where a check shows it within 1 %% "
+                False, "--linear", help="first-order model where a check shows it within 1 % "
                                         "of the exact one (else the exact model runs)"),
-            with_calibration: bool = typer.Option(
-                False, "--calibration",
-                help="also run the simulated calibration and the inverse mode: which "
-                     "tolerances to tighten, keep or loosen (no studies; same JSON and report)"),
+            with_calibration: Optional[bool] = typer.Option(
+                None, "--calibration/--no-calibration",
+                help="the simulated calibration and the inverse mode — which tolerances to "
+                     "tighten, keep or loosen (no studies; same JSON and report). Default: "
+                     "on when the design has a `calibration` section"),
             scheduler: Optional[str] = typer.Option(
                 None, "--scheduler",
                 help="address of a Dask scheduler (tcp://host:8786) to run the Monte Carlo on"),
@@ -82,7 +102,8 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                                            "over the workspace instead of a population"),
             quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress bar"),
             debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
-    """Forward mode: Monte-Carlo accuracy of robots built to the design."""
+    """Monte-Carlo accuracy of robots built to the design; with a `calibration`
+    section, also calibrated and the inverse mode (unless --no-calibration)."""
     def job():
         if identified is not None:
             from .measured import analyse_identified
@@ -91,6 +112,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
         from ..schema import load_design
         if sobol_n is not None and sobol_n & (sobol_n - 1):
             raise InputError(f"--sobol-n must be a power of two such as 1024, got {sobol_n}")
+        check_outputs(json_out, html_out)
         d = load_design(design)
         kw = dict(samples=samples, seed=seed, sensitivity=sensitivity, sobol_n=sobol_n,
                   sensitivity_method="rbd_fast" if fast_sensitivity else None,
@@ -106,13 +128,14 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             else:
                 res = run(d, **kw)
         finally:
-            if client is not None:
-                client.close()
+            close_client(client)
         data = res.to_dict()
         cal = None
-        if with_calibration:
-            if d.calibration is None:
-                raise InputError(f"{design}: --calibration needs a `calibration` section")
+        if with_calibration and d.calibration is None:
+            raise InputError(f"{design}: --calibration needs a `calibration` section")
+        run_calibration = d.calibration is not None if with_calibration is None \
+            else with_calibration
+        if run_calibration:
             cal, inv = _calibrate_and_decide(d, seed=seed, physical=not geometry_only,
                                              quiet=quiet)
             add_calibration(data, cal, inv)
@@ -125,9 +148,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                 print_calibration(data)
                 print_inverse(data)
             elif d.calibration is not None:
-                out.print("The design has a calibration section: `--calibration` adds the "
-                          "simulated calibration and which tolerances to tighten, keep or "
-                          "loosen once the robots are calibrated.", markup=False, soft_wrap=True)
-        met = res.spec_met and (cal is None or cal["after"].get("spec_met") is not False)
-        return EXIT_MET if met else EXIT_NOT_MET
+                out.print("The simulated calibration and the inverse mode were left out "
+                          "(--no-calibration).", markup=False, soft_wrap=True)
+        return EXIT_MET if all_binding_met(data) else EXIT_NOT_MET
     _run(job, debug)

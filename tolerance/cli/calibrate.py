@@ -10,12 +10,14 @@ import typer
 from .. import __version__
 from .analyse import _calibrate_and_decide, add_calibration
 from .common import (
+    MAX_SEED,
     EXIT_MET,
     EXIT_NOT_MET,
     InputError,
     _run,
     app,
-    write_atomic,
+    check_outputs,
+    write_outputs,
 )
 from .summary import print_calibration, print_inverse
 
@@ -24,7 +26,8 @@ from .summary import print_calibration, print_inverse
 def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibration section"),
               robots: Optional[int] = typer.Option(None, "--robots", min=1,
                                                    help="simulated robots (overrides the file)"),
-              seed: Optional[int] = typer.Option(None, "--seed", min=0),
+              seed: Optional[int] = typer.Option(None, "--seed", min=0, max=MAX_SEED,
+                                                 help="random seed (overrides the file)"),
               studies: Optional[str] = typer.Option(
                   None, "--studies", help="comma-separated, or 'none' (default: selection,"
                                           "measurements,noise,compliance,region,observability)"),
@@ -36,17 +39,19 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
                                            "cross-validation)"),
               drop_outliers: bool = typer.Option(False, "--drop-outliers",
                                                  help="leave outlying measurements out"),
-              json_out: Optional[Path] = typer.Option(None, "--json"),
+              json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
               html_out: Optional[Path] = typer.Option(None, "--html",
                                                       help="HTML report (with --measurements)"),
               export_parameters: Optional[Path] = typer.Option(
                   None, "--export-parameters", help="identified.yaml (with --measurements)"),
               export_urdf: Optional[Path] = typer.Option(
                   None, "--export-urdf", help="calibrated.urdf (with --measurements)"),
-              quiet: bool = typer.Option(False, "--quiet"),
-              debug: bool = typer.Option(False, "--debug")):
-    """Simulated calibration: identifiability, accuracy before and after, the studies, and
-    the inverse mode (which tolerances to tighten, keep or loosen). With --measurements: one
+              quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress"),
+              debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
+    """Simulated calibration, its studies and which tolerances to tighten; or one real robot.
+
+    Identifiability, accuracy before and after calibration, the studies, and the
+    inverse mode (which tolerances to tighten, keep or loosen). With --measurements: one
     real robot calibrated from its file; exit 0 when its validated accuracy meets
     spec.after_calibration, 1 when not."""
     def job():
@@ -75,6 +80,7 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
         bad = [x for x in chosen if x not in STUDIES]
         if bad:
             raise InputError(f"--studies: unknown {', '.join(bad)}; choose from {', '.join(STUDIES)}")
+        check_outputs(json_out)
         d = load_design(design)
         if d.calibration is None:
             raise InputError(f"{design}: the design has no `calibration` section")
@@ -84,10 +90,12 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
                 "seed": cal["settings"]["seed"]}
         add_calibration(data, cal, inv)
         if json_out is not None:
-            write_atomic(json_out, json.dumps(data, indent=1, allow_nan=False))
+            write_outputs({json_out: json.dumps(data, indent=1, allow_nan=False)})
         if not quiet:
             print_calibration(data)
             print_inverse(data)
-        met = cal["after"].get("spec_met")
-        return EXIT_NOT_MET if met is False else EXIT_MET
+        # with a promise: exit 0 only when its verdict is `met` (shown by its interval)
+        after = cal["after"]
+        verdict = after.get("verdict") if after.get("binding", True) else None
+        return EXIT_NOT_MET if verdict not in (None, "met") else EXIT_MET
     _run(job, debug)
