@@ -370,6 +370,11 @@ def _validate(sim, design, fit, q, positions, rotations, validation, folds):
             norms[test] = np.linalg.norm(pb - fi.predict(q[test])[1], axis=-1)
         out = _figures(norms, metric)
         out["method"] = f"{k}-fold cross-validation"
+    noise = np.sqrt(3.0) * cal.noise_position
+    out["noise_rms_mm"] = float(noise * 1e3)
+    # the model's own error, the stated noise taken out of the RMS in quadrature
+    out["model_rms_mm"] = float(np.sqrt(max(out["rms_mm"] ** 2 - (noise * 1e3) ** 2, 0.0)))
     out["reading"] = ("measured − calibrated model at configurations the identification did "
-                      "not use; the instrument's noise is in these figures")
+                      "not use; the instrument's noise is in these figures (noise_rms_mm: "
+                      "√3·σ; model_rms_mm: the RMS with it taken out in quadrature)")
     return out

@@ -417,8 +417,9 @@ def print_measured_robot(data: dict) -> None:
                   f"p = {o['p']:.2g} < {o['threshold_p']:.2g})"
                   + (" — left out" if o["dropped"] else ""), markup=False)
     out.print(f"  validation ({v['method']}, instrument noise included): mean "
-              f"{fmt_mm(v['mean_mm'])}, RMS {fmt_mm(v['rms_mm'])}, max {fmt_mm(v['max_mm'])} mm",
-              markup=False, soft_wrap=True)
+              f"{fmt_mm(v['mean_mm'])}, RMS {fmt_mm(v['rms_mm'])}, max {fmt_mm(v['max_mm'])} mm "
+              f"(the noise alone: RMS {fmt_mm(v['noise_rms_mm'])} mm; the model's own, noise "
+              f"taken out: RMS {fmt_mm(v['model_rms_mm'])} mm)", markup=False, soft_wrap=True)
     for n in c["notes"]:
         out.print(f"  note: {n}", markup=False, soft_wrap=True)
     for what, path in data.get("exports", {}).items():
