@@ -211,3 +211,34 @@ def test_analyse_identified_gives_the_calibrated_positions(robot):
         (tmp / f.name).write_text(f.read_text())
     r = run("analyse", other, "--identified", ident_path)
     assert r.exit_code == 2 and "identified with other tolerances" in r.output
+
+
+def test_pose_measurements_with_figaroh_orientation_columns(tmp_path):
+    # orientation columns as FIGAROH writes them (roll-pitch-yaw, here from
+    # scipy's extrinsic xyz): full-pose identification, 4R + 6 = 30 geometric
+    from scipy.spatial.transform import Rotation
+    src = DESIGN.read_text().replace("measure: position", "measure: pose").replace(
+        "noise: {position: 0.05 mm}", "noise: {position: 0.05 mm, orientation: 0.002 deg}")
+    design = tmp_path / "pose.yaml"
+    design.write_text(src)
+    d = load_design(design)
+    sim = Simulator(d, seed=3)
+    q = sim.measurement_poses(sim.base_case())
+    delta, cm = sim.robot(0)
+    cal = d.calibration
+    m = simulate_measurements(d.model, delta, q, encoder_resolution=sim.resolution, compliance=cm,
+                              measure="pose", noise_position=cal.noise_position,
+                              noise_orientation=cal.noise_orientation,
+                              T_instrument_base=cal.T_instrument_base, rng=np.random.default_rng(2))
+    rpy = Rotation.from_matrix(m.rotations).as_euler("xyz")
+    rows = ["x1,y1,z1,phix1,phiy1,phiz1," + ",".join(d.model.joint_names)]
+    rows += [",".join(repr(float(v)) for v in np.r_[p, a, qk])
+             for qk, p, a in zip(m.q_read, m.positions, rpy)]
+    (tmp_path / "pose.csv").write_text("\n".join(rows) + "\n")
+    out = tmp_path / "pose.json"
+    r = run("calibrate", design, "--measurements", tmp_path / "pose.csv", "--json", out)
+    assert r.exit_code in (0, 1), r.output
+    c = json.loads(out.read_text())["calibration"]
+    assert c["parameters_identifiable"] == 30 + 2 and c["settings"]["measure"] == "pose"
+    assert 0.8 * np.sqrt(3) * SIGMA * 1e3 < c["residual_rms_mm"] < 1.1 * np.sqrt(3) * SIGMA * 1e3
+    assert c["outliers"] == []
