@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Optional
 
 from .. import __version__
-from .common import EXIT_MET, EXIT_NOT_MET, InputError, _write_results, write_atomic
+from .common import EXIT_MET, EXIT_NOT_MET, InputError, check_outputs, write_outputs
 
 
 def _read(path, d, what):
@@ -29,6 +29,7 @@ def calibrate_measured(design: Path, measurements: Path, *, validate: Optional[P
     from ..analysis import SCHEMA_VERSION
     from ..schema import load_design
     from .summary import print_measured_robot
+    check_outputs(json_out, html_out, export_parameters, export_urdf)
     d = load_design(design)
     if d.calibration is None:
         raise InputError(f"{design}: calibrating a robot needs the design's `calibration` "
@@ -54,6 +55,12 @@ def calibrate_measured(design: Path, measurements: Path, *, validate: Optional[P
         data["validation_file"] = {"file": str(validate), "sha256": held.sha256,
                                    "layout": held.layout, "rows": int(len(held.q))}
     texts = {}
+    if html_out is not None:
+        from datetime import datetime, timezone
+
+        from ..report import render_html
+        texts[html_out] = render_html(_view(data, datetime.now(timezone.utc)
+                                            .strftime("%Y-%m-%d %H:%M UTC")))
     if export_parameters is not None or export_urdf is not None:
         from calibration.export import calibrated_urdf, identified_yaml
         if export_parameters is not None:
@@ -63,7 +70,10 @@ def calibrate_measured(design: Path, measurements: Path, *, validate: Optional[P
             texts[export_urdf] = calibrated_urdf(d.model, robot.delta, name=d.name)
         data["exports"] = {k: str(p) for k, p in (("parameters", export_parameters),
                                                   ("urdf", export_urdf)) if p is not None}
-    _write_results(data, json_out, html_out, lambda when: _view(data, when), extra=texts)
+    if json_out is not None:
+        import json
+        texts[json_out] = json.dumps(data, indent=1, allow_nan=False)
+    write_outputs(texts)              # all or none
     if not quiet:
         print_measured_robot(data)
     met = data["calibration"]["validation"].get("spec_met")
@@ -110,6 +120,7 @@ def analyse_identified(design: Path, identified: Path, *, json_out, quiet: bool)
     from ..analysis import SCHEMA_VERSION, design_poses
     from ..schema import load_design
     from .summary import print_calibrated_robot
+    check_outputs(json_out)
     d = load_design(design)
     try:
         ident = load_identified(identified, d)
@@ -123,7 +134,7 @@ def analyse_identified(design: Path, identified: Path, *, json_out, quiet: bool)
             "calibrated_robot": res.to_dict(d.spec)}
     if json_out is not None:
         import json
-        write_atomic(json_out, json.dumps(data, indent=1, allow_nan=False))
+        write_outputs({json_out: json.dumps(data, indent=1, allow_nan=False)})
     if not quiet:
         print_calibrated_robot(data)
     met = data["calibrated_robot"]["deviation_from_nominal"]["spec_met"]
