@@ -204,8 +204,11 @@ class Simulator:
 
     # -- one case --------------------------------------------------------------------
     def run(self, case: Case, robots: int, validation: np.ndarray, *, q_measured=None,
-            scale=None, tolerance_cov=None) -> CaseResult:
-        """Calibrate robots 0 … robots−1 and validate them.
+            scale=None, tolerance_cov=None, start: int = 0) -> CaseResult:
+        """Calibrate robots start … robots−1 and validate them.
+
+        start : the first robot (a population grows by whole robots: robot r
+            is the same whatever else is simulated).
 
         scale : (n_inputs,) factors on the tolerance bands — robot r then has
             inputs scale·x_r (a band ±t becomes ±scale·t; the same robots,
@@ -227,7 +230,7 @@ class Simulator:
         T_true = T_ib if case.instrument_known else self.instrument_true()
         meas_p, meas_R, truth_val, deltas = [], [], [], []
         pose = case.measure == "pose"
-        for r in range(robots):
+        for r in range(start, robots):
             delta, cm = self.robot(r)
             if scale is not None:
                 delta = self.tolerances.to_deltas((scale * self.robot_inputs(r))[None])[0]
@@ -260,7 +263,7 @@ class Simulator:
             truth = truth @ D[:3, :3].T + D[:3, 3]
         nominal = model.tool_position(validation)
         before = np.linalg.norm(truth - nominal, axis=-1)
-        q_val = np.broadcast_to(validation, (robots,) + validation.shape).copy()
+        q_val = np.broadcast_to(validation, (robots - start,) + validation.shape).copy()
         if pop.compliance is not None:
             tau = self._torques(validation)                           # (V, k)
             q_val[..., self.drive_joints] -= pop.compliance[:, None, :] * tau[None]
@@ -443,6 +446,8 @@ class Prepared:
     validation: np.ndarray             # (V, n)
     robots: int
     main: CaseResult
+    looks: int = 1                     # planned looks of a growing population (its verdict)
+    growth: Optional[dict] = None      # how it grew (`tolerance.decisions.grow`)
 
 
 def prepare_calibration(design, *, seed=None, robots=None) -> Prepared:
@@ -487,7 +492,8 @@ def calibrate_design(design, *, seed=None, robots=None, studies=tuple(STUDIES),
     }
     out["before"] = accuracy_block(main.error_before, metric, spec.accuracy, spec.yield_required)
     out["after"] = accuracy_block(main.error_after, metric, spec.after_calibration,
-                                  spec.yield_required if spec.after_calibration else None)
+                                  spec.yield_required if spec.after_calibration else None,
+                                  looks=prep.looks)
     out["converged_share"] = float(np.mean(main.converged))
     if main.compliance_hat is not None:
         out["identified_compliance_rad_per_Nm"] = {

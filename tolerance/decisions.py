@@ -536,6 +536,7 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
                 "loosen_factor": LOOSEN_FACTOR,
                 "first_order": "calibration.transfer (linearised identification)",
                 "spec_applies_to": study.applies_to,
+                "growth": getattr(prepared, "growth", None),
                 "identifiable": transfer.n_identifiable, "fitted": transfer.n_fitted}
     return InverseResult(tuple(recs), contributors, after, check, allocation, settings,
                          tuple(notes))
@@ -591,11 +592,77 @@ def forward_figure(design, *, seed: Optional[int] = None, samples: int = FORWARD
     return ForwardFigure(design, seed=seed, samples=samples, physical=physical)
 
 
+GROWTH_BLOCK = 256        # robots: the population grows in aligned blocks, doubling
+
+
+def growth_schedule(start: int, max_robots: int, block: int = GROWTH_BLOCK) -> list:
+    """The planned looks of a growing calibrated population: its first
+    `start` robots, then the fixed doubling schedule block, 2·block, 4·block …
+    above it, up to `max_robots` (the last look when it is off the schedule).
+    Fixed in advance, so that the verdict's interval can be widened for every
+    look (Bonferroni) whatever the robots turn out to show.
+
+    >>> growth_schedule(200, 4096)
+    [200, 256, 512, 1024, 2048, 4096]
+    >>> growth_schedule(1000, 3000), growth_schedule(500, 100)
+    ([1000, 1024, 2048, 3000], [500])
+    """
+    looks, size = [int(start)], int(block)
+    while size <= max_robots:
+        if size > looks[-1]:
+            looks.append(size)
+        size *= 2
+    if max_robots > looks[-1]:
+        looks.append(int(max_robots))
+    return looks
+
+
+def _joined(a, b):
+    """CaseResult of robots a then b (the same case, measurement poses and validation)."""
+    cat = lambda x, y: None if x is None else np.concatenate([x, y])
+    return dataclasses.replace(
+        a, error_before=cat(a.error_before, b.error_before),
+        error_after=cat(a.error_after, b.error_after), converged=cat(a.converged, b.converged),
+        deltas_true=cat(a.deltas_true, b.deltas_true), deltas_hat=cat(a.deltas_hat, b.deltas_hat),
+        compliance_hat=cat(a.compliance_hat, b.compliance_hat))
+
+
+def grow(design, prepared, *, max_robots: Optional[int] = None,
+         progress: Optional[Callable[[str], None]] = None):
+    """The calibrated population grown on `growth_schedule` until the
+    after-calibration verdict is decided (met or not met, with its interval
+    over all planned looks) or `calibration.max_robots` is reached. Robot r's
+    draws depend only on (seed, stream, r): growing only adds robots.
+    Without a binding promise there is nothing to decide: no growth."""
+    spec, say = design.spec, progress or (lambda _: None)
+    if not binds(spec, calibrated=True):
+        return prepared
+    cap = design.calibration.max_robots if max_robots is None else int(max_robots)
+    looks = growth_schedule(prepared.robots, cap)
+    p, main, n = prepared, prepared.main, prepared.robots
+    history = []
+    for size in looks:
+        if size > n:
+            say(f"calibration of robots {n} … {size - 1} (the verdict is not shown yet)")
+            more = p.sim.run(p.case, size, p.validation, q_measured=p.q, start=n)
+            main, n = _joined(main, more), size
+        v = _verdict_of(main.error_after, spec, spec.after_calibration, looks=len(looks))
+        history.append({"robots": n, "verdict": v})
+        if v != "not_shown":
+            break
+    growth = {"planned_looks": looks, "looks": history, "max_robots": cap,
+              "block": GROWTH_BLOCK,
+              "rule": "Wilson interval at 1 − 0.05/looks (Bonferroni over the planned looks)"}
+    return dataclasses.replace(p, robots=n, main=main, looks=len(looks), growth=growth)
+
+
 def calibration_and_decisions(design, *, seed: Optional[int] = None,
                               robots: Optional[int] = None, studies=(), physical: bool = True,
                               progress: Optional[Callable[[str], None]] = None):
     """The calibration block (`calibration.studies.calibrate_design`) and the
-    inverse mode on the same calibrated robots: (dict, InverseResult)."""
+    inverse mode on the same calibrated robots: (dict, InverseResult). The
+    population grows (`grow`) until its verdict is decided, unless `robots`
+    fixes it."""
     from calibration.studies import calibrate_design, prepare_calibration
     from threadpoolctl import threadpool_limits
     say = progress or (lambda _: None)
@@ -603,6 +670,7 @@ def calibration_and_decisions(design, *, seed: Optional[int] = None,
     with threadpool_limits(limits=1, user_api="blas"):
         say("calibration of the design's robots")
         prep = prepare_calibration(design, seed=seed, robots=robots)
+        prep = grow(design, prep, max_robots=robots, progress=progress)
         cal = calibrate_design(design, prepared=prep, studies=studies, progress=progress)
         inv = inverse_mode(design, prepared=prep, progress=progress,
                            forward=forward_figure(design, seed=seed, physical=physical))

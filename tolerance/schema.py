@@ -524,6 +524,7 @@ class CalibrationBlock(_Model):
     identify_compliance: StrictBool = False
     validation_poses: Count = 1000
     robots: Count = 1000
+    max_robots: Count = 4096       # cap of the growing calibrated population
 
     @model_validator(mode="after")
     def _orientation_noise_for_pose(self):
@@ -656,6 +657,7 @@ class Calibration:
     identify_compliance: bool
     validation_poses: int
     robots: int
+    max_robots: int = 4096                 # the population grows up to it (decisions.grow)
 
 
 def _standard_gravity():
@@ -1139,7 +1141,7 @@ def _build_calibration(cal: CalibrationBlock, model, err) -> Calibration:
         candidates=cal.poses.candidates,
         limits=_narrowed_limits(model, cal.limits, ("calibration", "limits"), err),
         identify_compliance=cal.identify_compliance,
-        validation_poses=cal.validation_poses, robots=cal.robots)
+        validation_poses=cal.validation_poses, robots=cal.robots, max_robots=cal.max_robots)
 
 
 def _build_analysis(an: AnalysisBlock, workspace: Optional[WorkspaceBlock], err) -> Analysis:

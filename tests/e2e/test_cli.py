@@ -176,7 +176,8 @@ def test_calibrate_without_section_or_bad_study_is_exit_2(tmp_path):
 
 def test_analyse_with_calibration_in_one_json_and_report(tmp_path):
     out, html = tmp_path / "r.json", tmp_path / "r.html"
-    src = (EXAMPLES / "puma560.yaml").read_text().replace("robots: 200", "robots: 8")
+    src = (EXAMPLES / "puma560.yaml").read_text().replace(
+        "robots: 200", "robots: 8\n  max_robots: 8")
     p = tmp_path / "d.yaml"
     p.write_text(src)
     r = run("analyse", p, "--samples", 300, "--calibration", "--json", out, "--html", html,
@@ -200,7 +201,7 @@ def small_calibration_design(tmp_path, robots=40):
     """The PUMA example with a calibration cheap enough for a test (the CLI
     has no option for the robots of `analyse --calibration`)."""
     src = (EXAMPLES / "puma560.yaml").read_text()
-    for old, new in (("robots: 200", f"robots: {robots}"),
+    for old, new in (("robots: 200", f"robots: {robots}\n  max_robots: {robots}"),
                      ("validation_poses: 1000", "validation_poses: 200"),
                      ("candidates: 2000", "candidates: 300")):
         assert old in src, old            # the example changed: keep this test cheap by hand

@@ -34,6 +34,7 @@ calibration:
   poses: {select: optimised, index: O1, candidates: 300}
   validation_poses: 150
   robots: 30
+  max_robots: 30              # no growth: the test stays cheap
 """
 
 ARM7 = """schema_version: 1
@@ -54,6 +55,7 @@ calibration:
   poses: {select: random}
   validation_poses: 150
   robots: 30
+  max_robots: 30              # no growth: the test stays cheap
 """
 
 

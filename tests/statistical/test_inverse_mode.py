@@ -26,7 +26,8 @@ def _design(tmp, noise, measurements, promise="0.3 mm", costs=""):
             f"  noise: {{position: {noise}}}\n"
             "  instrument: {known: true, xyz: [2000, 0, 0], rpy: [0, 0, 180], "
             "units: {length: mm, angle: deg}}\n"
-            "  poses: {select: random}\n  validation_poses: 200\n  robots: 128\n")
+            "  poses: {select: random}\n  validation_poses: 200\n  robots: 128\n"
+            "  max_robots: 128\n")
     path = Path(tmp) / f"ur5_{noise.replace(' ', '')}_{measurements}.yaml"
     path.write_text(src)
     return tolerance.load_design(path)

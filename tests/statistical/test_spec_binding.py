@@ -17,7 +17,7 @@ from tolerance.propagate import propagate
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _source(applies_to=None, accuracy="0.9 mm", promise="0.3 mm", robots=128):
+def _source(applies_to=None, accuracy="0.9 mm", promise="0.3 mm", robots=128, max_robots=128):
     """UR5 example: uncalibrated ≈ 1.03 mm at 95 % against 0.9 mm (missed),
     calibrated ≈ 0.11 mm against 0.3 mm."""
     src = (ROOT / "examples/ur5.yaml").read_text()
@@ -32,7 +32,8 @@ def _source(applies_to=None, accuracy="0.9 mm", promise="0.3 mm", robots=128):
             "  noise: {position: 0.05 mm}\n"
             "  instrument: {known: true, xyz: [2000, 0, 0], rpy: [0, 0, 180], "
             "units: {length: mm, angle: deg}}\n"
-            f"  poses: {{select: random}}\n  validation_poses: 200\n  robots: {robots}\n")
+            f"  poses: {{select: random}}\n  validation_poses: 200\n  robots: {robots}\n"
+            f"  max_robots: {max_robots}\n")
     return src
 
 
@@ -111,13 +112,16 @@ def test_calibrated_needs_a_promise_and_sets_the_exit_code(tmp_path):
     r = runner.invoke(app, ["validate", str(p)])
     assert r.exit_code == 2 and "applies_to" in r.output and "nopromise.yaml" in r.output
     # uncalibrated missed (0.9 mm) but not binding; 40 calibrated robots cannot
-    # show 95 % … then 0.3 mm with 128 robots can
-    for robots, code in ((40, 1), (128, 0)):
-        p = tmp_path / f"c{robots}.yaml"
-        p.write_text(_source(applies_to="calibrated", robots=robots))
-        out = tmp_path / f"c{robots}.json"
+    # show 95 % … grown to 256 (looks 40, 256) they do
+    for cap, code in ((40, 1), (256, 0)):
+        p = tmp_path / f"c{cap}.yaml"
+        p.write_text(_source(applies_to="calibrated", robots=40, max_robots=cap))
+        out = tmp_path / f"c{cap}.json"
         r = runner.invoke(app, ["analyse", str(p), "--samples", 300, "--quiet", "--json", str(out)])
         assert r.exit_code == code, r.output
         import json
         data = json.loads(out.read_text())
         assert data["accuracy"]["binding"] is False and data["accuracy"]["verdict"] != "met"
+        after = data["accuracy_after_calibration"]
+        assert after["verdict"] == ("met" if code == 0 else "not_shown")
+        assert data["inverse"]["settings"]["robots"] == (256 if code == 0 else 40)

@@ -172,6 +172,13 @@ def print_inverse(result: dict) -> None:
               markup=False, soft_wrap=True)
     if result.get("allocation") is not None:
         _print_allocation(result["allocation"], inv["settings"].get("robots"))
+    growth = inv["settings"].get("growth")
+    if growth and len(growth["looks"]) > 1:
+        out.print("The calibrated population grew until its verdict was decided: "
+                  + " → ".join(f"{x['robots']} robots ({x['verdict'].replace('_', ' ')})"
+                               for x in growth["looks"])
+                  + f" (planned looks {', '.join(map(str, growth['planned_looks']))}).",
+                  markup=False, soft_wrap=True)
     after = result.get("accuracy_after_calibration") or {}
     if after.get("verdict") is not None:
         out.print(verdict_line(after, "PROMISE AFTER CALIBRATION"), soft_wrap=True)
