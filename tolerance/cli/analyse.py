@@ -8,10 +8,13 @@ from typing import Optional
 import typer
 
 from .common import (
+    MAX_SEED,
     EXIT_MET,
     EXIT_NOT_MET,
     InputError,
     _client,
+    check_outputs,
+    close_client,
     _progress,
     _run,
     _spinner,
@@ -36,7 +39,8 @@ def _calibrate_and_decide(d, *, seed, robots=None, studies=(), physical=True, qu
     return cal, inv.to_dict()
 
 
-INVERSE_KEYS = ("settings", "after", "contributors_rms_mm", "contributors_share", "loosen_check")
+INVERSE_KEYS = ("settings", "after", "contributors_rms_mm", "contributors_share", "loosen_check",
+                "factors", "after_split")
 
 
 def add_calibration(data: dict, cal: dict, inv: dict) -> None:
@@ -45,7 +49,7 @@ def add_calibration(data: dict, cal: dict, inv: dict) -> None:
     data["accuracy_after_calibration"] = cal["after"]
     data["recommendations"] = inv["recommendations"]
     data["allocation"] = inv["allocation"]
-    data["inverse"] = {k: inv[k] for k in INVERSE_KEYS}
+    data["inverse"] = {k: inv[k] for k in INVERSE_KEYS if k in inv}
     data["inverse"]["notes"] = inv.get("notes", [])    # the engine's warnings, kept beside them
 
 
@@ -68,7 +72,7 @@ def all_binding_met(data: dict) -> bool:
 def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             samples: Optional[int] = typer.Option(None, "--samples", min=1,
                                                   help="simulated robots (overrides the file)"),
-            seed: Optional[int] = typer.Option(None, "--seed", min=0, help="random seed"),
+            seed: Optional[int] = typer.Option(None, "--seed", min=0, max=MAX_SEED, help="random seed"),
             json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
             html_out: Optional[Path] = typer.Option(None, "--html", help="write the HTML design report here"),
             sensitivity: Optional[bool] = typer.Option(
@@ -80,7 +84,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                 False, "--fast-sensitivity",
                 help="RBD-FAST from the Monte-Carlo sample instead of Sobol (S1 only)"),
             linear: bool = typer.Option(
-                False, "--linear", help="first-order model where a check shows it within 1 %% "
+                False, "--linear", help="first-order model where a check shows it within 1 % "
                                         "of the exact one (else the exact model runs)"),
             with_calibration: Optional[bool] = typer.Option(
                 None, "--calibration/--no-calibration",
@@ -93,15 +97,22 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             geometry_only: bool = typer.Option(
                 False, "--geometry-only",
                 help="leave out drive compliance, bearing tilt and encoder quantisation"),
+            identified: Optional[Path] = typer.Option(
+                None, "--identified", help="identified.yaml of one calibrated robot: that robot "
+                                           "over the workspace instead of a population"),
             quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress bar"),
             debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
     """Monte-Carlo accuracy of robots built to the design; with a `calibration`
     section, also calibrated and the inverse mode (unless --no-calibration)."""
     def job():
+        if identified is not None:
+            from .measured import analyse_identified
+            return analyse_identified(design, identified, json_out=json_out, quiet=quiet)
         from ..analysis import analyse as run
         from ..schema import load_design
         if sobol_n is not None and sobol_n & (sobol_n - 1):
             raise InputError(f"--sobol-n must be a power of two such as 1024, got {sobol_n}")
+        check_outputs(json_out, html_out)
         d = load_design(design)
         kw = dict(samples=samples, seed=seed, sensitivity=sensitivity, sobol_n=sobol_n,
                   sensitivity_method="rbd_fast" if fast_sensitivity else None,
@@ -117,8 +128,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             else:
                 res = run(d, **kw)
         finally:
-            if client is not None:
-                client.close()
+            close_client(client)
         data = res.to_dict()
         cal = None
         if with_calibration and d.calibration is None:
