@@ -11,7 +11,7 @@ from . import __version__
 from .describe import describe_input, short_description
 from .propagate import PropagationResult, propagate
 from .sampling import Stream, workspace_poses
-from .stats import yield_judgement
+from .stats import mean_estimate, quantile_estimate, wilson_interval, yield_judgement
 
 SCHEMA_VERSION = 1
 
@@ -45,6 +45,7 @@ class AnalysisResult:
     sensitivity: Optional[object] = None
     notes: tuple = ()
     effects: Optional[object] = None
+    tool_metrics: Optional[dict] = None     # used tool → (samples,) metric, uncalibrated [m]
 
     @property
     def spec_met(self) -> bool:
@@ -136,6 +137,8 @@ class AnalysisResult:
             "timing": {k: round(v, 4) for k, v in self.timing.items()},
             "notes": list(self.notes),
         }
+        if self.tool_metrics:
+            self._per_tool(out["accuracy"])
         if self.sensitivity is not None:
             out["sensitivity"] = self.sensitivity.to_records()
             details = self.sensitivity.to_dict()
@@ -147,6 +150,38 @@ class AnalysisResult:
                                           "the workspace poses, not a Sobol index")
             out["sensitivity_details"] = details
         return out
+
+
+    def _per_tool(self, block: dict) -> None:
+        """`per_tool` blocks (the parent's population keys) and the parent's
+        yield and verdict judged on every used tool."""
+        acc = self.accuracy
+        block["per_tool"] = {u: population_block(m, acc.metric, acc.accuracy_spec,
+                                                 acc.yield_required)
+                             for u, m in self.tool_metrics.items()}
+        worst = np.max(list(self.tool_metrics.values()), axis=0)
+        k = int(np.count_nonzero(worst <= acc.accuracy_spec))
+        y = wilson_interval(k, worst.size)
+        block.update({"yield": y.value, "yield_ci": [y.low, y.high],
+                      **yield_judgement(k, worst.size, acc.yield_required),
+                      "judged_on": "every used tool: " + ", ".join(self.tool_metrics),
+                      "figures_of": "the measured point (robot.tool)"})
+
+
+def population_block(per_robot, metric, accuracy, yield_required) -> dict:
+    """Population figures of one robot-level metric (samples,) [m] in mm,
+    with intervals, the yield within `accuracy` and its verdict."""
+    m = np.sort(np.asarray(per_robot, dtype=float))
+    mean, p95, p997 = mean_estimate(m), quantile_estimate(m, 0.95, assume_sorted=True), \
+        quantile_estimate(m, 0.9973, assume_sorted=True)
+    k = int(np.count_nonzero(m <= accuracy))
+    y = wilson_interval(k, m.size)
+    return {"metric": metric, "spec_accuracy_mm": _mm(accuracy),
+            "mean_mm": _mm(mean.value), "mean_ci_mm": _interval_mm(mean),
+            "p95_mm": _mm(p95.value), "p95_ci_mm": _interval_mm(p95),
+            "p99_73_mm": _mm(p997.value), "p99_73_ci_mm": _interval_mm(p997),
+            "max_mm": _mm(float(m[-1])), "yield": y.value, "yield_ci": [y.low, y.high],
+            "yield_required": yield_required, **yield_judgement(k, m.size, yield_required)}
 
 
 def design_poses(design, seed: int) -> np.ndarray:
@@ -212,6 +247,13 @@ def analyse(design, samples: Optional[int] = None, seed: Optional[int] = None, *
                     yield_required=design.spec.yield_required, chunk=chunk, progress=progress,
                     method=method, effects=effects, client=client)
     timing["propagation_s"] = time.perf_counter() - t0
+    tool_metrics = None
+    if getattr(design, "tools", ()):
+        from .tools import forward_tool_metrics
+        t0 = time.perf_counter()
+        tool_metrics = forward_tool_metrics(design, poses, samples=samples, seed=seed,
+                                            metric=design.spec.metric, effects=effects)
+        timing["tools_s"] = time.perf_counter() - t0
     if sensitivity is None:
         sensitivity = (design.analysis.sensitivity is not None or sobol_n is not None
                        or sensitivity_method is not None)
@@ -229,4 +271,5 @@ def analyse(design, samples: Optional[int] = None, seed: Optional[int] = None, *
             note = f"no sensitivity: {e}"
         timing["sensitivity_s"] = time.perf_counter() - t0
     return AnalysisResult(design=design, accuracy=acc, poses=poses, timing=timing,
-                          sensitivity=sens, notes=(note,) if note else (), effects=effects)
+                          sensitivity=sens, notes=(note,) if note else (), effects=effects,
+                          tool_metrics=tool_metrics)

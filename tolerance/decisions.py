@@ -22,7 +22,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Callable, Optional
+from typing import Callable, NamedTuple, Optional
 
 import numpy as np
 
@@ -68,6 +68,8 @@ class Recommendation:
     share_before: float          # of the first-order forward mean square
     share_after: float           # of the after-calibration mean square (Monte Carlo)
     reason: str
+    per_tool: Optional[dict] = None      # tool → (effect before, after) RMS [m]
+    invisible: Optional[bool] = None     # no effect at all at the measured point
 
 
 @dataclass(frozen=True)
@@ -93,7 +95,12 @@ class InverseResult:
                 "name": r.name, "tolerance": r.tolerance, "action": r.action,
                 "factor": r.factor, "effect_before_mm": r.effect_before * 1e3,
                 "effect_after_mm": r.effect_after * 1e3, "share_before": r.share_before,
-                "share_after": r.share_after, "reason": r.reason} for r in self.recommendations],
+                "share_after": r.share_after, "reason": r.reason,
+                **({} if r.per_tool is None else {
+                    "invisible_to_measurement": bool(r.invisible),
+                    "per_tool": {u: {"effect_before_mm": b * 1e3, "effect_after_mm": a * 1e3}
+                                 for u, (b, a) in r.per_tool.items()}})}
+                for r in self.recommendations],
             "loosen_check": self.loosen_check,
             "allocation": self.allocation,
             "notes": list(self.notes),
@@ -106,11 +113,169 @@ def _mm(x) -> str:
     return "0" if abs(x) < 1e-9 else f"{x * 1e3:#.3g}"
 
 
+MOVES_TOOL = 1e-9        # RMS [m] at a tool above which an input moves it
+
+
+@dataclass(eq=False)
+class ToolRules:
+    """What calibration leaves of each input at the used tools (first order,
+    `calibration.tools.tool_transfer`), the tools' after-calibration mean
+    squares and verdicts, and the rules they impose on the recommendations."""
+    transfer: object             # ToolTransfer
+    totals: dict                 # tool → after-calibration mean square (Monte Carlo) [m²]
+    verdicts: dict               # tool → verdict against the promise (None without one)
+    n_design: int                # the design's inputs; the mount inputs follow
+
+    def ms(self, tool, *, after=True):
+        return self.transfer.mean_square(tool, after=after)
+
+    def moved(self, j):
+        """Tools input j moves after calibration, largest first: [(tool, RMS [m])]."""
+        out = [(u, float(np.sqrt(self.ms(u)[j]))) for u in self.totals]
+        return sorted([x for x in out if x[1] > MOVES_TOOL], key=lambda x: -x[1])
+
+    def bound(self, j):
+        moved = self.moved(j)
+        if self.transfer.invisible[j] and moved:
+            return moved[0][0], "invisible"
+        for u, rms in moved:
+            if rms ** 2 >= LOOSEN_SHARE * self.totals[u]:
+                return u, "share"
+        return None
+
+    def amend(self, rec, j, study):
+        """The recommendation with its per-tool effects; an input a used tool
+        binds is never looser: `tighten` when that tool misses its promise,
+        else `keep`, the tool named."""
+        per = {u: (float(np.sqrt(self.ms(u, after=False)[j])), float(np.sqrt(self.ms(u)[j])))
+               for u in self.totals}
+        inv = bool(self.transfer.invisible[j])
+        b = self.bound(j)
+        action, factor, reason = rec.action, rec.factor, rec.reason
+        if b is not None:
+            u, kind = b
+            rms = per[u][1]
+            missed = self.verdicts.get(u) == "not_met"
+            what = ("invisible to the measurement (no effect at the measured point), it moves "
+                    f"tool {u} by {_mm(rms)} mm RMS after calibration" if kind == "invisible" else
+                    f"calibration leaves {_mm(rms)} mm RMS of it at tool {u}, "
+                    f"{rms ** 2 / max(self.totals[u], 1e-300):.0%} of that tool's mean square")
+            if missed:
+                action, factor = "tighten", TIGHTEN_FACTOR
+                reason = f"{what}; tool {u} misses the promise"
+            elif action != "tighten":
+                action, factor = "keep", 1.0
+                reason = f"{what}; not loosened for tool {u}" + (
+                    " (its promise is not shown yet)" if self.verdicts.get(u) == "not_shown"
+                    else "")
+        elif inv and rec.action != "tighten":
+            reason += "; invisible to the measurement, and it moves no used tool"
+        return dataclasses.replace(rec, action=action, factor=factor, reason=reason,
+                                   per_tool=per, invisible=inv)
+
+    def mount_recommendations(self):
+        """The tools' own mount inputs: never identified by the robot's
+        calibration, so they stay whole at their tool."""
+        t = self.transfer
+        out = []
+        for j in range(self.n_design, len(t.names)):
+            name = t.names[j]
+            u = name.split(".")[1]
+            per = {v: (float(np.sqrt(self.ms(v, after=False)[j])), float(np.sqrt(self.ms(v)[j])))
+                   for v in self.totals}
+            rms = per[u][1]
+            missed = self.verdicts.get(u) == "not_met"
+            share = rms ** 2 / max(self.totals[u], 1e-300)
+            action = "tighten" if missed and share >= TIGHTEN_SHARE else "keep"
+            reason = (f"tool {u}'s own mount: the robot's calibration never identifies it, so all "
+                      f"of it stays ({_mm(rms)} mm RMS, {share:.0%} of that tool's mean square)"
+                      + ("; tool " + u + " misses the promise" if missed else "")
+                      + (" — teaching its point (tcp_calibration: position) removes the "
+                         "translations" if rms > MOVES_TOOL else ""))
+            out.append(Recommendation(name, self._text(j), action,
+                                      TIGHTEN_FACTOR if action == "tighten" else 1.0,
+                                      per[u][0], rms, 0.0, share, reason, per, True))
+        return out
+
+    def _text(self, j):
+        return self._mount_texts[j - self.n_design]
+
+    def together(self):
+        """Inputs with identical effect on every tool after calibration (the
+        same columns up to sign, nonzero): the measurements cannot tell them
+        apart and nothing downstream can either — reported together."""
+        t = self.transfer
+        cols = [np.concatenate([t.after[u][..., j].ravel() * np.sqrt(t.second_moments[j])
+                                for u in self.totals]) for j in range(len(t.names))]
+        groups, used = [], set()
+        for a in range(len(cols)):
+            na = np.linalg.norm(cols[a])
+            if a in used or na <= MOVES_TOOL:
+                continue
+            grp = [a]
+            for b in range(a + 1, len(cols)):
+                nb = np.linalg.norm(cols[b])
+                if b in used or nb <= MOVES_TOOL:
+                    continue
+                cos = abs(cols[a] @ cols[b]) / (na * nb)
+                if cos >= 1.0 - 1e-9:
+                    grp.append(b)
+            if len(grp) > 1:
+                used.update(grp)
+                groups.append([t.names[k] for k in grp])
+        return groups
+
+    def instrument_note(self):
+        """What a 6-DoF instrument or 2–3 flange targets would change."""
+        t = self.transfer
+        hidden = [j for j in range(len(t.names)) if t.invisible[j] and self.moved(j)]
+        if not hidden:
+            return None
+        seen = [t.names[j] for j in hidden if t.orientation_visible[j]]
+        never = [t.names[j] for j in hidden if not t.orientation_visible[j]]
+        text = "invisible to the measurement but moving a used tool: " + ", ".join(
+            t.names[j] for j in hidden)
+        if seen:
+            text += (f". A 6-DoF instrument (calibration.measure: pose) or 2–3 targets on the "
+                     f"flange off the measured point would see {', '.join(seen)}: they turn "
+                     f"the measured frame")
+        if never:
+            text += (f". No measurement of the robot sees {', '.join(never)} (the tools' own "
+                     f"mounts): teach the tool point (tcp_calibration: position) or measure "
+                     f"the tool")
+        return text
+
+
+class Judged(NamedTuple):
+    """Each calibrated robot's metric as a promise judges it [m]: with used
+    tools (`robot.tools`) the worst of them — a robot passes only if every
+    used tool passes; `per_tool` {name: (R, V) errors}."""
+    per_robot: np.ndarray
+    per_tool: dict
+
+
+def _per_robot(errors, metric):
+    from .propagate import robot_metric
+    return errors.per_robot if isinstance(errors, Judged) else robot_metric(errors, metric)
+
+
+def judged(design, prepared, main=None):
+    """The errors a promise judges of a calibrated population: the measured
+    point's (R, V), or with used tools a `Judged` over them."""
+    main = prepared.main if main is None else main
+    if not getattr(design, "tools", ()):
+        return main.error_after
+    from calibration.tools import tool_errors_after
+    from .propagate import robot_metric
+    errs = tool_errors_after(design, prepared, main)
+    worst = np.max([robot_metric(e, design.spec.metric) for e in errs.values()], axis=0)
+    return Judged(worst, errs)
+
+
 def _figure(errors, metric, yield_required):
     """The after-calibration figure a promise is judged on: the robot-level
     metric at the required yield [m]."""
-    from .propagate import robot_metric
-    per_robot = robot_metric(errors, metric)
+    per_robot = _per_robot(errors, metric)
     return float(quantile_estimate(np.sort(per_robot), min(yield_required, 1.0),
                                    assume_sorted=True).value)
 
@@ -170,7 +335,11 @@ class _Study:
         if self.forward_only:
             return self.forward_now
         s = self.design.spec
-        return _figure(self.prepared.main.error_after, s.metric, s.yield_required)
+        return _figure(self.judged_main, s.metric, s.yield_required)
+
+    @cached_property
+    def judged_main(self):
+        return judged(self.design, self.prepared)
 
     @property
     def met(self) -> bool:
@@ -184,7 +353,7 @@ class _Study:
     def after_verdict(self) -> Optional[str]:
         if self.promise is None:
             return None
-        return _verdict_of(self.prepared.main.error_after, self.design.spec, self.promise,
+        return _verdict_of(self.judged_main, self.design.spec, self.promise,
                            looks=getattr(self.prepared, "looks", 1))
 
     @cached_property
@@ -234,8 +403,9 @@ class _Study:
             return ok, fwd, fwd
         res = p.sim.run(p.case, p.robots, p.validation, q_measured=p.q, scale=scale,
                         tolerance_cov=looser.delta_cov)
-        ok, fig = self.acceptable(res.error_after)
-        self.last_errors = res.error_after
+        errors = judged(self.design, p, res)
+        ok, fig = self.acceptable(errors)
+        self.last_errors = errors
         fwd = None
         if self.forward is not None:
             fwd_ok, fwd = self.forward_ok(looser)
@@ -308,8 +478,8 @@ class _Study:
         while the simulation disagrees.
         Returns (removable, candidates, passed, check or None, notes)."""
         effects, tol, total = self.effects, self.design.tolerances, self.total
-        removable = [j for j in range(len(effects)) if self.ms(j) < LOOSEN_SHARE * total] \
-            if self.met else []
+        removable = [j for j in range(len(effects)) if self.ms(j) < LOOSEN_SHARE * total
+                     and self.tool_bound(j) is None] if self.met else []
         gain = None
         if self.forward_binds and removable:
             # how the uncalibrated figure really grows with the geometric mean
@@ -370,7 +540,21 @@ class _Study:
         return (f"{spec.metric} over the validation poses; passed when the yield's interval "
                 f"(Bonferroni over {LOOSEN_ATTEMPTS} attempts) clears {spec.yield_required:.4g}")
 
+    tools = None                 # ToolRules with used tools (robot.tools)
+
+    def tool_bound(self, j):
+        """(tool, reason kind) when a used tool keeps input j from being
+        loosened: invisible to the measurement and moving that tool, or a
+        share of what that tool keeps after calibration; else None."""
+        return None if self.tools is None else self.tools.bound(j)
+
     def recommendation(self, j, tighten, reach, removable, cand, loosen_ok, check):
+        rec = self._recommendation(j, tighten, reach, removable, cand, loosen_ok, check)
+        if self.tools is None:
+            return rec
+        return self.tools.amend(rec, j, self)
+
+    def _recommendation(self, j, tighten, reach, removable, cand, loosen_ok, check):
         e, promise, total, spec = self.effects[j], self.promise, self.total, self.design.spec
         share_b = e.ms_before / self.ms_forward if self.ms_forward > 0 else 0.0
         share_a = e.ms_after / total if total > 0 else 0.0
@@ -415,6 +599,8 @@ class _Study:
                       f"misses a limit (after calibration {check['after_loosened_mm']:#.3g} mm" +
                       (f", uncalibrated {check['before_loosened_mm']:#.3g} mm"
                        if "before_mm" in check else "") + ")")
+        elif not self.met and self.after_verdict == "not_shown":
+            reason = f"{left}; the promise is not shown yet, so nothing is loosened"
         elif not self.met:
             reason = f"{left}: a smaller part of what misses the promise"
         else:
@@ -449,16 +635,45 @@ class _Study:
         return float(np.mean(self.prepared.main.error_after ** 2))
 
 
+def judged_on_tools(block: dict, per_robot, limit, required, looks, names) -> dict:
+    """`block` with its yield and verdict judged on every used tool (a robot
+    passes only if every one passes); its figures stay the measured point's."""
+    from .stats import yield_judgement
+    k, n = int(np.count_nonzero(per_robot <= limit)), per_robot.size
+    y = wilson_interval(k, n)
+    block.update({"yield": y.value, "yield_ci": [y.low, y.high],
+                  **yield_judgement(k, n, required, looks=looks),
+                  "judged_on": "every used tool: " + ", ".join(names),
+                  "figures_of": "the measured point (robot.tool)"})
+    return block
+
+
+def after_block(design, prepared, errors) -> dict:
+    """`accuracy_after_calibration`: the measured point's figures, and with
+    used tools `per_tool` blocks (same keys) and the verdict on all of them."""
+    from calibration.studies import accuracy_block
+    spec, promise = design.spec, design.spec.after_calibration
+    req = spec.yield_required if promise else None
+    looks = getattr(prepared, "looks", 1)
+    out = accuracy_block(prepared.main.error_after, spec.metric, promise, req, looks=looks)
+    if isinstance(errors, Judged):
+        out["per_tool"] = {u: accuracy_block(e, spec.metric, promise, req, looks=looks)
+                           for u, e in errors.per_tool.items()}
+        if promise is not None:
+            judged_on_tools(out, errors.per_robot, promise, req, looks, list(errors.per_tool))
+    if "verdict" in out:
+        out["binding"] = binds(spec, calibrated=True)
+    return out
+
+
 def _verdict_of(errors, spec, limit, *, looks=1) -> str:
-    from .propagate import robot_metric
-    per_robot = robot_metric(errors, spec.metric)
+    per_robot = _per_robot(errors, spec.metric)
     return verdict(int(np.count_nonzero(per_robot <= limit)), per_robot.size,
                    spec.yield_required, looks=looks)
 
 
 def _yield_keys(errors, spec, limit, looks) -> dict:
-    from .propagate import robot_metric
-    per_robot = robot_metric(errors, spec.metric)
+    per_robot = _per_robot(errors, spec.metric)
     k, n = int(np.count_nonzero(per_robot <= limit)), per_robot.size
     y = wilson_interval(k, n)
     return {"after_loosened_yield": y.value, "after_loosened_yield_ci": [y.low, y.high],
@@ -512,6 +727,8 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
         noise_orientation=case.noise_orientation if case.measure == "pose" else None,
         tolerance_cov=tol.delta_cov, **kw)
     study = _Study(design, prepared, input_effects(tol, transfer), transfer, forward, say)
+    if getattr(design, "tools", ()):
+        study.tools = _tool_rules(design, prepared, study)
     contributors = study.contributors()
     notes = []
     if transfer.n_fitted < transfer.n_identifiable:
@@ -525,13 +742,23 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
     notes += more
     recs = [study.recommendation(j, tighten, reach, removable, cand, loosen_ok, check)
             for j in range(len(study.effects))]
+    tools_out = None
+    if study.tools is not None:
+        recs += study.tools.mount_recommendations()
+        note = study.tools.instrument_note()
+        if note:
+            notes.append(note)
+        tools_out = {"together": study.tools.together(),
+                     "invisible_to_measurement": [n for n, v in zip(
+                         study.tools.transfer.names, study.tools.transfer.invisible) if v],
+                     "completion": "Σ-weighted minimum-norm representative of the estimate "
+                                   "(independent of column scaling)",
+                     "verdicts": study.tools.verdicts}
     allocation = None
     if design.costs:
         say("allocation")
         allocation = allocate(study)
-    promise = spec.after_calibration
-    after = accuracy_block(prepared.main.error_after, spec.metric, promise,
-                           spec.yield_required if promise else None)
+    after = after_block(design, prepared, study.judged_main)
     settings = {"robots": prepared.robots, "validation_poses": int(val.shape[0]),
                 "measurements": int(q.shape[0]), "seed": sim.seed,
                 "tighten_share": TIGHTEN_SHARE, "loosen_share": LOOSEN_SHARE,
@@ -542,8 +769,29 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
                 "identifiable": transfer.n_identifiable, "fitted": transfer.n_fitted}
     from .factors import what_to_buy
     factors = what_to_buy(design, prepared, transfer, progress=say).to_dict()
+    if tools_out is not None:
+        settings["tools"] = tools_out
     return InverseResult(tuple(recs), contributors, after, check, allocation, settings,
                          tuple(notes), factors)
+
+
+def _tool_rules(design, prepared, study) -> ToolRules:
+    from calibration.tools import tool_transfer
+    from .propagate import robot_metric
+    j = study.judged_main
+    spec, promise = design.spec, design.spec.after_calibration
+    looks = getattr(prepared, "looks", 1)
+    totals = {u: float(np.mean(e ** 2)) for u, e in j.per_tool.items()}
+    verdicts = {}
+    for u, e in j.per_tool.items():
+        m = robot_metric(e, spec.metric)
+        verdicts[u] = None if promise is None else verdict(
+            int(np.count_nonzero(m <= promise)), m.size, spec.yield_required, looks=looks)
+    tt = tool_transfer(design, prepared.q, prepared.validation, prepared.case.measure)
+    rules = ToolRules(tt, totals, verdicts, design.tolerances.n_inputs)
+    rules._mount_texts = [inp.text for inp in design.tool_mounts.inputs] \
+        if design.tool_mounts is not None else []
+    return rules
 
 
 FORWARD_ROBOTS = 2000     # the short forward Monte Carlo that prices a loosening before calibration
@@ -650,7 +898,7 @@ def grow(design, prepared, *, max_robots: Optional[int] = None,
             say(f"calibration of robots {n} … {size - 1} (the verdict is not shown yet)")
             more = p.sim.run(p.case, size, p.validation, q_measured=p.q, start=n)
             main, n = _joined(main, more), size
-        v = _verdict_of(main.error_after, spec, spec.after_calibration, looks=len(looks))
+        v = _verdict_of(judged(design, p, main), spec, spec.after_calibration, looks=len(looks))
         history.append({"robots": n, "verdict": v})
         if v != "not_shown":
             break
@@ -678,10 +926,7 @@ def calibration_and_decisions(design, *, seed: Optional[int] = None,
         cal = calibrate_design(design, prepared=prep, studies=studies, progress=progress)
         inv = inverse_mode(design, prepared=prep, progress=progress,
                            forward=forward_figure(design, seed=seed, physical=physical))
-    after = cal["after"]
-    if "verdict" in after:
-        after["binding"] = binds(design.spec, calibrated=True)
-        inv.after["binding"] = after["binding"]
+    cal["after"] = inv.after          # the same robots: with used tools, judged on them
     return cal, inv
 
 

@@ -32,6 +32,8 @@ class Stream(IntEnum):
     CANDIDATE_POSES = 8
     INSTRUMENT = 9
     QUANTISATION = 10      # the forward kernel's per (robot, pose, joint) encoder errors
+    TOOL_MOUNTS = 11       # the mount errors of the used tools (robot.tools)
+    TCP_TEACH = 12         # the noise of a taught tool point (tcp_noise)
 
 
 def block_rng(seed: int, stream: Stream, block: int) -> np.random.Generator:

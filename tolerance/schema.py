@@ -355,10 +355,30 @@ class MassBlock(_Model):
         return _with_units(data, {"com": "length"}, _block_units(data))
 
 
+class MountTolerance(_Model):
+    """A used tool's own mount error δ_u (inputs tools.<u>.da …)."""
+    dalpha: Optional[AngleTolerance] = None
+    dbeta: Optional[AngleTolerance] = None
+    dgamma: Optional[AngleTolerance] = None
+    da: Optional[LengthTolerance] = None
+    db: Optional[LengthTolerance] = None
+    dc: Optional[LengthTolerance] = None
+    distribution: Optional[Distribution] = None
+    k: Optional[PositiveFloat] = None
+
+
+class UsedToolBlock(Placement):
+    """A tool the robot is used with, on the flange like `robot.tool`."""
+    mount: MountTolerance = MountTolerance()
+    tcp_calibration: Literal["none", "position"] = "none"
+    tcp_noise: Optional[NonNegativeLength] = None
+
+
 class Robot(_Model):
     kinematics: Kinematics
     base: Optional[Placement] = None
     tool: Optional[Placement] = None
+    tools: dict[Name, UsedToolBlock] = {}
     gravity: GravityBlock = GravityBlock()
     masses: dict[Name, MassBlock] = {}
     payload: Optional[MassBlock] = None
@@ -539,6 +559,7 @@ class CalibrationBlock(_Model):
     validation_poses: Count = 1000
     robots: Count = 1000
     max_robots: Count = 4096       # cap of the growing calibrated population
+    tool: Literal["tool"] = "tool"  # the measured point: robot.tool
 
     @model_validator(mode="after")
     def _orientation_noise_for_pose(self):
@@ -697,6 +718,8 @@ class Design:
     base_bearing: Optional[BaseBearing] = None
     calibration: Optional[Calibration] = None
     costs: dict = field(default_factory=dict)   # 'length' | 'angle' → Cost
+    tools: tuple = ()                      # tools.UsedTool per robot.tools entry
+    tool_mounts: Optional[ToleranceSet] = None   # their mount inputs tools.<u>.*
 
 
 # ---------------------------------------------------------------- errors
@@ -1095,6 +1118,38 @@ def _build_tolerances(tol: Tolerances, model, err):
     return ToleranceSet(tuple(inputs), tuple(model.param_names)), costs
 
 
+def _build_tools(robot: Robot, tol, err):
+    """UsedTool per `robot.tools` entry (placement relative to the measured
+    tool frame) and the ToleranceSet of their mounts (own parameters
+    tools.<u>.dalpha … dc; `tolerances.default` does not reach them)."""
+    from .tools import UsedTool
+    default = (tol.default if tol is not None else None) or DefaultTolerance()
+    T_tool = _pose(robot.tool) if robot.tool is not None else np.eye(4)
+    tools, inputs, params = [], [], []
+    for name, block in robot.tools.items():
+        if "." in name:
+            err.add(("robot", "tools", name), f"a tool name must not contain '.', got {name!r}")
+            continue
+        m = block.mount
+        dist = m.distribution or default.distribution
+        k = default.k if m.k is None else m.k
+        for p in PARAMS:
+            pname = f"tools.{name}.{p}"
+            params.append(pname)
+            text = getattr(m, p)
+            if text is None:
+                continue
+            kind = param_kind(p)
+            low, high = units.parse_tolerance(text, kind)
+            if (low, high) != (0.0, 0.0):
+                inputs.append(ToleranceInput(pname, kind, dist, low, high, k=k,
+                                             coefficients={pname: 1.0}, text=str(text)))
+        tools.append(UsedTool(name, np.linalg.solve(T_tool, _pose(block)), len(tools),
+                              block.tcp_calibration,
+                              0.0 if block.tcp_noise is None else _si(block.tcp_noise, "length")))
+    return tuple(tools), ToleranceSet(tuple(inputs), tuple(params))
+
+
 def _narrowed_limits(model, block: dict, path, err) -> np.ndarray:
     """The model's joint limits, narrowed joint by joint by `block`."""
     limits = np.array(model.limits, dtype=float)
@@ -1216,6 +1271,8 @@ def _build(data: dict, sections: dict, design_dir: Path, err: _Errors) -> dict:
         out["payload"] = _point_mass("payload", model.n_joints, robot.payload)
     if "tolerances" in sections:
         out["tolerances"], out["costs"] = _build_tolerances(sections["tolerances"], model, err)
+    if robot.tools:
+        out["tools"], out["tool_mounts"] = _build_tools(robot, sections.get("tolerances"), err)
     if "workspace" in sections:
         ws = sections["workspace"]
         out["workspace"] = Workspace(ws.poses, ws.sampling, _narrowed_limits(

@@ -72,7 +72,26 @@ def print_summary(result: dict) -> None:
         print_sensitivity(result)
     for note in result.get("notes", []):
         out.print(f"note: {note}", markup=False)
+    _print_tools(acc, "uncalibrated")
     out.print(verdict_line(acc, "SPEC"))
+
+
+def _print_tools(block: dict, when: str) -> None:
+    """One line per used tool (robot.tools): its figures and verdict."""
+    for u, b in (block.get("per_tool") or {}).items():
+        p = b.get("p99_73_mm", b.get("robot_metric_p95_mm"))
+        label = "P99.73" if "p99_73_mm" in b else "robot P95"
+        text = (f"tool {u} ({when}): RMS {fmt_mm(b['rms_mm'])} mm, " if "rms_mm" in b
+                else f"tool {u} ({when}): mean {fmt_mm(b['mean_mm'])} mm, ")
+        text += f"{label} {fmt_mm(p)} mm"
+        if "verdict" in b:
+            lo, hi = b["yield_ci"]
+            text += (f", yield {format_yield(b['yield'])} ({format_yield(lo)} … "
+                     f"{format_yield(hi)}): {b['verdict'].replace('_', ' ')}")
+        out.print(Text(text))
+    if block.get("judged_on"):
+        out.print(Text(f"The verdict is judged on {block['judged_on']} (a robot passes only if "
+                       f"every used tool passes)."))
 
 
 VERDICT_WORDS = {"met": "[green]{} MET[/green]", "not_met": "[red]{} NOT MET[/red]",
@@ -197,6 +216,7 @@ def print_inverse(result: dict) -> None:
     if inv.get("factors"):
         print_factors(inv)
     after = result.get("accuracy_after_calibration") or {}
+    _print_tools(after, "after calibration")
     if after.get("verdict") is not None:
         out.print(verdict_line(after, "PROMISE AFTER CALIBRATION"), soft_wrap=True)
 

@@ -1,0 +1,192 @@
+"""What calibration leaves at the tools the robot is used with (`robot.tools`),
+measured at one point (`robot.tool`) and used with others:
+
+    T_base_u = T_base_tool(q, δ) · T_tool⁻¹ · T_u · E(δ_u)   (`tolerance.tools`)
+
+The identification sees δ only through the measured point: along null(A)
+(A the nominal stack at the measurement poses) it has no information, and
+the minimum-norm estimate's choice there depends on the column scaling.
+The calibrated model is completed by the most probable representative under
+the tolerances — the Σ-weighted minimum-norm estimate
+
+    δ̂* = μ + Π (δ̂ − μ),   Π = Σ Aᵀ (A Σ Aᵀ)⁺ A
+
+(the same at the measured point, independent of column scaling) — and
+predicts tool u with its nominal mount. What is left of an input at tool u,
+to first order: J_u (I − Π) c at the validation poses (J_u the tool point's
+position Jacobian); a mount input is never identified: J_mount c.
+
+`tcp_calibration: position` — the integrator teaches tool u's point — removes
+the part of its remaining error that is constant in tool u's frame (least
+squares over the validation poses; an ideal teach, plus `tcp_noise`), not
+its orientation. Lengths in m.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tolerance.sampling import Stream, block_rng
+from tolerance.tools import mount_deltas, mount_of
+from tolerance.transforms import error_transform
+
+from .identify import tool_poses
+from .simulate import draw_encoder_errors, true_poses
+
+INVISIBLE_RTOL = 1e-10    # an effect at the measured point below this × the largest: exactly zero
+
+
+def _sqrt_psd(S):
+    w, V = np.linalg.eigh(0.5 * (S + S.T))
+    return (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T
+
+
+def measurement_stack(model, q, measure: str = "position") -> np.ndarray:
+    """The nominal error-effect stack at the measurement poses, (m·rows, n_params):
+    position rows (and rotation rows when orientation is measured)."""
+    J = model.error_jacobian(np.asarray(q, dtype=float), pose=measure == "pose")
+    return J.reshape(-1, model.n_params)
+
+
+def completion(A, cov) -> np.ndarray:
+    """Π = Σ Aᵀ (A Σ Aᵀ)⁺ A (n_params, n_params), as L·(A L)⁺·A with L = Σ^½,
+    so that a singular Σ (zero bands) keeps those parameters at their mean."""
+    L = _sqrt_psd(np.asarray(cov, dtype=float))
+    B = A @ L
+    s = np.linalg.svd(B, compute_uv=False)
+    rcond = 1e-10 if s.size == 0 or s[0] == 0 else 1e-10
+    return L @ np.linalg.pinv(B, rcond=rcond) @ A
+
+
+def complete(deltas_hat, A, cov, mean) -> np.ndarray:
+    """δ̂* = μ + Π (δ̂ − μ) of each robot (R, n_params)."""
+    P = completion(A, cov)
+    return mean + (np.atleast_2d(deltas_hat) - mean) @ P.T
+
+
+def _teach(e, R_u, noise=None):
+    """Remove from e (V, 3) the part constant in the tool frame R_u (V, 3, 3):
+    c = mean_v R_vᵀ e_v (least squares, R_v orthonormal), taught with noise."""
+    c = np.einsum("vji,vj->i", R_u, e) / e.shape[0]
+    if noise is not None:
+        c = c + noise
+    return e - np.einsum("vij,j->vi", R_u, c)
+
+
+def tool_errors_after(design, prepared, main=None, *, scale_mounts=None) -> dict:
+    """Each used tool's position error after calibration at the validation
+    poses, {name: (R, V) [m]}: the calibrated robots of `prepared` (or `main`,
+    a CaseResult on the same robots), each true robot's tool frame (its
+    compliance, encoder errors from its own ENCODER block, instrument frame
+    as the measured point's) carrying its mount, against the calibrated
+    model completed by the Σ-weighted representative with the nominal mount."""
+    sim, case, val = prepared.sim, prepared.case, prepared.validation
+    main = prepared.main if main is None else main
+    model, tools = design.model, design.tools
+    R = main.deltas_true.shape[0]
+    tol = design.tolerances
+    A = measurement_stack(model, prepared.q, case.measure)
+    hat = complete(main.deltas_hat, A, tol.delta_cov, tol.delta_mean)
+    q_val = np.broadcast_to(val, (R,) + val.shape).copy()
+    if main.compliance_hat is not None:
+        tau = sim._torques(val)
+        q_val[..., sim.drive_joints] -= main.compliance_hat[:, None, :] * tau[None]
+    R_hat, p_hat = tool_poses(model, q_val, hat)                   # (R, V, 3, 3), (R, V, 3)
+    mounts = mount_deltas(design.tool_mounts, seed=sim.seed, start=0, stop=R)
+    if scale_mounts is not None:
+        mounts = mounts * scale_mounts
+    T_ib = sim.cal.T_instrument_base
+    D = None
+    if not case.instrument_known:
+        D = np.linalg.solve(T_ib, sim.instrument_true())
+    out = {t.name: np.empty((R, val.shape[0])) for t in tools}
+    res = sim.resolution if case.encoder else None
+    for r in range(R):
+        cm = sim.robot(r)[1] if case.compliance else None
+        enc = None
+        if res is not None and np.any(np.asarray(res) > 0):
+            enc = draw_encoder_errors(res, val.shape, rng=block_rng(sim.seed, Stream.ENCODER, r))
+        T, _, _ = true_poses(model, main.deltas_true[r], val, compliance=cm, encoder_errors=enc)
+        if D is not None:
+            T = D @ T
+        teach_rng = None
+        for t in tools:
+            Tu = T @ t.T_rel @ error_transform(mount_of(mounts[r:r + 1], t)[0])
+            R_u_hat = R_hat[r] @ t.T_rel[:3, :3]
+            pred = p_hat[r] + R_hat[r] @ t.offset
+            e = Tu[:, :3, 3] - pred
+            if t.tcp_calibration == "position":
+                noise = None
+                if t.tcp_noise > 0:
+                    teach_rng = teach_rng or block_rng(sim.seed, Stream.TCP_TEACH, r)
+                    noise = teach_rng.standard_normal((len(tools), 3))[t.index] * t.tcp_noise
+                e = _teach(e, R_u_hat, noise)
+            out[t.name][r] = np.linalg.norm(e, axis=-1)
+    return out
+
+
+@dataclass(frozen=True)
+class ToolTransfer:
+    """First-order position errors per unit input at each used tool.
+
+    before, after : {tool: (V, 3, n_inputs)} — the inputs of the design's
+        tolerances, then the tools' mount inputs (`names`).
+    invisible : (n_inputs,) bool — no effect at all at the measured point's
+        measurement rows (mount inputs always).
+    orientation_visible : (n_inputs,) bool — an effect on the measured frame's
+        orientation at the measurement poses (what a 6-DoF instrument, or 2–3
+        targets on the flange, would see).
+    """
+    names: tuple
+    before: dict
+    after: dict
+    invisible: np.ndarray
+    orientation_visible: np.ndarray
+    second_moments: np.ndarray
+
+    def mean_square(self, tool: str, *, after: bool = True) -> np.ndarray:
+        """(n_inputs,) E[x²]·mean_v |T_v c|² at that tool [m²]."""
+        T = (self.after if after else self.before)[tool]
+        return self.second_moments * np.mean(np.sum(T * T, axis=1), axis=0)
+
+
+def tool_transfer(design, q_measured, q_validation, measure: str = "position") -> ToolTransfer:
+    """`ToolTransfer` of the design's used tools (module docstring)."""
+    model, tol, tools = design.model, design.tolerances, design.tools
+    mounts = design.tool_mounts
+    C = tol.coefficient_matrix                                         # (K, n_params)
+    K = tol.n_inputs
+    Km = 0 if mounts is None else mounts.n_inputs
+    A = measurement_stack(model, q_measured, measure)
+    P = completion(A, tol.delta_cov)
+    Jm = model.error_jacobian(np.asarray(q_measured, dtype=float), pose=True)
+    eff_meas = np.abs(A @ C.T).max(axis=0) if K else np.zeros(0)
+    scale = max(float(eff_meas.max()) if K else 0.0, 1e-300)
+    invisible = np.r_[eff_meas <= INVISIBLE_RTOL * scale, np.ones(Km, bool)]
+    rot = np.abs(Jm[:, 3:].reshape(-1, model.n_params) @ C.T).max(axis=0) if K else np.zeros(0)
+    rot_scale = max(float(rot.max()) if K else 0.0, 1e-300)
+    orient = np.r_[rot > INVISIBLE_RTOL * rot_scale, np.zeros(Km, bool)]
+    qv = np.asarray(q_validation, dtype=float)
+    J = model.error_jacobian(qv, pose=True)                           # (V, 6, n_params)
+    T0 = model.tool_pose(qv)                                          # (V, 4, 4)
+    before, after = {}, {}
+    for t in tools:
+        r = T0[:, :3, :3] @ t.offset                                  # measured point → tool u
+        Ju = J[:, :3] - np.cross(r[:, :, None], J[:, 3:], axisa=1, axisb=1, axisc=1)
+        Ru = T0[:, :3, :3] @ t.T_rel[:3, :3]                          # tool u's frame
+        Mu = np.zeros((qv.shape[0], 3, Km))
+        if Km:
+            Cm = mounts.coefficient_matrix[:, 6 * t.index:6 * t.index + 6]   # (Km, 6)
+            Mu = np.einsum("vij,kj->vik", Ru, Cm[:, 3:])              # translations in tool u's frame
+        b = np.concatenate([np.einsum("vip,kp->vik", Ju, C), Mu], axis=2)
+        a = np.concatenate([np.einsum("vip,kp->vik", Ju @ (np.eye(model.n_params) - P), C), Mu],
+                           axis=2)
+        if t.tcp_calibration == "position":
+            c = np.einsum("vji,vjk->ik", Ru, a) / qv.shape[0]          # constant in tool u's frame
+            a = a - np.einsum("vij,jk->vik", Ru, c)
+        before[t.name], after[t.name] = b, a
+    m2 = np.r_[tol.input_mean ** 2 + tol.input_sigma ** 2,
+               (mounts.input_mean ** 2 + mounts.input_sigma ** 2) if Km else np.zeros(0)]
+    names = tuple(tol.names) + (tuple(mounts.names) if Km else ())
+    return ToolTransfer(names, before, after, invisible, orient, m2)
