@@ -26,6 +26,7 @@ from typing import Callable, NamedTuple, Optional
 
 import numpy as np
 
+from .allocation import GROWTH_WITHOUT_SPEC
 from .stats import quantile_estimate, verdict, wilson_interval
 from .tolerances import ToleranceSet
 
@@ -33,7 +34,6 @@ TIGHTEN_SHARE = 0.10     # of the after-calibration mean square: a driver worth 
 LOOSEN_SHARE = 0.01      # below this share an input is a candidate to loosen
 LOOSEN_FACTOR = 2.0      # the band a loosening proposes (checked by simulation)
 TIGHTEN_FACTOR = 0.5
-GROWTH_WITHOUT_SPEC = 0.10   # without an after-calibration promise: tolerated growth
 LOOSEN_ATTEMPTS = 3      # planned looks of the loosening check (Bonferroni over them)
 
 
@@ -82,6 +82,7 @@ class InverseResult:
     settings: dict = field(default_factory=dict)
     notes: tuple = ()
     factors: Optional[dict] = None   # factors.FactorsResult.to_dict(): what to buy
+    sensitivity: Optional[dict] = None   # sensitivity_calibrated: Sobol after calibration
 
     def to_dict(self) -> dict:
         mm = lambda x: float(np.sqrt(max(x, 0.0)) * 1e3)
@@ -105,6 +106,7 @@ class InverseResult:
             "allocation": self.allocation,
             "notes": list(self.notes),
             **(self.factors or {}),
+            **(self.sensitivity or {}),
         }
 
 
@@ -910,11 +912,12 @@ def grow(design, prepared, *, max_robots: Optional[int] = None,
 
 def calibration_and_decisions(design, *, seed: Optional[int] = None,
                               robots: Optional[int] = None, studies=(), physical: bool = True,
-                              progress: Optional[Callable[[str], None]] = None):
+                              progress: Optional[Callable[[str], None]] = None,
+                              sensitivity=False):
     """The calibration block (`calibration.studies.calibrate_design`) and the
     inverse mode on the same calibrated robots: (dict, InverseResult). The
     population grows (`grow`) until its verdict is decided, unless `robots`
-    fixes it."""
+    fixes it; sensitivity (True or a Sobol N): also Sobol after calibration."""
     from calibration.studies import calibrate_design, prepare_calibration
     from threadpoolctl import threadpool_limits
     say = progress or (lambda _: None)
@@ -926,6 +929,12 @@ def calibration_and_decisions(design, *, seed: Optional[int] = None,
         cal = calibrate_design(design, prepared=prep, studies=studies, progress=progress)
         inv = inverse_mode(design, prepared=prep, progress=progress,
                            forward=forward_figure(design, seed=seed, physical=physical))
+        if sensitivity:
+            from .sensitivity_calibrated import sensitivity_after_calibration_json
+            say("Sobol sensitivity after calibration")
+            n = None if sensitivity is True else int(sensitivity)     # True, or its N
+            inv = dataclasses.replace(inv, sensitivity=sensitivity_after_calibration_json(
+                design, prep, n=n))
     cal["after"] = inv.after          # the same robots: with used tools, judged on them
     return cal, inv
 
