@@ -185,12 +185,250 @@ def _joint_model(axis, prismatic):
 
 if HAVE_NUMBA:
     @njit(cache=True, nogil=True)
+    def _gravity_row_nb(qq, shapes, axes, prismatic, masses, coms, gvec, out, R, Rn, t, ax,
+                        org, first):
+        """Point-mass statics of one row qq = [t_x, t_y, q + offsets]: the
+        torque of a joint is −(a × (S − M·o))·g for a revolute joint (a, o its
+        axis and origin, M the mass beyond it, S that mass's first moment) and
+        −M·(a·g) for a prismatic one; the bearing joints (about x, then the
+        tilted y, at the mounting origin) carry all of it. R … first: scratch."""
+        n = axes.shape[0]
+        cx, sx, cy, sy = np.cos(qq[0]), np.sin(qq[0]), np.cos(qq[1]), np.sin(qq[1])
+        R[0, 0], R[0, 1], R[0, 2] = cy, 0.0, sy
+        R[1, 0], R[1, 1], R[1, 2] = sx * sy, cx, -sx * cy
+        R[2, 0], R[2, 1], R[2, 2] = -cx * sy, sx, cx * cy
+        t[:] = 0.0
+        ax[0, 0], ax[0, 1], ax[0, 2] = 1.0, 0.0, 0.0
+        ax[1, 0], ax[1, 1], ax[1, 2] = 0.0, cx, sx
+        for i in range(n):
+            # frame before joint i: T·shape_i
+            for r in range(3):
+                for c in range(3):
+                    Rn[r, c] = R[r, 0] * shapes[i, 0, c] + R[r, 1] * shapes[i, 1, c] \
+                        + R[r, 2] * shapes[i, 2, c]
+            for r in range(3):
+                org[i + 2, r] = t[r] + R[r, 0] * shapes[i, 0, 3] + R[r, 1] * shapes[i, 1, 3] \
+                    + R[r, 2] * shapes[i, 2, 3]
+            for r in range(3):
+                ax[i + 2, r] = Rn[r, 0] * axes[i, 0] + Rn[r, 1] * axes[i, 1] \
+                    + Rn[r, 2] * axes[i, 2]
+            a0, a1, a2 = ax[i + 2, 0], ax[i + 2, 1], ax[i + 2, 2]
+            th = qq[2 + i]
+            for r in range(3):
+                t[r] = org[i + 2, r]
+            if prismatic[i]:
+                t[0] += a0 * th
+                t[1] += a1 * th
+                t[2] += a2 * th
+                for r in range(3):
+                    for c in range(3):
+                        R[r, c] = Rn[r, c]
+            else:
+                cq, sq = np.cos(th), np.sin(th)
+                v = 1.0 - cq
+                J00, J01, J02 = cq + a0 * a0 * v, a0 * a1 * v - a2 * sq, a0 * a2 * v + a1 * sq
+                J10, J11, J12 = a1 * a0 * v + a2 * sq, cq + a1 * a1 * v, a1 * a2 * v - a0 * sq
+                J20, J21, J22 = a2 * a0 * v - a1 * sq, a2 * a1 * v + a0 * sq, cq + a2 * a2 * v
+                for c in range(3):
+                    x, y, z = Rn[0, c], Rn[1, c], Rn[2, c]
+                    R[0, c] = J00 * x + J01 * y + J02 * z
+                    R[1, c] = J10 * x + J11 * y + J12 * z
+                    R[2, c] = J20 * x + J21 * y + J22 * z
+            for r in range(3):
+                first[i, r] = masses[i] * (t[r] + R[r, 0] * coms[i, 0] + R[r, 1] * coms[i, 1]
+                                           + R[r, 2] * coms[i, 2])
+        Sx, Sy, Sz, Mb = 0.0, 0.0, 0.0, 0.0
+        for j in range(n + 1, -1, -1):
+            if j >= 2:
+                Sx += first[j - 2, 0]
+                Sy += first[j - 2, 1]
+                Sz += first[j - 2, 2]
+                Mb += masses[j - 2]
+            if j >= 2 and prismatic[j - 2]:
+                # 0.0 − x, not −x: a torque that is zero is +0 (as Pinocchio's)
+                out[j] = 0.0 - Mb * (ax[j, 0] * gvec[0] + ax[j, 1] * gvec[1]
+                                        + ax[j, 2] * gvec[2])
+            else:
+                lx, ly, lz = Sx - Mb * org[j, 0], Sy - Mb * org[j, 1], Sz - Mb * org[j, 2]
+                cx_ = ax[j, 1] * lz - ax[j, 2] * ly
+                cy_ = ax[j, 2] * lx - ax[j, 0] * lz
+                cz_ = ax[j, 0] * ly - ax[j, 1] * lx
+                out[j] = 0.0 - (cx_ * gvec[0] + cy_ * gvec[1] + cz_ * gvec[2])
+
+
+    LANES = 8     # configurations of one robot carried side by side
+
+    @njit(cache=True, nogil=True)
+    def _gravity_lanes_nb(T0, T1, QL, offsets, shapes, axes, prismatic, masses, coms, gvec,
+                          G, R, Rn, t, AX, ORG, FIRST, cb, sb, th):
+        """`_gravity_row_nb` for LANES configurations (tilts T0, T1, link
+        values QL (n, L)) of one arm at once: the same products in the same
+        order, lane by lane, so that they vectorise."""
+        n = axes.shape[0]
+        L = T0.shape[0]
+        for l in range(L):
+            cb[l] = np.cos(T0[l])
+            sb[l] = np.sin(T0[l])
+        for l in range(L):
+            cx, sx = cb[l], sb[l]
+            cy, sy = np.cos(T1[l]), np.sin(T1[l])
+            R[0, l], R[1, l], R[2, l] = cy, 0.0, sy
+            R[3, l], R[4, l], R[5, l] = sx * sy, cx, -sx * cy
+            R[6, l], R[7, l], R[8, l] = -cx * sy, sx, cx * cy
+            t[0, l], t[1, l], t[2, l] = 0.0, 0.0, 0.0
+            AX[0, 0, l], AX[0, 1, l], AX[0, 2, l] = 1.0, 0.0, 0.0
+            AX[1, 0, l], AX[1, 1, l], AX[1, 2, l] = 0.0, cx, sx
+            for k in range(3):
+                ORG[0, k, l] = 0.0
+                ORG[1, k, l] = 0.0
+        for i in range(n):
+            S00, S01, S02, S03 = shapes[i, 0, 0], shapes[i, 0, 1], shapes[i, 0, 2], shapes[i, 0, 3]
+            S10, S11, S12, S13 = shapes[i, 1, 0], shapes[i, 1, 1], shapes[i, 1, 2], shapes[i, 1, 3]
+            S20, S21, S22, S23 = shapes[i, 2, 0], shapes[i, 2, 1], shapes[i, 2, 2], shapes[i, 2, 3]
+            b0, b1, b2 = axes[i, 0], axes[i, 1], axes[i, 2]
+            m_i = masses[i]
+            c0, c1, c2 = coms[i, 0], coms[i, 1], coms[i, 2]
+            pr = prismatic[i]
+            for l in range(L):
+                th[l] = QL[i, l] + offsets[i]
+            if not pr:
+                for l in range(L):
+                    cb[l] = np.cos(th[l])
+                    sb[l] = np.sin(th[l])
+            for l in range(L):
+                for r in range(3):
+                    x0, x1, x2 = R[3 * r, l], R[3 * r + 1, l], R[3 * r + 2, l]
+                    Rn[3 * r, l] = x0 * S00 + x1 * S10 + x2 * S20
+                    Rn[3 * r + 1, l] = x0 * S01 + x1 * S11 + x2 * S21
+                    Rn[3 * r + 2, l] = x0 * S02 + x1 * S12 + x2 * S22
+                    ORG[i + 2, r, l] = t[r, l] + x0 * S03 + x1 * S13 + x2 * S23
+                for r in range(3):
+                    AX[i + 2, r, l] = Rn[3 * r, l] * b0 + Rn[3 * r + 1, l] * b1 \
+                        + Rn[3 * r + 2, l] * b2
+                a0, a1, a2 = AX[i + 2, 0, l], AX[i + 2, 1, l], AX[i + 2, 2, l]
+                q_ = th[l]
+                t0_, t1_, t2_ = ORG[i + 2, 0, l], ORG[i + 2, 1, l], ORG[i + 2, 2, l]
+                if pr:
+                    t0_ += a0 * q_
+                    t1_ += a1 * q_
+                    t2_ += a2 * q_
+                    for k in range(9):
+                        R[k, l] = Rn[k, l]
+                else:
+                    cq, sq = cb[l], sb[l]
+                    v = 1.0 - cq
+                    J00, J01, J02 = cq + a0 * a0 * v, a0 * a1 * v - a2 * sq, a0 * a2 * v + a1 * sq
+                    J10, J11, J12 = a1 * a0 * v + a2 * sq, cq + a1 * a1 * v, a1 * a2 * v - a0 * sq
+                    J20, J21, J22 = a2 * a0 * v - a1 * sq, a2 * a1 * v + a0 * sq, cq + a2 * a2 * v
+                    for c in range(3):
+                        x, y, z = Rn[c, l], Rn[3 + c, l], Rn[6 + c, l]
+                        R[c, l] = J00 * x + J01 * y + J02 * z
+                        R[3 + c, l] = J10 * x + J11 * y + J12 * z
+                        R[6 + c, l] = J20 * x + J21 * y + J22 * z
+                t[0, l], t[1, l], t[2, l] = t0_, t1_, t2_
+                FIRST[i, 0, l] = m_i * (t0_ + R[0, l] * c0 + R[1, l] * c1 + R[2, l] * c2)
+                FIRST[i, 1, l] = m_i * (t1_ + R[3, l] * c0 + R[4, l] * c1 + R[5, l] * c2)
+                FIRST[i, 2, l] = m_i * (t2_ + R[6, l] * c0 + R[7, l] * c1 + R[8, l] * c2)
+        g0, g1, g2 = gvec[0], gvec[1], gvec[2]
+        for l in range(L):
+            Sx, Sy, Sz, Mb = 0.0, 0.0, 0.0, 0.0
+            for j in range(n + 1, -1, -1):
+                if j >= 2:
+                    Sx += FIRST[j - 2, 0, l]
+                    Sy += FIRST[j - 2, 1, l]
+                    Sz += FIRST[j - 2, 2, l]
+                    Mb += masses[j - 2]
+                if j >= 2 and prismatic[j - 2]:
+                    G[j, l] = 0.0 - Mb * (AX[j, 0, l] * g0 + AX[j, 1, l] * g1 + AX[j, 2, l] * g2)
+                else:
+                    lx = Sx - Mb * ORG[j, 0, l]
+                    ly = Sy - Mb * ORG[j, 1, l]
+                    lz = Sz - Mb * ORG[j, 2, l]
+                    cx_ = AX[j, 1, l] * lz - AX[j, 2, l] * ly
+                    cy_ = AX[j, 2, l] * lx - AX[j, 0, l] * lz
+                    cz_ = AX[j, 0, l] * ly - AX[j, 1, l] * lx
+                    G[j, l] = 0.0 - (cx_ * g0 + cy_ * g1 + cz_ * g2)
+
+    @njit(cache=True, nogil=True)
+    def _deflect_robots_nb(a, b, q_motor, shapes, axes, prismatic, masses, coms, gvec,
+                           offsets, kind, hd, kb, q_link, tilt, gen, iters, resid):
+        """`ComplianceModel._deflect` of robots a … b−1 (q_motor (R, P, n),
+        robot r with its own masses and centres), LANES configurations at a
+        time: the same passes, arithmetic and stopping rule per configuration
+        (a configuration that has stopped is carried along, not updated)."""
+        n = axes.shape[0]
+        P = q_motor.shape[1]
+        L = LANES
+        R = np.empty((9, L))
+        Rn = np.empty((9, L))
+        t = np.empty((3, L))
+        AX = np.empty((n + 2, 3, L))
+        ORG = np.empty((n + 2, 3, L))
+        FIRST = np.empty((n, 3, L))
+        cb, sb, th = np.empty(L), np.empty(L), np.empty(L)
+        G = np.empty((n + 2, L))
+        QL = np.empty((n, L))
+        QM = np.empty((n, L))
+        T0, T1 = np.empty(L), np.empty(L)
+        live = np.empty(L, dtype=np.bool_)
+        for s in range(a, b):
+            for p0 in range(0, P, L):
+                w = min(L, P - p0)
+                for l in range(L):
+                    pl = p0 + min(l, w - 1)
+                    for j in range(n):
+                        QM[j, l] = q_motor[s, pl, j]
+                        QL[j, l] = q_motor[s, pl, j]
+                    T0[l], T1[l] = 0.0, 0.0
+                    live[l] = l < w
+                for it in range(1, MAX_PASSES + 1):
+                    _gravity_lanes_nb(T0, T1, QL, offsets, shapes, axes, prismatic, masses[s],
+                                      coms[s], gvec, G, R, Rn, t, AX, ORG, FIRST, cb, sb, th)
+                    more = False
+                    for l in range(w):
+                        if not live[l]:
+                            continue
+                        change = 0.0
+                        for j in range(n):
+                            tau = G[2 + j, l]
+                            if kind[j] == 1:
+                                phi = tau / hd[j, 0]
+                            elif kind[j] == 2:
+                                x = abs(tau)
+                                if x <= hd[j, 0]:
+                                    f = x / hd[j, 2]
+                                elif x <= hd[j, 1]:
+                                    f = hd[j, 5] + (x - hd[j, 0]) / hd[j, 3]
+                                else:
+                                    f = hd[j, 6] + (x - hd[j, 1]) / hd[j, 4]
+                                phi = np.sign(tau) * f
+                            else:
+                                phi = 0.0
+                            new = QM[j, l] - phi
+                            change = max(change, abs(new - QL[j, l]))
+                            QL[j, l] = new
+                        if kb[0] > 0.0:
+                            n0, n1 = -G[0, l] / kb[0], -G[1, l] / kb[1]
+                            change = max(change, max(abs(n0 - T0[l]), abs(n1 - T1[l])))
+                            T0[l], T1[l] = n0, n1
+                        k = p0 + l
+                        iters[s, k], resid[s, k] = it, change
+                        for j in range(n + 2):
+                            gen[s, k, j] = G[j, l]
+                        if change >= PASS_TOL:
+                            more = True
+                        else:
+                            live[l] = False
+                    if not more:
+                        break
+                for l in range(w):
+                    for j in range(n):
+                        q_link[s, p0 + l, j] = QL[j, l]
+                    tilt[s, p0 + l, 0], tilt[s, p0 + l, 1] = T0[l], T1[l]
+
+    @njit(cache=True, nogil=True)
     def _gravity_nb(qq, chain, gvec, out):
-        """Point-mass statics, row by row: the torque of a joint is
-        −(a × (S − M·o))·g for a revolute joint (a, o its axis and origin, M
-        the mass beyond it, S that mass's first moment) and −M·(a·g) for a
-        prismatic one; the bearing joints (about x, then the tilted y, at the
-        mounting origin) carry all of it."""
+        """[M_x, M_y, τ] row by row (`_gravity_row_nb`)."""
         shapes, axes, prismatic, masses, coms = chain
         n = axes.shape[0]
         R = np.empty((3, 3))
@@ -200,67 +438,67 @@ if HAVE_NUMBA:
         org = np.zeros((n + 2, 3))
         first = np.empty((n, 3))
         for k in range(qq.shape[0]):
-            cx, sx, cy, sy = np.cos(qq[k, 0]), np.sin(qq[k, 0]), np.cos(qq[k, 1]), np.sin(qq[k, 1])
-            R[0, 0], R[0, 1], R[0, 2] = cy, 0.0, sy
-            R[1, 0], R[1, 1], R[1, 2] = sx * sy, cx, -sx * cy
-            R[2, 0], R[2, 1], R[2, 2] = -cx * sy, sx, cx * cy
-            t[:] = 0.0
-            ax[0, 0], ax[0, 1], ax[0, 2] = 1.0, 0.0, 0.0
-            ax[1, 0], ax[1, 1], ax[1, 2] = 0.0, cx, sx
-            for i in range(n):
-                # frame before joint i: T·shape_i
-                for r in range(3):
-                    for c in range(3):
-                        Rn[r, c] = R[r, 0] * shapes[i, 0, c] + R[r, 1] * shapes[i, 1, c] \
-                            + R[r, 2] * shapes[i, 2, c]
-                for r in range(3):
-                    org[i + 2, r] = t[r] + R[r, 0] * shapes[i, 0, 3] + R[r, 1] * shapes[i, 1, 3] \
-                        + R[r, 2] * shapes[i, 2, 3]
-                for r in range(3):
-                    ax[i + 2, r] = Rn[r, 0] * axes[i, 0] + Rn[r, 1] * axes[i, 1] \
-                        + Rn[r, 2] * axes[i, 2]
-                a0, a1, a2 = ax[i + 2, 0], ax[i + 2, 1], ax[i + 2, 2]
-                th = qq[k, 2 + i]
-                for r in range(3):
-                    t[r] = org[i + 2, r]
-                if prismatic[i]:
-                    t[0] += a0 * th
-                    t[1] += a1 * th
-                    t[2] += a2 * th
-                    for r in range(3):
-                        for c in range(3):
-                            R[r, c] = Rn[r, c]
-                else:
-                    cq, sq = np.cos(th), np.sin(th)
-                    v = 1.0 - cq
-                    J00, J01, J02 = cq + a0 * a0 * v, a0 * a1 * v - a2 * sq, a0 * a2 * v + a1 * sq
-                    J10, J11, J12 = a1 * a0 * v + a2 * sq, cq + a1 * a1 * v, a1 * a2 * v - a0 * sq
-                    J20, J21, J22 = a2 * a0 * v - a1 * sq, a2 * a1 * v + a0 * sq, cq + a2 * a2 * v
-                    for c in range(3):
-                        x, y, z = Rn[0, c], Rn[1, c], Rn[2, c]
-                        R[0, c] = J00 * x + J01 * y + J02 * z
-                        R[1, c] = J10 * x + J11 * y + J12 * z
-                        R[2, c] = J20 * x + J21 * y + J22 * z
-                for r in range(3):
-                    first[i, r] = masses[i] * (t[r] + R[r, 0] * coms[i, 0] + R[r, 1] * coms[i, 1]
-                                               + R[r, 2] * coms[i, 2])
-            Sx, Sy, Sz, Mb = 0.0, 0.0, 0.0, 0.0
-            for j in range(n + 1, -1, -1):
-                if j >= 2:
-                    Sx += first[j - 2, 0]
-                    Sy += first[j - 2, 1]
-                    Sz += first[j - 2, 2]
-                    Mb += masses[j - 2]
-                if j >= 2 and prismatic[j - 2]:
-                    # 0.0 − x, not −x: a torque that is zero is +0 (as Pinocchio's)
-                    out[k, j] = 0.0 - Mb * (ax[j, 0] * gvec[0] + ax[j, 1] * gvec[1]
-                                            + ax[j, 2] * gvec[2])
-                else:
-                    lx, ly, lz = Sx - Mb * org[j, 0], Sy - Mb * org[j, 1], Sz - Mb * org[j, 2]
-                    cx_ = ax[j, 1] * lz - ax[j, 2] * ly
-                    cy_ = ax[j, 2] * lx - ax[j, 0] * lz
-                    cz_ = ax[j, 0] * ly - ax[j, 1] * lx
-                    out[k, j] = 0.0 - (cx_ * gvec[0] + cy_ * gvec[1] + cz_ * gvec[2])
+            _gravity_row_nb(qq[k], shapes, axes, prismatic, masses, coms, gvec, out[k], R, Rn,
+                            t, ax, org, first)
+
+    @njit(cache=True, nogil=True)
+    def _deflect_rows_nb(a, b, q_motor, robot, shapes, axes, prismatic, masses, coms, gvec,
+                         offsets, kind, hd, kb, q_link, tilt, gen, iters, resid):
+        """`ComplianceModel._deflect` for rows a … b−1, row k on robot robot[k]
+        (its masses and centres): the same passes, the same arithmetic, the
+        same stopping rule per row, in one compiled loop."""
+        n = axes.shape[0]
+        R = np.empty((3, 3))
+        Rn = np.empty((3, 3))
+        t = np.empty(3)
+        ax = np.empty((n + 2, 3))
+        org = np.zeros((n + 2, 3))
+        first = np.empty((n, 3))
+        qq = np.empty(n + 2)
+        ql = np.empty(n)
+        g = np.zeros(n + 2)
+        for k in range(a, b):
+            r = robot[k]
+            for j in range(n):
+                ql[j] = q_motor[k, j]
+            t0, t1 = 0.0, 0.0
+            for it in range(1, MAX_PASSES + 1):
+                qq[0], qq[1] = t0, t1
+                for j in range(n):
+                    qq[2 + j] = ql[j] + offsets[j]
+                _gravity_row_nb(qq, shapes, axes, prismatic, masses[r], coms[r], gvec, g, R,
+                                Rn, t, ax, org, first)
+                change = 0.0
+                for j in range(n):
+                    tau = g[2 + j]
+                    if kind[j] == 1:
+                        phi = tau / hd[j, 0]
+                    elif kind[j] == 2:
+                        x = abs(tau)
+                        if x <= hd[j, 0]:
+                            f = x / hd[j, 2]
+                        elif x <= hd[j, 1]:
+                            f = hd[j, 5] + (x - hd[j, 0]) / hd[j, 3]
+                        else:
+                            f = hd[j, 6] + (x - hd[j, 1]) / hd[j, 4]
+                        phi = np.sign(tau) * f
+                    else:
+                        phi = 0.0
+                    new = q_motor[k, j] - phi
+                    change = max(change, abs(new - ql[j]))
+                    ql[j] = new
+                if kb[0] > 0.0:
+                    n0, n1 = -g[0] / kb[0], -g[1] / kb[1]
+                    change = max(change, max(abs(n0 - t0), abs(n1 - t1)))
+                    t0, t1 = n0, n1
+                iters[k], resid[k] = it, change
+                if not change >= PASS_TOL:
+                    break
+            for j in range(n):
+                q_link[k, j] = ql[j]
+            tilt[k, 0], tilt[k, 1] = t0, t1
+            for j in range(n + 2):
+                gen[k, j] = g[j]
 
 
 def _inertia(mass, com):
@@ -652,6 +890,83 @@ class ComplianceModel:
             self._memo.pop(next(iter(self._memo)))
         self._memo[key] = out
         return out
+
+    def robot_masses(self, link_masses, payload_masses=None):
+        """Lumped point masses (R, n) and centres (R, n, 3) of R arms that
+        differ from this one in their masses only, as `GravityModel` lumps
+        them (payload into the last link)."""
+        g = self.gravity
+        n = self.n_joints
+        masses = np.array(link_masses, dtype=float).reshape(-1, n)
+        coms = np.broadcast_to(g.coms.reshape(n, 3), masses.shape + (3,)).copy()
+        if g.payload is not None:
+            mp = np.broadcast_to(np.asarray(g.payload[0] if payload_masses is None
+                                            else payload_masses, dtype=float),
+                                 masses.shape[:1])
+            cp = np.asarray(g.payload[1], dtype=float)
+            on = mp > 0
+            total = masses[:, -1] + mp
+            lumped = (masses[:, -1, None] * coms[:, -1] + mp[:, None] * cp) / \
+                np.where(on, total, 1.0)[:, None]
+            coms[:, -1] = np.where(on[:, None], lumped, coms[:, -1])
+            masses[:, -1] = np.where(on, total, masses[:, -1])
+        return masses, coms
+
+    def deflect_robots(self, q_motor, link_masses, payload_masses=None) -> Deflection:
+        """Deflections of R arms that differ from this one in their masses only.
+
+        q_motor : (R, P, n) motor positions of each arm
+        link_masses : (R, n) [kg]; payload_masses : (R,) [kg] or None (this
+            model's payload)
+        Returns a :class:`Deflection` of leading shape (R, P): robot r's rows
+        are what ``deflect`` gives on its own model (`perturb_masses`), to the
+        last bit — one compiled loop over all rows, spread over threads.
+        """
+        q_motor = _check_q(self.gravity.model, q_motor, "q_motor")
+        n = self.n_joints
+        if q_motor.ndim != 3:
+            raise ValueError(f"q_motor must have shape (R, P, {n}), got {q_motor.shape}")
+        R_rob, P = q_motor.shape[:2]
+        masses, coms = self.robot_masses(link_masses, payload_masses)
+        if masses.shape[0] != R_rob:
+            raise ValueError(f"link_masses needs one row per robot ({R_rob}), got "
+                             f"{masses.shape[0]}")
+        if not HAVE_NUMBA or self.is_rigid or R_rob * P == 0:
+            return self._deflect_each(q_motor, masses, coms)
+        from tolerance.jit import over_rows
+        shapes, axes, prismatic = self.gravity._chain_arrays[:3]
+        kind = np.zeros(n, dtype=np.int64)
+        hd = np.zeros((n, 7))
+        for j, s in self.drives.items():
+            if isinstance(s, LinearStiffness):
+                kind[j], hd[j, 0] = 1, s.k
+            elif isinstance(s, HarmonicDriveStiffness):
+                f1 = s.T1 / s.K1
+                kind[j] = 2
+                hd[j] = (s.T1, s.T2, s.K1, s.K2, s.K3, f1, f1 + (s.T2 - s.T1) / s.K2)
+            else:
+                return self._deflect_each(q_motor, masses, coms)
+        kb = np.zeros(2) if self.bearing_stiffness is None else np.asarray(self.bearing_stiffness)
+        qm = np.ascontiguousarray(q_motor)
+        q_link, tilt = np.empty((R_rob, P, n)), np.empty((R_rob, P, 2))
+        gen, iters = np.empty((R_rob, P, n + 2)), np.empty((R_rob, P), dtype=np.int64)
+        resid = np.empty((R_rob, P))
+        over_rows(_deflect_robots_nb, R_rob, qm, shapes, axes, prismatic, masses,
+                  np.ascontiguousarray(coms), np.asarray(self.gravity.gravity),
+                  np.asarray(self.gravity.model.offsets, dtype=float), kind, hd, kb,
+                  q_link, tilt, gen, iters, resid, min_rows=max(1, 2048 // max(P, 1)))
+        return Deflection(q_link, tilt, gen[..., 2:], gen[..., :2], iters, resid)
+
+    def _deflect_each(self, q_motor, masses, coms):
+        """`deflect_robots` robot by robot through `_deflect` (numpy, rigid, or
+        a stiffness model the compiled loop does not know)."""
+        parts = []
+        for r in range(q_motor.shape[0]):
+            links = tuple((float(m), tuple(c)) for m, c in zip(masses[r], coms[r]))
+            g = dataclasses.replace(self.gravity, links=links, payload=None)
+            parts.append(dataclasses.replace(self, gravity=g)._deflect(q_motor[r]))
+        return Deflection(*(np.stack([getattr(d, f.name) for d in parts])
+                            for f in dataclasses.fields(Deflection)))
 
     def _deflect(self, q_motor) -> Deflection:
         n = self.n_joints

@@ -438,6 +438,104 @@ if HAVE_NUMBA:
                                joint, Rout, pout, Jd, Jq, RF, pF, z, o)
 
 
+    LANES = 8     # poses of one robot carried side by side (one AVX-512 register)
+
+    @njit(cache=True, nogil=True)
+    def _poses_rows_nb(a, b, q, shapes, axes, prismatic, offsets, ER, Et, Rout, pout):
+        """Tool poses of robots a … b−1 (`_chain_pose_nb` without Jacobians:
+        the same products in the same order, so the same bits), LANES poses
+        of a robot at a time so that the chain's products vectorise."""
+        n = axes.shape[0]
+        P = pout.shape[1]
+        L = LANES
+        R = np.empty((9, L))
+        t = np.empty((3, L))
+        cq = np.empty(L)
+        sq = np.empty(L)
+        th = np.empty(L)
+        for s in range(a, b):
+            qi = s if q.shape[0] > 1 else 0
+            R0 = np.empty(9)
+            t0 = np.empty(3)
+            for r in range(3):
+                for c in range(3):
+                    R0[3 * r + c] = (shapes[0, r, 0] * ER[s, 0, 0, c] + shapes[0, r, 1] * ER[s, 0, 1, c]
+                                     + shapes[0, r, 2] * ER[s, 0, 2, c])
+                t0[r] = (shapes[0, r, 0] * Et[s, 0, 0] + shapes[0, r, 1] * Et[s, 0, 1]
+                         + shapes[0, r, 2] * Et[s, 0, 2] + shapes[0, r, 3])
+            for p0 in range(0, P, L):
+                w = min(L, P - p0)
+                for l in range(L):
+                    for k in range(9):
+                        R[k, l] = R0[k]
+                    for k in range(3):
+                        t[k, l] = t0[k]
+                for i in range(n):
+                    ax, ay, az = axes[i, 0], axes[i, 1], axes[i, 2]
+                    for l in range(L):
+                        th[l] = q[qi, p0 + min(l, w - 1), i] + offsets[i]
+                    S00, S01, S02, S03 = shapes[i + 1, 0, 0], shapes[i + 1, 0, 1], shapes[i + 1, 0, 2], shapes[i + 1, 0, 3]
+                    S10, S11, S12, S13 = shapes[i + 1, 1, 0], shapes[i + 1, 1, 1], shapes[i + 1, 1, 2], shapes[i + 1, 1, 3]
+                    S20, S21, S22, S23 = shapes[i + 1, 2, 0], shapes[i + 1, 2, 1], shapes[i + 1, 2, 2], shapes[i + 1, 2, 3]
+                    E00, E01, E02 = ER[s, i + 1, 0, 0], ER[s, i + 1, 0, 1], ER[s, i + 1, 0, 2]
+                    E10, E11, E12 = ER[s, i + 1, 1, 0], ER[s, i + 1, 1, 1], ER[s, i + 1, 1, 2]
+                    E20, E21, E22 = ER[s, i + 1, 2, 0], ER[s, i + 1, 2, 1], ER[s, i + 1, 2, 2]
+                    e0, e1, e2 = Et[s, i + 1, 0], Et[s, i + 1, 1], Et[s, i + 1, 2]
+                    pr = prismatic[i]
+                    if not pr:
+                        for l in range(L):
+                            cq[l] = np.cos(th[l])
+                            sq[l] = np.sin(th[l])
+                    for l in range(L):
+                        if pr:
+                            J00, J01, J02 = 1.0, 0.0, 0.0
+                            J10, J11, J12 = 0.0, 1.0, 0.0
+                            J20, J21, J22 = 0.0, 0.0, 1.0
+                            tjx, tjy, tjz = th[l] * ax, th[l] * ay, th[l] * az
+                        else:
+                            c_, s_ = cq[l], sq[l]
+                            v = 1.0 - c_
+                            J00 = c_ + ax * ax * v
+                            J01 = ax * ay * v - az * s_
+                            J02 = ax * az * v + ay * s_
+                            J10 = ay * ax * v + az * s_
+                            J11 = c_ + ay * ay * v
+                            J12 = ay * az * v - ax * s_
+                            J20 = az * ax * v - ay * s_
+                            J21 = az * ay * v + ax * s_
+                            J22 = c_ + az * az * v
+                            tjx, tjy, tjz = 0.0, 0.0, 0.0
+                        # JS = J·shape_{i+1}
+                        A00 = J00 * S00 + J01 * S10 + J02 * S20
+                        A01 = J00 * S01 + J01 * S11 + J02 * S21
+                        A02 = J00 * S02 + J01 * S12 + J02 * S22
+                        A10 = J10 * S00 + J11 * S10 + J12 * S20
+                        A11 = J10 * S01 + J11 * S11 + J12 * S21
+                        A12 = J10 * S02 + J11 * S12 + J12 * S22
+                        A20 = J20 * S00 + J21 * S10 + J22 * S20
+                        A21 = J20 * S01 + J21 * S11 + J22 * S21
+                        A22 = J20 * S02 + J21 * S12 + J22 * S22
+                        a0 = (J00 * S03 + J01 * S13 + J02 * S23) + tjx
+                        a1 = (J10 * S03 + J11 * S13 + J12 * S23) + tjy
+                        a2 = (J20 * S03 + J21 * S13 + J22 * S23) + tjz
+                        for r in range(3):
+                            x0, x1, x2 = R[3 * r, l], R[3 * r + 1, l], R[3 * r + 2, l]
+                            # F = R·JS (RF), then R = F·E, t = F·e + pF
+                            F0 = x0 * A00 + x1 * A10 + x2 * A20
+                            F1 = x0 * A01 + x1 * A11 + x2 * A21
+                            F2 = x0 * A02 + x1 * A12 + x2 * A22
+                            pF = x0 * a0 + x1 * a1 + x2 * a2 + t[r, l]
+                            R[3 * r, l] = F0 * E00 + F1 * E10 + F2 * E20
+                            R[3 * r + 1, l] = F0 * E01 + F1 * E11 + F2 * E21
+                            R[3 * r + 2, l] = F0 * E02 + F1 * E12 + F2 * E22
+                            t[r, l] = F0 * e0 + F1 * e1 + F2 * e2 + pF
+                for l in range(w):
+                    for r in range(3):
+                        for c in range(3):
+                            Rout[s, p0 + l, r, c] = R[3 * r + c, l]
+                        pout[s, p0 + l, r] = t[r, l]
+
+
 def _chain_fast(model, q, deltas, *, pose, joint=False):
     """:func:`_chain` by the numba kernel when numba is importable."""
     if not HAVE_NUMBA:
@@ -465,14 +563,15 @@ def _chain_fast(model, q, deltas, *, pose, joint=False):
 def tool_poses(model, q, deltas):
     """Tool rotations (S, P, 3, 3) and positions (S, P, 3) [m] of S robots,
     robot s at its own configurations q[s] (S, P, n) or all at q (P, n):
-    the identification's exact chain without its Jacobians (numba, parallel
-    over robots; numpy without numba)."""
+    the identification's exact chain without its Jacobians (numba, robots
+    spread over threads; numpy without numba)."""
     deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
     q = np.asarray(q, dtype=float)
     if not HAVE_NUMBA:
         T = model.tool_pose(q if q.ndim == 3 else q[None], deltas[:, None, :])
         return T[..., :3, :3], T[..., :3, 3]
-    n, K = model.n_joints, model.n_joints + 1
+    from tolerance.jit import over_rows
+    K = model.n_joints + 1
     S = deltas.shape[0]
     q3 = np.ascontiguousarray(q if q.ndim == 3 else q[None], dtype=float)
     P = q3.shape[1]
@@ -480,10 +579,10 @@ def tool_poses(model, q, deltas):
     _error_rotations_nb(np.ascontiguousarray(deltas), ER, AL)
     Et = np.ascontiguousarray(deltas.reshape(S, K, 6)[..., 3:])
     Rout, pout = np.empty((S, P, 3, 3)), np.empty((S, P, 3))
-    kern = _chain_nb_parallel if S > 1 else _chain_nb_serial
-    kern(q3, np.ascontiguousarray(model.shapes), np.ascontiguousarray(model.axes),
-         model.prismatic, np.asarray(model.offsets, dtype=float), ER, Et, AL, 0, False,
-         Rout, pout, np.empty((1, 1, 0, 6 * K)), np.empty((1, 1, 6, n)))
+    over_rows(_poses_rows_nb, S, q3, np.ascontiguousarray(model.shapes),
+              np.ascontiguousarray(model.axes), model.prismatic,
+              np.asarray(model.offsets, dtype=float), ER, Et, Rout, pout,
+              min_rows=max(1, 4096 // max(P, 1)))
     return Rout, pout
 
 
@@ -661,7 +760,10 @@ class _Problem:
                 r = r - np.stack([self._extra(delta[s]) @ e[s] for s in range(S)]) \
                     * np.tile(self.w, self.m)
             return r, None
-        Rt, pt, Jd, Jq = _chain(self.model, qe, delta, pose=self.pose, joint=self.k_c > 0)
+        if jacobian or not HAVE_NUMBA:
+            Rt, pt, Jd, Jq = _chain(self.model, qe, delta, pose=self.pose, joint=self.k_c > 0)
+        else:       # the same chain without its Jacobians (the same bits, a third of the work)
+            Rt, pt = tool_poses(self.model, qe, delta)
         res = np.empty((S, self.m, self.rows))
         res[..., :3] = meas_p - pt
         if self.pose:

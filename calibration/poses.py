@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tolerance.jit import HAVE_NUMBA, njit
+
 from .identify import check_configurations, scaled_stack
 from .observability import INDEX_NAMES, DEFAULT_RANK_RTOL, observability_indices
 
@@ -138,11 +140,65 @@ def _scores_added(M, B, info, index, m, ridge):
     if sign <= 0:
         return np.full(B.shape[0], -np.inf) if ridge is None else \
             _proxy(M + info, ridge)
-    Minv = np.linalg.inv(M)
-    K = np.eye(B.shape[1]) + B @ Minv @ np.swapaxes(B, -1, -2)
-    sk, ld = np.linalg.slogdet(K)
-    total = np.where(sk > 0, logdet + ld, -np.inf)
+    N, rows = B.shape[:2]
+    try:
+        Lc = np.linalg.cholesky(M)
+    except np.linalg.LinAlgError:
+        return np.full(N, -np.inf) if ridge is None else _proxy(M + info, ridge)
+    # B·M⁻¹·Bᵀ = W·Wᵀ with W = B·L⁻ᵀ: one GEMM for all candidates (a stacked
+    # matmul of N tiny blocks costs ten times as much); I + W·Wᵀ is positive
+    # definite, its log-determinant from a Cholesky factor per candidate.
+    W = (B.reshape(N * rows, L) @ np.linalg.inv(Lc).T).reshape(N, rows, L)
+    ld = _logdet_gram(W)
+    total = logdet + ld
     return np.exp(total / (2.0 * L)) / np.sqrt(m)
+
+
+def _logdet_gram_np(W):
+    K = np.einsum("nil,njl->nij", W, W) + np.eye(W.shape[1])
+    sk, ld = np.linalg.slogdet(K)
+    return np.where(sk > 0, ld, -np.inf)
+
+
+if HAVE_NUMBA:
+    @njit(cache=True, nogil=True)
+    def _logdet_gram_nb(W, out):
+        """log det(I + W_k·W_kᵀ) of every block W_k (rows × L), by Cholesky."""
+        N, r, L = W.shape
+        K = np.empty((r, r))
+        for k in range(N):
+            for i in range(r):
+                for j in range(i + 1):
+                    acc = 1.0 if i == j else 0.0
+                    for l in range(L):
+                        acc += W[k, i, l] * W[k, j, l]
+                    K[i, j] = acc
+            total = 0.0
+            for j in range(r):
+                d = K[j, j]
+                for l in range(j):
+                    d -= K[j, l] * K[j, l]
+                if not d > 0.0:
+                    total = -np.inf
+                    break
+                d = np.sqrt(d)
+                K[j, j] = d
+                total += 2.0 * np.log(d)
+                for i in range(j + 1, r):
+                    v = K[i, j]
+                    for l in range(j):
+                        v -= K[i, l] * K[j, l]
+                    K[i, j] = v / d
+            out[k] = total
+
+
+def _logdet_gram(W):
+    """log det(I + W_k·W_kᵀ) for blocks W (N, rows, L)."""
+    if not HAVE_NUMBA:
+        return _logdet_gram_np(W)
+    out = np.empty(W.shape[0])
+    _logdet_gram_nb(np.ascontiguousarray(W), out)
+    return out
 
 
 def _proxy(M, ridge):

@@ -20,11 +20,13 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 from scipy.stats import spearmanr
 
 from tolerance.propagate import robot_metric
 from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
 from tolerance.stats import quantile_estimate, wilson_interval
+from tolerance.transforms import homogeneous, rot_x, rot_y
 
 from .identify import identify, identify_population, tool_poses
 from .physical import compliance_model, encoder_resolutions, gravity_model
@@ -36,6 +38,7 @@ PAYLOAD_TOLERANCE = 0.10   # and the payload by ±10 %
 STUDY_ROBOTS = 40          # robots per point of a study (a study has many points)
 STUDY_VALIDATION = 200     # validation configurations per study point
 INSTRUMENT_ERROR = (1e-3, np.radians(0.05))   # σ of an unknown instrument pose [m, rad]
+ROBOT_BLOCK = 256          # robots simulated at once in Simulator.run (memory only)
 
 
 @dataclass(frozen=True)
@@ -110,6 +113,8 @@ class Simulator:
         self.drive_joints = sorted(self.compliance.drives) if self.compliance else []
         self._robots = {}
         self._poses = {}
+        self._pop = None
+        self._deflections = {}
 
     # -- robots ------------------------------------------------------------------
     def robot(self, r: int):
@@ -200,9 +205,72 @@ class Simulator:
                        if case.measure == "pose" else None, max_iter=1)
         return res.observability()
 
+    # -- the population, robot-major arrays -------------------------------------------
+    def population(self, stop: int):
+        """Inputs x (stop, n_inputs), errors δ (stop, n_params), link masses
+        (stop, n) and payload masses (stop,) of robots 0 … stop−1 (None, None
+        for the masses without drives). Robot r's rows are `robot(r)`'s:
+        counter-based inputs, masses from its own block of Stream.MASSES."""
+        have = 0 if self._pop is None else self._pop[0].shape[0]
+        if stop > have:
+            x = draw_inputs(self.tolerances, seed=self.seed, start=have, stop=stop)
+            d = self.tolerances.to_deltas(x)
+            lm = pm = None
+            if self.compliance is not None:
+                g = self.compliance.gravity
+                n = self.model.n_joints
+                tol = np.r_[np.full(n, MASS_TOLERANCE), PAYLOAD_TOLERANCE]
+                # perturb_masses, robot by robot (one generator each), in arrays
+                eps = np.array([block_rng(self.seed, Stream.MASSES, r).uniform(-1.0, 1.0, n + 1)
+                                for r in range(have, stop)]).reshape(-1, n + 1) * tol
+                lm = np.maximum(g.masses * (1.0 + eps[:, :n]), 0.0)
+                pm = np.maximum(g.payload_mass * (1.0 + eps[:, n]), 0.0)
+            if self._pop is not None:
+                x, d = np.concatenate([self._pop[0], x]), np.concatenate([self._pop[1], d])
+                if lm is not None:
+                    lm, pm = np.concatenate([self._pop[2], lm]), np.concatenate([self._pop[3], pm])
+            self._pop = (x, d, lm, pm)
+        x, d, lm, pm = self._pop
+        return x[:stop], d[:stop], None if lm is None else lm[:stop], \
+            None if pm is None else pm[:stop]
+
+    def _draws(self, stream, a, b, shape_of):
+        """Per-robot draws of robots a … b−1 from their own blocks of a stream,
+        cached: shape_of(rng) draws one robot's arrays (a tuple)."""
+        parts = [shape_of(block_rng(self.seed, stream, r)) for r in range(a, b)]
+        return tuple(np.stack([p[k] for p in parts]) if parts[0][k] is not None else None
+                     for k in range(len(parts[0])))
+
+    def _links(self, role, q, e, a, b, lm, pm, cm_on):
+        """(q_link, tilt) of robots a … b−1 at motor positions q + e (R, m, n);
+        the deflections (which do not depend on δ) are kept for the next run."""
+        q_motor = q[None] + e if e is not None else np.broadcast_to(q, (b - a,) + q.shape)
+        if not cm_on:
+            return np.array(q_motor), None
+        key = (role, q.shape, q.tobytes(), e is not None, a, b)
+        hit = self._deflections.get(key)
+        if hit is None:
+            d = self.compliance.deflect_robots(np.ascontiguousarray(q_motor), lm, pm)
+            hit = (d.q_link, d.tilt if np.any(d.tilt != 0.0) else None)
+            if len(self._deflections) >= 8:
+                self._deflections.pop(next(iter(self._deflections)))
+            self._deflections[key] = hit
+        return hit
+
+    @staticmethod
+    def _mounted(model, q_link, tilt, deltas):
+        """Noise-free tool poses T (R, m, 4, 4) of robots at their link values
+        (simulate.true_poses, robot-major)."""
+        Rr, p = tool_poses(model, q_link, deltas)
+        T = np.zeros(p.shape[:2] + (4, 4))
+        T[..., :3, :3], T[..., :3, 3], T[..., 3, 3] = Rr, p, 1.0
+        if tilt is not None:
+            T = homogeneous(rot_x(tilt[..., 0]) @ rot_y(tilt[..., 1]), np.zeros(3)) @ T
+        return T
+
     # -- one case --------------------------------------------------------------------
     def run(self, case: Case, robots: int, validation: np.ndarray, *, q_measured=None,
-            scale=None, tolerance_cov=None) -> CaseResult:
+            scale=None, tolerance_cov=None, block: int = ROBOT_BLOCK) -> CaseResult:
         """Calibrate robots 0 … robots−1 and validate them.
 
         scale : (n_inputs,) factors on the tolerance bands — robot r then has
@@ -210,6 +278,9 @@ class Simulator:
             masses, noise and encoder errors: common random numbers).
         tolerance_cov : Σ_δ the identification assumes (weak directions);
             default the design's.
+        block : robots simulated at once (memory; robot r's figures are the
+            same whatever the block: its draws come from its own blocks of the
+            streams and every step is row by row).
         """
         model = self.model
         if scale is not None:
@@ -217,55 +288,80 @@ class Simulator:
             if scale.shape != (self.tolerances.n_inputs,) or np.any(~(scale > 0)):
                 raise ValueError(f"scale must hold {self.tolerances.n_inputs} positive factors")
         q = self.measurement_poses(case) if q_measured is None else q_measured
+        q = np.asarray(q, dtype=float)
+        validation = np.asarray(validation, dtype=float)
         T_ib = self.cal.T_instrument_base
         # An unknown instrument pose: the robot really stands at T_true; the
         # identification uses the nominal one and the base errors absorb the
         # difference (As_0·E(δ_0) spans any left-hand error). Accuracy is then
         # judged in the instrument's frame, where the calibrated model is right.
         T_true = T_ib if case.instrument_known else self.instrument_true()
-        meas_p, meas_R, truth_val, deltas = [], [], [], []
         pose = case.measure == "pose"
-        for r in range(robots):
-            delta, cm = self.robot(r)
-            if scale is not None:
-                delta = self.tolerances.to_deltas((scale * self.robot_inputs(r))[None])[0]
-            cm = cm if case.compliance else None
-            res = self.resolution if case.encoder else None
-            m = simulate_measurements(model, delta, q, encoder_resolution=res, compliance=cm,
-                                      measure=case.measure, noise_position=case.noise_position,
-                                      noise_orientation=case.noise_orientation if pose else 0.0,
-                                      T_instrument_base=T_true,
-                                      rng=block_rng(self.seed, Stream.NOISE, r))
-            meas_p.append(m.positions)
+        m, n = q.shape
+        V = validation.shape[0]
+        X, deltas, lm, pm = self.population(robots)
+        if scale is not None:
+            deltas = self.tolerances.to_deltas(scale * X)
+        cm_on = case.compliance and self.compliance is not None and not self.compliance.is_rigid
+        res = self.resolution if case.encoder else None
+        res_m = np.zeros(n) if res is None else res
+        sp = np.broadcast_to(np.asarray(case.noise_position, dtype=float), (3,))
+        so = np.broadcast_to(np.asarray(case.noise_orientation if pose and
+                                        case.noise_orientation is not None else 0.0,
+                                        dtype=float), (3,))
+        enc_val = res is not None and np.any(res > 0.0)
+        meas_p = np.empty((robots, m, 3))
+        meas_R = np.empty((robots, m, 3, 3)) if pose else None
+        truth = np.empty((robots, V, 3))
+        for a in range(0, robots, block):
+            b = min(robots, a + block)
+            # simulate_measurements' draws: encoder, position noise, orientation noise
+            u, n_pos, n_rot = self._draws(
+                Stream.NOISE, a, b, lambda g: (g.random((m, n)), g.standard_normal((m, 3)),
+                                               g.standard_normal((m, 3)) if pose else None))
+            ql, tilt = self._links("measured", q, (u - 0.5) * res_m, a, b, lm[a:b] if cm_on else
+                                   None, pm[a:b] if cm_on else None, cm_on)
+            T_inst = T_true @ self._mounted(model, ql, tilt, deltas[a:b])
+            p_true = T_inst[..., :3, 3]
+            meas_p[a:b] = p_true + n_pos * sp if np.any(sp > 0.0) else p_true
             if pose:
-                meas_R.append(m.rotations)
-            truth_val.append(true_positions(model, delta, validation, compliance=cm,
-                                            encoder_resolution=res,
-                                            rng=block_rng(self.seed, Stream.ENCODER, r)))
-            deltas.append(delta)
+                true_R = T_inst[..., :3, :3]
+                if np.any(so > 0.0):
+                    noise = Rotation.from_rotvec((n_rot * so).reshape(-1, 3)).as_matrix()
+                    meas_R[a:b] = noise.reshape(true_R.shape) @ true_R
+                else:
+                    meas_R[a:b] = true_R
+            e_val = None
+            if enc_val:
+                (uv,) = self._draws(Stream.ENCODER, a, b, lambda g: (g.random((V, n)),))
+                e_val = (uv - 0.5) * res
+            ql, tilt = self._links("validation", validation, e_val, a, b, lm[a:b] if cm_on
+                                   else None, pm[a:b] if cm_on else None, cm_on)
+            truth[a:b] = self._mounted(model, ql, tilt, deltas[a:b])[..., :3, 3]
         kw = self.compliance_arguments(case, q)
-        pop = identify_population(model, q, np.array(meas_p),
-                                  measured_rotations=np.array(meas_R) if pose else None,
+        pop = identify_population(model, q, meas_p, measured_rotations=meas_R,
                                   noise_position=case.noise_position,
                                   noise_orientation=case.noise_orientation if pose else None,
                                   tolerance_cov=self.tolerances.delta_cov
                                   if tolerance_cov is None else tolerance_cov,
                                   T_instrument_base=T_ib, **kw)
-        truth = np.array(truth_val)                                   # (R, V, 3)
         if not case.instrument_known:
             # both sides in the instrument frame, then back through the nominal pose
             D = np.linalg.solve(T_ib, T_true)
             truth = truth @ D[:3, :3].T + D[:3, 3]
         nominal = model.tool_position(validation)
         before = np.linalg.norm(truth - nominal, axis=-1)
-        q_val = np.broadcast_to(validation, (robots,) + validation.shape).copy()
-        if pop.compliance is not None:
-            tau = self._torques(validation)                           # (V, k)
-            q_val[..., self.drive_joints] -= pop.compliance[:, None, :] * tau[None]
-        pred = tool_poses(model, q_val, pop.delta)[1]
-        after = np.linalg.norm(truth - pred, axis=-1)
+        after = np.empty((robots, V))
+        tau = self._torques(validation) if pop.compliance is not None else None   # (V, k)
+        for a in range(0, robots, block):
+            b = min(robots, a + block)
+            q_val = np.broadcast_to(validation, (b - a,) + validation.shape).copy()
+            if tau is not None:
+                q_val[..., self.drive_joints] -= pop.compliance[a:b, None, :] * tau[None]
+            pred = tool_poses(model, q_val, pop.delta[a:b])[1]
+            after[a:b] = np.linalg.norm(truth[a:b] - pred, axis=-1)
         return CaseResult(case, q, self.observability(case, q), before, after, pop.converged,
-                          np.array(deltas), pop.delta, pop.compliance)
+                          deltas.copy(), pop.delta, pop.compliance)
 
 
 # -- the report's numbers ---------------------------------------------------------------

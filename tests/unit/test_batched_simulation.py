@@ -1,0 +1,149 @@
+"""The simulated calibration's robots computed all at once (Simulator.run,
+ComplianceModel.deflect_robots, identify.tool_poses, the O1 scores of pose
+selection).
+
+References: a fixed point written here on Pinocchio's
+computeGeneralizedGravity (independent of the compiled statics), Pinocchio-
+free forward kinematics of `KinematicModel.tool_pose` (numpy, itself checked
+against Pinocchio), the eigenvalues of M + BᵀB for the determinant lemma, and
+for the batching contract the one-robot-at-a-time paths bit for bit (robot r
+must not depend on which robots are computed with it).
+"""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import tolerance
+from calibration.compliance import HarmonicDriveStiffness, LinearStiffness
+from calibration.identify import _chain, tool_poses
+from calibration.poses import _score, _scores_added
+from calibration.studies import Simulator
+from model_zoo import MODELS, random_deltas, random_q
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return Simulator(tolerance.load_design(ROOT / "examples/puma560.yaml"))
+
+
+def _pinocchio_fixed_point(cm, links, payload, q_motor):
+    """q_link = q_motor − φ(g(q_link, t)), t = −M/k_b, by passes until nothing
+    moves (Pinocchio's gravity on the robot's own masses)."""
+    g = dataclasses.replace(cm.gravity, links=links, payload=payload)
+    pm, data = g.pin_model, g.pin_model.createData()
+    kb = np.asarray(cm.bearing_stiffness)
+    out = np.empty_like(q_motor)
+    tilts = np.empty((q_motor.shape[0], 2))
+    for k, qm in enumerate(q_motor):
+        ql, t = qm.copy(), np.zeros(2)
+        for _ in range(60):
+            gg = pin.computeGeneralizedGravity(pm, data, np.r_[t, ql + g.model.offsets])
+            phi = np.zeros_like(ql)
+            for j, s in cm.drives.items():
+                phi[j] = s.deflection(gg[2 + j])
+            ql_new, t_new = qm - phi, -gg[:2] / kb
+            done = max(np.max(np.abs(ql_new - ql)), np.max(np.abs(t_new - t))) < 1e-16
+            ql, t = ql_new, t_new
+            if done:
+                break
+        out[k], tilts[k] = ql, t
+    return out, tilts
+
+
+def test_deflect_robots_is_each_robots_fixed_point(sim):
+    cm = sim.compliance
+    assert cm is not None and cm.bearing_stiffness is not None
+    assert any(isinstance(s, HarmonicDriveStiffness) for s in cm.drives.values())
+    _, _, lm, pm = sim.population(5)
+    rng = np.random.default_rng(3)
+    q = random_q(sim.model, rng, 5 * 13).reshape(5, 13, -1)    # 13: not a multiple of the lanes
+    got = cm.deflect_robots(q, lm, pm)
+    assert got.q_link.shape == q.shape and got.tilt.shape == (5, 13, 2)
+    com_payload = cm.gravity.payload[1]
+    for r in range(5):
+        links = tuple((m, c) for m, (_, c) in zip(lm[r], cm.gravity.links))
+        ref_q, ref_t = _pinocchio_fixed_point(cm, links, (pm[r], com_payload), q[r])
+        # the compiled passes stop at an update of 1e-12 rad; the map contracts
+        # by ~1e-3, so they sit within ~1e-15 rad of the fixed point
+        np.testing.assert_allclose(got.q_link[r], ref_q, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(got.tilt[r], ref_t, rtol=0, atol=1e-13)
+    assert np.max(np.abs(got.q_link - q)) > 1e-5                  # the drives do deflect
+
+
+def test_deflect_robots_is_bit_identical_to_one_robot_at_a_time(sim):
+    """The batching contract: the same bits as `deflect` on each robot's own
+    model, whatever robots are computed together (linear drives too)."""
+    cm = dataclasses.replace(sim.compliance, drives={**sim.compliance.drives,
+                                                     0: LinearStiffness(2e4)})
+    _, _, lm, pm = sim.population(6)
+    q = random_q(sim.model, np.random.default_rng(4), 6 * 11).reshape(6, 11, -1)
+    together = cm.deflect_robots(q, lm, pm)
+    for r in range(6):
+        links = tuple((m, c) for m, (_, c) in zip(lm[r], cm.gravity.links))
+        g = dataclasses.replace(cm.gravity, links=links,
+                                payload=(pm[r], cm.gravity.payload[1]))
+        alone = dataclasses.replace(cm, gravity=g)._deflect(q[r])
+        for f in ("q_link", "tilt", "torques", "bearing_moments", "iterations", "residual"):
+            assert np.array_equal(getattr(together, f)[r], getattr(alone, f)), f
+        again = cm.deflect_robots(q[r:r + 1], lm[r:r + 1], pm[r:r + 1])
+        assert np.array_equal(again.q_link[0], together.q_link[r])
+
+
+@pytest.mark.parametrize("name", ["arm7", "prismatic-mdh", "gantry"])
+def test_tool_poses_match_the_reference_chain(name):
+    model = MODELS[name]()
+    rng = np.random.default_rng(5)
+    S, P = 3, 21
+    q = random_q(model, rng, S * P).reshape(S, P, -1)
+    d = random_deltas(model, rng, S)
+    R, p = tool_poses(model, q, d)
+    T = model.tool_pose(q, d[:, None, :])
+    np.testing.assert_allclose(p, T[..., :3, 3], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(R, T[..., :3, :3], rtol=0, atol=1e-12)
+    # the identification's Jacobian kernel carries the same pose, bit for bit
+    Rj, pj, _, _ = _chain(model, q, d, pose=True, joint=True)
+    assert np.array_equal(R, Rj) and np.array_equal(p, pj)
+    # one pose set for every robot
+    R1, p1 = tool_poses(model, q[0], d)
+    np.testing.assert_allclose(p1, model.tool_pose(q[0][None], d[:, None, :])[..., :3, 3],
+                               rtol=0, atol=1e-12)
+
+
+def test_run_does_not_depend_on_the_robots_computed_with_it(sim):
+    case = dataclasses.replace(sim.base_case(), select="random")
+    q = sim.measurement_poses(case)
+    val = sim.validation_poses(40)
+    a = sim.run(case, 7, val, q_measured=q, block=3)
+    b = sim.run(case, 7, val, q_measured=q)
+    c = sim.run(case, 4, val, q_measured=q)
+    for k in ("error_before", "error_after", "deltas_true", "deltas_hat"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+        assert np.array_equal(getattr(c, k), getattr(b, k)[:4]), k
+    # the population's rows are robot(r)'s
+    _, d, lm, _ = sim.population(7)
+    for r in (0, 6):
+        delta, cm = sim.robot(r)
+        assert np.array_equal(d[r], delta)
+        assert np.array_equal(lm[r], cm.gravity.masses)
+    assert np.median(b.error_after) < 0.2 * np.median(b.error_before)
+
+
+def test_o1_scores_follow_the_eigenvalues():
+    rng = np.random.default_rng(6)
+    L, N, rows, m = 7, 40, 3, 5
+    A = rng.normal(size=(20, L))
+    M = A.T @ A
+    B = rng.normal(size=(N, rows, L))
+    info = np.swapaxes(B, -1, -2) @ B
+    got = _scores_added(M, B, info, "O1", m, None)
+    lam = np.linalg.eigvalsh(M + info)
+    ref = np.exp(np.mean(np.log(np.sqrt(lam)), axis=-1)) / np.sqrt(m)
+    np.testing.assert_allclose(got, ref, rtol=1e-10)
+    np.testing.assert_allclose(got, _score(M + info, "O1", m), rtol=1e-10)
