@@ -344,11 +344,39 @@ def _problem(names, labels=None) -> dict:
     return p
 
 
+def saltelli_rows(problem, n, *, seed) -> np.ndarray:
+    """The rows of ``SALib.sample.sobol.sample(problem, n, calc_second_order=False,
+    scramble=True, seed=seed)`` on the unit cube, built in arrays: per base
+    point A, then A with the columns of each group (each input without
+    groups) taken from B, then B — SALib's order, from the same scrambled
+    Sobol' points of dimension 2D (SALib builds them point by point in
+    Python: 1.4 s at D = 42, N = 1024). Bounds must be [0, 1] (so that
+    SALib's scaling is the identity).
+    """
+    from scipy.stats import qmc
+    from SALib.util import _check_groups, compute_groups_matrix
+    D = int(problem["num_vars"])
+    if any(tuple(b) != (0.0, 1.0) for b in problem["bounds"]):
+        raise ValueError("saltelli_rows samples the unit cube: bounds must be [0, 1]")
+    groups = _check_groups(problem)
+    if groups:
+        _, names = compute_groups_matrix(groups)
+        member = np.array([[g == nm for g in groups] for nm in names], dtype=bool)
+    else:
+        member = np.eye(D, dtype=bool)
+    base = qmc.Sobol(d=2 * D, scramble=True, seed=seed).random(int(n))
+    A, B = base[:, :D], base[:, D:]
+    Dg = member.shape[0]
+    out = np.empty((base.shape[0], Dg + 2, D))
+    out[:, 0] = A
+    out[:, 1:Dg + 1] = np.where(member[None], B[:, None, :], A[:, None, :])
+    out[:, Dg + 1] = B
+    return out.reshape(-1, D)
+
+
 def _saltelli(problem, n, seed) -> np.ndarray:
-    from SALib.sample import sobol as sobol_sample
     with _quiet():
-        return sobol_sample.sample(problem, n, calc_second_order=False, scramble=True,
-                                   seed=block_rng(seed, Stream.SENSITIVITY, _SCRAMBLE_BLOCK))
+        return saltelli_rows(problem, n, seed=block_rng(seed, Stream.SENSITIVITY, _SCRAMBLE_BLOCK))
 
 
 def _analysis_seed(seed, block) -> int:

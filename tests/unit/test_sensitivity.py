@@ -250,3 +250,24 @@ def test_convergence_stops_at_max_n():
                            converge=Convergence(threshold=1e-4, max_n=256))
     assert r.converged is False and r.n == 256 and r.n_evaluations == 256 * 5
     assert [h[0] for h in r.history] == [64, 128, 256]
+
+
+@pytest.mark.parametrize("D, n, groups", [(5, 64, None), (42, 1024, None), (7, 32, "abcabcd"),
+                                          (6, 16, "xxxxxx"), (4, 8, "wxyz"), (9, 128, "aabbbcccd")])
+def test_vectorised_saltelli_rows_are_salibs(D, n, groups):
+    """The array-built Saltelli design equals SALib's point-by-point one, row
+    for row (no groups, groups, one group — which SALib drops — and groups
+    that are the names)."""
+    from SALib.sample import sobol as sobol_sample
+    from tolerance.sensitivity import saltelli_rows
+    names = [f"x{i}" for i in range(D)]
+    problem = {"num_vars": D, "names": names, "bounds": [[0.0, 1.0]] * D}
+    if groups is not None:
+        problem["groups"] = names if groups == "wxyz" else list(groups)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref = sobol_sample.sample(dict(problem), n, calc_second_order=False, scramble=True,
+                                  seed=np.random.default_rng(11))
+        got = saltelli_rows(dict(problem), n, seed=np.random.default_rng(11))
+    assert got.shape == ref.shape
+    assert np.array_equal(got, ref)
