@@ -17,6 +17,21 @@ out = Console(highlight=False)
 err = Console(stderr=True, highlight=False)
 
 
+
+def yield_interval(lo, hi) -> str:
+    """A yield interval with both ends to the digits the lower one needs: an
+    upper end of 0.9999999999 reads '100.00 %', not '100.00000000 %'.
+
+    >>> yield_interval(0.998107, 0.9999999999), yield_interval(0.9, 1.0)
+    ('99.81 % … 100.00 %', '90.00 % … 100 %')
+    """
+    low = format_yield(lo)
+    if lo is None or hi is None or lo >= 1.0:
+        return f"{low} … {format_yield(hi)}"
+    digits = len(low.split()[0].partition(".")[2])
+    high = "100 %" if hi >= 1.0 else f"{100.0 * hi:.{digits}f} %"
+    return f"{low} … {high}"
+
 def print_summary(result: dict) -> None:
     acc = result["accuracy"]
     s = result["settings"]
@@ -39,7 +54,7 @@ def print_summary(result: dict) -> None:
     t.add_row("max", fmt_mm(acc["max_mm"]), "")
     lo, hi = acc["yield_ci"]
     t.add_row(f"yield (≤ {acc['spec_accuracy_mm']:g} mm)", format_yield(acc["yield"]),
-              f"{format_yield(lo)} … {format_yield(hi)}")
+              yield_interval(lo, hi))
     out.print(t)
     an = acc["analytic"]
     out.print(f"First-order cross-check: RMS over poses {an['rms_over_poses_mm']:.4f} mm analytic vs "
@@ -57,15 +72,31 @@ def print_summary(result: dict) -> None:
         print_sensitivity(result)
     for note in result.get("notes", []):
         out.print(f"note: {note}", markup=False)
-    verdict = "[green]SPEC MET[/green]" if acc["spec_met"] else "[red]SPEC NOT MET[/red]"
-    req = acc["yield_required"]
-    line = (f"{verdict}: yield {format_yield(acc['yield'])} against the required "
-            f"{format_yield(req)} for {acc['metric']} error ≤ {acc['spec_accuracy_mm']:g} mm.")
-    if acc["spec_met"] and not acc["yield_lower_bound_clears"]:
-        n = acc["robots_needed_for_confidence"]
-        line += (" The 95 % interval's lower bound does not clear it"
-                 + (f": about {n} simulated robots would at this rate." if n else "."))
-    out.print(line)
+    out.print(verdict_line(acc, "SPEC"))
+
+
+VERDICT_WORDS = {"met": "[green]{} MET[/green]", "not_met": "[red]{} NOT MET[/red]",
+                 "not_shown": "[yellow]{} NOT SHOWN[/yellow]"}
+
+
+def verdict_line(block: dict, what: str) -> str:
+    """One line on an accuracy block's verdict, with the interval it rests on."""
+    req = block["yield_required"]
+    spec = block.get("spec_accuracy_mm", block.get("spec_mm"))
+    lo, hi = block["verdict_yield_ci"]
+    looks = block.get("verdict_looks", 1)
+    line = (f"{VERDICT_WORDS[block['verdict']].format(what)}: yield "
+            f"{format_yield(block['yield'])} (interval {format_yield(lo)} … {format_yield(hi)}"
+            + (f", Bonferroni over {looks} looks" if looks > 1 else "")
+            + f") against the required {format_yield(req)} for {block['metric']} error ≤ "
+            f"{spec:g} mm.")
+    if block.get("binding") is False:
+        line += " It does not bind (spec.applies_to)."
+    elif block["verdict"] == "not_shown":
+        n = block["robots_needed_for_confidence"]
+        line += (" The sample cannot tell"
+                 + (f": about {n} simulated robots would show it at this rate." if n else "."))
+    return line
 
 
 def _pm(v, conf):
@@ -156,6 +187,39 @@ def print_inverse(result: dict) -> None:
               markup=False, soft_wrap=True)
     if result.get("allocation") is not None:
         _print_allocation(result["allocation"], inv["settings"].get("robots"))
+    if inv.get("factors"):
+        print_factors(inv)
+    after = result.get("accuracy_after_calibration") or {}
+    if after.get("verdict") is not None:
+        out.print(verdict_line(after, "PROMISE AFTER CALIBRATION"), soft_wrap=True)
+
+
+FACTOR_ROWS = 5     # upgrades shown, and as many savings
+
+
+def factor_sentence(row: dict) -> str:
+    """One variant in words: "J2 drive stiffness ×2: −21 % RMS after calibration …"."""
+    pct = lambda x: f"{'−' if x < 0 else '+'}{abs(x):.0f} %"
+    text = (f"{row['change']}: {pct(row['change_rms_pct'])} RMS after calibration "
+            f"({fmt_mm_sig(row['after_rms_mm'])} mm), figure {fmt_mm_sig(row['figure_mm'])} mm")
+    sim = row.get("simulated")
+    if sim is not None:
+        text += f"; simulated {fmt_mm_sig(sim['after_rms_mm'])} mm RMS, {pct(sim['change_rms_pct'])}"
+    return text
+
+
+def print_factors(inv: dict) -> None:
+    """What to buy: the best upgrades and what the savings would cost, in words."""
+    rows = inv["factors"]
+    ups = [r for r in rows if not r.get("saving")][:FACTOR_ROWS]
+    downs = [r for r in rows if r.get("saving")][:FACTOR_ROWS]
+    out.print("What to buy (same robots, first order; the top ones simulated):", markup=False)
+    for r in ups:
+        out.print(f"  {factor_sentence(r)}", markup=False, soft_wrap=True)
+    if downs:
+        out.print("What the savings would cost:", markup=False)
+        for r in downs:
+            out.print(f"  {factor_sentence(r)}", markup=False, soft_wrap=True)
 
 
 def _print_contributors(inv: dict) -> None:
@@ -284,3 +348,61 @@ def print_asbuilt(data: dict) -> None:
         out.print(f"  note: {n}", markup=False, soft_wrap=True)
 
 
+
+
+def print_measured_robot(data: dict) -> None:
+    """One robot calibrated from its measurement file."""
+    c = data["calibration"]
+    v = c["validation"]
+    m = data["measurements"]
+    out.print(f"[bold]{data['design']['name']}[/bold] — one measured robot, {m['file']} "
+              f"({m['layout']} layout, {m['rows']} configurations)", soft_wrap=True)
+    out.print(f"  identified {c['parameters_fitted']} of {c['parameters_total']} geometric "
+              f"parameters and compliances ({c['parameters_identifiable']} identifiable, "
+              f"condition number {c['condition_number']:.3g}); {c['message']}", markup=False,
+              soft_wrap=True)
+    out.print(f"  residual RMS {fmt_mm(c['residual_rms_mm'])} mm (nominal model: "
+              f"{fmt_mm(c['residual_rms_before_mm'])} mm)", markup=False)
+    t = Table(title="Identified parameters (largest relative to their std)", title_justify="left")
+    for col in ("parameter", "value", "std", "unit", "status"):
+        t.add_column(col, justify="left" if col in ("parameter", "unit", "status") else "right")
+    shown = sorted((p for p in c["identified"] if p["status"] in ("alone", "in_combination")),
+                   key=lambda p: -abs(p["value"]) / max(p["std"], 1e-300))
+    for p in shown[:12]:
+        t.add_row(p["name"], f"{p['value']:+.4g}", f"{p['std']:.2g}", p["unit"], p["status"])
+    out.print(t)
+    _more(min(12, len(shown)), len(shown))
+    for x in c["identified_compliance"]:
+        k = x["stiffness_N_m_per_rad"]
+        out.print(f"  compliance {x['joint']}: {x['value']:.4g} ± {x['std']:.2g} rad/(N·m)"
+                  + (f" (stiffness {k:.4g} N·m/rad)" if k else ""), markup=False)
+    for o in c["outliers"]:
+        out.print(f"  outlier: line {o['line']} (configuration {o['configuration']}, "
+                  f"p = {o['p']:.2g} < {o['threshold_p']:.2g})"
+                  + (" — left out" if o["dropped"] else ""), markup=False)
+    out.print(f"  validation ({v['method']}, instrument noise included): mean "
+              f"{fmt_mm(v['mean_mm'])}, RMS {fmt_mm(v['rms_mm'])}, max {fmt_mm(v['max_mm'])} mm",
+              markup=False, soft_wrap=True)
+    for n in c["notes"]:
+        out.print(f"  note: {n}", markup=False, soft_wrap=True)
+    for what, path in data.get("exports", {}).items():
+        out.print(f"  wrote {what}: {path}", markup=False)
+    if "spec_met" in v:
+        verdict = "[green]SPEC MET[/green]" if v["spec_met"] else "[red]SPEC NOT MET[/red]"
+        out.print(f"{verdict}: validated {v['metric']} {fmt_mm(v['metric_mm'])} mm against "
+                  f"{v['spec_mm']:g} mm after calibration")
+
+
+def print_calibrated_robot(data: dict) -> None:
+    """`analyse --identified`: one calibrated robot over the workspace."""
+    c = data["calibrated_robot"]
+    dev, sd = c["deviation_from_nominal"], c["prediction_std"]
+    out.print(f"[bold]{data['design']['name']}[/bold] — the robot calibrated in "
+              f"{data['identified']['file']}, over {c['poses']} workspace poses", soft_wrap=True)
+    out.print(f"  deviation from the nominal model: mean {fmt_mm(dev['mean_mm'])}, max "
+              f"{fmt_mm(dev['max_mm'])} mm ({c['metric']} {fmt_mm(dev['metric_mm'])} mm against "
+              f"the {dev['spec_mm']:g} mm spec: {'met' if dev['spec_met'] else 'not met'} "
+              f"uncalibrated)", markup=False, soft_wrap=True)
+    out.print(f"  prediction std of the calibrated model: mean {fmt_mm(sd['mean_mm'], 4)}, max "
+              f"{fmt_mm(sd['max_mm'], 4)} mm (instrument noise of the calibration)",
+              markup=False, soft_wrap=True)
