@@ -22,6 +22,7 @@ from typing import Optional
 import numpy as np
 from scipy.stats import spearmanr
 
+from tolerance.distribution import distribution_summary
 from tolerance.propagate import robot_metric
 from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
 from tolerance.stats import quantile_estimate, wilson_interval
@@ -86,6 +87,7 @@ def accuracy_block(errors, metric="max", spec=None, yield_required=None) -> dict
         k = int(np.count_nonzero(per_robot <= spec))
         y = wilson_interval(k, per_robot.size)
         out.update({"spec_mm": spec * 1e3, "yield": y.value, "yield_ci": [y.low, y.high]})
+        out["distribution"] = distribution_summary(per_robot * 1e3)   # for the report
         if yield_required is not None:
             out["yield_required"] = yield_required
             out["spec_met"] = bool(y.value >= yield_required)

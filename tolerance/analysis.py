@@ -63,7 +63,8 @@ class AnalysisResult:
             out["quantum_deg"] = np.round(np.degrees(np.asarray(e.resolution)), 8).tolist()
         return out
 
-    def to_dict(self) -> dict:
+    def to_dict(self, robots: bool = False) -> dict:
+        """JSON-ready result; robots: also every robot's metric (`--json-robots`)."""
         d, acc, an = self.design, self.accuracy, self.accuracy.analytic
         model = d.model
         q_h, q_units = joint_values_for_humans(model, self.poses)
@@ -144,7 +145,8 @@ class AnalysisResult:
             details["linear_share_is"] = ("first-order share of the mean-square error pooled over "
                                           "the workspace poses, not a Sobol index")
             out["sensitivity_details"] = details
-        return out
+        from .resultcontent import add_forward_content
+        return add_forward_content(out, self, robots=robots)
 
 
 def design_poses(design, seed: int) -> np.ndarray:

@@ -132,9 +132,8 @@ def check_design(path, *, baselines: Optional[dict] = None, samples: Optional[in
 def load_baseline(path) -> dict:
     """Entries of a previous check's JSON, by design name."""
     data = json.loads(Path(path).read_text())
-    if data.get("kind") != "tolerance-check":
-        raise ValueError(f"{path}: not the JSON of `tolerance check` (no \"kind\": "
-                         f"\"tolerance-check\")")
+    if data.get("kind") not in ("check", "tolerance-check"):   # the latter: before 0.3
+        raise ValueError(f"{path}: not the JSON of `tolerance check` (no \"kind\": \"check\")")
     return {e["name"]: e for e in data.get("designs", []) if e.get("name")}
 
 
@@ -166,7 +165,7 @@ def check_designs(paths, *, baseline: Optional[dict] = None, samples: Optional[i
     counts = {s: sum(e.status == s for e in entries) for s in EXIT}
     code = max((EXIT[e.status] for e in entries), default=0)
     missing = [] if baseline is None else sorted(set(baseline) - {e.name for e in entries})
-    return {"kind": "tolerance-check", "schema_version": CHECK_SCHEMA, "tool_version": __version__,
+    return {"kind": "check", "schema_version": CHECK_SCHEMA, "tool_version": __version__,
             "designs": [e.to_dict() for e in entries], "summary": counts,
             "baseline_designs_not_checked": missing, "exit_code": code,
             "notes": [f"several designs are named {n!r}: a baseline matches designs by name"

@@ -1,14 +1,19 @@
-"""HTML design report: results → small view objects → Jinja2 template.
+"""HTML design report: a JSON result → sections of small blocks → one Jinja2
+template.
 
-One offline file (styles inline, the plot as inline SVG); numbers are
-formatted by the tested filters below, never in the template.
+The report renders whatever the result holds, in the order a review reads
+it; each section is built only when its keys are there (`report_forward`,
+`report_calibration`, `report_fleet`; figures in `figures`). One offline file:
+styles, script and figures inline. Numbers are formatted by the tested
+filters below, never in the template, and a sortable cell carries the JSON's
+value in `data-value`.
 """
 from __future__ import annotations
 
-import io
-from dataclasses import dataclass
+import json
+from dataclasses import dataclass, field
 from importlib import resources
-from typing import Optional
+from typing import ClassVar, Optional
 
 import numpy as np
 
@@ -96,11 +101,42 @@ def fmt_interval(lo, hi, digits: int = 3) -> str:
     return f"{fmt_mm(lo, digits)} … {fmt_mm(hi, digits)}"
 
 
-# -- view objects -----------------------------------------------------------------
+def fmt_ppm(x) -> str:
+    """Parts per million, three significant digits.
+
+    >>> fmt_ppm(885000.0), fmt_ppm(12.345), fmt_ppm(0.0), fmt_ppm(None)
+    ('885000 ppm', '12.3 ppm', '0 ppm', '—')
+    """
+    if x is None:
+        return "—"
+    if x == 0:
+        return "0 ppm"
+    return f"{fmt_mm_sig(x)} ppm"
+
+
+# -- blocks: what a section is made of -----------------------------------------------
+@dataclass(frozen=True)
+class Cell:
+    """A table cell: its text and, for sorting, the JSON's value."""
+    text: str
+    value: Optional[float] = None
+
+    @property
+    def value_attr(self) -> str:
+        return json.dumps(self.value)
+
+
+def cell(text, value=None) -> Cell:
+    return text if isinstance(text, Cell) else Cell(str(text), value)
+
+
 @dataclass(frozen=True)
 class Row:
     cells: tuple
     kind: str = ""           # a CSS class for the row (the inverse mode's action)
+
+    def __post_init__(self):
+        object.__setattr__(self, "cells", tuple(cell(c) for c in self.cells))
 
 
 @dataclass(frozen=True)
@@ -111,89 +147,176 @@ class Table:
     note: str = ""
     left: int = 1            # leading columns of text (left-aligned); the rest are numbers
     trailing: int = 0        # … except these last columns of text (a reason, say)
+    sortable: bool = False
+    block: ClassVar[str] = "table"
 
 
 @dataclass(frozen=True)
-class InverseView:
-    """The inverse mode's section: what is left after calibration, the
-    recommendations, the loosening check and the allocation."""
-    title: str
-    contributors: Table
-    recommendations: Table
-    loosen_check: str
-    allocation: tuple        # sentences
-    allocation_table: Optional[Table]
-    notes: tuple = ()        # the engine's warnings (promise missed, directions not fitted)
+class Figure:
+    id: str
+    svg: str
+    alt: str
+    caption: str
+    block: ClassVar[str] = "figure"
 
 
 @dataclass(frozen=True)
-class ReportView:
+class Para:
+    text: str
+    cls: str = ""
+    id: str = ""
+    block: ClassVar[str] = "para"
+
+
+@dataclass(frozen=True)
+class Facts:
+    pairs: tuple             # (label, value)
+    block: ClassVar[str] = "facts"
+
+
+@dataclass(frozen=True)
+class Details:
+    summary: str
+    blocks: tuple
+    block: ClassVar[str] = "details"
+
+
+@dataclass(frozen=True)
+class Section:
+    id: str
     title: str
-    design_file: str
-    sha256: str
+    blocks: tuple
+    major: bool = True       # printed from a new page
+
+
+@dataclass(frozen=True)
+class Verdict:
+    label: str
+    status: str              # met | not_met | not_shown | holding | not_holding | …
+    text: str
+
+
+@dataclass(frozen=True)
+class Report:
+    title: str
+    kind: str
+    verdicts: tuple
+    key_facts: tuple
+    sections: tuple
+    footer: tuple            # (label, value)
     generated_at: str
-    tool_version: str
-    verdict: str
-    verdict_ok: bool
-    facts: tuple            # (label, value) pairs
-    tables: tuple           # Table
-    plot_svg: str
-    notes: tuple
-    inverse: Optional[InverseView] = None
+    notes: tuple = field(default_factory=tuple)
+
+    @property
+    def figures(self) -> list:
+        out = []
+
+        def walk(blocks):
+            for b in blocks:
+                if isinstance(b, Figure):
+                    out.append(b)
+                elif isinstance(b, Details):
+                    walk(b.blocks)
+        for s in self.sections:
+            walk(s.blocks)
+        return out
 
 
-def _accuracy_table(acc) -> Table:
-    rows = [Row((label, fmt_mm(acc[f"{key}_mm"]), fmt_interval(*acc[f"{key}_ci_mm"])))
-            for label, key in (("mean", "mean"), ("P95", "p95"), ("P99.73", "p99_73"))]
-    rows.append(Row(("max", fmt_mm(acc["max_mm"]), "")))
-    rows.append(Row((f"yield (≤ {acc['spec_accuracy_mm']:g} mm)", fmt_pct(acc["yield"]),
-                     f"{fmt_pct(acc['yield_ci'][0])} … {fmt_pct(acc['yield_ci'][1])}")))
-    return Table(f"Position error of the tool point over the population (mm; robot metric: "
-                 f"{acc['metric']} over the workspace poses)",
-                 ("figure", "value", "95 % interval"), tuple(rows))
+# -- which result this is --------------------------------------------------------------
+def result_kind(data: dict) -> str:
+    """The result's `kind`, or what its keys say it is (results written before
+    the key existed)."""
+    if data.get("kind"):
+        return data["kind"]
+    if "designs" in data and "summary" in data:
+        return "check"
+    if "as_built" in data:
+        return "fleet"
+    if "identified" in data.get("calibration", {}):
+        return "measured-robot"
+    return "simulated-population"
 
 
-def _contribution_table(an) -> Table:
-    rows = tuple(Row((c["name"], c["tolerance"], c["distribution"],
-                      fmt_pct(c["linear_share"]), fmt_mm(c["mean_offset_mm"], 4)))
-                 for c in an["contributions"][:15])
-    return Table("Largest first-order contributors", ("input", "tolerance", "distribution",
-                                                      "share of the mean-square error",
-                                                      "mean offset (mm)"), rows,
-                 note="First-order (RSS) shares: ‖J_k‖²σ_k² over Σ_j ‖J_j‖²σ_j², pooled over "
-                      "the workspace poses; not a Sobol index of the metric.")
+def _title(data: dict, kind: str) -> str:
+    if kind == "check":
+        return f"Design check — {len(data.get('designs', []))} designs"
+    name = data.get("design", {}).get("name", "design")
+    return {"fleet": f"{name} — as built", "measured-robot": f"{name} — one robot calibrated"}\
+        .get(kind, name)
 
 
-def _sensitivity_table(result) -> Optional[Table]:
-    if "sensitivity" not in result:
-        return None
-    det = result["sensitivity_details"]
-    rows = sorted(result["sensitivity"],
-                  key=lambda r: -(r["ST"] if r["ST"] is not None else (r["S1"] or 0.0)))
-    return Table(f"Sensitivity: {det['output']} — {det['method']}, N = {det['n']}",
-                 ("input", "on the drawing", "S1 ± CI", "ST ± CI", "linear share"),
-                 tuple(Row((r["name"], det["descriptions"].get(r["name"], ""),
-                            fmt_index(r["S1"], r["S1_conf"]), fmt_index(r["ST"], r["ST_conf"]),
-                            fmt_pct(r["linear_share"]))) for r in rows[:15]),
-                 note="S1, ST: Sobol first-order and total indices with 95 % intervals; "
-                      "S1 < ST is expected for the max and RMS metrics.", left=2)
+def build_report(data: dict, generated_at: str) -> Report:
+    """The report of a JSON result (as written: lists, not tuples)."""
+    from . import report_calibration as cal
+    from . import report_fleet as fleet
+    from . import report_forward as fwd
+    kind = result_kind(data)
+    builders = (fwd.capability_section, fwd.design_section, fwd.distribution_section,
+                fwd.workspace_section, fwd.contributors_section, cal.calibration_section,
+                cal.inverse_section, cal.one_robot_section, fleet.as_built_section,
+                fleet.check_section)
+    sections = tuple(s for s in (b(data) for b in builders) if s is not None)
+    return Report(title=_title(data, kind), kind=kind, verdicts=tuple(fwd.verdicts(data)),
+                  key_facts=tuple(fwd.key_facts(data)), sections=sections,
+                  footer=tuple(footer_facts(data, generated_at)), generated_at=generated_at,
+                  notes=tuple(data.get("notes", ())))
 
 
-def _calibration_tables(cal) -> list:
-    out = []
-    rows = []
-    for label in ("before", "after"):
-        b = cal[label]
-        rows.append(Row((label, fmt_mm(b["mean_mm"]), fmt_mm(b["rms_mm"]), fmt_mm(b["max_mm"]),
-                         fmt_pct(b.get("yield")) + (f" (≤ {b['spec_mm']:g} mm)" if "spec_mm" in b else ""))))
-    out.append(Table(f"Simulated calibration: identifiable {cal['parameters_identifiable']} of "
-                     f"{cal['parameters_total']} parameters, condition number "
-                     f"{cal['condition_number']:.3g}",
-                     ("", "mean (mm)", "RMS (mm)", "max (mm)", "yield"), tuple(rows)))
-    if cal["unidentifiable"]:
-        out.append(Table("Unidentifiable combinations", ("combination",),
-                         tuple(Row((u,)) for u in cal["unidentifiable"]), left=1))
+def footer_facts(data: dict, generated_at: str) -> list:
+    d = data.get("design", {})
+    run = data.get("run", {})
+    out = [("tool", f"tolerance {data.get('tool_version', '?')} (result schema "
+                    f"{data.get('schema_version', '?')}, kind {result_kind(data)})")]
+    if "seed" in data:
+        out.append(("seed", str(data["seed"])))
+    if d.get("file"):
+        out.append(("design file", d["file"]))
+        out.append(("sha256", d.get("sha256", "")))
+    out.append(("generated", generated_at))
+    if run.get("wall_s") is not None:
+        out.append(("run time", f"{run['wall_s']:.1f} s wall"))
+    elif data.get("timing"):
+        out.append(("run time", f"{sum(data['timing'].values()):.1f} s (timed steps)"))
+    if run.get("command"):
+        out.append(("command", run["command"]))
     return out
+
+
+# -- HTML --------------------------------------------------------------------------------
+def _template_source(name: str) -> str:
+    pkg = resources.files("tolerance").joinpath("templates")
+    if pkg.is_dir():                       # installed: the templates are package data
+        return pkg.joinpath(name).read_text(encoding="utf-8")
+    from pathlib import Path                # the source tree, without installing
+    return (Path(__file__).resolve().parents[1] / "templates" / name).read_text(encoding="utf-8")
+
+
+def render_html(report: Report) -> str:
+    import jinja2
+    env = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined,
+                             trim_blocks=True, lstrip_blocks=True)
+    tpl = env.from_string(_template_source("report.html.j2"))
+    return tpl.render(r=report, css=_template_source("report.css"),
+                      script=_template_source("report.js"))
+
+
+def roundtrip(data: dict) -> dict:
+    """The result as `tolerance report` reads it back: a direct run renders
+    from this, so both give the same page."""
+    return json.loads(json.dumps(data, allow_nan=False))
+
+
+def render_report(data: dict, generated_at: str) -> str:
+    """The HTML page of a result (any kind)."""
+    return render_html(build_report(roundtrip(data), generated_at))
+
+
+# names the commands used before the report rendered any result
+def build_view(data: dict, generated_at: str, calibration: Optional[dict] = None) -> Report:
+    return build_report(roundtrip(data), generated_at)
+
+
+build_asbuilt_view = build_view
 
 
 # -- the inverse mode (shared with the terminal summary) ---------------------------
@@ -280,196 +403,3 @@ def changed_tolerances(alloc) -> list:
     if not alloc or not alloc.get("feasible"):
         return []
     return [t for t in alloc["tolerances"] if abs(t["factor"] - 1.0) > 1e-9]
-
-
-def _inverse_contributors_table(inv) -> Table:
-    rms, share = inv["contributors_rms_mm"], inv["contributors_share"]
-    rows = [Row((contributor_label(k), fmt_mm_sig(rms[k]), fmt_share(share[k]))) for k in share]
-    rows.append(Row(("total (the simulated robots)", fmt_mm_sig(rms["total"]), "")))
-    return Table("After calibration: what is left", ("origin", "RMS (mm)",
-                                                     "share of the mean square"), tuple(rows),
-                 note="RMS position error over the robots and the validation poses after "
-                      "calibration. Tolerances and instrument noise to first order; the drives "
-                      "are what rigid robots with exact encoders, calibrated the same way, do not "
-                      "have; non-linearity and the rest is what those robots have beyond the "
-                      "first order. The shares add up to 100 % (the drives' part is set to 0 "
-                      "should it come out negative by chance).")
-
-
-def _recommendations_table(recs, settings) -> Table:
-    rows = tuple(Row((r["name"], r["tolerance"], r["action"], fmt_factor(r["factor"]),
-                      fmt_mm_sig(r["effect_before_mm"]), fmt_mm_sig(r["effect_after_mm"]),
-                      fmt_share(r["share_before"]), fmt_share(r["share_after"]), r["reason"]),
-                     kind=r["action"])
-                 for r in ordered_recommendations(recs))
-    return Table("Recommendations", ("input", "tolerance", "action", "factor (band / design band)",
-                                     "effect before (mm RMS)", "effect after (mm RMS)",
-                                     "share before", "share after", "reason"), rows,
-                 note=f"Effect: the RMS position error the input alone brings at the "
-                      f"{settings['validation_poses']} validation poses, to first order, "
-                      f"without and with calibration. Share before: of the uncalibrated "
-                      f"first-order mean square; share after: of the after-calibration mean "
-                      f"square of the simulated robots. Tighten from a share after of "
-                      f"{fmt_share(settings['tighten_share'])}; below "
-                      f"{fmt_share(settings['loosen_share'])} an input is proposed "
-                      f"{fmt_factor(settings['loosen_factor'])} when the check below passes.",
-                 left=3, trailing=1)
-
-
-def _allocation_table(alloc) -> Optional[Table]:
-    changed = changed_tolerances(alloc)
-    if not changed:
-        return None
-    return Table("Allocated tolerances (the bands that change)",
-                 ("input", "design", "allocated", "factor (allocated / design band)"),
-                 tuple(Row((t["name"], t["design"], t["allocated"], fmt_factor(t["factor"])))
-                       for t in changed), left=3)
-
-
-def inverse_view(result: dict) -> Optional[InverseView]:
-    """The inverse-mode section, when the result has recommendations."""
-    if "recommendations" not in result:
-        return None
-    inv, alloc = result["inverse"], result.get("allocation")
-    settings = inv["settings"]
-    return InverseView(
-        title="Inverse mode: which tolerances to tighten, keep or loosen",
-        contributors=_inverse_contributors_table(inv),
-        recommendations=_recommendations_table(result["recommendations"], settings),
-        loosen_check=loosen_check_sentence(inv["loosen_check"], settings, inv.get("after")),
-        allocation=allocation_sentences(alloc, settings.get("robots")),
-        allocation_table=_allocation_table(alloc), notes=tuple(inv.get("notes", ())))
-
-
-def per_pose_svg(result) -> str:
-    """Per-pose RMS error, Monte Carlo against first order, as inline SVG."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    acc = result["accuracy"]
-    mc = np.asarray(acc["per_pose"]["rms_mm"])
-    an = np.asarray(acc["analytic"]["per_pose"]["rms_mm"])
-    mx = np.asarray(acc["per_pose"]["max_mm"])
-    order = np.argsort(mc)
-    fig, ax = plt.subplots(figsize=(7.5, 2.8))
-    x = np.arange(mc.size)
-    ax.plot(x, mx[order], ".", ms=3, color="#bbbbbb", label="largest over robots")
-    ax.plot(x, mc[order], "-", color="#1f5fa8", label="RMS over robots (Monte Carlo)")
-    ax.plot(x, an[order], "--", color="#d4631c", label="RMS, first order")
-    ax.set_xlabel("workspace pose (sorted by Monte-Carlo RMS)")
-    ax.set_ylabel("position error [mm]")
-    ax.legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
-    buf = io.StringIO()
-    fig.savefig(buf, format="svg")
-    plt.close(fig)
-    svg = buf.getvalue()
-    return svg[svg.index("<svg"):]
-
-
-def build_view(result: dict, generated_at: str, calibration: Optional[dict] = None) -> ReportView:
-    acc = result["accuracy"]
-    met = acc["spec_met"]
-    verdict = (f"{'Spec met' if met else 'Spec not met'}: yield {fmt_pct(acc['yield'])} against the "
-               f"required {fmt_pct(acc['yield_required'])} for {acc['metric']} error ≤ "
-               f"{acc['spec_accuracy_mm']:g} mm")
-    if met and not acc["yield_lower_bound_clears"]:
-        n = acc["robots_needed_for_confidence"]
-        verdict += (" — the 95 % interval's lower bound does not clear it"
-                    + (f"; about {n} simulated robots would at this rate" if n else ""))
-    s = result["settings"]
-    eff = s["effects"]
-    effects = ", ".join(name for key, name in (("compliance", "drive compliance"),
-                                               ("bearing_tilt", "bearing tilt"),
-                                               ("encoder_quantisation", "encoder quantisation"))
-                        if eff.get(key)) or "none"
-    facts = (("simulated robots", str(s["samples"])), ("workspace poses", str(s["poses"])),
-             ("seed", str(result["seed"])), ("model", s["model"]),
-             ("effects beside the tolerances", effects),
-             ("not modelled", s["not_modelled"]))
-    tables = [_accuracy_table(acc), _contribution_table(acc["analytic"])]
-    sens = _sensitivity_table(result)
-    if sens is not None:
-        tables.append(sens)
-    if calibration is not None:
-        tables.extend(_calibration_tables(calibration))
-    return ReportView(title=result["design"]["name"], design_file=result["design"]["file"],
-                      sha256=result["design"]["sha256"], generated_at=generated_at,
-                      tool_version=result["tool_version"], verdict=verdict, verdict_ok=met,
-                      facts=facts, tables=tuple(tables), plot_svg=per_pose_svg(result),
-                      notes=tuple(result.get("notes", ())), inverse=inverse_view(result))
-
-
-def build_asbuilt_view(data: dict, generated_at: str) -> ReportView:
-    """The as-built check (`tolerance asbuilt --json`'s data) as a report:
-    the verdict, the population tests, every input's own test, the widest
-    directions, the robots out of family and the workspace accuracy."""
-    a = data["as_built"]
-    m, sp = a["mean_test"], a["spread_test"]
-    off = a["inputs_off"]
-    verdict = (f"Production is {'holding' if a['holding'] else 'not holding'} the design's "
-               f"tolerances ({a['robots']} measured robots" +
-               (f"; off: {', '.join(off)})" if off else ")"))
-    explained = "; ".join(f"{x['input']} ({x['tolerance']}) built {fmt_factor(x['band_factor'])}"
-                          for x in a.get("attribution", ())) or "nothing is off"
-    facts = (("measurements", data["measurements"]), ("robots", str(a["robots"])),
-             ("the spread is explained by", explained),
-             ("identified directions judged", str(a["directions_judged"])),
-             ("centre", f"χ² {m['chi2']:.1f} on {m['dof']}, p = {m['p']:.3g}"),
-             ("spread", f"{sp['ratio']:.3f} of the assumed, p = {sp['p']:.3g}"),
-             ("robots out of family (p < 0.0027)",
-              ", ".join(map(str, a["robots_out_of_family"])) or "none"))
-    rows = []
-    for r in sorted(a["inputs"], key=lambda r: min(r["p_spread"], r["p_centre"])):
-        band = "" if r["band_factor"] is None else fmt_factor(r["band_factor"])
-        rows.append(Row((r["input"], r["tolerance"], "off" if r["off"] else "holding", band,
-                         f"{r['p_spread']:.2g}", f"{r['offset']:+.3g} {r['offset_unit']}",
-                         f"{r['p_centre']:.2g}"), kind="tighten" if r["off"] else ""))
-    inputs = Table("Each tolerance input along its own footprint",
-                   ("input", "tolerance", "verdict", "band built", "p (spread)", "centre offset",
-                    "p (centre)"), tuple(rows), left=3,
-                   note="band built: the band the robots' spread along the input's footprint "
-                        "implies, relative to the design's (shown where the input is a fair "
-                        "part of that spread); an input is off when a p-value is below 0.001 "
-                        "divided by the number of distinct footprints (inputs the measurements "
-                        "cannot tell apart count once).")
-    tables = [inputs]
-    if a["widest_directions"]:
-        tables.append(Table("Widest directions of the spread", (
-            "variance ratio", "by chance up to", "combination (angles × L, as lengths)",
-            "most like"), tuple(Row((f"{d['variance_ratio']:.2f}", f"{d['chance_edge']:.2f}",
-                                     d["components"], d["most_like"][0]["input"]))
-                                for d in a["widest_directions"]), left=0, trailing=2))
-    acc = a.get("accuracy")
-    if acc:
-        tables.append(Table(f"Workspace accuracy ({acc['metric']} over the poses, geometry), mm",
-                            ("robots", "mean", "P95"),
-                            (Row(("as built (identified)", fmt_mm(acc["as_built"]["mean_mm"]),
-                                  fmt_mm(acc["as_built"]["p95_mm"]))),
-                             Row(("design (Monte Carlo)", fmt_mm(acc["design"]["mean_mm"]),
-                                  fmt_mm(acc["design"]["p95_mm"])))),
-                            note=f"two-sample KS p = {acc['ks_p']:.3g}"))
-    return ReportView(title=f"{data['design']['name']} — as built", design_file=data["design"]["file"],
-                      sha256=data["design"]["sha256"], generated_at=generated_at,
-                      tool_version=data["tool_version"], verdict=verdict,
-                      verdict_ok=bool(a["holding"]), facts=facts, tables=tuple(tables),
-                      plot_svg="", notes=tuple(a["notes"]))
-
-
-def render_html(view: ReportView) -> str:
-    import jinja2
-    from markupsafe import Markup
-    text = resources.files("tolerance").joinpath("templates", "report.html.j2") \
-        if resources.files("tolerance").joinpath("templates").is_dir() else None
-    env = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined,
-                             trim_blocks=True, lstrip_blocks=True)
-    source = text.read_text(encoding="utf-8") if text is not None else _source_template()
-    tpl = env.from_string(source)
-    return tpl.render(v=view, plot=Markup(view.plot_svg))
-
-
-def _source_template() -> str:
-    """The template from the source tree (running without installing)."""
-    from pathlib import Path
-    return (Path(__file__).resolve().parents[1] / "templates" / "report.html.j2").read_text(
-        encoding="utf-8")

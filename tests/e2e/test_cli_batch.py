@@ -27,7 +27,7 @@ def test_check_exit_codes_json_junit_and_baseline(tmp_path):
     r = run("check", good, "--samples", 400, "--json", out, "--junit", xml, "--quiet")
     assert r.exit_code == 0, r.output
     data = json.loads(out.read_text())
-    assert data["kind"] == "tolerance-check" and data["designs"][0]["status"] == "met"
+    assert data["kind"] == "check" and data["designs"][0]["status"] == "met"
     assert ET.parse(xml).getroot().get("tests") == "1"
     # against itself: still 0; a worse design: 1, and the table names the figure
     assert run("check", good, "--samples", 400, "--baseline", out, "--quiet").exit_code == 0
@@ -62,7 +62,7 @@ def test_asbuilt_holding_and_not_holding(tmp_path):
     page = html.read_text()
     assert "Production is not holding the design&#39;s tolerances" in page
     row = re.search(r'<tr class="tighten"><td>link2\.da</td><td>±0.05 mm</td><td>off</td>'
-                    r'<td class="num">×([0-9.]+)</td>', page)
+                    r'<td class="num"[^>]*>×([0-9.]+)</td>', page)
     assert row and 2.0 < float(row.group(1)) < 4.0             # built ×3 in this file
 
 

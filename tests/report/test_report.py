@@ -38,7 +38,10 @@ def test_report_holds_the_figures_of_the_json(report):
     acc = data["accuracy"]
     assert f"{acc['p99_73_mm']:.3f}" in html and f"{acc['mean_mm']:.3f}" in html
     assert data["design"]["name"].split(" ")[0] in html
-    assert ("Spec met" if acc["spec_met"] else "Spec not met") in html
+    lo, hi = acc["yield_ci"]
+    status = "met" if lo >= acc["yield_required"] else "not_met" if hi < acc["yield_required"] \
+        else "not_shown"
+    assert f'<div class="verdict {status}">' in html
     assert "<svg" in html and "Sensitivity" in html
     top = max(data["sensitivity"], key=lambda r: r["ST"])
     assert top["name"] in html
@@ -113,7 +116,8 @@ def _render(forward, allocation):
 
 
 def _cells(html, kind):
-    """The cells of the recommendation rows of one action, in page order."""
+    """The cells of the full recommendation table's rows of one action, in page order."""
+    html = html[html.index("Every recommendation with its reason"):]
     return [re.findall(r"<td[^>]*>(.*?)</td>", row)
             for row in re.findall(rf'<tr class="{kind}">(.*?)</tr>', html)]
 
@@ -132,15 +136,15 @@ def test_report_inverse_section_with_an_allocation(report):
     assert html.index('<tr class="tighten">') < html.index('<tr class="keep">') \
         < html.index('<tr class="loosen">')
     for header in ("RMS (mm)", "effect before (mm RMS)", "effect after (mm RMS)"):
-        assert f"<th>{header}</th>" in html
+        assert f"<th scope=\"col\">{header}</th>" in html
     assert re.search(r"<td>drives \(compliance, encoder quantisation\)</td>"
-                     r"<td class=\"num\">0\.504</td><td class=\"num\">98\.8 %</td>", html)
+                     r"<td class=\"num\"[^>]*>0\.504</td><td class=\"num\"[^>]*>98\.8 %</td>", html)
     assert "1.13 → 1.14 mm after calibration, against the promise 0.1 mm: not passed" in html
     assert "note: after calibration the robots reach 1.13 mm, not the promised 0.1 mm" in html
     assert "cost 77.55 → 51.64" in html and "target 0.200 mm: verified" in html
     assert "1.98 mm with the design&#39;s bands, 5.63 mm with the allocated ones" in html
     assert re.search(r"<td>base\.da</td><td>±0\.2 mm</td><td>±0\.8 mm</td>"
-                     r"<td class=\"num\">×4</td>", html)
+                     r"<td class=\"num\" data-value=\"4\.0\">×4</td>", html)
     assert "<td>tool.dc</td><td>+0.2/-0.1 mm</td><td>+0.2/-0.1 mm</td>" not in html  # unchanged
 
 

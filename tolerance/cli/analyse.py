@@ -56,6 +56,8 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             seed: Optional[int] = typer.Option(None, "--seed", min=0, help="random seed"),
             json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
             html_out: Optional[Path] = typer.Option(None, "--html", help="write the HTML design report here"),
+            json_robots: bool = typer.Option(
+                False, "--json-robots", help="also every simulated robot's metric in the JSON"),
             sensitivity: Optional[bool] = typer.Option(
                 None, "--sensitivity/--no-sensitivity",
                 help="Sobol sensitivity (default: when the design asks for it)"),
@@ -102,7 +104,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
         finally:
             if client is not None:
                 client.close()
-        data = res.to_dict()
+        data = res.to_dict(robots=json_robots)
         cal = None
         if with_calibration:
             if d.calibration is None:

@@ -49,7 +49,7 @@ def asbuilt(design: Path = typer.Argument(..., help="the design the robots were 
         with threadpool_limits(limits=1, user_api="blas"):
             res = production_check(d, eol.q, eol.positions, robot_ids=eol.robots,
                                    poses=design_poses(d, d.analysis.seed))
-        data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
+        data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__, "kind": "fleet",
                 "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
                 "measurements": str(measurements), "as_built": res.to_dict()}
         from ..report import build_asbuilt_view

@@ -1,7 +1,6 @@
 """`tolerance calibrate`: the simulated calibration with its studies."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Optional
 
@@ -14,8 +13,8 @@ from .common import (
     EXIT_NOT_MET,
     InputError,
     _run,
+    _write_results,
     app,
-    write_atomic,
 )
 from .summary import print_calibration, print_inverse
 
@@ -28,6 +27,7 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
               studies: str = typer.Option("selection,measurements,noise,compliance,region,observability",
                                           "--studies", help="comma-separated, or 'none'"),
               json_out: Optional[Path] = typer.Option(None, "--json"),
+              html_out: Optional[Path] = typer.Option(None, "--html", help="write the HTML report here"),
               quiet: bool = typer.Option(False, "--quiet"),
               debug: bool = typer.Option(False, "--debug")):
     """Simulated calibration: identifiability, accuracy before and after, the studies, and
@@ -46,11 +46,11 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
             raise InputError(f"{design}: the design has no `calibration` section")
         cal, inv = _calibrate_and_decide(d, seed=seed, robots=robots, studies=chosen, quiet=quiet)
         data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
+                "kind": "simulated-population",
                 "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
                 "seed": cal["settings"]["seed"]}
         add_calibration(data, cal, inv)
-        if json_out is not None:
-            write_atomic(json_out, json.dumps(data, indent=1, allow_nan=False))
+        _write_results(data, json_out, html_out)
         if not quiet:
             print_calibration(data)
             print_inverse(data)

@@ -1,7 +1,6 @@
 """`tolerance check`: batch checks for a design-review pipeline."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Optional
 
@@ -12,6 +11,7 @@ from .common import (
     _client,
     _progress,
     _run,
+    _write_results,
     app,
     write_atomic,
 )
@@ -29,6 +29,9 @@ def check(designs: list[Path] = typer.Argument(..., help="design files (a shell 
               False, "--calibration", help="also judge the after-calibration promise"),
           json_out: Optional[Path] = typer.Option(None, "--json", help="write the batch result here"),
           junit: Optional[Path] = typer.Option(None, "--junit", help="write JUnit XML here"),
+          html_out: Optional[Path] = typer.Option(None, "--html", help="write the HTML report here"),
+          markdown: Optional[Path] = typer.Option(
+              None, "--markdown", help="write a short Markdown summary here (a pull-request comment)"),
           scheduler: Optional[str] = typer.Option(
               None, "--scheduler", help="Dask scheduler address: one task per design"),
           quiet: bool = typer.Option(False, "--quiet"),
@@ -57,8 +60,10 @@ def check(designs: list[Path] = typer.Argument(..., help="design files (a shell 
         finally:
             if client is not None:
                 client.close()
-        if json_out is not None:
-            write_atomic(json_out, json.dumps(res, indent=1, allow_nan=False))
+        _write_results(res, json_out, html_out)
+        if markdown is not None:
+            from ..report_fleet import check_markdown
+            write_atomic(markdown, check_markdown(res))
         if junit is not None:
             write_atomic(junit, junit_xml(res))
         if not quiet:

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import sys
 import tempfile
+import time
 import traceback
 from pathlib import Path
 
@@ -42,25 +44,68 @@ def write_atomic(path: Path, text: str) -> None:
         raise
 
 
-def _write_results(data: dict, json_out, html_out, view) -> None:
-    """The JSON and (with view: generated-at text → report view) the HTML
-    report. The report is rendered before anything is written, so a failure
-    there leaves no file behind; each file is written atomically."""
+def _write_results(data: dict, json_out, html_out, view=None) -> None:
+    """The JSON and the HTML report of a result (any kind), both stamped with
+    the command line and its wall time. The report is rendered from the JSON
+    as written (`tolerance report` gives the same page) and before anything
+    is written, so a failure there leaves no file behind; each file is
+    written atomically. (`view` is no longer used: the report renders the
+    result itself.)"""
+    stamp_run(data)
     html = None
     if html_out is not None:
         from datetime import datetime, timezone
 
-        from ..report import render_html
-        html = render_html(view(datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")))
+        from ..report import render_report
+        html = render_report(data, datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"))
     if json_out is not None:
         write_atomic(json_out, json.dumps(data, indent=1, allow_nan=False))
     if html is not None:
         write_atomic(html_out, html)
 
 
+_STARTED = {"t": None, "command": None}
+
+
+def stamp_run(data: dict) -> dict:
+    """`run`: the command line and the wall time so far (once per result)."""
+    if "run" not in data and _STARTED["t"] is not None:
+        data["run"] = {"command": _STARTED["command"],
+                       "wall_s": round(time.perf_counter() - _STARTED["t"], 3)}
+    return data
+
+
+def _command_line():
+    """The command as typed, rebuilt from the parsed parameters (the same in a
+    shell and under a test runner)."""
+    try:                                       # typer ≥ 0.22 carries its own click
+        from typer._click.globals import get_current_context
+    except ImportError:
+        from click import get_current_context
+    ctx = get_current_context(silent=True)
+    if ctx is None:
+        return None
+    parts = ["tolerance", ctx.info_name or ""]
+    for p in ctx.command.params:
+        v = ctx.params.get(p.name)
+        if getattr(p, "param_type_name", "") == "argument":
+            parts += [str(x) for x in (v if isinstance(v, (list, tuple)) else [v]) if x is not None]
+        elif v is None or v == p.default or v == () or not p.opts:
+            continue
+        elif v is True:
+            parts.append(p.opts[0])
+        elif v is False:
+            if p.secondary_opts:
+                parts.append(p.secondary_opts[0])
+        else:
+            parts += [p.opts[0], str(v)]
+    return " ".join(shlex.quote(x) for x in parts)
+
+
 def _run(fn, debug: bool):
     """Map outcomes to exit codes: a crash never looks like a failed spec."""
     from ..schema import DesignError
+    _STARTED.update(t=time.perf_counter(), command=_command_line())
     try:
         code = fn()
     except DesignError as e:

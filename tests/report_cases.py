@@ -1,0 +1,57 @@
+"""Every kind of report built once per test session from the shipped examples
+(small populations): the forward mode with Sobol indices, the simulated
+calibration with a study, the as-built check of the example fleet, and a
+batch check against a baseline that one design regresses from."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from tolerance.cli import app
+
+ROOT = Path(__file__).resolve().parents[1]
+EX = ROOT / "examples"
+_CASES: dict = {}
+
+
+def _run(args):
+    r = CliRunner().invoke(app, [str(a) for a in args])
+    assert r.exit_code in (0, 1), r.output
+    return r.exit_code
+
+
+def report_cases(tmp_path_factory) -> dict:
+    """kind → {"json": Path, "html": Path, "data": dict, "args": [...]} (built once)."""
+    if _CASES:
+        return _CASES
+    d = tmp_path_factory.mktemp("report-cases")
+    runs = {
+        "forward": ["analyse", EX / "puma560.yaml", "--samples", "400", "--sobol-n", "128",
+                    "--json-robots"],
+        "calibration": ["calibrate", EX / "puma560.yaml", "--robots", "20", "--studies", "noise"],
+        "fleet": ["asbuilt", EX / "puma560.yaml", EX / "puma560_end_of_line.csv"],
+    }
+    for kind, args in runs.items():
+        out = {"json": d / f"{kind}.json", "html": d / f"{kind}.html"}
+        out["args"] = [*args, "--json", out["json"], "--html", out["html"], "--quiet"]
+        out["exit"] = _run(out["args"])
+        out["data"] = json.loads(out["json"].read_text())
+        _CASES[kind] = out
+    # a batch check whose baseline had ur5's P99.73 20 % lower: a regression to show
+    designs = [EX / "ur5.yaml", EX / "arm6_urdf.yaml"]
+    base = d / "baseline.json"
+    _run(["check", *designs, "--samples", "200", "--json", base, "--quiet"])
+    b = json.loads(base.read_text())
+    for e in b["designs"]:
+        if e["file"].endswith("ur5.yaml"):
+            e["figures"]["p99_73_mm"] *= 0.8
+    base.write_text(json.dumps(b))
+    out = {"json": d / "check.json", "html": d / "check.html", "markdown": d / "check.md"}
+    out["args"] = ["check", *designs, "--samples", "200", "--baseline", base, "--json", out["json"],
+                   "--html", out["html"], "--markdown", out["markdown"], "--quiet"]
+    out["exit"] = _run(out["args"])
+    out["data"] = json.loads(out["json"].read_text())
+    _CASES["check"] = out
+    return _CASES

@@ -1,0 +1,286 @@
+"""The report's sections of calibration: the simulated calibration and its
+studies, the inverse mode (what is left, what to buy, what to tighten, keep or
+loosen, the allocation) and one robot calibrated from its measurement file."""
+from __future__ import annotations
+
+from itertools import groupby
+from typing import Optional
+
+from . import figures
+from .report import (Cell, Details, Facts, Figure, Para, Row, Section, Table, allocation_sentences,
+                     changed_tolerances, contributor_label, fmt_factor, fmt_interval, fmt_mm,
+                     fmt_mm_sig, fmt_pct, fmt_share, loosen_check_sentence,
+                     ordered_recommendations)
+
+STUDY_AXES = {"measurements": ("measurements", "measurements per robot", True),
+              "noise": ("noise_mm", "instrument noise σ [mm]", True)}
+
+
+def _c(x, fmt=fmt_mm):
+    return Cell(fmt(x), x)
+
+
+# -- the simulated calibration ----------------------------------------------------------------
+def calibration_section(data: dict) -> Optional[Section]:
+    cal = data.get("calibration")
+    if not cal or "before" not in cal:
+        return None
+    blocks = []
+    facts = [("identifiable parameters", f"{cal['parameters_identifiable']} of "
+                                         f"{cal['parameters_total']}"
+              + (f" (literature count {cal['literature_count']})" if "literature_count" in cal else "")),
+             ("condition number", f"{cal['condition_number']:.3g}")]
+    obs = cal.get("observability") or {}
+    if obs:
+        facts.append(("observability of the measured set",
+                      ", ".join(f"{k} {v:.4g}" for k, v in obs.items())))
+    s = cal.get("settings", {})
+    if s:
+        facts.append(("procedure", f"{s.get('measurements')} {s.get('measure')} measurements "
+                                   f"({s.get('pose_selection')}, {s.get('index')}), noise σ "
+                                   f"{s.get('noise_position_mm')} mm, {s.get('robots')} robots, "
+                                   f"validated at {s.get('validation_poses')} configurations"))
+    comp = cal.get("identified_compliance_rad_per_Nm") or {}
+    if comp:
+        facts.append(("identified compliance (first robot)",
+                      ", ".join(f"{j} {v * 1e6:.3g} µrad/(N·m)" for j, v in comp.items())))
+    blocks.append(Facts(tuple(facts)))
+    rows = []
+    for label in ("before", "after"):
+        b = cal[label]
+        rows.append(Row((label, _c(b["mean_mm"]), _c(b["rms_mm"]), _c(b["max_mm"]),
+                         Cell(fmt_pct(b.get("yield")) + (f" (≤ {b['spec_mm']:g} mm)"
+                                                         if "spec_mm" in b else ""), b.get("yield")))))
+    blocks.append(Table("Position error at the validation configurations, before and after "
+                        "calibration", ("", "mean (mm)", "RMS (mm)", "max (mm)", "yield"), tuple(rows)))
+    before, after = cal["before"].get("distribution"), cal["after"].get("distribution")
+    if before and after and before.get("n") and after.get("n"):
+        blocks.append(Figure("fig-cal-dist", figures.distribution(
+            [("before calibration", before, figures.GREY), ("after calibration", after, figures.BLUE)],
+            "fig-cal-dist", cal["after"].get("spec_mm"),
+            xlabel=f"robot {cal['after'].get('metric', 'max')} error at the validation poses [mm]"),
+            alt="Histograms and cumulative distributions of the calibrated robots' error before and "
+                "after calibration, with the after-calibration promise.",
+            caption=f"The {after['n']} simulated robots before and after calibration; dashed: the "
+                    f"after-calibration promise."))
+    if cal.get("unidentifiable"):
+        blocks.append(Table(f"What the measurements cannot tell apart ({len(cal['unidentifiable'])} "
+                            f"combinations)", ("combination",),
+                            tuple(Row((u,)) for u in cal["unidentifiable"])))
+    for w in cal.get("weak_directions", ()):
+        blocks.append(Para(f"weak: {w}", "note"))
+    for n in cal.get("notes", ()):
+        blocks.append(Para(f"note: {n}", "note"))
+    blocks.extend(_studies(cal.get("studies") or {}, cal["after"].get("spec_mm")))
+    return Section("calibration", "Simulated calibration", tuple(blocks))
+
+
+def _studies(studies: dict, promise) -> list:
+    out = []
+    for name, rows in studies.items():
+        if isinstance(rows, dict):            # observability: a correlation per index
+            corr = rows.get("spearman_vs_after_rms", {})
+            out.append(Para(f"Observability study over {len(rows.get('sets', []))} random sets: "
+                            f"Spearman correlation of each index with the RMS after calibration — "
+                            + ", ".join(f"{k} {v:+.2f}" if v is not None else f"{k} —"
+                                        for k, v in corr.items())
+                            + (f" ({rows['reading']})" if rows.get("reading") else "") + "."))
+            continue
+        if not rows:
+            continue
+        keys = list(rows[0])
+        label = keys[0]
+        if name in STUDY_AXES and all(isinstance(r.get(label), (int, float)) for r in rows):
+            key, xlabel, logx = STUDY_AXES[name]
+            xs = [r[key] for r in rows]
+            out.append(Figure(f"fig-study-{name}", figures.curves(
+                [("mean", xs, [r["after_mean_mm"] for r in rows]),
+                 ("RMS", xs, [r["after_rms_mm"] for r in rows]),
+                 ("max", xs, [r["after_max_mm"] for r in rows])], f"fig-study-{name}",
+                xlabel, "error after calibration [mm]", logx=logx, ref=promise),
+                alt=f"Study of {name}: the error after calibration against {xlabel}.",
+                caption=f"Study: {name} — the position error after calibration (mean, RMS, max "
+                        f"over the robots and validation poses)."))
+        title = ("Compliance: what identifying it buys (Table 1 of the thesis)" if name == "compliance"
+                 else f"Study: {name}")
+        out.append(Table(title + " (mm)", tuple(k.replace("_mm", " (mm)").replace("_", " ")
+                                                for k in keys),
+                         tuple(Row(tuple(_c(r[k], lambda v: f"{v:.4g}") if isinstance(r[k], float)
+                                         else str(r[k]) for k in keys)) for r in rows)))
+    return out
+
+
+# -- the inverse mode ---------------------------------------------------------------------------
+def _contributors(inv) -> list:
+    rms, share = inv["contributors_rms_mm"], inv["contributors_share"]
+    keys = list(share)
+    out = [Figure("fig-left", figures.hbars([contributor_label(k) for k in keys],
+                                            [rms[k] for k in keys], "fig-left",
+                                            "RMS after calibration [mm]"),
+                  alt="Bar chart of what is left after calibration, per source.",
+                  caption="After calibration: the RMS each source leaves (their mean squares add "
+                          f"up to the total {fmt_mm_sig(rms['total'])} mm).")]
+    rows = [Row((contributor_label(k), _c(rms[k], fmt_mm_sig), _c(share[k], fmt_share))) for k in keys]
+    rows.append(Row(("total (the simulated robots)", _c(rms["total"], fmt_mm_sig), "")))
+    out.append(Table("After calibration: what is left", ("origin", "RMS (mm)",
+                                                         "share of the mean square"), tuple(rows),
+                     note="RMS position error over the robots and the validation poses after "
+                          "calibration; the shares add up to 100 %."))
+    per_tool = inv.get("per_tool") or {}
+    for tool, t in sorted(per_tool.items()):
+        if "contributors_rms_mm" in t:
+            tk = [k for k in t["contributors_rms_mm"] if k != "total"]
+            out.append(Figure(f"fig-left-{tool}", figures.hbars(
+                [contributor_label(k) for k in tk], [t["contributors_rms_mm"][k] for k in tk],
+                f"fig-left-{tool}", "RMS after calibration [mm]"),
+                alt=f"What is left after calibration at tool {tool}, per source.",
+                caption=f"Tool {tool}: what is left after calibration, per source."))
+    return out
+
+
+def _factors(factors) -> list:
+    if not factors:
+        return []
+    labels = [f.get("change") or f.get("factor") for f in factors]
+    vals = [f.get("change_rms_pct") for f in factors]
+    out = [Figure("fig-factors", figures.hbars(labels, [0.0 if v is None else v for v in vals],
+                                               "fig-factors", "change of the RMS after calibration [%]"),
+                  alt="Bar chart of what each thing a manufacturer can buy changes in the RMS "
+                      "after calibration.",
+                  caption="What to buy: the change of the after-calibration RMS each factor brings "
+                          "on the same robots (negative: better).")]
+    rows = tuple(Row((f.get("change") or f.get("factor"), f.get("factor", ""),
+                      _c(f.get("change_rms_pct"), lambda v: "—" if v is None else f"{v:+.1f} %"),
+                      _c(f.get("after_rms_mm"), fmt_mm_sig), _c(f.get("after_p95_mm"), fmt_mm_sig),
+                      _c(f.get("figure_mm"), fmt_mm_sig),
+                      fmt_interval(*(f.get("figure_ci_mm") or (None, None))),
+                      f.get("verdict", "")), kind=f.get("verdict", ""))
+                 for f in factors)
+    out.append(Table("What to buy, ranked (largest gain first, then the savings)",
+                     ("change", "factor", "RMS change", "RMS after (mm)", "P95 after (mm)",
+                      "spec figure (mm)", "95 % interval", "verdict"), rows, left=2, trailing=1,
+                     sortable=True))
+    return out
+
+
+def _effect_range(recs, key) -> Cell:
+    vals = [r[key] for r in recs]
+    lo, hi = min(vals), max(vals)
+    text = fmt_mm_sig(lo) if fmt_mm_sig(lo) == fmt_mm_sig(hi) else f"{fmt_mm_sig(lo)} … {fmt_mm_sig(hi)}"
+    return Cell(text, hi)
+
+
+def _recommendations(recs, settings) -> list:
+    ordered = ordered_recommendations(recs)
+    rows = []
+    for (action, factor), group in groupby(ordered, key=lambda r: (r["action"], r["factor"])):
+        group = list(group)
+        rows.append(Row((action, ", ".join(r["name"] for r in group), Cell(str(len(group)), len(group)),
+                         _c(factor, fmt_factor), _effect_range(group, "effect_before_mm"),
+                         _effect_range(group, "effect_after_mm")), kind=f"{action} group"))
+    full = Table("Every recommendation with its reason", (
+        "input", "tolerance", "action", "factor (band / design band)", "effect before (mm RMS)",
+        "effect after (mm RMS)", "share before", "share after", "reason"),
+        tuple(Row((r["name"], r["tolerance"], r["action"], _c(r["factor"], fmt_factor),
+                   _c(r["effect_before_mm"], fmt_mm_sig), _c(r["effect_after_mm"], fmt_mm_sig),
+                   _c(r["share_before"], fmt_share), _c(r["share_after"], fmt_share), r["reason"]),
+                  kind=r["action"]) for r in ordered), left=3, trailing=1, sortable=True)
+    note = (f"Effect: the RMS position error the input alone brings at the "
+            f"{settings.get('validation_poses')} validation poses, to first order, without and "
+            f"with calibration. Tighten from a share after of "
+            f"{fmt_share(settings.get('tighten_share'))}; below "
+            f"{fmt_share(settings.get('loosen_share'))} an input is proposed "
+            f"{fmt_factor(settings.get('loosen_factor'))} when the loosening check passes.")
+    return [Table("Recommendations, grouped by action", ("action", "inputs", "count", "factor",
+                                                         "effect before (mm RMS)",
+                                                         "effect after (mm RMS)"),
+                  tuple(rows), left=2, note=note),
+            Details(f"The {len(ordered)} recommendations one by one, with their reasons", (full,))]
+
+
+def _allocation(alloc, robots) -> list:
+    out = [Para(line) for line in allocation_sentences(alloc, robots)]
+    changed = changed_tolerances(alloc)
+    if changed:
+        out.append(Table("Allocated tolerances (the bands that change)",
+                         ("input", "design", "allocated", "factor (allocated / design band)"),
+                         tuple(Row((t["name"], t["design"], t["allocated"], _c(t["factor"], fmt_factor)))
+                               for t in changed), left=3, sortable=True))
+    edges = (alloc or {}).get("edge_checks") or (alloc or {}).get("constraints")
+    if isinstance(edges, list) and edges and isinstance(edges[0], dict):
+        keys = list(edges[0])
+        out.append(Table("Allocation: the constraints at their edge", tuple(keys),
+                         tuple(Row(tuple(_c(e.get(k), lambda v: f"{v:.4g}") if isinstance(e.get(k), float)
+                                         else str(e.get(k, "")) for k in keys)) for e in edges),
+                         left=len(keys)))
+    return out
+
+
+def inverse_section(data: dict) -> Optional[Section]:
+    if "recommendations" not in data or "inverse" not in data:
+        if data.get("allocation"):          # `tolerance allocate` alone
+            robots = data["allocation"].get("robots")
+            return Section("allocation", "Allocation", tuple(_allocation(data["allocation"], robots)))
+        return None
+    inv = data["inverse"]
+    settings = inv.get("settings", {})
+    blocks = _contributors(inv) + _factors(inv.get("factors"))
+    blocks += _recommendations(data["recommendations"], settings)
+    blocks += [Para(f"note: {n}", "note") for n in inv.get("notes", ())]
+    blocks.append(Para(loosen_check_sentence(inv.get("loosen_check"), settings, inv.get("after")),
+                       id="loosen-check"))
+    if "allocation" in data:
+        blocks += _allocation(data["allocation"], settings.get("robots"))
+    return Section("inverse", "Inverse mode: which tolerances to tighten, keep or loosen",
+                   tuple(blocks))
+
+
+# -- one robot calibrated from its file -----------------------------------------------------------
+def one_robot_section(data: dict) -> Optional[Section]:
+    cal = data.get("calibration", {})
+    ident = cal.get("identified")
+    if not ident:
+        return None
+    items = ident.items() if isinstance(ident, dict) else ((p.get("name"), p) for p in ident)
+    rows = tuple(Row((name, Cell(f"{p['value']:.4g}", p["value"]), p.get("unit", ""),
+                      _c(p.get("std"), lambda v: "—" if v is None else f"{v:.3g}"),
+                      p.get("status", "")), kind=p.get("status", ""))
+                 for name, p in items)
+    blocks = []
+    facts = []
+    if cal.get("residual_rms_mm") is not None:
+        facts.append(("residual RMS", f"{fmt_mm(cal['residual_rms_mm'])} mm"))
+    val = cal.get("validation")
+    if val:
+        facts.append((f"validation ({val.get('method', '')})",
+                       f"mean {fmt_mm(val.get('mean_mm'))} · RMS {fmt_mm(val.get('rms_mm'))} · "
+                       f"max {fmt_mm(val.get('max_mm'))} mm"))
+    comp = cal.get("identified_compliance")
+    if comp:
+        facts.append(("identified compliance", ", ".join(
+            f"{j} {v.get('value', v) if isinstance(v, dict) else v:.4g}" for j, v in comp.items())))
+    outl = cal.get("outliers")
+    if outl is not None:
+        facts.append(("outlying measurements", ", ".join(str(o.get("index", o)) if isinstance(o, dict)
+                                                         else str(o) for o in outl) or "none"))
+    exported = cal.get("exported") or data.get("exported")
+    if exported:
+        facts.append(("exported", ", ".join(f"{k}: {v}" for k, v in exported.items())
+                      if isinstance(exported, dict) else str(exported)))
+    if facts:
+        blocks.append(Facts(tuple(facts)))
+    res = cal.get("residuals") or cal.get("residuals_mm")
+    if res:
+        vals = [r.get("residual_mm", r.get("norm_mm")) if isinstance(r, dict) else r for r in res]
+        flagged = [o.get("index") if isinstance(o, dict) else o for o in (outl or [])]
+        blocks.append(Figure("fig-residuals", figures.residuals(vals, "fig-residuals", flagged),
+                             alt="Bar chart of the residual of each measurement, outliers in red.",
+                             caption="Residual of each measurement after the identification "
+                                     "(red: flagged as outlying)."))
+    blocks.append(Table("Identified parameters", ("parameter", "value", "unit", "std", "status"),
+                        rows, left=1, trailing=1, sortable=True))
+    combos = cal.get("combinations") or cal.get("unidentifiable")
+    if combos:
+        blocks.append(Table("Identified only in combination", ("combination",),
+                            tuple(Row((str(c),)) for c in combos)))
+    return Section("one-robot", "One robot calibrated from its measurements", tuple(blocks))

@@ -1,0 +1,161 @@
+"""The report's sections of real robots in numbers: the as-built check of a
+fleet and a batch check of designs."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+from . import figures
+from .report import Cell, Details, Facts, Figure, Para, Row, Section, Table, fmt_factor, fmt_mm, fmt_pct
+
+
+def _c(x, fmt):
+    return Cell(fmt(x), x)
+
+
+def _p(v):
+    return f"{v:.2g}"
+
+
+# -- as built -----------------------------------------------------------------------------------
+def as_built_section(data: dict) -> Optional[Section]:
+    a = data.get("as_built")
+    if not a:
+        return None
+    m, sp = a["mean_test"], a["spread_test"]
+    explained = "; ".join(f"{x['input']} ({x['tolerance']}) built {fmt_factor(x['band_factor'])}"
+                          for x in a.get("attribution", ())) or "nothing is off"
+    blocks = [Facts((("measurements", str(data.get("measurements", ""))), ("robots", str(a["robots"])),
+                     ("the spread is explained by", explained),
+                     ("identified directions judged", str(a["directions_judged"])),
+                     ("centre", f"χ² {m['chi2']:.1f} on {m['dof']}, p = {m['p']:.3g}"),
+                     ("spread", f"{sp['ratio']:.3f} of the assumed, p = {sp['p']:.3g}"),
+                     ("robots out of family (p < 0.0027)",
+                      ", ".join(map(str, a["robots_out_of_family"])) or "none")))]
+    shown = [r for r in a["inputs"] if r.get("band_factor") is not None]
+    if shown:
+        shown = sorted(shown, key=lambda r: -r["band_factor"])
+        ci = [r.get("band_factor_ci") for r in shown]
+        have_ci = all(c is not None for c in ci)
+        blocks.append(Figure("fig-asbuilt", figures.hbars(
+            [r["input"] for r in shown], [r["band_factor"] for r in shown], "fig-asbuilt",
+            "band built ÷ design band", low=[c[0] for c in ci] if have_ci else None,
+            high=[c[1] for c in ci] if have_ci else None, ref=1.0,
+            colours=[figures.RED if r["off"] else figures.BLUE for r in shown]),
+            alt="Bar chart of each input's band as built divided by its design band.",
+            caption="Each tolerance input's band as built ÷ its design band (where the input is "
+                    "a fair part of the spread along its footprint"
+                    + ("; bars: 95 % interval" if have_ci else "")
+                    + "); dashed: 1, the design; red: off."))
+    rows = []
+    for r in sorted(a["inputs"], key=lambda r: min(r["p_spread"], r["p_centre"])):
+        rows.append(Row((r["input"], r["tolerance"], "off" if r["off"] else "holding",
+                         _c(r["band_factor"], lambda v: "" if v is None else fmt_factor(v)),
+                         _c(r["p_spread"], _p), Cell(f"{r['offset']:+.3g} {r['offset_unit']}", r["offset"]),
+                         _c(r["p_centre"], _p)), kind="tighten" if r["off"] else ""))
+    blocks.append(Table("Each tolerance input along its own footprint",
+                        ("input", "tolerance", "verdict", "band built", "p (spread)", "centre offset",
+                         "p (centre)"), tuple(rows), left=3, sortable=True,
+                        note="band built: the band the robots' spread along the input's footprint "
+                             "implies, relative to the design's; an input is off when a p-value is "
+                             "below 0.001 divided by the number of distinct footprints."))
+    if a.get("widest_directions"):
+        blocks.append(Table("Widest directions of the spread", (
+            "variance ratio", "by chance up to", "combination (angles × L, as lengths)", "most like"),
+            tuple(Row((_c(d["variance_ratio"], lambda v: f"{v:.2f}"),
+                       _c(d["chance_edge"], lambda v: f"{v:.2f}"), d["components"],
+                       d["most_like"][0]["input"])) for d in a["widest_directions"]),
+            left=0, trailing=2))
+    robots = a.get("robots_identified") or a.get("identified")
+    if isinstance(robots, dict) and robots:
+        blocks.append(Details(f"The {len(robots)} robots' identified parameters", tuple(
+            Table(f"Robot {rid}", ("parameter", "value", "unit", "std", "status"),
+                  tuple(Row((n, _c(p.get("value"), lambda v: f"{v:.4g}"), p.get("unit", ""),
+                             _c(p.get("std"), lambda v: "—" if v is None else f"{v:.3g}"),
+                             p.get("status", "")))
+                        for n, p in (r.get("identified", r).items() if isinstance(r, dict) else ())),
+                  trailing=1)
+            for rid, r in robots.items())))
+    acc = a.get("accuracy")
+    if acc:
+        blocks.append(Table(f"Workspace accuracy ({acc['metric']} over the poses, geometry), mm",
+                            ("robots", "mean", "P95"),
+                            (Row(("as built (identified)", _c(acc["as_built"]["mean_mm"], fmt_mm),
+                                  _c(acc["as_built"]["p95_mm"], fmt_mm))),
+                             Row(("design (Monte Carlo)", _c(acc["design"]["mean_mm"], fmt_mm),
+                                  _c(acc["design"]["p95_mm"], fmt_mm)))),
+                            note=f"two-sample KS p = {acc['ks_p']:.3g}"))
+    rerun = a.get("rerun") or data.get("rerun")
+    if isinstance(rerun, dict) and rerun.get("accuracy"):
+        r = rerun["accuracy"]
+        blocks.append(Para(f"The design re-run with the spreads and centres production shows: "
+                           f"mean {fmt_mm(r.get('mean_mm'))}, P95 {fmt_mm(r.get('p95_mm'))}, "
+                           f"P99.73 {fmt_mm(r.get('p99_73_mm'))} mm, yield {fmt_pct(r.get('yield'))}."))
+    blocks += [Para(f"note: {n}", "note") for n in a.get("notes", ())]
+    return Section("as-built", "As built", tuple(blocks))
+
+
+# -- batch check -------------------------------------------------------------------------------
+CHECK_FIGURES = (("mean_mm", "mean (mm)", fmt_mm), ("p99_73_mm", "P99.73 (mm)", fmt_mm),
+                 ("yield", "yield", fmt_pct), ("after_calibration_p95_mm", "after cal. P95 (mm)",
+                                               fmt_mm))
+
+
+def check_section(data: dict) -> Optional[Section]:
+    if "designs" not in data or "summary" not in data:
+        return None
+    designs = data["designs"]
+    shown = [k for k in CHECK_FIGURES if any(k[0] in e["figures"] for e in designs)]
+    rows = []
+    for e in designs:
+        f = e["figures"]
+        regs = ", ".join(f"{r['figure']} {r['baseline']:.4g} → {r['now']:.4g}" for r in e["regressions"])
+        rows.append(Row((Path(e["file"]).name, e["status"], e.get("name") or "")
+                        + tuple(_c(f.get(k), fmt) for k, _, fmt in shown) + (regs,),
+                        kind=e["status"]))
+    blocks = [Table("Designs", ("file", "status", "design") + tuple(h for _, h, _ in shown)
+                    + ("regressions against the baseline",), tuple(rows), left=3, trailing=1,
+                    sortable=True)]
+    with_base = [e for e in designs if e.get("baseline") and "p99_73_mm" in e["figures"]]
+    if with_base:
+        labels, now, base = [], [], []
+        for e in with_base:
+            labels.append(Path(e["file"]).name)
+            now.append(e["figures"]["p99_73_mm"])
+            base.append(e["baseline"].get("p99_73_mm") or 0.0)
+        change = [100.0 * (n - b) / b if b else 0.0 for n, b in zip(now, base)]
+        blocks.append(Figure("fig-check", figures.hbars(
+            labels, change, "fig-check", "P99.73 change against the baseline [%]",
+            colours=[figures.RED if e["regressions"] else figures.BLUE for e in with_base]),
+            alt="Bar chart of each design's P99.73 change against the baseline.",
+            caption="Each design's P99.73 against its baseline entry (red: a regression beyond "
+                    "the margin)."))
+    for e in designs:
+        if e["status"] in ("invalid", "error"):
+            blocks.append(Para(f"{Path(e['file']).name}: {e['message'].rstrip()}", "note"))
+    blocks += [Para(f"note: {n}", "note") for n in data.get("notes", ())]
+    if data.get("baseline_designs_not_checked"):
+        blocks.append(Para("In the baseline but not checked: "
+                           + ", ".join(data["baseline_designs_not_checked"]), "note"))
+    return Section("check", "Batch check", tuple(blocks), major=False)
+
+
+def check_markdown(data: dict) -> str:
+    """A short summary of a batch check for a pull-request comment."""
+    s = data["summary"]
+    ok = data.get("exit_code", 1) == 0
+    lines = [f"### Tolerance check: {'pass' if ok else 'FAIL'} (exit {data.get('exit_code')})", "",
+             ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in s.items() if v), "",
+             "| file | status | mean (mm) | P99.73 (mm) | yield | regressions |",
+             "|---|---|---:|---:|---:|---|"]
+    for e in data["designs"]:
+        f = e["figures"]
+        regs = "; ".join(f"{r['figure']} {r['baseline']:.4g} → {r['now']:.4g}" for r in e["regressions"])
+        lines.append(f"| `{_md(Path(e['file']).name)}` | {e['status']} | {fmt_mm(f.get('mean_mm'))} | "
+                     f"{fmt_mm(f.get('p99_73_mm'))} | "
+                     f"{fmt_pct(f.get('yield')) if 'yield' in f else ''} | {_md(regs)} |")
+    return "\n".join(lines) + "\n"
+
+
+def _md(text: str) -> str:
+    return str(text).replace("|", "\\|").replace("`", "'").replace("\n", " ")
