@@ -29,7 +29,7 @@ def report_cases(tmp_path_factory) -> dict:
     d = tmp_path_factory.mktemp("report-cases")
     runs = {
         "forward": ["analyse", EX / "puma560.yaml", "--samples", "400", "--sobol-n", "128",
-                    "--json-robots"],
+                    "--json-robots", "--no-calibration"],
         "calibration": ["calibrate", EX / "puma560.yaml", "--robots", "20", "--studies", "noise"],
         "fleet": ["asbuilt", EX / "puma560.yaml", EX / "puma560_end_of_line.csv"],
     }

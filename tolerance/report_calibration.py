@@ -236,51 +236,77 @@ def inverse_section(data: dict) -> Optional[Section]:
 
 
 # -- one robot calibrated from its file -----------------------------------------------------------
+def _std(v):
+    return "—" if v is None else f"{v:.3g}"
+
+
 def one_robot_section(data: dict) -> Optional[Section]:
     cal = data.get("calibration", {})
     ident = cal.get("identified")
     if not ident:
         return None
     items = ident.items() if isinstance(ident, dict) else ((p.get("name"), p) for p in ident)
-    rows = tuple(Row((name, Cell(f"{p['value']:.4g}", p["value"]), p.get("unit", ""),
-                      _c(p.get("std"), lambda v: "—" if v is None else f"{v:.3g}"),
-                      p.get("status", "")), kind=p.get("status", ""))
+    rows = tuple(Row((name, Cell(f"{p['value']:+.4g}", p["value"]), p.get("unit", ""),
+                      _c(p.get("std"), _std), p.get("status", "")), kind=p.get("status", ""))
                  for name, p in items)
-    blocks = []
     facts = []
+    m = data.get("measurements")
+    if isinstance(m, dict):
+        facts.append(("measurements", f"{m.get('file')} ({m.get('layout')}, {m.get('rows')} rows)"))
+    if "parameters_identifiable" in cal:
+        facts.append(("identifiable / total", f"{cal['parameters_identifiable']} / "
+                                              f"{cal['parameters_total']} (condition number "
+                                              f"{cal.get('condition_number', float('nan')):.3g})"))
     if cal.get("residual_rms_mm") is not None:
-        facts.append(("residual RMS", f"{fmt_mm(cal['residual_rms_mm'])} mm"))
+        before = cal.get("residual_rms_before_mm")
+        facts.append(("residual RMS", f"{fmt_mm(cal['residual_rms_mm'])} mm"
+                      + (f" (nominal model: {fmt_mm(before)} mm)" if before is not None else "")))
     val = cal.get("validation")
     if val:
         facts.append((f"validation ({val.get('method', '')})",
                        f"mean {fmt_mm(val.get('mean_mm'))} · RMS {fmt_mm(val.get('rms_mm'))} · "
                        f"max {fmt_mm(val.get('max_mm'))} mm"))
-    comp = cal.get("identified_compliance")
-    if comp:
-        facts.append(("identified compliance", ", ".join(
-            f"{j} {v.get('value', v) if isinstance(v, dict) else v:.4g}" for j, v in comp.items())))
-    outl = cal.get("outliers")
-    if outl is not None:
-        facts.append(("outlying measurements", ", ".join(str(o.get("index", o)) if isinstance(o, dict)
-                                                         else str(o) for o in outl) or "none"))
-    exported = cal.get("exported") or data.get("exported")
+    outl = cal.get("outliers") or []
+    facts.append(("outlying measurements", ", ".join(
+        f"line {o['line']} (configuration {o.get('configuration')})" if isinstance(o, dict) and "line" in o
+        else str(o) for o in outl) or "none"))
+    if cal.get("outlier_rule"):
+        facts.append(("outlier rule", cal["outlier_rule"]
+                      + ("; left out" if cal.get("settings", {}).get("drop_outliers") else "")))
+    exported = data.get("exports") or cal.get("exported")
     if exported:
         facts.append(("exported", ", ".join(f"{k}: {v}" for k, v in exported.items())
                       if isinstance(exported, dict) else str(exported)))
-    if facts:
-        blocks.append(Facts(tuple(facts)))
-    res = cal.get("residuals") or cal.get("residuals_mm")
+    blocks = [Facts(tuple(facts))]
+    res = cal.get("residuals_mm")
     if res:
-        vals = [r.get("residual_mm", r.get("norm_mm")) if isinstance(r, dict) else r for r in res]
-        flagged = [o.get("index") if isinstance(o, dict) else o for o in (outl or [])]
-        blocks.append(Figure("fig-residuals", figures.residuals(vals, "fig-residuals", flagged),
-                             alt="Bar chart of the residual of each measurement, outliers in red.",
-                             caption="Residual of each measurement after the identification "
-                                     "(red: flagged as outlying)."))
+        dropped = cal.get("settings", {}).get("drop_outliers")
+        flagged = [] if dropped else [o["configuration"] - 1 for o in outl
+                                      if isinstance(o, dict) and "configuration" in o]
+        blocks.append(Figure("fig-residuals", figures.residuals(res, "fig-residuals", flagged,
+                                                                "|measured − calibrated| [mm]"),
+                             alt="Bar chart of each measurement's residual after the "
+                                 "identification, outliers in red.",
+                             caption="Residual of each configuration used, |measured − calibrated "
+                                     "model| (red: flagged as outlying)."))
+    comp = cal.get("identified_compliance") or []
+    if comp:
+        blocks.append(Table("Identified compliances", ("joint", "compliance", "std", "unit",
+                                                       "stiffness (N·m/rad)"),
+                            tuple(Row((x["joint"], _c(x["value"], lambda v: f"{v:.4g}"),
+                                       _c(x.get("std"), _std), x.get("unit", ""),
+                                       _c(x.get("stiffness_N_m_per_rad"),
+                                          lambda v: "—" if v is None else f"{v:.4g}")))
+                                  for x in comp), left=1))
     blocks.append(Table("Identified parameters", ("parameter", "value", "unit", "std", "status"),
-                        rows, left=1, trailing=1, sortable=True))
-    combos = cal.get("combinations") or cal.get("unidentifiable")
+                        rows, left=1, trailing=1, sortable=True,
+                        note="alone: identified by itself; in_combination: only as one of the "
+                             "combinations below; weak: barely visible to these measurements "
+                             "(not fitted); not_identified: invisible to them. The covariance "
+                             "is in the JSON."))
+    combos = cal.get("combinations")
     if combos:
         blocks.append(Table("Identified only in combination", ("combination",),
                             tuple(Row((str(c),)) for c in combos)))
+    blocks += [Para(f"note: {n}", "note") for n in cal.get("notes", ())]
     return Section("one-robot", "One robot calibrated from its measurements", tuple(blocks))

@@ -78,12 +78,13 @@ def verdicts(data: dict) -> list:
     cal = data.get("calibration", {})
     val = cal.get("validation")
     if val and "accuracy_after_calibration" not in data:
-        spec = cal.get("spec_mm")
-        met = cal.get("spec_met")
+        spec, met = val.get("spec_mm"), val.get("spec_met")
         out.append(Verdict("Validated accuracy", {True: "met", False: "not_met"}.get(met, "not_shown"),
-                           f"{val.get('method', 'validation')}: mean {fmt_mm(val.get('mean_mm'))}, "
-                           f"RMS {fmt_mm(val.get('rms_mm'))}, max {fmt_mm(val.get('max_mm'))} mm"
-                           + (f" against {spec:g} mm" if spec is not None else "")))
+                           f"{val.get('metric', 'max')} error {fmt_mm(val.get('metric_mm'))} mm at "
+                           f"configurations the identification did not use "
+                           f"({val.get('method', 'validation')})"
+                           + (f", against the after-calibration spec {spec:g} mm" if spec is not None
+                              else "; the design gives no spec.after_calibration")))
     return out
 
 

@@ -1,6 +1,7 @@
 """`tolerance check`: batch checks for a design-review pipeline."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Optional
 
@@ -11,9 +12,10 @@ from .common import (
     _client,
     _progress,
     _run,
-    _write_results,
     app,
-    write_atomic,
+    check_outputs,
+    _write_results,
+    close_client,
 )
 from .summary import print_check
 
@@ -34,13 +36,16 @@ def check(designs: list[Path] = typer.Argument(..., help="design files (a shell 
               None, "--markdown", help="write a short Markdown summary here (a pull-request comment)"),
           scheduler: Optional[str] = typer.Option(
               None, "--scheduler", help="Dask scheduler address: one task per design"),
-          quiet: bool = typer.Option(False, "--quiet"),
-          debug: bool = typer.Option(False, "--debug")):
-    """Batch check for a design-review pipeline: every design's spec, and regressions against
-    a baseline. Exit 0 all pass, 1 a spec missed or a regression, 2 an invalid design file,
-    3 an internal error (the worst one wins)."""
+          quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress"),
+          debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
+    """Batch check of many designs for a design-review pipeline.
+
+    Every design's spec, and regressions against a baseline. Exit 0 all pass, 1 a
+    spec missed or a regression, 2 an invalid design file, 3 an internal error
+    (the worst one wins)."""
     def job():
         from ..checks import check_designs, junit_xml, load_baseline
+        check_outputs(json_out, junit, html_out, markdown)
         base = None
         if baseline is not None:
             try:
@@ -58,14 +63,12 @@ def check(designs: list[Path] = typer.Argument(..., help="design files (a shell 
             else:
                 res = check_designs(designs, **kw)
         finally:
-            if client is not None:
-                client.close()
-        _write_results(res, json_out, html_out)
+            close_client(client)
+        extra = {junit: None if junit is None else junit_xml(res)}
         if markdown is not None:
             from ..report_fleet import check_markdown
-            write_atomic(markdown, check_markdown(res))
-        if junit is not None:
-            write_atomic(junit, junit_xml(res))
+            extra[markdown] = check_markdown(res)
+        _write_results(res, json_out, html_out, extra=extra)
         if not quiet:
             print_check(res)
         return res["exit_code"]

@@ -30,9 +30,11 @@ def read_result(path: Path) -> dict:
 @app.command()
 def report(result: Path = typer.Argument(..., help="a JSON result (from --json)"),
            output: Path = typer.Option(..., "-o", "--output", help="the HTML report to write"),
-           debug: bool = typer.Option(False, "--debug")):
-    """Rebuild the HTML design report of a saved JSON result (any command's): the same page
-    as the command's own --html, apart from the date it was generated."""
+           debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
+    """Rebuild the HTML design report of a saved JSON result.
+
+    Any command's result: the same page as that command's own --html, apart from the date it
+    was generated."""
     def job():
         from datetime import datetime, timezone
 
