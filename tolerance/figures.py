@@ -213,9 +213,10 @@ def sobol(rows, fid: str, top: int = 15) -> str:
 
 # -- general ----------------------------------------------------------------------------------
 def hbars(labels, values, fid: str, xlabel: str, low=None, high=None, ref=None,
-          colours=None) -> str:
+          colours=None, mark=None, logx=False) -> str:
     """Horizontal bars in the given order, top first, with optional intervals
-    (low, high) and a reference line."""
+    (low, high; an open end drawn to the bar), a reference line (dashed) and a
+    mark (dotted); a log axis when asked and the values span a decade."""
     v = np.asarray(values, dtype=float)
     y = np.arange(v.size)[::-1]
     fig, ax = _fig(0.7 + 0.22 * v.size)
@@ -224,10 +225,18 @@ def hbars(labels, values, fid: str, xlabel: str, low=None, high=None, ref=None,
         lo = np.asarray([np.nan if a is None else a for a in low], dtype=float)
         hi = np.asarray([np.nan if a is None else a for a in high], dtype=float)
         xerr = np.nan_to_num(np.vstack([v - lo, hi - v]), nan=0.0).clip(min=0.0)
+    log = logx and np.all(v > 0) and v.max() > 10 * v.min()
+    if log:
+        ax.set_xscale("log")
+        if xerr is not None:
+            xerr[0] = np.minimum(xerr[0], 0.999 * v)
     ax.barh(y, v, color=colours or BLUE, xerr=xerr, error_kw={"elinewidth": 0.8, "capsize": 2})
     if ref is not None:
         ax.axvline(ref, color=RED, ls="--", lw=1)
-    ax.axvline(0, color="#444", lw=0.6)
+    if mark is not None:
+        ax.axvline(mark, color="#444", ls=":", lw=1)
+    if not log:
+        ax.axvline(0, color="#444", lw=0.6)
     ax.set_yticks(y, list(labels), fontsize=6.5)
     ax.set_xlabel(xlabel)
     fig.tight_layout()

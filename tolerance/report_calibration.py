@@ -114,52 +114,82 @@ def _studies(studies: dict, promise) -> list:
 def _contributors(inv) -> list:
     rms, share = inv["contributors_rms_mm"], inv["contributors_share"]
     keys = list(share)
-    out = [Figure("fig-left", figures.hbars([contributor_label(k) for k in keys],
-                                            [rms[k] for k in keys], "fig-left",
-                                            "RMS after calibration [mm]"),
-                  alt="Bar chart of what is left after calibration, per source.",
-                  caption="After calibration: the RMS each source leaves (their mean squares add "
-                          f"up to the total {fmt_mm_sig(rms['total'])} mm).")]
+    split = inv.get("after_split") or {}
+    if split.get("rms_mm"):            # the finer split: noise, each drive, quantisation, …
+        parts = [k for k in split["share"] if k != "total"]
+        out = [Figure("fig-left", figures.hbars(
+            [contributor_label(k) for k in parts], [100.0 * split["share"][k] for k in parts],
+            "fig-left", "share of the after-calibration mean square [%]"),
+            alt="Bar chart of what is left after calibration, per source.",
+            caption="After calibration: each source's share of the robots' mean-square error "
+                    f"(total {fmt_mm_sig(split['rms_mm'].get('total'))} mm RMS); cross terms are "
+                    "what the sources' correlations add.")]
+        out.append(Details("What is left, source by source", (Table(
+            "After calibration, source by source", ("source", "RMS (mm)", "share of the mean square"),
+            tuple(Row((contributor_label(k), _c(split["rms_mm"].get(k), fmt_mm_sig),
+                       _c(split["share"][k], fmt_share))) for k in parts)),)))
+    else:
+        out = [Figure("fig-left", figures.hbars([contributor_label(k) for k in keys],
+                                                [rms[k] for k in keys], "fig-left",
+                                                "RMS after calibration [mm]"),
+                      alt="Bar chart of what is left after calibration, per source.",
+                      caption="After calibration: the RMS each source leaves (their mean squares "
+                              f"add up to the total {fmt_mm_sig(rms['total'])} mm).")]
     rows = [Row((contributor_label(k), _c(rms[k], fmt_mm_sig), _c(share[k], fmt_share))) for k in keys]
     rows.append(Row(("total (the simulated robots)", _c(rms["total"], fmt_mm_sig), "")))
     out.append(Table("After calibration: what is left", ("origin", "RMS (mm)",
                                                          "share of the mean square"), tuple(rows),
                      note="RMS position error over the robots and the validation poses after "
                           "calibration; the shares add up to 100 %."))
-    per_tool = inv.get("per_tool") or {}
-    for tool, t in sorted(per_tool.items()):
-        if "contributors_rms_mm" in t:
-            tk = [k for k in t["contributors_rms_mm"] if k != "total"]
-            out.append(Figure(f"fig-left-{tool}", figures.hbars(
-                [contributor_label(k) for k in tk], [t["contributors_rms_mm"][k] for k in tk],
-                f"fig-left-{tool}", "RMS after calibration [mm]"),
-                alt=f"What is left after calibration at tool {tool}, per source.",
-                caption=f"Tool {tool}: what is left after calibration, per source."))
+    for tool, t in sorted((inv.get("per_tool") or {}).items()):
+        tr = t.get("contributors_rms_mm") or {}
+        tk = [k for k in tr if k != "total"]
+        if tk:
+            fid = f"fig-left-{len(out)}"
+            out.append(Figure(fid, figures.hbars([contributor_label(k) for k in tk],
+                                                 [tr[k] for k in tk], fid,
+                                                 "RMS after calibration [mm]"),
+                              alt=f"What is left after calibration at tool {tool}, per source.",
+                              caption=f"Tool {tool}: the RMS each source leaves after calibration"
+                                      + (f" (total {fmt_mm_sig(tr['total'])} mm)" if "total" in tr
+                                         else "") + "."))
     return out
 
 
-def _factors(factors) -> list:
+def _pct(v):
+    return "—" if v is None else f"{v:+.1f} %"
+
+
+def _factors(factors, settings=None, promise=None) -> list:
     if not factors:
         return []
     labels = [f.get("change") or f.get("factor") for f in factors]
-    vals = [f.get("change_rms_pct") for f in factors]
-    out = [Figure("fig-factors", figures.hbars(labels, [0.0 if v is None else v for v in vals],
-                                               "fig-factors", "change of the RMS after calibration [%]"),
-                  alt="Bar chart of what each thing a manufacturer can buy changes in the RMS "
-                      "after calibration.",
-                  caption="What to buy: the change of the after-calibration RMS each factor brings "
-                          "on the same robots (negative: better).")]
-    rows = tuple(Row((f.get("change") or f.get("factor"), f.get("factor", ""),
-                      _c(f.get("change_rms_pct"), lambda v: "—" if v is None else f"{v:+.1f} %"),
-                      _c(f.get("after_rms_mm"), fmt_mm_sig), _c(f.get("after_p95_mm"), fmt_mm_sig),
-                      _c(f.get("figure_mm"), fmt_mm_sig),
-                      fmt_interval(*(f.get("figure_ci_mm") or (None, None))),
-                      f.get("verdict", "")), kind=f.get("verdict", ""))
-                 for f in factors)
+    fig = [f.get("figure_mm") for f in factors]
+    ci = [f.get("figure_ci_mm") or (None, None) for f in factors]
+    base = ((settings or {}).get("base") or {}).get("figure_mm")
+    svg = figures.hbars(labels, [0.0 if v is None else v for v in fig], "fig-factors",
+                        "spec figure after calibration [mm]", low=[c[0] for c in ci],
+                        high=[c[1] for c in ci], ref=promise, mark=base, logx=True,
+                        colours=[figures.GREY if f.get("saving") else figures.BLUE for f in factors])
+    out = [Figure("fig-factors", svg,
+                  alt="Bar chart of the after-calibration spec figure each change would give, "
+                      "with its interval.",
+                  caption="What to buy: the after-calibration figure "
+                          + (f"({settings['figure']}) " if settings and settings.get("figure") else "")
+                          + "with each change, on the same robots; bars: 95 % interval; dotted: "
+                            "today's design; dashed: the promise; grey: savings.")]
+    rows = tuple(Row((f.get("change") or f.get("factor"),
+                      _c(f.get("change_rms_pct"), _pct), _c(f.get("after_rms_mm"), fmt_mm_sig),
+                      _c(f.get("after_p95_mm"), fmt_mm_sig), _c(f.get("figure_mm"), fmt_mm_sig),
+                      fmt_interval(*ci_), _c((f.get("simulated") or {}).get("change_rms_pct"), _pct),
+                      f.get("verdict", "").replace("_", " ")))
+                 for f, ci_ in zip(factors, ci))
     out.append(Table("What to buy, ranked (largest gain first, then the savings)",
-                     ("change", "factor", "RMS change", "RMS after (mm)", "P95 after (mm)",
-                      "spec figure (mm)", "95 % interval", "verdict"), rows, left=2, trailing=1,
-                     sortable=True))
+                     ("change", "RMS change", "RMS after (mm)", "P95 after (mm)",
+                      "spec figure (mm)", "95 % interval", "simulated RMS change", "verdict"),
+                     rows, left=1, trailing=1, sortable=True,
+                     note="Recombined to first order from each robot's sources; the top ones "
+                          "confirmed by a simulation (simulated RMS change)."))
     return out
 
 
@@ -224,7 +254,9 @@ def inverse_section(data: dict) -> Optional[Section]:
         return None
     inv = data["inverse"]
     settings = inv.get("settings", {})
-    blocks = _contributors(inv) + _factors(inv.get("factors"))
+    promise = (inv.get("after") or {}).get("spec_mm")
+    blocks = _contributors(inv) + _factors(inv.get("factors"), (inv.get("after_split") or {})
+                                           .get("settings"), promise)
     blocks += _recommendations(data["recommendations"], settings)
     blocks += [Para(f"note: {n}", "note") for n in inv.get("notes", ())]
     blocks.append(Para(loosen_check_sentence(inv.get("loosen_check"), settings, inv.get("after")),

@@ -41,7 +41,7 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
                                                  help="leave outlying measurements out"),
               json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
               html_out: Optional[Path] = typer.Option(None, "--html",
-                                                      help="HTML report (with --measurements)"),
+                                                      help="write the HTML report here"),
               export_parameters: Optional[Path] = typer.Option(
                   None, "--export-parameters", help="identified.yaml (with --measurements)"),
               export_urdf: Optional[Path] = typer.Option(
@@ -66,7 +66,7 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
                                       html_out=html_out, export_parameters=export_parameters,
                                       export_urdf=export_urdf, quiet=quiet)
         only = [o for o, v in (("--validate", validate), ("--drop-outliers", drop_outliers),
-                               ("--html", html_out), ("--export-parameters", export_parameters),
+                               ("--export-parameters", export_parameters),
                                ("--export-urdf", export_urdf)) if v]
         if only:
             raise InputError(f"{', '.join(only)}: only with --measurements (a measured robot)")
