@@ -23,6 +23,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 from scipy.stats import spearmanr
 
+from tolerance.distribution import distribution_summary
 from tolerance.propagate import robot_metric
 from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
 from tolerance.stats import quantile_estimate, wilson_interval, yield_judgement
@@ -31,7 +32,7 @@ from tolerance.transforms import homogeneous, rot_x, rot_y
 from .identify import identify, identify_population, tool_poses
 from .physical import compliance_model, encoder_resolutions, gravity_model
 from .poses import select_poses
-from .simulate import simulate_measurements, true_positions
+from .simulate import simulate_measurements
 
 MASS_TOLERANCE = 0.05      # true link masses differ from the model's by ±5 % (uniform)
 PAYLOAD_TOLERANCE = 0.10   # and the payload by ±10 %
@@ -91,6 +92,7 @@ def accuracy_block(errors, metric="max", spec=None, yield_required=None, *, look
         k = int(np.count_nonzero(per_robot <= spec))
         y = wilson_interval(k, per_robot.size)
         out.update({"spec_mm": spec * 1e3, "yield": y.value, "yield_ci": [y.low, y.high]})
+        out["distribution"] = distribution_summary(per_robot * 1e3)   # for the report
         if yield_required is not None:
             out["yield_required"] = yield_required
             out.update(yield_judgement(k, per_robot.size, yield_required, looks=looks))

@@ -83,6 +83,8 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             seed: Optional[int] = typer.Option(None, "--seed", min=0, max=MAX_SEED, help="random seed"),
             json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
             html_out: Optional[Path] = typer.Option(None, "--html", help="write the HTML design report here"),
+            json_robots: bool = typer.Option(
+                False, "--json-robots", help="also every simulated robot's metric in the JSON"),
             sensitivity: Optional[bool] = typer.Option(
                 None, "--sensitivity/--no-sensitivity",
                 help="Sobol sensitivity (default: when the design asks for it)"),
@@ -144,7 +146,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                 res = run(d, **kw)
         finally:
             close_client(client)
-        data = res.to_dict()
+        data = res.to_dict(robots=json_robots)
         cal = None
         if with_calibration and d.calibration is None:
             raise InputError(f"{design}: --calibration needs a `calibration` section")

@@ -1,7 +1,6 @@
 """`tolerance check`: batch checks for a design-review pipeline."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Optional
 
@@ -15,8 +14,8 @@ from .common import (
     ALLOW_LARGE_HELP,
     app,
     check_outputs,
+    _write_results,
     close_client,
-    write_outputs,
 )
 from .summary import print_check
 
@@ -32,6 +31,9 @@ def check(designs: list[Path] = typer.Argument(..., help="design files (a shell 
               False, "--calibration", help="also judge the after-calibration promise"),
           json_out: Optional[Path] = typer.Option(None, "--json", help="write the batch result here"),
           junit: Optional[Path] = typer.Option(None, "--junit", help="write JUnit XML here"),
+          html_out: Optional[Path] = typer.Option(None, "--html", help="write the HTML report here"),
+          markdown: Optional[Path] = typer.Option(
+              None, "--markdown", help="write a short Markdown summary here (a pull-request comment)"),
           scheduler: Optional[str] = typer.Option(
               None, "--scheduler", help="Dask scheduler address: one task per design"),
           allow_large: bool = typer.Option(False, "--allow-large", help=ALLOW_LARGE_HELP),
@@ -44,7 +46,7 @@ def check(designs: list[Path] = typer.Argument(..., help="design files (a shell 
     (the worst one wins)."""
     def job():
         from ..checks import check_designs, junit_xml, load_baseline
-        check_outputs(json_out, junit)
+        check_outputs(json_out, junit, html_out, markdown)
         base = None
         if baseline is not None:
             try:
@@ -64,9 +66,11 @@ def check(designs: list[Path] = typer.Argument(..., help="design files (a shell 
                 res = check_designs(designs, **kw)
         finally:
             close_client(client)
-        write_outputs({json_out: None if json_out is None else
-                       json.dumps(res, indent=1, allow_nan=False),
-                       junit: None if junit is None else junit_xml(res)})
+        extra = {junit: None if junit is None else junit_xml(res)}
+        if markdown is not None:
+            from ..report_fleet import check_markdown
+            extra[markdown] = check_markdown(res)
+        _write_results(res, json_out, html_out, extra=extra)
         if not quiet:
             print_check(res)
         return res["exit_code"]
