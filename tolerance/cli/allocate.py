@@ -49,8 +49,10 @@ def allocate(design: Path = typer.Argument(..., help="design.yaml with tolerance
                                                      help="write the HTML design report here"),
              quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress"),
              debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
-    """Allocation: the widest, cheapest bands (tolerances.costs) that keep every binding
-    spec, with and without calibration, simulated at their edge."""
+    """The cheapest tolerance bands that keep every binding spec, simulated at their edge.
+
+    The widest, cheapest bands (tolerances.costs) that keep every binding spec, with
+    and without calibration, each active constraint simulated at its limit."""
     def job():
         from threadpoolctl import threadpool_limits
 
