@@ -31,9 +31,10 @@ from typing import Annotated, Literal, Optional, Union, get_args, get_origin
 import numpy as np
 import yaml
 from pydantic import (BaseModel, ConfigDict, Field, PlainValidator, StrictBool, TypeAdapter,
-                      ValidationError, field_validator, model_validator)
+                      ValidationError, WithJsonSchema, field_validator, model_validator)
 
-from . import units
+from . import limits, units
+from .limits import FileTooLarge, read_limited
 from .kinematics import KinematicModel, pose_from_xyz_rpy
 from .tolerances import ToleranceInput, ToleranceSet
 from .yamlload import DesignLoader, DuplicateKeyError, line_of, load, path_to
@@ -54,7 +55,38 @@ def param_kind(param: str) -> str:
 
 # ---------------------------------------------------------------- value types
 def _shown(value) -> str:
-    return f"'{value}'" if isinstance(value, str) else repr(value)
+    # control characters escaped: a message is one line, and no terminal codes
+    if isinstance(value, str):
+        return f"'{value}'" if value.isprintable() else repr(value)
+    return repr(value)
+
+
+# JSON Schema of the values as a design file writes them (`tolerance schema`):
+# the validators above are plain functions, which pydantic cannot describe.
+_NUM = r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
+_UNUM = r"(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
+_UNIT_TEXT = r"[^0-9\s+/±.-].*"        # a unit starts with a letter, µ, %, ° or (
+QUANTITY_PATTERN = rf"^\s*{_NUM}\s*(?:{_UNIT_TEXT})?$"
+TOLERANCE_PATTERN = (rf"^\s*(?:(?:±|\+/-)\s*{_UNUM}|{_UNUM}|[+-]{_UNUM}\s*/\s*[+-]{_UNUM})"
+                     rf"\s*(?:{_UNIT_TEXT})?$")
+
+
+def _json(schema: dict):
+    return WithJsonSchema(schema)
+
+
+def _quantity_schema(dimension, *, positive=False, nonnegative=False) -> dict:
+    d = units.DIMENSIONS[dimension]
+    number = {"type": "number"}
+    if positive:
+        number["exclusiveMinimum"] = 0
+    elif nonnegative:
+        number["minimum"] = 0
+    extra = f" (lengths in {', '.join(dict.fromkeys(units.LENGTH_UNITS.values()))})" \
+        if dimension == "length" else ""
+    return {"anyOf": [{"type": "string", "pattern": QUANTITY_PATTERN}, number],
+            "description": f"{d.what} with its unit, such as {d.example}{extra}; a bare "
+                           f"number takes the unit of the nearest `units:` block"}
 
 
 def _quantity(dimension, *, positive=False, nonnegative=False):
@@ -66,14 +98,25 @@ def _quantity(dimension, *, positive=False, nonnegative=False):
         if nonnegative and not si >= 0:
             raise ValueError(f"must not be negative, got {_shown(value)}")
         return value
-    return Annotated[Union[str, float, int], PlainValidator(check)]
+    return Annotated[Union[str, float, int], PlainValidator(check),
+                     _json(_quantity_schema(dimension, positive=positive,
+                                            nonnegative=nonnegative))]
+
+
+def _tolerance_schema(kind) -> dict:
+    example = "'±0.05 mm' or '+0.2/-0.1 mm'" if kind == "length" else \
+        "'±30 arcsec' or '+0.02/-0.01 deg'"
+    return {"anyOf": [{"type": "string", "pattern": TOLERANCE_PATTERN},
+                      {"type": "number", "minimum": 0}],
+            "description": f"{'a length' if kind == 'length' else 'an angle'} tolerance such as "
+                           f"{example}; 0 removes the parameter"}
 
 
 def _tolerance(kind):
     def check(value):
         units.parse_tolerance(value, kind)
         return value
-    return Annotated[Union[str, float, int], PlainValidator(check)]
+    return Annotated[Union[str, float, int], PlainValidator(check), _json(_tolerance_schema(kind))]
 
 
 def _feature_tolerance(value):
@@ -89,7 +132,10 @@ def _number_or_quantity(value):
 
 
 def _unit(dimension):
-    return Annotated[str, PlainValidator(lambda v: units.check_unit(v, dimension))]
+    what = "length unit: m, cm, mm, µm, nm, in or thou" if dimension == "length" else \
+        "angle unit such as deg, arcmin, arcsec, rad or mrad"
+    return Annotated[str, PlainValidator(lambda v: units.check_unit(v, dimension)),
+                     _json({"type": "string", "description": f"the {what}"})]
 
 
 Length = _quantity("length")
@@ -105,9 +151,18 @@ Acceleration = _quantity("acceleration", positive=True)
 Fraction = _quantity("fraction", nonnegative=True)
 LengthTolerance = _tolerance("length")
 AngleTolerance = _tolerance("angle")
-FeatureTolerance = Annotated[Union[str, float, int], PlainValidator(_feature_tolerance)]
-JointValue = Annotated[Union[str, float, int], PlainValidator(_number_or_quantity)]
-Coefficient = Annotated[Union[str, float, int], PlainValidator(_number_or_quantity)]
+FeatureTolerance = Annotated[Union[str, float, int], PlainValidator(_feature_tolerance),
+                             _json({"anyOf": [{"type": "string", "pattern": TOLERANCE_PATTERN},
+                                              {"type": "number", "minimum": 0}],
+                                    "description": "a length or angle tolerance such as "
+                                                   "'±0.05 mm' or '±20 arcsec'"})]
+_NUMBER_OR_QUANTITY = _json({"anyOf": [{"type": "number"},
+                                       {"type": "string", "pattern": QUANTITY_PATTERN}],
+                             "description": "a number, or a quantity such as '90 deg'"})
+JointValue = Annotated[Union[str, float, int], PlainValidator(_number_or_quantity),
+                       _NUMBER_OR_QUANTITY]
+Coefficient = Annotated[Union[str, float, int], PlainValidator(_number_or_quantity),
+                        _NUMBER_OR_QUANTITY]
 Name = Annotated[str, Field(min_length=1, strict=True)]
 Real = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 PositiveFloat = Annotated[float, Field(gt=0, strict=True, allow_inf_nan=False)]
@@ -126,7 +181,15 @@ def _whole(value, minimum: int) -> int:
     return value
 
 
-Count = Annotated[int, PlainValidator(lambda v: _whole(v, 1))]
+def _whole_schema(minimum, maximum=None, what="a whole number") -> dict:
+    # YAML 1.2 reads 1e4 as a float: a whole number, not only an integer
+    out = {"type": "number", "multipleOf": 1, "minimum": minimum, "description": what}
+    if maximum is not None:
+        out["maximum"] = maximum
+    return out
+
+
+Count = Annotated[int, PlainValidator(lambda v: _whole(v, 1)), _json(_whole_schema(1))]
 # The counter-based generators key a stream by seed and stream id in 64 bits
 # (deviates.stream_key) and the kernels take it as a signed int64.
 MAX_SEED = (1 << 62) - 1
@@ -139,8 +202,9 @@ def _seed(value):
     return value
 
 
-Seed = Annotated[int, PlainValidator(_seed)]
-NonNegativeInt = Annotated[int, PlainValidator(lambda v: _whole(v, 0))]
+Seed = Annotated[int, PlainValidator(_seed),
+                 _json(_whole_schema(0, MAX_SEED, "the random seed, 0 … 2^62 - 1"))]
+NonNegativeInt = Annotated[int, PlainValidator(lambda v: _whole(v, 0)), _json(_whole_schema(0))]
 
 
 def _yield(value):
@@ -159,7 +223,8 @@ def _power_of_two(value):
     return value
 
 
-PowerOfTwo = Annotated[int, PlainValidator(_power_of_two)]
+PowerOfTwo = Annotated[int, PlainValidator(_power_of_two),
+                       _json(_whole_schema(1, what="a power of two such as 1024"))]
 
 
 def _schema_version(value):
@@ -355,10 +420,30 @@ class MassBlock(_Model):
         return _with_units(data, {"com": "length"}, _block_units(data))
 
 
+class MountTolerance(_Model):
+    """A used tool's own mount error δ_u (inputs tools.<u>.da …)."""
+    dalpha: Optional[AngleTolerance] = None
+    dbeta: Optional[AngleTolerance] = None
+    dgamma: Optional[AngleTolerance] = None
+    da: Optional[LengthTolerance] = None
+    db: Optional[LengthTolerance] = None
+    dc: Optional[LengthTolerance] = None
+    distribution: Optional[Distribution] = None
+    k: Optional[PositiveFloat] = None
+
+
+class UsedToolBlock(Placement):
+    """A tool the robot is used with, on the flange like `robot.tool`."""
+    mount: MountTolerance = MountTolerance()
+    tcp_calibration: Literal["none", "position"] = "none"
+    tcp_noise: Optional[NonNegativeLength] = None
+
+
 class Robot(_Model):
     kinematics: Kinematics
     base: Optional[Placement] = None
     tool: Optional[Placement] = None
+    tools: dict[Name, UsedToolBlock] = {}
     gravity: GravityBlock = GravityBlock()
     masses: dict[Name, MassBlock] = {}
     payload: Optional[MassBlock] = None
@@ -478,7 +563,11 @@ class WorkspaceBlock(_Model):
 class SpecBlock(_Model):
     accuracy: PositiveLength
     metric: Literal["max", "rms", "p95"] = "max"
-    yield_: Annotated[Union[float, str], PlainValidator(_yield)] = Field(0.9973, alias="yield")
+    yield_: Annotated[Union[float, str], PlainValidator(_yield), _json(
+        {"anyOf": [{"type": "number", "exclusiveMinimum": 0, "maximum": 1},
+                   {"type": "string", "pattern": QUANTITY_PATTERN}],
+         "description": "the share of robots that must meet the accuracy, such as 0.9973 "
+                        "or '99.73 %'"})] = Field(0.9973, alias="yield")
     after_calibration: Optional[PositiveLength] = None
     regression_margin: Optional[Fraction] = None
     applies_to: Literal["both", "calibrated", "uncalibrated"] = "both"
@@ -551,6 +640,8 @@ class CalibrationBlock(_Model):
     identify_compliance: StrictBool = False
     validation_poses: Count = 1000
     robots: Count = 1000
+    max_robots: Count = 4096       # cap of the growing calibrated population
+    tool: Literal["tool"] = "tool"  # the measured point: robot.tool
 
     @model_validator(mode="after")
     def _orientation_noise_for_pose(self):
@@ -562,7 +653,8 @@ class CalibrationBlock(_Model):
 class DesignFile(_Model):
     """design.yaml, schema version 1, as written (lengths in the file's units)."""
 
-    schema_version: Annotated[int, PlainValidator(_schema_version)]
+    schema_version: Annotated[int, PlainValidator(_schema_version),
+                              _json({"const": SCHEMA_VERSION})]
     name: Name
     robot: Robot
     drives: dict[Name, DriveBlock] = {}
@@ -572,6 +664,18 @@ class DesignFile(_Model):
     spec: SpecBlock
     analysis: AnalysisBlock = AnalysisBlock()
     calibration: Optional[CalibrationBlock] = None
+
+
+def design_json_schema() -> dict:
+    """The JSON Schema (2020-12) of design.yaml as a file writes it: values as
+    numbers or strings with their units, tolerances in their ± and +a/-b
+    forms; for editors that complete and check a design as it is typed."""
+    schema = DesignFile.model_json_schema(by_alias=True)
+    schema = {"$schema": "https://json-schema.org/draft/2020-12/schema",
+              "$id": f"https://robot-tolerance/design.schema.v{SCHEMA_VERSION}.json",
+              **schema}
+    schema["title"] = f"design.yaml, schema version {SCHEMA_VERSION}"
+    return schema
 
 
 # ---------------------------------------------------------------- SI results
@@ -690,6 +794,7 @@ class Calibration:
     identify_compliance: bool
     validation_poses: int
     robots: int
+    max_robots: int = 4096                 # the population grows up to it (decisions.grow)
 
 
 def _standard_gravity():
@@ -715,6 +820,8 @@ class Design:
     base_bearing: Optional[BaseBearing] = None
     calibration: Optional[Calibration] = None
     costs: dict = field(default_factory=dict)   # 'length' | 'angle' | input name → Cost, CostOptions
+    tools: tuple = ()                      # tools.UsedTool per robot.tools entry
+    tool_mounts: Optional[ToleranceSet] = None   # their mount inputs tools.<u>.*
 
 
 # ---------------------------------------------------------------- errors
@@ -967,6 +1074,33 @@ def _build_model(robot: Robot, design_dir: Path, err: _Errors):
                      limits=limits, joint_names=names, base=base, tool=tool)
 
 
+def _names_model(data, design_dir: Path, err):
+    """The kinematic model of a robot section that failed validation, for its
+    names only: built from the kinematics block when that validates (base and
+    tool left out), else the names the block's joint list implies."""
+    kin_data = _mapping(data, "robot", "kinematics")
+    try:
+        kin = TypeAdapter(Kinematics).validate_python(kin_data)
+    except ValidationError:
+        kin = None
+    if kin is not None:
+        return _build_model(Robot.model_construct(kinematics=kin, base=None, tool=None),
+                            design_dir, err)
+    joints, links = kin_data.get("joints"), kin_data.get("links")
+    if kin_data.get("convention") in ("dh", "mdh") and isinstance(joints, list) and joints:
+        n = len(joints)
+    elif kin_data.get("convention") == "shape" and isinstance(links, list) and len(links) >= 2:
+        n = len(links) - 1
+    else:
+        return None
+    given = joints if isinstance(joints, list) and len(joints) == n else [None] * n
+    names = [j["name"] if isinstance(j, dict) and isinstance(j.get("name"), str) and j["name"]
+             else f"J{i + 1}" for i, j in enumerate(given)]
+    return types.SimpleNamespace(
+        n_joints=n, aliases={}, joint_names=tuple(names),
+        transform_names=tuple(["base"] + [f"link{i}" for i in range(1, n)] + ["tool"]))
+
+
 def _transform(model, name) -> Optional[str]:
     """Canonical transform name of `name` (aliases allowed), or None."""
     canonical = model.aliases.get(name, name)
@@ -978,7 +1112,12 @@ def _link_index(model) -> dict:
     and, for URDF robots, the link names)."""
     n = model.n_joints
     index = {f"link{i}": i for i in range(1, n + 1)}
+    # a centre of mass is given in the joint's frame: only the link that is
+    # that frame (a group's first), not the fixed-joint links folded into it
+    heads = {g[0] for g in getattr(model, "link_groups", ())}
     for alias, canonical in model.aliases.items():
+        if heads and alias not in heads:
+            continue
         index.setdefault(alias, n if canonical == "tool"
                          else model.transform_names.index(canonical))
     return index
@@ -1114,6 +1253,38 @@ def _build_tolerances(tol: Tolerances, model, err):
     return ToleranceSet(tuple(inputs), tuple(model.param_names)), costs
 
 
+def _build_tools(robot: Robot, tol, err):
+    """UsedTool per `robot.tools` entry (placement relative to the measured
+    tool frame) and the ToleranceSet of their mounts (own parameters
+    tools.<u>.dalpha … dc; `tolerances.default` does not reach them)."""
+    from .tools import UsedTool
+    default = (tol.default if tol is not None else None) or DefaultTolerance()
+    T_tool = _pose(robot.tool) if robot.tool is not None else np.eye(4)
+    tools, inputs, params = [], [], []
+    for name, block in robot.tools.items():
+        if "." in name:
+            err.add(("robot", "tools", name), f"a tool name must not contain '.', got {name!r}")
+            continue
+        m = block.mount
+        dist = m.distribution or default.distribution
+        k = default.k if m.k is None else m.k
+        for p in PARAMS:
+            pname = f"tools.{name}.{p}"
+            params.append(pname)
+            text = getattr(m, p)
+            if text is None:
+                continue
+            kind = param_kind(p)
+            low, high = units.parse_tolerance(text, kind)
+            if (low, high) != (0.0, 0.0):
+                inputs.append(ToleranceInput(pname, kind, dist, low, high, k=k,
+                                             coefficients={pname: 1.0}, text=str(text)))
+        tools.append(UsedTool(name, np.linalg.solve(T_tool, _pose(block)), len(tools),
+                              block.tcp_calibration,
+                              0.0 if block.tcp_noise is None else _si(block.tcp_noise, "length")))
+    return tuple(tools), ToleranceSet(tuple(inputs), tuple(params))
+
+
 def _input_costs(given, inputs, err) -> dict:
     """tolerances.costs.inputs: name → Cost (a + b/t) or CostOptions."""
     by_name = {inp.name: inp for inp in inputs}
@@ -1225,7 +1396,7 @@ def _build_calibration(cal: CalibrationBlock, model, err) -> Calibration:
         candidates=cal.poses.candidates,
         limits=_narrowed_limits(model, cal.limits, ("calibration", "limits"), err),
         identify_compliance=cal.identify_compliance,
-        validation_poses=cal.validation_poses, robots=cal.robots)
+        validation_poses=cal.validation_poses, robots=cal.robots, max_robots=cal.max_robots)
 
 
 def _build_analysis(an: AnalysisBlock, workspace: Optional[WorkspaceBlock], err) -> Analysis:
@@ -1261,6 +1432,12 @@ def _build(data: dict, sections: dict, design_dir: Path, err: _Errors) -> dict:
     model = None if robot is None else _build_model(robot, design_dir, err)
     if model is not None:
         _check_names(data, model, err)
+    elif robot is None:
+        # robot has errors of its own (a mass, the tool): its kinematics still
+        # tell which names exist, so a wrong name is reported in the same pass
+        names = _names_model(data, design_dir, err)
+        if names is not None:
+            _check_names(data, names, err)
     if "spec" in sections:
         out["spec"] = _build_spec(sections["spec"])
     if "analysis" in sections:
@@ -1276,6 +1453,8 @@ def _build(data: dict, sections: dict, design_dir: Path, err: _Errors) -> dict:
         out["payload"] = _point_mass("payload", model.n_joints, robot.payload)
     if "tolerances" in sections:
         out["tolerances"], out["costs"] = _build_tolerances(sections["tolerances"], model, err)
+    if robot.tools:
+        out["tools"], out["tool_mounts"] = _build_tools(robot, sections.get("tolerances"), err)
     if "workspace" in sections:
         ws = sections["workspace"]
         out["workspace"] = Workspace(ws.poses, ws.sampling, _narrowed_limits(
@@ -1313,9 +1492,12 @@ def _valid_sections(data: dict) -> dict:
 
 
 def _read(path: Path, shown: str):
-    """(text, sha256) of the file, or DesignError."""
+    """(text, sha256) of the file, or DesignError; a file beyond
+    `limits.DESIGN_YAML` is refused before it is read."""
     try:
-        raw = path.read_bytes()
+        raw = read_limited(path, limits.DESIGN_YAML, "a design file")
+    except FileTooLarge as e:
+        raise DesignError(shown, [("", None, str(e))]) from None
     except FileNotFoundError:
         raise DesignError(shown, [("", None, "design file not found")]) from None
     except IsADirectoryError:
@@ -1340,6 +1522,14 @@ def _parse(text: str, shown: str):
         path = path_to(yaml.compose(text, Loader=DesignLoader), e.problem_mark) or ()
         problem = e.problem.replace("found duplicate key", "duplicate key")
         raise DesignError(shown, [(_dotted(path), e.problem_mark.line + 1, problem)]) from None
+    except yaml.reader.ReaderError as e:
+        # no mark: the reader checks the characters before any parsing
+        line = text.count("\n", 0, e.position) + 1
+        column = e.position - text.rfind("\n", 0, e.position)
+        code = e.character if isinstance(e.character, int) else ord(e.character)
+        what = "a NUL byte (is this a binary file?)" if code == 0 else f"the character U+{code:04X}"
+        raise DesignError(shown, [("", line, f"{what} is not allowed in YAML (column {column})")]) \
+            from None
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
         context = f" ({e.context})" if e.context else ""
@@ -1388,4 +1578,25 @@ def load_design(path) -> Design:
         rows = [(_dotted(p), line_of(root, p), m) for p, m in problems]
         rows.sort(key=lambda r: r[1] or 0)
         raise DesignError(shown, rows)
+    for p, message in _doubts(data, built):
+        _warn(shown, line_of(root, p), _dotted(p), message)
     return Design(name=raw.name, path=path, sha256=sha256, raw=raw, **built)
+
+
+def _doubts(data, built) -> list:
+    """(path, message) of what is valid but probably not meant: no non-zero
+    tolerance at all, a revolute joint's limits beyond one turn either way."""
+    out = []
+    if built["tolerances"].n_inputs == 0:
+        out.append((("tolerances",), "every tolerance is zero or none is given: each simulated "
+                                      "robot is the nominal one, and only the drives (if "
+                                      "any) make an error"))
+    model = built["model"]
+    for i, (t, (lo, hi)) in enumerate(zip(model.joint_types, model.limits)):
+        if t == "revolute" and max(abs(lo), abs(hi)) > math.pi * (2 + 1e-9):
+            path = ("robot", "kinematics", "file") if model.convention == "urdf" \
+                else ("robot", "kinematics", "joints", i, "limits")
+            out.append((path, f"joint {model.joint_names[i]!r} turns beyond ±360° "
+                              f"([{math.degrees(lo):g}°, {math.degrees(hi):g}°]): the poses "
+                              f"sample the same angles again past one turn"))
+    return out

@@ -36,8 +36,7 @@ def test_analyse_sensitivity_runs_sobol_after_calibration(tmp_path):
     assert top["name"] == NON_TOLERANCE and top["linear_share"] > 0.999
     assert "Sensitivity after calibration" in r.output
     assert "What to buy" in r.output
-    # the report says the best change in words, with the JSON's numbers
+    # the report ranks the changes of the JSON
     best = next(f for f in data["inverse"]["factors"] if not f["saving"])
     page = html.read_text()
-    assert "What to buy: changes, on the same robots after calibration" in page
-    assert f"Best: {best['change']}: " in page
+    assert "What to buy, ranked" in page and best["change"] in page

@@ -8,7 +8,7 @@ only with --debug), 130 interrupted (SIGINT, Ctrl-C), 143 terminated (SIGTERM).
 from __future__ import annotations
 
 # each module registers its commands on `app`
-from . import allocate, analyse, asbuilt, basic, calibrate, check  # noqa: F401
+from . import allocate, analyse, asbuilt, basic, calibrate, check, report  # noqa: F401
 from .common import (EXIT_INPUT, EXIT_INTERNAL, EXIT_MET, EXIT_NOT_MET, InputError, app,  # noqa: F401
                      main, write_atomic, write_outputs)
 from .analyse import add_calibration  # noqa: F401

@@ -16,7 +16,7 @@ from .common import (
     _write_results,
     app,
 )
-from .report_tables import allocation_tables, with_tables
+from .report_tables import allocation_sections, with_sections
 from .summary import print_allocation_at_edge
 
 
@@ -28,8 +28,10 @@ def allocate(design: Path = typer.Argument(..., help="design.yaml with tolerance
                                                      help="write the HTML design report here"),
              quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress"),
              debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
-    """Allocation: the widest, cheapest bands (tolerances.costs) that keep every binding
-    spec, with and without calibration, simulated at their edge."""
+    """The cheapest tolerance bands that keep every binding spec, simulated at their edge.
+
+    The widest, cheapest bands (tolerances.costs) that keep every binding spec, with
+    and without calibration, each active constraint simulated at its limit."""
     def job():
         from threadpoolctl import threadpool_limits
 
@@ -74,7 +76,7 @@ def allocate(design: Path = typer.Argument(..., help="design.yaml with tolerance
 
         def view(when):
             from ..report import build_view
-            return with_tables(build_view(data, when), allocation_tables(alloc))
+            return with_sections(build_view(data, when), allocation_sections(alloc))
         _write_results(data, json_out, html_out, view)
         if not quiet:
             print_allocation_at_edge(alloc)

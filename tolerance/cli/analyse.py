@@ -12,7 +12,9 @@ from .common import (
     EXIT_MET,
     EXIT_NOT_MET,
     InputError,
+    ALLOW_LARGE_HELP,
     _client,
+    check_budget,
     check_outputs,
     close_client,
     _progress,
@@ -81,6 +83,8 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             seed: Optional[int] = typer.Option(None, "--seed", min=0, max=MAX_SEED, help="random seed"),
             json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
             html_out: Optional[Path] = typer.Option(None, "--html", help="write the HTML design report here"),
+            json_robots: bool = typer.Option(
+                False, "--json-robots", help="also every simulated robot's metric in the JSON"),
             sensitivity: Optional[bool] = typer.Option(
                 None, "--sensitivity/--no-sensitivity",
                 help="Sobol sensitivity (default: when the design asks for it)"),
@@ -103,15 +107,16 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             geometry_only: bool = typer.Option(
                 False, "--geometry-only",
                 help="leave out drive compliance, bearing tilt and encoder quantisation"),
+            allow_large: bool = typer.Option(False, "--allow-large", help=ALLOW_LARGE_HELP),
             identified: Optional[Path] = typer.Option(
                 None, "--identified", help="identified.yaml of one calibrated robot: that robot "
                                            "over the workspace instead of a population"),
             quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress bar"),
             debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
-    """Accuracy of the robots built to the design, before and after calibration.
+    """Monte-Carlo accuracy of robots built to the design, and once calibrated.
 
-    Forward Monte Carlo; with a `calibration` section also the simulated calibration and
-    the inverse mode (unless --no-calibration)."""
+    With a `calibration` section, also the simulated calibration and the inverse
+    mode (unless --no-calibration)."""
     def job():
         if identified is not None:
             from .measured import analyse_identified
@@ -129,6 +134,10 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
         if client is not None:
             kw["client"] = client
         try:
+            check_budget(d, allow_large=allow_large, client=client, quiet=quiet, samples=samples,
+                         sensitivity=sensitivity, sobol_n=sobol_n,
+                         calibration=d.calibration is not None if with_calibration is None
+                         else with_calibration)
             bar, cb = _progress(quiet)
             if bar:
                 with bar:
@@ -137,7 +146,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                 res = run(d, **kw)
         finally:
             close_client(client)
-        data = res.to_dict()
+        data = res.to_dict(robots=json_robots)
         cal = None
         if with_calibration and d.calibration is None:
             raise InputError(f"{design}: --calibration needs a `calibration` section")
@@ -150,10 +159,8 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                                              (sobol_n or True))
             add_calibration(data, cal, inv)
         from ..report import build_view
-        from .report_tables import factor_tables, with_tables
         _write_results(data, json_out, html_out,
-                       lambda when: with_tables(build_view(data, when, calibration=cal),
-                                                factor_tables(data)))
+                       lambda when: build_view(data, when, calibration=cal))
         if not quiet:
             print_summary(data)
             if cal is not None:

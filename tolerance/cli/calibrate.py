@@ -1,7 +1,6 @@
 """`tolerance calibrate`: the simulated calibration with its studies."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Optional
 
@@ -15,9 +14,11 @@ from .common import (
     EXIT_NOT_MET,
     InputError,
     _run,
+    ALLOW_LARGE_HELP,
     app,
+    check_budget,
+    _write_results,
     check_outputs,
-    write_outputs,
 )
 from .summary import print_calibration, print_inverse
 
@@ -40,8 +41,9 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
               drop_outliers: bool = typer.Option(False, "--drop-outliers",
                                                  help="leave outlying measurements out"),
               json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
+              allow_large: bool = typer.Option(False, "--allow-large", help=ALLOW_LARGE_HELP),
               html_out: Optional[Path] = typer.Option(None, "--html",
-                                                      help="HTML report (with --measurements)"),
+                                                      help="write the HTML report here"),
               export_parameters: Optional[Path] = typer.Option(
                   None, "--export-parameters", help="identified.yaml (with --measurements)"),
               export_urdf: Optional[Path] = typer.Option(
@@ -66,7 +68,7 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
                                       html_out=html_out, export_parameters=export_parameters,
                                       export_urdf=export_urdf, quiet=quiet)
         only = [o for o, v in (("--validate", validate), ("--drop-outliers", drop_outliers),
-                               ("--html", html_out), ("--export-parameters", export_parameters),
+                               ("--export-parameters", export_parameters),
                                ("--export-urdf", export_urdf)) if v]
         if only:
             raise InputError(f"{', '.join(only)}: only with --measurements (a measured robot)")
@@ -80,17 +82,19 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
         bad = [x for x in chosen if x not in STUDIES]
         if bad:
             raise InputError(f"--studies: unknown {', '.join(bad)}; choose from {', '.join(STUDIES)}")
-        check_outputs(json_out)
+        check_outputs(json_out, html_out)
         d = load_design(design)
         if d.calibration is None:
             raise InputError(f"{design}: the design has no `calibration` section")
+        check_budget(d, allow_large=allow_large, quiet=quiet, samples=0, sensitivity=False,
+                     calibration=True)
         cal, inv = _calibrate_and_decide(d, seed=seed, robots=robots, studies=chosen, quiet=quiet)
         data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
+                "kind": "simulated-population",
                 "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
                 "seed": cal["settings"]["seed"]}
         add_calibration(data, cal, inv)
-        if json_out is not None:
-            write_outputs({json_out: json.dumps(data, indent=1, allow_nan=False)})
+        _write_results(data, json_out, html_out)
         if not quiet:
             print_calibration(data)
             print_inverse(data)

@@ -7,9 +7,11 @@ import contextlib
 import errno
 import json
 import os
+import shlex
 import signal
 import sys
 import tempfile
+import time
 import traceback
 import warnings
 from pathlib import Path
@@ -171,21 +173,63 @@ def write_atomic(path: Path, text: str) -> None:
     write_outputs({path: text})
 
 
-def _write_results(data: dict, json_out, html_out, view) -> None:
-    """The JSON and (with view: generated-at text → report view) the HTML
-    report, all or none. The report is rendered before anything is written."""
+def _write_results(data: dict, json_out, html_out, view=None, extra=None) -> None:
+    """The JSON and the HTML report of a result (any kind), all or none, both
+    stamped with the command line and its wall time. The report is rendered
+    from the JSON as written (`tolerance report` gives the same page) before
+    anything is written. `extra`: more {path: text} to write with them.
+    (`view` is no longer used: the report renders the result itself.)"""
+    stamp_run(data)
     html = None
     if html_out is not None:
         from datetime import datetime, timezone
 
-        from ..report import render_html
-        html = render_html(view(datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")))
-    files = {}
+        from ..report import render_report
+        html = render_report(data, datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"))
+    files = dict(extra or {})
     if json_out is not None:
         files[json_out] = json.dumps(data, indent=1, allow_nan=False)
     if html is not None:
         files[html_out] = html
     write_outputs(files)
+
+
+_STARTED = {"t": None, "command": None}
+
+
+def stamp_run(data: dict) -> dict:
+    """`run`: the command line and the wall time so far (once per result)."""
+    if "run" not in data and _STARTED["t"] is not None:
+        data["run"] = {"command": _STARTED["command"],
+                       "wall_s": round(time.perf_counter() - _STARTED["t"], 3)}
+    return data
+
+
+def _command_line():
+    """The command as typed, rebuilt from the parsed parameters (the same in a
+    shell and under a test runner)."""
+    try:                                       # typer ≥ 0.22 carries its own click
+        from typer._click.globals import get_current_context
+    except ImportError:
+        from click import get_current_context
+    ctx = get_current_context(silent=True)
+    if ctx is None:
+        return None
+    parts = ["tolerance", ctx.info_name or ""]
+    for p in ctx.command.params:
+        v = ctx.params.get(p.name)
+        if getattr(p, "param_type_name", "") == "argument":
+            parts += [str(x) for x in (v if isinstance(v, (list, tuple)) else [v]) if x is not None]
+        elif v is None or v == p.default or v == () or not p.opts:
+            continue
+        elif v is True:
+            parts.append(p.opts[0])
+        elif v is False:
+            if p.secondary_opts:
+                parts.append(p.secondary_opts[0])
+        else:
+            parts += [p.opts[0], str(v)]
+    return " ".join(shlex.quote(x) for x in parts)
 
 
 def _interrupted(e) -> int:
@@ -198,6 +242,7 @@ def _run(fn, debug: bool):
     """Map outcomes to exit codes: a crash never looks like a failed spec.
     The design's warnings (`schema.DesignWarning`) are printed, once each."""
     from ..schema import DesignError, DesignWarning
+    _STARTED.update(t=time.perf_counter(), command=_command_line())
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", DesignWarning)
@@ -238,6 +283,22 @@ def main(argv: Optional[list] = None):
         app(args=argv)
     except (KeyboardInterrupt, Interrupted) as e:
         sys.exit(_interrupted(e))
+
+
+def check_budget(design, *, allow_large: bool, client=None, quiet: bool = False,
+                 **overrides) -> None:
+    """Refuse a run whose memory estimate is beyond half the machine's (or a
+    worker's) memory, unless allow_large; say the time of a long one."""
+    from ..budget import estimate, too_large
+    est = estimate(design, **overrides)
+    why = too_large(est, client)
+    if why is not None and not allow_large:
+        raise InputError(f"{design.path}: {why}")
+    if not quiet and (why is not None or est.seconds > 60):
+        err.print(f"{design.path}: {est.text()} (an estimate)", markup=False, soft_wrap=True)
+
+
+ALLOW_LARGE_HELP = "run even when the memory estimate is beyond half the machine's memory"
 
 
 def _progress(quiet: bool, what: str = "Monte Carlo", unit: str = "robots"):
