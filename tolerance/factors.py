@@ -386,14 +386,13 @@ class FactorStudy:
 
 
 def _variant_simulator(sim, scales):
-    """The same robots (masses, draws) with drives, bearing or encoders changed."""
-    from calibration.compliance import (
-        ComplianceModel,
-        HarmonicDriveStiffness,
-        LinearStiffness,
-    )
-    out = copy.copy(sim)
-    out._robots = {}
+    """The same robots (masses, draws) with drives, bearing or encoders changed:
+    a fresh simulator (none of the design's cached deflections) sharing only
+    the selected measurement poses."""
+    from calibration.compliance import ComplianceModel, HarmonicDriveStiffness, LinearStiffness
+    from calibration.studies import Simulator
+    out = Simulator(sim.design, seed=sim.seed)
+    out._poses = sim._poses
     cm = sim.compliance
     if cm is not None:
         drives = {}
