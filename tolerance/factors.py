@@ -26,7 +26,6 @@ Lengths in m inside; `to_dict` speaks mm.
 """
 from __future__ import annotations
 
-import copy
 import dataclasses
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -477,5 +476,9 @@ def what_to_buy(design, prepared, transfer, *, confirm: int = CONFIRM_TOP,
                 "figure": f"{spec.metric} over the validation poses at the "
                           f"{spec.yield_required:.4g} quantile of {st.R} robots",
                 "method": "first-order recombination of each robot's sources "
-                          "(calibration.transfer.linear_estimator), same robots"}
+                          "(calibration.transfer.linear_estimator), same robots",
+                "judged_at": "the measured point (robot.tool)"}
+    if getattr(design, "tools", ()):
+        settings["note"] = ("judged at the measured point only: the used tools (robot.tools) "
+                            "are not split by source yet")
     return FactorsResult([r for _, r in ups + downs], st.split, settings)
