@@ -248,6 +248,10 @@ def _allocation(alloc, robots) -> list:
 
 def inverse_section(data: dict) -> Optional[Section]:
     if "recommendations" not in data or "inverse" not in data:
+        if data.get("allocation_at_edge"):  # `tolerance allocate`
+            from .report_allocation import allocation_edge_blocks
+            return Section("allocation", "Allocation",
+                           tuple(allocation_edge_blocks(data["allocation_at_edge"])))
         if data.get("allocation"):          # `tolerance allocate` alone
             robots = data["allocation"].get("robots")
             return Section("allocation", "Allocation", tuple(_allocation(data["allocation"], robots)))

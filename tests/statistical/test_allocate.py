@@ -64,7 +64,9 @@ def allocated(tmp_path_factory):
     out, html = tmp / "a.json", tmp / "a.html"
     r = CliRunner().invoke(app, ["allocate", str(path), "--json", str(out), "--html", str(html),
                                  "--quiet"])
-    assert "Allocation with calibration: bands" in html.read_text()
+    page = html.read_text()
+    assert "Allocation with calibration: constraints" in page
+    assert "Allocation without calibration: bands" in page
     return tolerance.load_design(path), r, json.loads(out.read_text())
 
 

@@ -16,7 +16,6 @@ from .common import (
     _write_results,
     app,
 )
-from .report_tables import allocation_sections, with_sections
 from .summary import print_allocation_at_edge
 
 
@@ -74,10 +73,7 @@ def allocate(design: Path = typer.Argument(..., help="design.yaml with tolerance
                 alloc = work()
         data["allocation_at_edge"] = alloc
 
-        def view(when):
-            from ..report import build_view
-            return with_sections(build_view(data, when), allocation_sections(alloc))
-        _write_results(data, json_out, html_out, view)
+        _write_results(data, json_out, html_out)      # the report renders allocation_at_edge
         if not quiet:
             print_allocation_at_edge(alloc)
         ok = all(r.get("feasible") and r.get("verified") and r.get("at_edge")
