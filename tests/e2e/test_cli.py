@@ -68,7 +68,8 @@ def test_same_seed_same_json_numbers(tmp_path):
     run("analyse", EXAMPLES / "puma560.yaml", "--samples", 500, "--seed", 4, "--json", b, "--quiet",
         "--no-calibration")
     ja, jb = json.loads(a.read_text()), json.loads(b.read_text())
-    ja.pop("timing"), jb.pop("timing")
+    for k in ("timing", "run"):                 # wall time and the command line (file names)
+        ja.pop(k), jb.pop(k)
     assert ja == jb
 
 
