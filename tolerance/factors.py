@@ -478,7 +478,14 @@ def what_to_buy(design, prepared, transfer, *, confirm: int = CONFIRM_TOP,
                 "method": "first-order recombination of each robot's sources "
                           "(calibration.transfer.linear_estimator), same robots",
                 "judged_at": "the measured point (robot.tool)"}
+    notes = []
     if getattr(design, "tools", ()):
-        settings["note"] = ("judged at the measured point only: the used tools (robot.tools) "
-                            "are not split by source yet")
+        notes.append("judged at the measured point only: the used tools (robot.tools) are not "
+                     "split by source yet")
+    if st.R < prepared.robots:
+        notes.append(f"ranked on robots 0 … {st.R - 1} of the {prepared.robots}: figures, "
+                     f"intervals and verdicts are those robots' (fewer than the population's "
+                     f"verdict was decided on, so a verdict may stay not_shown)")
+    if notes:
+        settings["notes"] = notes
     return FactorsResult([r for _, r in ups + downs], st.split, settings)
