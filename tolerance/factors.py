@@ -38,7 +38,8 @@ from .sampling import Stream, block_rng
 from .stats import quantile_estimate, verdict
 
 CONFIRM_TOP = 3          # variants confirmed by a full simulation
-MAX_ROBOTS = 1024        # robots 0 … MAX_ROBOTS−1 of a grown population are enough to rank
+# Ranking needs the design's population (`calibration.robots`), not the one
+# grown until the verdict is decided: robots 0 … R−1 of it, the same robots.
 
 
 @dataclass(frozen=True)
@@ -108,10 +109,12 @@ class FactorStudy:
     """The design's calibrated robots broken into sources once; variants
     recombined from them (module docstring)."""
 
-    def __init__(self, design, prepared, transfer, *, max_robots: int = MAX_ROBOTS):
+    def __init__(self, design, prepared, transfer, *, max_robots: Optional[int] = None):
         self.design, self.p, self.transfer = design, prepared, transfer
         sim = prepared.sim
         self.sim, self.case, self.model = sim, prepared.case, design.model
+        if max_robots is None:
+            max_robots = design.calibration.robots
         self.R = min(prepared.robots, int(max_robots))
         self.q, self.val = prepared.q, prepared.validation
         cm = sim.compliance if self.case.compliance else None

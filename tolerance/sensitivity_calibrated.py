@@ -44,7 +44,7 @@ MAX_N = 4096             # the convergence mode doubles N up to here
 def robot_parts(design, prepared, transfer):
     """(T (V, 3, n_params), N (R, V, 3), E (R, V, 3)): the transfer, each
     robot's non-tolerance part of its simulated after-calibration error and
-    that error [m] (robots 0 … R−1, at most `factors.MAX_ROBOTS`)."""
+    that error [m] (robots 0 … R−1, R the design's `calibration.robots`)."""
     from .factors import FactorStudy
     st = FactorStudy(design, prepared, transfer)
     T = transfer.after
