@@ -251,7 +251,8 @@ class Simulator:
         q_motor = q[None] + e if e is not None else np.broadcast_to(q, (b - a,) + q.shape)
         if not cm_on:
             return np.array(q_motor), None
-        key = (role, q.shape, q.tobytes(), e is not None, a, b)
+        # the drives too: a variant simulator (stiffer drives) may share this cache
+        key = (role, id(self.compliance), q.shape, q.tobytes(), e is not None, a, b)
         hit = self._deflections.get(key)
         if hit is None:
             d = self.compliance.deflect_robots(np.ascontiguousarray(q_motor), lm, pm)

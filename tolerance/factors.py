@@ -390,6 +390,7 @@ def _variant_simulator(sim, scales):
     from calibration.compliance import ComplianceModel, HarmonicDriveStiffness, LinearStiffness
     out = copy.copy(sim)
     out._robots = {}
+    out._deflections = {}            # they were the design's drives' deflections
     cm = sim.compliance
     if cm is not None:
         drives = {}

@@ -11,6 +11,7 @@ import shlex
 import signal
 import sys
 import tempfile
+import threading
 import time
 import traceback
 import warnings
@@ -91,15 +92,24 @@ def install_signal_handlers() -> None:
 @contextlib.contextmanager
 def signals_blocked():
     """SIGINT and SIGTERM held back (delivered on exit), so that a set of
-    renames is never cut in half."""
-    if not hasattr(signal, "pthread_sigmask"):
-        yield
+    renames is never cut in half. Deferred by Python-level handlers rather
+    than a thread's signal mask: the kernel hands a process-directed signal
+    to any thread that does not block it (numba's, BLAS's, Dask's), and
+    Python then runs the handler in the main thread all the same."""
+    if threading.current_thread() is not threading.main_thread():
+        yield                       # only the main thread may set handlers
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, set(EXIT_SIGNAL))
+    pending, old = [], {}
+    for s in EXIT_SIGNAL:
+        old[s] = signal.getsignal(s)
+        signal.signal(s, lambda signum, frame: pending.append(signum))
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for s, h in old.items():
+            signal.signal(s, h)
+        if pending:
+            signal.raise_signal(pending[0])     # now, with the handler it had
 
 
 def _reason(e: OSError) -> str:
