@@ -393,10 +393,12 @@ def print_measured_robot(data: dict) -> None:
     m = data["measurements"]
     out.print(f"[bold]{data['design']['name']}[/bold] — one measured robot, {m['file']} "
               f"({m['layout']} layout, {m['rows']} configurations)", soft_wrap=True)
-    out.print(f"  identified {c['parameters_fitted']} of {c['parameters_total']} geometric "
-              f"parameters and compliances ({c['parameters_identifiable']} identifiable, "
-              f"condition number {c['condition_number']:.3g}); {c['message']}", markup=False,
-              soft_wrap=True)
+    k = len(c["identified_compliance"])
+    out.print(f"  {c['parameters_total']} geometric parameters"
+              + (f" and {k} compliances" if k else "")
+              + f": {c['parameters_identifiable']} directions identifiable, "
+              f"{c['parameters_fitted']} fitted (condition number {c['condition_number']:.3g}); "
+              f"{c['message']}", markup=False, soft_wrap=True)
     out.print(f"  residual RMS {fmt_mm(c['residual_rms_mm'])} mm (nominal model: "
               f"{fmt_mm(c['residual_rms_before_mm'])} mm)", markup=False)
     t = Table(title="Identified parameters (largest relative to their std)", title_justify="left")
