@@ -277,9 +277,10 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
         names = fits[0].names
     comp_joints = [model.joint_names[j] for j in
                    _compliance(drives, qs[0], identify_c).get("compliance_joints", [])]
+    resid = _residuals(design, drives, qs, meas, delta_hat, comp_hat, identify_c)
     detail = tuple(_robot_row(rid, names, delta_hat[r],
                               None if comp_hat is None else comp_hat[r], comp_joints, std[r],
-                              status[r], rms_after[r])
+                              status[r], rms_after[r], resid[r])
                    for r, rid in enumerate(robot_ids))
     centre = _attribute_centre(tol, a, na, z, zbar, R, groups, P_centre)
     return ProductionCheck(robot_ids, delta_hat, k, d2, mean_test, spread_test,
@@ -310,7 +311,22 @@ def _per_robot(q, measured_positions):
     return qs, meas
 
 
-def _robot_row(rid, names, delta, comp, joints, std, status, rms):
+def _residuals(design, drives, qs, meas, delta_hat, comp_hat, identify_c):
+    """Per robot, |measured − identified model| at each of its configurations [m]."""
+    from .identify import tool_poses
+    T = design.calibration.T_instrument_base
+    out = []
+    for r, (q, p) in enumerate(zip(qs, meas)):
+        q_eff = np.array(q, dtype=float)
+        kw = _compliance(drives, q, identify_c)
+        if comp_hat is not None and kw:
+            q_eff[:, kw["compliance_joints"]] -= comp_hat[r] * kw["compliance_torques"]
+        pred = tool_poses(design.model, q_eff, delta_hat[r])[1].reshape(-1, 3)
+        out.append(np.linalg.norm(p - (pred @ T[:3, :3].T + T[:3, 3]), axis=-1))
+    return out
+
+
+def _robot_row(rid, names, delta, comp, joints, std, status, rms, resid):
     from .single import _param_row
     theta = np.r_[delta, [] if comp is None else comp]
     n = len(delta)
@@ -320,7 +336,8 @@ def _robot_row(rid, names, delta, comp, joints, std, status, rms):
             "identified_compliance": [{"joint": j, "value": float(c), "std": float(s),
                                        "unit": "rad/(N*m)"}
                                       for j, c, s in zip(joints, theta[n:], std[n:])],
-            "residual_rms_mm": float(rms * 1e3)}
+            "residual_rms_mm": float(rms * 1e3),
+            "residuals_mm": [float(v * 1e3) for v in resid]}
 
 
 def _attribute_centre(tol, a, na, z, zbar, R, groups, P_centre, max_inputs=5):

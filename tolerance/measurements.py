@@ -66,7 +66,8 @@ class MeasurementError(ValueError):
         self.problems = sorted((p if len(p) == 3 else (p[0], None, p[1]) for p in problems),
                                key=lambda p: (p[0], p[1] or 0))
         self.expected = expected
-        lines = [f"{self.path}:{line}:{col}: {msg}" if col else f"{self.path}:{line}: {msg}"
+        lines = [f"{self.path}:{line}:{col}: {msg}" if col else
+                 f"{self.path}:{line}: {msg}" if line else f"{self.path}: {msg}"
                  for line, col, msg in self.problems]
         if expected:
             lines.append(f"expected header: {expected}")
@@ -245,6 +246,12 @@ def read_measurements(path, model, *, T_instrument_base=None) -> MeasurementFile
     head_line, header = rows[0]
     header = [h.strip() for h in header]
     problems = []
+    seen = {}
+    for i, h in enumerate(header):
+        if h and h in seen:
+            problems.append((head_line, i + 1, f"column {h} given twice (columns {seen[h] + 1} "
+                                               f"and {i + 1})"))
+        seen.setdefault(h, i)
     figaroh = any(_MARKER_RE.match(h) and h[0].lower() in "xyz" for h in header)
     layout = (_figaroh_layout if figaroh else _eol_layout)(header, model, head_line, problems)
     K = len(layout.markers)

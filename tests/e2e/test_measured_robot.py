@@ -112,7 +112,9 @@ def test_round_trip_accuracy_urdf_and_identified(robot):
     tmp, d = robot["tmp"], robot["design"]
     data, _ = _calibrate(robot, "robot_fig.csv", "--validate", tmp / "held.csv",
                          "--export-parameters", tmp / "identified.yaml",
-                         "--export-urdf", tmp / "calibrated.urdf")
+                         "--export-urdf", tmp / "calibrated.urdf", "--html", tmp / "robot.html")
+    html = (tmp / "robot.html").read_text()
+    assert "Identified parameters" in html and "Identified compliances" in html
     ident = yaml.safe_load((tmp / "identified.yaml").read_text())
     assert len(ident["parameters"]) == 42
     assert ident["measurements"]["sha256"] == data["measurements"]["sha256"]

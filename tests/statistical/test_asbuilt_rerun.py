@@ -83,3 +83,8 @@ def test_own_configurations_and_each_robots_parameters(tmp_path):
     # the residuals are at the tracker's noise, √3·σ
     rms = np.array([r["residual_rms_mm"] for r in rob])
     assert 0.8 * np.sqrt(3) * 0.05 < np.median(rms) < 1.15 * np.sqrt(3) * 0.05
+    # the per-configuration residuals are those the RMS is taken of
+    for r in rob[:3]:
+        res = np.array(r["residuals_mm"])
+        assert res.size in (70, 71, 72)
+        assert np.sqrt(np.mean(res ** 2)) == pytest.approx(r["residual_rms_mm"], rel=1e-6)

@@ -155,6 +155,8 @@ BAD = {   # name → (file text, the located message expected)
     "unit": ("robot,J1_deg,J2_deg,J3_deg,J4_deg,J5_deg,J6_deg,x_in,y_mm,z_mm\nA,0,0,0,0,0,0,1,2,3\n",
              r"bad.csv:1:8: x_in: expected x_mm or x_m"),
     "empty": ("# nothing\n\n", r"bad.csv:1: empty file"),
+    "twice": ("x1,y1,z1,J1,J2,J3,J4,J5,J6,J3\n1,2,3,0,0,0,0,0,0,0\n",
+              r"bad.csv:1:10: column J3 given twice \(columns 6 and 10\)"),
     "header only": ("x1,y1,z1,J1,J2,J3,J4,J5,J6\n", r"bad.csv:1: no data rows"),
 }
 
@@ -186,3 +188,9 @@ def test_one_robot_file_needs_rows_and_one_robot(tmp_path):
     rows = [["A", 10, 20, 30, 40, 50, 60, 1000, 2, 3], ["B", 10, 20, 30, 40, 50, 60, 1000, 2, 3]]
     with pytest.raises(MeasurementError, match=r"eol.csv:3: 2 robots in the file"):
         read_robot(_write(tmp_path, _header(), rows), MODEL)
+
+
+def test_missing_file_is_named(tmp_path):
+    from tolerance.measurements import read_measurements
+    with pytest.raises(MeasurementError, match=r"nope.csv: cannot read"):
+        read_measurements(tmp_path / "nope.csv", MODEL)
