@@ -182,8 +182,9 @@ def test_analyse_identified_gives_the_calibrated_positions(robot):
     ident_path = tmp / "identified2.yaml"
     _calibrate(robot, "robot_fig.csv", "--export-parameters", ident_path)
     out = tmp / "an.json"
-    r = run("analyse", DESIGN, "--identified", ident_path, "--json", out)
+    r = run("analyse", DESIGN, "--identified", ident_path, "--json", out, "--html", tmp / "c.html")
     assert r.exit_code in (0, 1), r.output
+    assert "prediction std of the calibrated model" in (tmp / "c.html").read_text()
     c = json.loads(out.read_text())["calibrated_robot"]
     ident = yaml.safe_load(ident_path.read_text())
     poses = design_poses(d, d.analysis.seed)

@@ -109,7 +109,8 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
     def job():
         if identified is not None:
             from .measured import analyse_identified
-            return analyse_identified(design, identified, json_out=json_out, quiet=quiet)
+            return analyse_identified(design, identified, json_out=json_out, html_out=html_out,
+                                      quiet=quiet)
         from ..analysis import analyse as run
         from ..schema import load_design
         if sobol_n is not None and sobol_n & (sobol_n - 1):

@@ -113,14 +113,15 @@ def _view(data, generated_at):
                       tables=tuple(tables), plot_svg="", notes=tuple(c["notes"]))
 
 
-def analyse_identified(design: Path, identified: Path, *, json_out, quiet: bool) -> int:
+def analyse_identified(design: Path, identified: Path, *, json_out, html_out=None,
+                       quiet: bool) -> int:
     """`analyse --identified`: one calibrated robot over the design's workspace."""
     from calibration.identified import IdentifiedError, calibrated_workspace, load_identified
 
     from ..analysis import SCHEMA_VERSION, design_poses
     from ..schema import load_design
     from .summary import print_calibrated_robot
-    check_outputs(json_out)
+    check_outputs(json_out, html_out)
     d = load_design(design)
     try:
         ident = load_identified(identified, d)
@@ -132,10 +133,39 @@ def analyse_identified(design: Path, identified: Path, *, json_out, quiet: bool)
             "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
             "identified": {"file": str(identified), "measurements_sha256": ident.measurements_sha256},
             "calibrated_robot": res.to_dict(d.spec)}
+    files = {}
+    if html_out is not None:
+        from datetime import datetime, timezone
+
+        from ..report import render_html
+        files[html_out] = render_html(_calibrated_view(data, datetime.now(timezone.utc)
+                                                       .strftime("%Y-%m-%d %H:%M UTC")))
     if json_out is not None:
         import json
-        write_outputs({json_out: json.dumps(data, indent=1, allow_nan=False)})
+        files[json_out] = json.dumps(data, indent=1, allow_nan=False)
+    write_outputs(files)
     if not quiet:
         print_calibrated_robot(data)
     met = data["calibrated_robot"]["deviation_from_nominal"]["spec_met"]
     return EXIT_MET if met else EXIT_NOT_MET
+
+
+def _calibrated_view(data, generated_at):
+    """One calibrated robot over the workspace, from the report's public pieces."""
+    from ..report import ReportView, Row, Table, fmt_mm
+    c = data["calibrated_robot"]
+    dev, sd = c["deviation_from_nominal"], c["prediction_std"]
+    verdict = (f"deviation from the nominal model {c['metric']} {fmt_mm(dev['metric_mm'])} mm "
+               f"against the {dev['spec_mm']:g} mm spec (uncalibrated): "
+               f"{'met' if dev['spec_met'] else 'not met'}")
+    table = Table("Over the workspace poses (mm)", ("figure", "mean", "max"),
+                  (Row(("deviation from nominal", fmt_mm(dev["mean_mm"]), fmt_mm(dev["max_mm"]))),
+                   Row(("prediction std of the calibrated model", fmt_mm(sd["mean_mm"], 4),
+                        fmt_mm(sd["max_mm"], 4)))), note=c["reading"])
+    return ReportView(title=f"{data['design']['name']} — one calibrated robot",
+                      design_file=data["design"]["file"], sha256=data["design"]["sha256"],
+                      generated_at=generated_at, tool_version=data["tool_version"],
+                      verdict=verdict, verdict_ok=bool(dev["spec_met"]),
+                      facts=(("identified parameters", data["identified"]["file"]),
+                             ("workspace poses", str(c["poses"]))),
+                      tables=(table,), plot_svg="", notes=())
