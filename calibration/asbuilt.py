@@ -536,7 +536,11 @@ def as_built_tolerances(tol, check: ProductionCheck):
     shift = np.zeros(tol.n_inputs)
     for row in check.centre_attribution:
         shift[names.index(row["input"])] = row["offset_si"]
-    built = ToleranceSet(tuple(replace(inp, low=inp.low + s, high=inp.high + s) if s else inp
+    def moved(inp, s):
+        unit, conv = ("mm", 1e3) if inp.kind == "length" else ("arcsec", 180 / np.pi * 3600)
+        return replace(inp, low=inp.low + s, high=inp.high + s,
+                       text=f"{inp.text}, centre {s * conv:+.3g} {unit}")
+    built = ToleranceSet(tuple(moved(inp, s) if s else inp
                                for inp, s in zip(built.inputs, shift)), built.param_names)
     changes = []
     for j, inp in enumerate(tol.inputs):
