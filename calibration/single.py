@@ -96,6 +96,8 @@ class RobotCalibration:
                                       self.std[len(self.delta):])],
                "residual_rms_mm": _rms_mm(self.residuals),
                "residual_rms_before_mm": _rms_mm(self.residuals_before),
+               # |measured − calibrated| per configuration used, in the file's order (the report)
+               "residuals_mm": np.round(np.linalg.norm(self.residuals, axis=-1) * 1e3, 6).tolist(),
                "parameters_total": int(len(self.delta)),
                "parameters_identifiable": int(self.identification.n_identifiable),
                "parameters_fitted": int(self.identification.n_fitted),

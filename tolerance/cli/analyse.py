@@ -12,7 +12,9 @@ from .common import (
     EXIT_MET,
     EXIT_NOT_MET,
     InputError,
+    ALLOW_LARGE_HELP,
     _client,
+    check_budget,
     check_outputs,
     close_client,
     _progress,
@@ -21,16 +23,19 @@ from .common import (
     _write_results,
     app,
 )
-from .summary import out, print_calibration, print_inverse, print_summary
+from .summary import (out, print_calibration, print_inverse, print_sensitivity_after_calibration,
+                      print_summary)
 
 
-def _calibrate_and_decide(d, *, seed, robots=None, studies=(), physical=True, quiet=False):
+def _calibrate_and_decide(d, *, seed, robots=None, studies=(), physical=True, quiet=False,
+                          sensitivity=False):
     """The calibration block and the inverse mode on the same robots:
     (calibration dict, inverse-mode dict). calibration_and_decisions keeps
     BLAS on one thread itself (identification matrices are tiny)."""
     from ..decisions import calibration_and_decisions
     bar, say = _spinner(quiet)
-    kw = dict(seed=seed, robots=robots, studies=studies, physical=physical, progress=say)
+    kw = dict(seed=seed, robots=robots, studies=studies, physical=physical, progress=say,
+              sensitivity=sensitivity)
     if bar is None:
         cal, inv = calibration_and_decisions(d, **kw)
     else:
@@ -51,6 +56,9 @@ def add_calibration(data: dict, cal: dict, inv: dict) -> None:
     data["allocation"] = inv["allocation"]
     data["inverse"] = {k: inv[k] for k in INVERSE_KEYS if k in inv}
     data["inverse"]["notes"] = inv.get("notes", [])    # the engine's warnings, kept beside them
+    for key in ("sensitivity_after_calibration", "sensitivity_after_calibration_details"):
+        if key in inv:
+            data[key] = inv[key]
 
 
 def binding_verdicts(data: dict) -> dict:
@@ -75,6 +83,8 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             seed: Optional[int] = typer.Option(None, "--seed", min=0, max=MAX_SEED, help="random seed"),
             json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
             html_out: Optional[Path] = typer.Option(None, "--html", help="write the HTML design report here"),
+            json_robots: bool = typer.Option(
+                False, "--json-robots", help="also every simulated robot's metric in the JSON"),
             sensitivity: Optional[bool] = typer.Option(
                 None, "--sensitivity/--no-sensitivity",
                 help="Sobol sensitivity (default: when the design asks for it)"),
@@ -97,15 +107,16 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             geometry_only: bool = typer.Option(
                 False, "--geometry-only",
                 help="leave out drive compliance, bearing tilt and encoder quantisation"),
+            allow_large: bool = typer.Option(False, "--allow-large", help=ALLOW_LARGE_HELP),
             identified: Optional[Path] = typer.Option(
                 None, "--identified", help="identified.yaml of one calibrated robot: that robot "
                                            "over the workspace instead of a population"),
             quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress bar"),
             debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
-    """Accuracy of the robots built to the design, before and after calibration.
+    """Monte-Carlo accuracy of robots built to the design, and once calibrated.
 
-    Forward Monte Carlo; with a `calibration` section also the simulated calibration and
-    the inverse mode (unless --no-calibration)."""
+    With a `calibration` section, also the simulated calibration and the inverse
+    mode (unless --no-calibration)."""
     def job():
         if identified is not None:
             from .measured import analyse_identified
@@ -124,6 +135,10 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
         if client is not None:
             kw["client"] = client
         try:
+            check_budget(d, allow_large=allow_large, client=client, quiet=quiet, samples=samples,
+                         sensitivity=sensitivity, sobol_n=sobol_n,
+                         calibration=d.calibration is not None if with_calibration is None
+                         else with_calibration)
             bar, cb = _progress(quiet)
             if bar:
                 with bar:
@@ -132,7 +147,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                 res = run(d, **kw)
         finally:
             close_client(client)
-        data = res.to_dict()
+        data = res.to_dict(robots=json_robots)
         cal = None
         if with_calibration and d.calibration is None:
             raise InputError(f"{design}: --calibration needs a `calibration` section")
@@ -140,7 +155,9 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             else with_calibration
         if run_calibration:
             cal, inv = _calibrate_and_decide(d, seed=seed, physical=not geometry_only,
-                                             quiet=quiet)
+                                             quiet=quiet,
+                                             sensitivity=("sensitivity_details" in data) and
+                                             (sobol_n or True))
             add_calibration(data, cal, inv)
         from ..report import build_view
         _write_results(data, json_out, html_out,
@@ -150,6 +167,8 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             if cal is not None:
                 print_calibration(data)
                 print_inverse(data)
+                if "sensitivity_after_calibration" in data:
+                    print_sensitivity_after_calibration(data)
             elif d.calibration is not None:
                 out.print("The simulated calibration and the inverse mode were left out "
                           "(--no-calibration).", markup=False, soft_wrap=True)

@@ -66,7 +66,7 @@ def asbuilt(design: Path = typer.Argument(..., help="the design the robots were 
             if rerun:
                 from calibration.asbuilt import rerun as rerun_design
                 rr = rerun_design(d, res, samples=samples)
-        data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
+        data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__, "kind": "fleet",
                 "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
                 "measurements": str(measurements), "as_built": res.to_dict()}
         if rr is not None:

@@ -72,7 +72,26 @@ def print_summary(result: dict) -> None:
         print_sensitivity(result)
     for note in result.get("notes", []):
         out.print(f"note: {note}", markup=False)
+    _print_tools(acc, "uncalibrated")
     out.print(verdict_line(acc, "SPEC"))
+
+
+def _print_tools(block: dict, when: str) -> None:
+    """One line per used tool (robot.tools): its figures and verdict."""
+    for u, b in (block.get("per_tool") or {}).items():
+        p = b.get("p99_73_mm", b.get("robot_metric_p95_mm"))
+        label = "P99.73" if "p99_73_mm" in b else "robot P95"
+        text = (f"tool {u} ({when}): RMS {fmt_mm(b['rms_mm'])} mm, " if "rms_mm" in b
+                else f"tool {u} ({when}): mean {fmt_mm(b['mean_mm'])} mm, ")
+        text += f"{label} {fmt_mm(p)} mm"
+        if "verdict" in b:
+            lo, hi = b["yield_ci"]
+            text += (f", yield {format_yield(b['yield'])} ({format_yield(lo)} … "
+                     f"{format_yield(hi)}): {b['verdict'].replace('_', ' ')}")
+        out.print(Text(text))
+    if block.get("judged_on"):
+        out.print(Text(f"The verdict is judged on {block['judged_on']} (a robot passes only if "
+                       f"every used tool passes)."))
 
 
 VERDICT_WORDS = {"met": "[green]{} MET[/green]", "not_met": "[red]{} NOT MET[/red]",
@@ -124,6 +143,15 @@ def print_sensitivity(result: dict, top: int = 10) -> None:
         parts = ", ".join(f"{r['name']} {_pm(r['ST'], r['ST_conf'])}"
                           for r in sorted(recs, key=lambda r: -(r["ST"] or 0))[:6])
         out.print(f"by {g} (ST): {parts}", markup=False)
+
+
+def print_sensitivity_after_calibration(result: dict, top: int = 10) -> None:
+    """Sobol after calibration, in the forward table's form."""
+    out.print("Sensitivity after calibration (which tolerances still matter once the robots "
+              "are calibrated):", markup=False)
+    print_sensitivity({"sensitivity": result["sensitivity_after_calibration"],
+                       "sensitivity_details": result["sensitivity_after_calibration_details"]},
+                      top)
 
 
 def print_calibration(result: dict) -> None:
@@ -187,9 +215,17 @@ def print_inverse(result: dict) -> None:
               markup=False, soft_wrap=True)
     if result.get("allocation") is not None:
         _print_allocation(result["allocation"], inv["settings"].get("robots"))
+    growth = inv["settings"].get("growth")
+    if growth and len(growth["looks"]) > 1:
+        out.print("The calibrated population grew until its verdict was decided: "
+                  + " → ".join(f"{x['robots']} robots ({x['verdict'].replace('_', ' ')})"
+                               for x in growth["looks"])
+                  + f" (planned looks {', '.join(map(str, growth['planned_looks']))}).",
+                  markup=False, soft_wrap=True)
     if inv.get("factors"):
         print_factors(inv)
     after = result.get("accuracy_after_calibration") or {}
+    _print_tools(after, "after calibration")
     if after.get("verdict") is not None:
         out.print(verdict_line(after, "PROMISE AFTER CALIBRATION"), soft_wrap=True)
 
@@ -220,6 +256,32 @@ def print_factors(inv: dict) -> None:
         out.print("What the savings would cost:", markup=False)
         for r in downs:
             out.print(f"  {factor_sentence(r)}", markup=False, soft_wrap=True)
+
+
+def print_allocation_at_edge(alloc: dict) -> None:
+    """`tolerance allocate`: each allocation's constraints at their edge and its bands."""
+    for key, res in alloc.items():
+        what = key.replace("_", " ")
+        if not res.get("feasible"):
+            out.print(f"Allocation {what}: not feasible — {res.get('note', '')}", markup=False,
+                      soft_wrap=True)
+            continue
+        out.print(f"Allocation {what}: cost {res['cost_design']:.4g} → {res['cost_allocated']:.4g}"
+                  f"; at its edge: {'yes' if res['at_edge'] else 'NO'}; exchange test "
+                  f"{'passed' if res['exchange_passed'] else 'NOT passed'}", markup=False)
+        for c in res["constraints"]:
+            out.print(f"  {c['name'].replace('_', ' ')}: simulated {fmt_mm_sig(c['simulated_mm'])} "
+                      f"mm = {c['ratio']:.3f} × limit {fmt_mm_sig(c['limit_mm'])} mm (first order "
+                      f"{fmt_mm_sig(c['first_order_mm'])})" + ("" if c["active"] else ", not active")
+                      + (f"; yield at the limit: {c['verdict']}" if c.get("verdict") else ""),
+                      markup=False)
+        t = Table(title=f"Bands {what}", title_justify="left")
+        for c in ("input", "design", "allocated", "factor", "held at"):
+            t.add_column(c, no_wrap=True, justify="right" if c == "factor" else "left")
+        for b in res["tolerances"]:
+            t.add_row(Text(b["name"]), Text(b["design"]), Text(b["allocated"]),
+                      fmt_factor(b["factor"]), b["at_bound"] or "")
+        out.print(t)
 
 
 def _print_contributors(inv: dict) -> None:
