@@ -88,3 +88,29 @@ def test_own_configurations_and_each_robots_parameters(tmp_path):
         res = np.array(r["residuals_mm"])
         assert res.size in (70, 71, 72)
         assert np.sqrt(np.mean(res ** 2)) == pytest.approx(r["residual_rms_mm"], rel=1e-6)
+
+
+def _encoders_only(tmp_path, identify):
+    text = DESIGN.read_text()
+    a, b = text.index("drives:"), text.index("tolerances:")
+    drives = ("drives:\n" + "".join(f"  J{j}: {{encoder: {{counts_per_rev: 2500, reduction: 100}}}}\n"
+                                    for j in (1, 2, 3))) if identify is None else text[a:b]
+    text = text[:a] + drives + "\n" + text[b:]
+    text = text.replace("identify_compliance: true", f"identify_compliance: {str(bool(identify)).lower()}")
+    p = tmp_path / f"enc_{identify}.yaml"
+    p.write_text(text)
+    return tolerance.load_design(p)
+
+
+@pytest.mark.parametrize("identify", [None, False])
+def test_the_drive_note_only_for_compliant_drives(tmp_path, identify):
+    from calibration.asbuilt import production_check
+    d = _encoders_only(tmp_path, identify)
+    q = workspace_poses(d.calibration.limits, 40, "random", seed=3)
+    meas = np.array([simulate_measurements(d.model, np.zeros(d.model.n_params), q,
+                                           noise_position=5e-5, T_instrument_base=d.calibration
+                                           .T_instrument_base, rng=np.random.default_rng(r))
+                     .positions for r in range(3)])
+    notes = production_check(d, q, meas).notes
+    said = any("compliance is not identified" in n for n in notes)
+    assert said == (identify is False)       # encoders only: nothing to identify, no note
