@@ -257,6 +257,12 @@ def read_measurements(path, model, *, T_instrument_base=None) -> MeasurementFile
     K = len(layout.markers)
     expected = expected_headers(model, markers=max(K, 1))
     if problems:
+        # point at the columns that were not read: a misspelt name is among them
+        cells = [x for x in layout.joints] + [x for mk in layout.markers for x in mk]
+        used = {x[0] for x in cells if x is not None and x[0] is not None} | {layout.robot}
+        located = {col for _, col, _ in problems if col}
+        problems += [(head_line, i + 1, f"column {h!r} is not one this layout reads")
+                     for i, h in enumerate(header) if i not in used and h and i + 1 not in located]
         raise MeasurementError(path, problems, expected)
     n = model.n_joints
     cols = [c for c, _ in layout.joints] + [c for mk in layout.markers for c, _ in mk]

@@ -130,13 +130,13 @@ def test_figaroh_two_markers_with_orientation(tmp_path):
 
 def test_figaroh_header_defects_all_at_once(tmp_path):
     from tolerance.measurements import read_measurements
-    header = ["x1", "y1", "phix1", "x2", "y2", "z2"] + list(J[:4])
+    header = ["x1", "y1", "phix1", "x2", "y2", "z2"] + list(J[:4]) + ["J 5"]
     with pytest.raises(MeasurementError) as e:
         read_measurements(_figaroh(tmp_path, header, [[0] * len(header)]), MODEL)
     msg = str(e.value)
     for part in ("figaroh.csv:1: missing column z1", "missing column phiy1",
                  "missing column phix2", "missing joint column(s) J5, J6",
-                 "expected header: x1,y1,z1"):
+                 "expected header: x1,y1,z1", "figaroh.csv:1:11: column 'J 5' is not one"):
         assert part in msg
 
 
