@@ -292,10 +292,11 @@ def read_measurements(path, model, *, T_instrument_base=None) -> MeasurementFile
         data.append(vals)
         lines.append(lineno)
         robots.append(row[layout.robot].strip() if layout.robot is not None else None)
-    if not data and not problems:
-        problems.append((head_line, None, "no data rows after the header"))
-    if problems:
+    if not data:
+        if not problems:
+            problems.append((head_line, None, "no data rows after the header"))
         raise MeasurementError(path, problems, expected)
+    # the rows that parsed are checked too: every defect of the file at once
     vals = np.array(data, dtype=float)
     q = vals[:, :n]
     _check_limits(model, q, lines, layout, header, figaroh, problems)

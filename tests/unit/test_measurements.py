@@ -194,3 +194,13 @@ def test_missing_file_is_named(tmp_path):
     from tolerance.measurements import read_measurements
     with pytest.raises(MeasurementError, match=r"nope.csv: cannot read"):
         read_measurements(tmp_path / "nope.csv", MODEL)
+
+
+def test_value_and_limit_defects_together(tmp_path):
+    from tolerance.measurements import read_measurements
+    p = tmp_path / "bad.csv"
+    p.write_text("x1,y1,z1,J1,J2,J3,J4,J5,J6\n1,2,3,0,0,0,0,0,0\n1,nan,3,0,0,0,0,0,0\n"
+                 "1,2,3,0,0,0,0,9,0\n")
+    with pytest.raises(MeasurementError) as e:
+        read_measurements(p, MODEL)
+    assert [(line, col) for line, col, _ in e.value.problems] == [(3, 2), (4, 8)]
