@@ -113,8 +113,13 @@ class RobotCalibration:
         if spec is not None and spec.after_calibration is not None:
             fig = self.validation[f"{spec.metric}_mm"]
             out["validation"]["spec_mm"] = spec.after_calibration * 1e3
-            out["validation"]["spec_met"] = bool(fig <= spec.after_calibration * 1e3)
-            out["validation"]["verdict"] = "met" if out["validation"]["spec_met"] else "not_met"
+            spec_mm = spec.after_calibration * 1e3
+            met = bool(fig <= spec_mm)
+            ci = self.validation.get("metric_ci_mm")
+            # with an interval the verdict is shown only where the interval clears the spec
+            verdict = ("met" if met else "not_met") if ci is None else \
+                "met" if ci[1] <= spec_mm else "not_met" if ci[0] > spec_mm else "not_shown"
+            out["validation"].update(spec_met=met, verdict=verdict)
         return out
 
 
@@ -137,11 +142,36 @@ def _rms_mm(res):
     return float(np.sqrt(np.mean(np.sum(res * res, axis=-1))) * 1e3) if len(res) else 0.0
 
 
+def _metric_interval(norms, metric):
+    """95 % interval of the metric over the configurations measured, as an
+    estimate of the robot's over its workspace [m]: the mean square as a
+    scaled χ² (rms), distribution-free order statistics (p95); None
+    for max — the largest residual seen is not an estimate with an interval."""
+    n = norms.size
+    if metric == "rms" and n > 1:
+        # the mean square as a scaled χ² with Satterthwaite's degrees of freedom
+        # (3n for isotropic normal residuals): skewed as a mean of squares is
+        from scipy.stats import chi2 as chi2_dist
+        sq = norms ** 2
+        ms, var = float(sq.mean()), float(sq.var(ddof=1))
+        nu = 2.0 * n * ms * ms / max(var, 1e-300)
+        return (float(np.sqrt(ms * nu / chi2_dist.ppf(0.975, nu))),
+                float(np.sqrt(ms * nu / chi2_dist.ppf(0.025, nu))))
+    if metric == "p95" and n >= 20:
+        from scipy.stats import binom
+        s = np.sort(norms)
+        lo, hi = int(binom.ppf(0.025, n, 0.95)), int(binom.ppf(0.975, n, 0.95))
+        return float(s[max(lo - 1, 0)]), float(s[min(hi, n - 1)])
+    return None
+
+
 def _figures(norms, metric) -> dict:
+    ci = _metric_interval(norms, metric)
     return {"mean_mm": float(norms.mean() * 1e3), "rms_mm": float(np.sqrt(np.mean(norms ** 2)) * 1e3),
             "max_mm": float(norms.max() * 1e3),
             "p95_mm": float(np.percentile(norms, 95) * 1e3), "metric": metric,
             "metric_mm": float(robot_metric(norms[None], metric)[0] * 1e3),
+            "metric_ci_mm": None if ci is None else [ci[0] * 1e3, ci[1] * 1e3],
             "configurations": int(norms.size)}
 
 

@@ -71,8 +71,9 @@ def _calibrate(robot, name, *extra):
     r = run("calibrate", DESIGN, "--measurements", tmp / name, "--json", out, *extra)
     assert r.exit_code in (0, 1), r.output
     data = json.loads(out.read_text())
-    met = data["calibration"]["validation"]["spec_met"]
-    assert r.exit_code == (0 if met else 1)
+    v = data["calibration"]["validation"]
+    assert r.exit_code == (0 if v["verdict"] == "met" else 1)
+    assert v["verdict"] != "met" or v["spec_met"]
     return data, r.output
 
 
@@ -226,7 +227,7 @@ def test_pose_measurements_with_figaroh_orientation_columns(tmp_path):
     design.write_text(src)
     d = load_design(design)
     sim = Simulator(d, seed=3)
-    q = sim.measurement_poses(sim.base_case())
+    q = workspace_poses(d.calibration.limits, 80, "random", seed=3)
     delta, cm = sim.robot(0)
     cal = d.calibration
     m = simulate_measurements(d.model, delta, q, encoder_resolution=sim.resolution, compliance=cm,

@@ -67,8 +67,8 @@ def calibrate_measured(design: Path, measurements: Path, *, validate: Optional[P
     _write_results(data, json_out, html_out, extra=texts)     # all or none
     if not quiet:
         print_measured_robot(data)
-    met = data["calibration"]["validation"].get("spec_met")
-    return EXIT_NOT_MET if met is False else EXIT_MET
+    verdict = data["calibration"]["validation"].get("verdict")
+    return EXIT_NOT_MET if verdict not in (None, "met") else EXIT_MET
 
 
 def analyse_identified(design: Path, identified: Path, *, json_out, html_out=None,

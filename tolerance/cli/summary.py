@@ -488,10 +488,13 @@ def print_measured_robot(data: dict) -> None:
         out.print(f"  note: {n}", markup=False, soft_wrap=True)
     for what, path in data.get("exports", {}).items():
         out.print(f"  wrote {what}: {path}", markup=False)
-    if "spec_met" in v:
-        verdict = "[green]SPEC MET[/green]" if v["spec_met"] else "[red]SPEC NOT MET[/red]"
-        out.print(f"{verdict}: validated {v['metric']} {fmt_mm(v['metric_mm'])} mm against "
-                  f"{v['spec_mm']:g} mm after calibration")
+    if "verdict" in v:
+        verdict = {"met": "[green]SPEC MET[/green]", "not_met": "[red]SPEC NOT MET[/red]",
+                   "not_shown": "[yellow]SPEC NOT SHOWN[/yellow]"}[v["verdict"]]
+        ci = v.get("metric_ci_mm")
+        out.print(f"{verdict}: validated {v['metric']} {fmt_mm(v['metric_mm'])} mm"
+                  + (f" (95 % interval {fmt_mm(ci[0])} … {fmt_mm(ci[1])})" if ci else "")
+                  + f" against {v['spec_mm']:g} mm after calibration")
 
 
 def print_calibrated_robot(data: dict) -> None:
