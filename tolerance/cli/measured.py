@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Optional
 
 from .. import __version__
-from .common import EXIT_MET, EXIT_NOT_MET, InputError, _write_results, check_outputs, write_outputs
+from .common import EXIT_MET, EXIT_NOT_MET, InputError, _write_results, check_outputs
 
 
 def _read(path, d, what):
