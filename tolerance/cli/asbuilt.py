@@ -64,7 +64,7 @@ def asbuilt(design: Path = typer.Argument(..., help="the design the robots were 
                                    poses=design_poses(d, d.analysis.seed))
             rr = None
             if rerun:
-                from calibration.asbuilt import rerun as rerun_design
+                from calibration.asbuilt_rerun import rerun as rerun_design
                 rr = rerun_design(d, res, samples=samples)
         data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__, "kind": "fleet",
                 "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
