@@ -71,8 +71,9 @@ def _calibrate(robot, name, *extra):
     r = run("calibrate", DESIGN, "--measurements", tmp / name, "--json", out, *extra)
     assert r.exit_code in (0, 1), r.output
     data = json.loads(out.read_text())
-    met = data["calibration"]["validation"]["spec_met"]
-    assert r.exit_code == (0 if met else 1)
+    v = data["calibration"]["validation"]
+    assert r.exit_code == (0 if v["verdict"] == "met" else 1)
+    assert v["verdict"] != "met" or v["spec_met"]
     return data, r.output
 
 
@@ -112,7 +113,9 @@ def test_round_trip_accuracy_urdf_and_identified(robot):
     tmp, d = robot["tmp"], robot["design"]
     data, _ = _calibrate(robot, "robot_fig.csv", "--validate", tmp / "held.csv",
                          "--export-parameters", tmp / "identified.yaml",
-                         "--export-urdf", tmp / "calibrated.urdf")
+                         "--export-urdf", tmp / "calibrated.urdf", "--html", tmp / "robot.html")
+    html = (tmp / "robot.html").read_text()
+    assert "link1.da" in html and "J2" in html        # the identified parameters and compliances
     ident = yaml.safe_load((tmp / "identified.yaml").read_text())
     assert len(ident["parameters"]) == 42
     assert ident["measurements"]["sha256"] == data["measurements"]["sha256"]
@@ -180,8 +183,9 @@ def test_analyse_identified_gives_the_calibrated_positions(robot):
     ident_path = tmp / "identified2.yaml"
     _calibrate(robot, "robot_fig.csv", "--export-parameters", ident_path)
     out = tmp / "an.json"
-    r = run("analyse", DESIGN, "--identified", ident_path, "--json", out)
+    r = run("analyse", DESIGN, "--identified", ident_path, "--json", out, "--html", tmp / "c.html")
     assert r.exit_code in (0, 1), r.output
+    assert (tmp / "c.html").read_text().lstrip().lower().startswith("<!doctype html")
     c = json.loads(out.read_text())["calibrated_robot"]
     ident = yaml.safe_load(ident_path.read_text())
     poses = design_poses(d, d.analysis.seed)
@@ -223,7 +227,7 @@ def test_pose_measurements_with_figaroh_orientation_columns(tmp_path):
     design.write_text(src)
     d = load_design(design)
     sim = Simulator(d, seed=3)
-    q = sim.measurement_poses(sim.base_case())
+    q = workspace_poses(d.calibration.limits, 80, "random", seed=3)
     delta, cm = sim.robot(0)
     cal = d.calibration
     m = simulate_measurements(d.model, delta, q, encoder_resolution=sim.resolution, compliance=cm,
