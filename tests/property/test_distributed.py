@@ -41,3 +41,26 @@ def test_cli_runs_on_a_scheduler_and_matches_the_local_run(tmp_path):
     assert a["accuracy"] == b["accuracy"]
     bad = CliRunner().invoke(app, ["analyse", str(ex), "--scheduler", "tcp://127.0.0.1:9"])
     assert bad.exit_code == 2
+
+
+@pytest.mark.slow
+def test_worker_processes_reproduce_the_local_run_bit_for_bit(monkeypatch):
+    """Worker processes, not threads: each unpickles the model and tolerances,
+    loads its own compiled kernels and draws its chunks' robots itself."""
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[2]
+    monkeypatch.setenv("PYTHONPATH", str(root))      # the workers import this checkout's code
+    m = puma()
+    tol = uniform_tolerances(m)
+    q = workspace_poses(m.limits, 16, "sobol", seed=2)
+    kw = dict(samples=1536, seed=9, metric="rms", accuracy=3e-4, chunk=256)
+    local = propagate(m, tol, q, **kw)
+    with distributed.LocalCluster(processes=True, n_workers=2, threads_per_worker=1,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        remote = propagate(m, tol, q, client=client, **kw)
+        pids = set(client.run(lambda: __import__("os").getpid()).values())
+    assert len(pids) == 2 and __import__("os").getpid() not in pids
+    np.testing.assert_array_equal(local.metric_per_robot, remote.metric_per_robot)
+    np.testing.assert_array_equal(local.pose_map.mean_square, remote.pose_map.mean_square)
+    assert local.p95 == remote.p95 and local.yield_fraction == remote.yield_fraction
