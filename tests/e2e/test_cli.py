@@ -4,6 +4,7 @@ import re
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -41,8 +42,11 @@ def test_analyse_writes_json_with_stable_keys(tmp_path, name):
     assert len(acc["per_pose"]["rms_mm"]) == data["settings"]["poses"]
     an = acc["analytic"]
     assert an["contributions"]
-    # tolerances of these examples are small: first order within a few per cent
-    assert an["rms_over_poses_mm"] == pytest.approx(an["monte_carlo_rms_over_poses_mm"], rel=0.1)
+    # tolerances of these examples are small: first order within ~1 %; the Monte-Carlo
+    # RMS of n = 600 robots has a relative standard error of at most 1/sqrt(2n)
+    # (one dominant axis; 1/sqrt(6n) if isotropic): 3 of them, plus the 1 %
+    assert an["rms_over_poses_mm"] == pytest.approx(an["monte_carlo_rms_over_poses_mm"],
+                                                    rel=3 / np.sqrt(2 * 600) + 0.01)
     assert 0.2 * acc["mean_mm"] < an["rms_over_poses_mm"] < 5 * acc["max_mm"]
 
 

@@ -190,7 +190,9 @@ def test_post_calibration_error_scales_linearly_with_noise():
         assert res.success, res.message
         e = MODEL.tool_position(qv, res.delta) - MODEL.tool_position(qv, delta)
         rms.append(np.sqrt(np.mean(np.sum(e ** 2, -1))))
-    assert 3.0 <= rms[1] / rms[0] <= 5.0
+    # identification is linear in the noise to first order: the same draws ×4 give
+    # an error ×4; the second-order part is O(σ·δ) against O(σ), ~1e-5 here
+    assert rms[1] / rms[0] == pytest.approx(4.0, rel=1e-3)
     # param_std is the std under the stated noise: it scales with sigma exactly
     r1 = identify(MODEL, q, p, noise_position=1e-5)
     r4 = identify(MODEL, q, p, noise_position=4e-5)

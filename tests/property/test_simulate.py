@@ -154,6 +154,15 @@ def test_compliance_alone_and_payload():
         np.testing.assert_array_equal(meas.q_link[:, [0, 3, 4, 5]], q[:, [0, 3, 4, 5]])
         assert meas.settings.compliance
     assert np.all(np.diff(err) > 0), err
+    # one step of the compliance written out here: the link angles q − φ(τ(q)) with
+    # τ from the gravity model and φ the catalogue curves; the simulator's fixed
+    # point differs by τ's change over the deflection (~1e-3 rad), 1e-4 relative
+    c2 = _compliance(2.0)
+    tau2 = c2.gravity.torques(q)
+    phi = np.zeros_like(q)
+    phi[:, 1], phi[:, 2] = HD32.deflection(tau2[:, 1]), HD25.deflection(tau2[:, 2])
+    step = MODEL.tool_position(q - phi, d) - MODEL.tool_position(q, d)
+    assert err[2] == pytest.approx(np.sqrt(np.mean(np.sum(step ** 2, axis=1))), rel=1e-3)
     assert 1e-4 < err[2] < 2e-3        # PUMA-size arm, harmonic drives: tenths of a mm
     tau = _compliance().gravity.torques(q)
     assert np.max(np.abs(tau[:, 0])) < 1e-12                # vertical first axis

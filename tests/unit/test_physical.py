@@ -74,6 +74,21 @@ def test_drives_and_encoders_of_the_puma_example():
     assert np.all(res[3:] == 0)
     cm = compliance_model(d)
     assert set(cm.drives) == {1, 2} and cm.bearing_stiffness is not None
-    # shoulder at q = 0 carries about 46 N·m (helper calculation, §6 masses + 2 kg payload)
+    # shoulder at q = 0 (about 46 N·m): the derivative of the potential energy of the
+    # link masses and the payload by central differences, each com carried through
+    # the chain here (joint frame i = As_0·J_1·…·As_{i-1}·J_i)
     g = gravity_model(d)
-    assert 30 < abs(g.torques(np.zeros(6))[1]) < 70
+    links = link_inertials(d)
+    gvec = d.gravity.vector
+
+    def energy(q):
+        J = d.model.joint_transforms(q)
+        T, v = np.eye(4), 0.0
+        for i in range(d.model.n_joints):
+            T = T @ d.model.shapes[i] @ J[i]
+            v -= links[i][0] * gvec @ (T[:3, :3] @ np.asarray(links[i][1]) + T[:3, 3])
+        return v - d.payload.mass * gvec @ (T[:3, :3] @ d.payload.com + T[:3, 3])
+    e1 = np.eye(6)[1] * 1e-6
+    tau_fd = (energy(e1) - energy(-e1)) / 2e-6
+    assert 40 < tau_fd < 50
+    assert g.torques(np.zeros(6))[1] == pytest.approx(tau_fd, rel=1e-6)
