@@ -304,13 +304,9 @@ def _client(scheduler):
 
 
 def close_client(client) -> None:
-    """Cancel what a client still runs and close it, in about 2 s at most
-    (on an interrupt too)."""
+    """Close a Dask client in about 2 s at most, on an interrupt too: the
+    scheduler then releases every task only this client wanted."""
     if client is None:
         return
-    with contextlib.suppress(Exception):
-        futures = list(getattr(client, "futures", {}) or {})
-        if futures:
-            client.cancel(futures, force=True)
     with contextlib.suppress(Exception):
         client.close(timeout=2)
