@@ -149,8 +149,8 @@ def _baseline_errors(data) -> list:
     """What is wrong with a baseline's structure: ['designs[1].figures.mean_mm: …']."""
     if not isinstance(data, dict):
         return [f"expected the JSON object of `tolerance check`, got a {type(data).__name__}"]
-    if data.get("kind") != "tolerance-check":
-        return ['not the JSON of `tolerance check` (no "kind": "tolerance-check")']
+    if data.get("kind") not in ("check", "tolerance-check"):    # the latter: before 0.3
+        return ['not the JSON of `tolerance check` (no "kind": "check")']
     errors = []
     version = data.get("schema_version")
     if version != CHECK_SCHEMA or isinstance(version, bool):
@@ -236,7 +236,7 @@ def check_designs(paths, *, baseline: Optional[dict] = None, samples: Optional[i
     counts = {s: sum(e.status == s for e in entries) for s in EXIT}
     code = max((EXIT[e.status] for e in entries), default=0)
     missing = [] if baseline is None else sorted(set(baseline) - {e.name for e in entries})
-    return {"kind": "tolerance-check", "schema_version": CHECK_SCHEMA, "tool_version": __version__,
+    return {"kind": "check", "schema_version": CHECK_SCHEMA, "tool_version": __version__,
             "designs": [e.to_dict() for e in entries], "summary": counts,
             "baseline_designs_not_checked": missing, "exit_code": code,
             "notes": [f"several designs are named {n!r}: a baseline matches designs by name"

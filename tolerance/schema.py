@@ -41,7 +41,7 @@ from .yamlload import DesignLoader, DuplicateKeyError, line_of, load, path_to
 
 __all__ = ["load_design", "DesignError", "DesignWarning", "Design", "Workspace", "Spec", "Analysis",
            "SensitivitySettings", "ConvergeSettings", "Drive", "BaseBearing", "Gravity",
-           "PointMass", "Cost", "Calibration", "DesignFile", "SCHEMA_VERSION"]
+           "PointMass", "Cost", "CostOptions", "Calibration", "DesignFile", "SCHEMA_VERSION"]
 
 SCHEMA_VERSION = 1
 PARAMS = ("dalpha", "dbeta", "dgamma", "da", "db", "dc")   # the model's order per transform
@@ -420,10 +420,30 @@ class MassBlock(_Model):
         return _with_units(data, {"com": "length"}, _block_units(data))
 
 
+class MountTolerance(_Model):
+    """A used tool's own mount error δ_u (inputs tools.<u>.da …)."""
+    dalpha: Optional[AngleTolerance] = None
+    dbeta: Optional[AngleTolerance] = None
+    dgamma: Optional[AngleTolerance] = None
+    da: Optional[LengthTolerance] = None
+    db: Optional[LengthTolerance] = None
+    dc: Optional[LengthTolerance] = None
+    distribution: Optional[Distribution] = None
+    k: Optional[PositiveFloat] = None
+
+
+class UsedToolBlock(Placement):
+    """A tool the robot is used with, on the flange like `robot.tool`."""
+    mount: MountTolerance = MountTolerance()
+    tcp_calibration: Literal["none", "position"] = "none"
+    tcp_noise: Optional[NonNegativeLength] = None
+
+
 class Robot(_Model):
     kinematics: Kinematics
     base: Optional[Placement] = None
     tool: Optional[Placement] = None
+    tools: dict[Name, UsedToolBlock] = {}
     gravity: GravityBlock = GravityBlock()
     masses: dict[Name, MassBlock] = {}
     payload: Optional[MassBlock] = None
@@ -506,9 +526,22 @@ class AngleCost(_Model):
     b: PositiveAngle
 
 
+class CostOption(_Model):
+    tolerance: FeatureTolerance          # a band of the input's kind, "±0.01 deg"
+    cost: NonNegativeFloat
+
+
+class InputCost(_Model):
+    """One input's cost: a + b/t (b in the input's unit), or discrete options."""
+    a: NonNegativeFloat = 0.0
+    b: Optional[Coefficient] = None
+    options: Optional[list[CostOption]] = Field(None, min_length=1)
+
+
 class Costs(_Model):
     length: Optional[LengthCost] = None
     angle: Optional[AngleCost] = None
+    inputs: dict[Name, InputCost] = {}
 
 
 class Tolerances(_Model):
@@ -607,6 +640,8 @@ class CalibrationBlock(_Model):
     identify_compliance: StrictBool = False
     validation_poses: Count = 1000
     robots: Count = 1000
+    max_robots: Count = 4096       # cap of the growing calibrated population
+    tool: Literal["tool"] = "tool"  # the measured point: robot.tool
 
     @model_validator(mode="after")
     def _orientation_noise_for_pose(self):
@@ -737,6 +772,13 @@ class Cost:
     b: float
 
 
+@dataclass(frozen=True)
+class CostOptions:
+    """Discrete options of one tolerance: half widths t (SI, increasing) and their costs."""
+    half_widths: tuple
+    costs: tuple
+
+
 @dataclass(frozen=True, eq=False)
 class Calibration:
     measurements: int
@@ -752,6 +794,7 @@ class Calibration:
     identify_compliance: bool
     validation_poses: int
     robots: int
+    max_robots: int = 4096                 # the population grows up to it (decisions.grow)
 
 
 def _standard_gravity():
@@ -776,7 +819,9 @@ class Design:
     drives: tuple = ()                     # Drive per listed joint
     base_bearing: Optional[BaseBearing] = None
     calibration: Optional[Calibration] = None
-    costs: dict = field(default_factory=dict)   # 'length' | 'angle' → Cost
+    costs: dict = field(default_factory=dict)   # 'length' | 'angle' | input name → Cost, CostOptions
+    tools: tuple = ()                      # tools.UsedTool per robot.tools entry
+    tool_mounts: Optional[ToleranceSet] = None   # their mount inputs tools.<u>.*
 
 
 # ---------------------------------------------------------------- errors
@@ -1204,7 +1249,81 @@ def _build_tolerances(tol: Tolerances, model, err):
             c = getattr(tol.costs, kind)
             if c is not None:
                 costs[kind] = Cost(float(c.a), _si(c.b, kind))
+        costs.update(_input_costs(tol.costs.inputs, inputs, err))
     return ToleranceSet(tuple(inputs), tuple(model.param_names)), costs
+
+
+def _build_tools(robot: Robot, tol, err):
+    """UsedTool per `robot.tools` entry (placement relative to the measured
+    tool frame) and the ToleranceSet of their mounts (own parameters
+    tools.<u>.dalpha … dc; `tolerances.default` does not reach them)."""
+    from .tools import UsedTool
+    default = (tol.default if tol is not None else None) or DefaultTolerance()
+    T_tool = _pose(robot.tool) if robot.tool is not None else np.eye(4)
+    tools, inputs, params = [], [], []
+    for name, block in robot.tools.items():
+        if "." in name:
+            err.add(("robot", "tools", name), f"a tool name must not contain '.', got {name!r}")
+            continue
+        m = block.mount
+        dist = m.distribution or default.distribution
+        k = default.k if m.k is None else m.k
+        for p in PARAMS:
+            pname = f"tools.{name}.{p}"
+            params.append(pname)
+            text = getattr(m, p)
+            if text is None:
+                continue
+            kind = param_kind(p)
+            low, high = units.parse_tolerance(text, kind)
+            if (low, high) != (0.0, 0.0):
+                inputs.append(ToleranceInput(pname, kind, dist, low, high, k=k,
+                                             coefficients={pname: 1.0}, text=str(text)))
+        tools.append(UsedTool(name, np.linalg.solve(T_tool, _pose(block)), len(tools),
+                              block.tcp_calibration,
+                              0.0 if block.tcp_noise is None else _si(block.tcp_noise, "length")))
+    return tuple(tools), ToleranceSet(tuple(inputs), tuple(params))
+
+
+def _input_costs(given, inputs, err) -> dict:
+    """tolerances.costs.inputs: name → Cost (a + b/t) or CostOptions."""
+    by_name = {inp.name: inp for inp in inputs}
+    out = {}
+    for name, c in given.items():
+        where = ("tolerances", "costs", "inputs", name)
+        inp = by_name.get(name)
+        if inp is None:
+            err.add(where, _unknown("tolerance input", name, by_name))
+            continue
+        if (c.b is None) == (c.options is None):
+            err.add(where, "give either b (cost a + b/t) or options (a list of "
+                           "{tolerance, cost}), not both or neither")
+            continue
+        if c.b is not None:
+            b = err.guard(where + ("b",), _si, c.b, inp.kind)
+            if b is not None and not b > 0:
+                err.add(where + ("b",), f"must be positive, got {c.b!r}")
+            elif b is not None:
+                out[name] = Cost(float(c.a), float(b))
+            continue
+        rows = []
+        for i, o in enumerate(c.options):
+            band = err.guard(where + ("options", i, "tolerance"), units.parse_tolerance,
+                             o.tolerance, inp.kind)
+            if band is not None:
+                t = 0.5 * (band[1] - band[0])
+                if not t > 0:
+                    err.add(where + ("options", i, "tolerance"), "an option needs a band wider "
+                                                                 "than 0")
+                rows.append((t, float(o.cost)))
+        ts = [t for t, _ in rows]
+        if len(rows) == len(c.options) and all(t > 0 for t in ts):
+            if len(set(ts)) != len(ts):
+                err.add(where + ("options",), "two options have the same band")
+            else:
+                rows.sort()
+                out[name] = CostOptions(tuple(t for t, _ in rows), tuple(k for _, k in rows))
+    return out
 
 
 def _narrowed_limits(model, block: dict, path, err) -> np.ndarray:
@@ -1277,7 +1396,7 @@ def _build_calibration(cal: CalibrationBlock, model, err) -> Calibration:
         candidates=cal.poses.candidates,
         limits=_narrowed_limits(model, cal.limits, ("calibration", "limits"), err),
         identify_compliance=cal.identify_compliance,
-        validation_poses=cal.validation_poses, robots=cal.robots)
+        validation_poses=cal.validation_poses, robots=cal.robots, max_robots=cal.max_robots)
 
 
 def _build_analysis(an: AnalysisBlock, workspace: Optional[WorkspaceBlock], err) -> Analysis:
@@ -1334,6 +1453,8 @@ def _build(data: dict, sections: dict, design_dir: Path, err: _Errors) -> dict:
         out["payload"] = _point_mass("payload", model.n_joints, robot.payload)
     if "tolerances" in sections:
         out["tolerances"], out["costs"] = _build_tolerances(sections["tolerances"], model, err)
+    if robot.tools:
+        out["tools"], out["tool_mounts"] = _build_tools(robot, sections.get("tolerances"), err)
     if "workspace" in sections:
         ws = sections["workspace"]
         out["workspace"] = Workspace(ws.poses, ws.sampling, _narrowed_limits(
