@@ -42,7 +42,7 @@ def test_internal_error_is_exit_3_and_writes_nothing(tmp_path, monkeypatch, modu
 
 def test_a_failing_report_render_leaves_no_json(tmp_path, monkeypatch):
     import tolerance.report
-    monkeypatch.setattr(tolerance.report, "render_html", _boom)
+    monkeypatch.setattr(tolerance.report, "render_report", _boom)
     r = run("analyse", EXAMPLES / "puma560.yaml", "--samples", 200, "--no-calibration",
             "--json", tmp_path / "r.json", "--html", tmp_path / "r.html", "--quiet")
     assert r.exit_code == 3 and "kaboom" in r.output

@@ -258,3 +258,52 @@ def test_bad_input_exit_2_located_nothing_written(tmp_path, case):
     for pattern in case.where:
         assert re.search(pattern, r.output), (pattern, r.output)
     assert {p.name for p in tmp_path.iterdir()} == before     # no output, no temporary file
+
+
+# ---- end-of-line CSV (the reader is tolerance/measurements.py)
+EOL = (EXAMPLES / "puma560_end_of_line.csv").read_text()
+EOL_ROWS = EOL.splitlines()
+
+
+def eol_case(id, text, where, setup=None, marks=()):
+    case = Case(id, ["asbuilt", "{tmp}/d.yaml", "{tmp}/eol.csv", "--json", "{tmp}/out.json",
+                     "--html", "{tmp}/out.html", "--quiet"], where,
+                {"d.yaml": PUMA, **({} if text is None else {"eol.csv": text})}, setup)
+    return pytest.param(case, id=id, marks=marks)
+
+
+def _row(i, **change):
+    """Line i + 1 of the shipped file with columns changed."""
+    header = EOL_ROWS[0].split(",")
+    cells = EOL_ROWS[i].split(",")
+    for k, v in change.items():
+        cells[header.index(k)] = v
+    return ",".join(cells)
+
+
+def _with_row(i, **change):
+    rows = list(EOL_ROWS)
+    rows[i] = _row(i, **change)
+    return "\n".join(rows) + "\n"
+
+
+EOL_CASES = [
+    eol_case("eol-not-utf8", EOL.encode().replace(b"SN1000", b"SN1000\xff", 1),
+             [r"eol\.csv:2:7: not UTF-8"]),
+    eol_case("eol-reading-beyond-the-limits", _with_row(7, J2_deg="300.0"),
+             [r"eol\.csv:8:3: row 7: joint J2 \(J2_deg\) reads 300"]),
+    eol_case("eol-not-a-number", _with_row(5, x_mm="12,3x"), [r"eol\.csv:6"]),
+    eol_case("eol-nan", _with_row(9, y_mm="nan"), [r"eol\.csv:10"]),
+    eol_case("eol-missing-column", "\n".join(r.rsplit(",", 1)[0] for r in EOL_ROWS) + "\n",
+             [r"eol\.csv:1: .*z_mm"]),
+    eol_case("eol-empty", "", [r"eol\.csv"]),
+    eol_case("eol-over-256-MiB", None, [r"eol\.csv: larger than the 256 MiB limit"],
+             setup=lambda tmp: _sparse(tmp / "eol.csv", 257 * 2 ** 20),
+             marks=pytest.mark.xfail(strict=True, reason="the measurement reader (issue of real "
+                                                         "measurements) reads the whole file")),
+]
+
+
+@pytest.mark.parametrize("case", EOL_CASES)
+def test_bad_end_of_line_file_exit_2_located_nothing_written(tmp_path, case):
+    test_bad_input_exit_2_located_nothing_written(tmp_path, case)

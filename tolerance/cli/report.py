@@ -12,8 +12,11 @@ from .common import EXIT_MET, InputError, _run, app, write_atomic
 def read_result(path: Path) -> dict:
     """A result written by `analyse`, `calibrate`, `check`, `asbuilt` or
     `allocate` with --json; InputError naming the file otherwise."""
+    from ..limits import DATA, FileTooLarge, read_limited
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = read_limited(path, DATA, "a result JSON file").decode("utf-8")
+    except FileTooLarge as e:
+        raise InputError(f"{path}: {e}")
     except (OSError, UnicodeDecodeError) as e:
         raise InputError(f"{path}: cannot read it ({e})")
     try:
