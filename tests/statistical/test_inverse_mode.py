@@ -117,6 +117,30 @@ def test_a_missed_promise_tightens_the_top_drivers_only(noisy):
     assert min(r["effect_after_mm"] for r in tight) >= max(r["effect_after_mm"] for r in kept)
 
 
+def test_tighten_proposals_resimulated_with_their_bands(noisy):
+    """The tightened bands, re-simulated on other robots through the real
+    identification: each robot's mean-square error after calibration drops,
+    paired robot by robot, by what the tightened inputs' first-order effects
+    say (Σ effect² · (1 − factor²))."""
+    d, (cal, inv) = noisy
+    recs = inv.to_dict()["recommendations"]
+    assert [r["name"] for r in recs] == list(d.tolerances.names)
+    tight = [r for r in recs if r["action"] == "tighten"]
+    assert tight and all(0 < r["factor"] < 1 for r in tight)
+    scale = np.array([r["factor"] for r in recs])
+    sim = Simulator(d, seed=777)
+    case = sim.base_case()
+    q = sim.measurement_poses(case)
+    val = sim.validation_poses(200)
+    base = sim.run(case, 60, val, q_measured=q)
+    tightened = sim.run(case, 60, val, q_measured=q, scale=scale)
+    diff = np.mean(base.error_after ** 2, axis=1) - np.mean(tightened.error_after ** 2, axis=1)
+    predicted = sum((r["effect_after_mm"] * 1e-3) ** 2 * (1 - r["factor"] ** 2) for r in tight)
+    assert diff.mean() > 0
+    z = (diff.mean() - predicted) / (diff.std(ddof=1) / np.sqrt(len(diff)))
+    assert abs(z) < 4, (diff.mean(), predicted, z)
+
+
 def test_allocation_with_costs_is_cheaper_and_simulated(tmp_path):
     costs = "  costs: {length: {a: 1, b: 0.05 mm}, angle: {a: 1, b: 0.01 deg}}\n"
     d = _design(tmp_path, "0.05 mm", 40, costs=costs)
