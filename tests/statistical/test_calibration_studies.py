@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 import tolerance
-from calibration.studies import Simulator, accuracy_block, study_compliance
+from calibration.studies import (Simulator, accuracy_block, study_compliance,
+                                 study_measurements, study_noise, study_observability,
+                                 study_region, study_selection)
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.slow
@@ -82,3 +84,41 @@ def test_unknown_instrument_is_absorbed_by_the_base(sim):
     # its offset shows before calibration and is gone after it
     assert unknown.error_before.mean() > known.error_before.mean() + 1e-4
     assert unknown.error_after.max() < 1e-7
+
+
+def test_noise_study_adds_the_instrument_noise_in_quadrature(sim):
+    """The same measurement poses and noise draws at six levels: the noise
+    adds its variance to what calibration leaves without it, so the mean
+    square after calibration is a + b·σ² (a straight line in σ², both > 0)."""
+    val = sim.validation_poses(100)
+    rows = study_noise(sim, val, robots=6)
+    s2 = np.array([r["noise_mm"] for r in rows]) ** 2
+    ms = np.array([r["after_rms_mm"] for r in rows]) ** 2
+    b, a = np.polyfit(s2, ms, 1)
+    assert a > 0 and b > 0
+    np.testing.assert_allclose(a + b * s2, ms, rtol=0.05)
+    assert np.all(np.diff(ms) > 0)
+
+
+def test_measurement_region_and_selection_studies(sim):
+    val = sim.validation_poses(100)
+    by_m = {r["measurements"]: r["after_rms_mm"] for r in study_measurements(sim, val, robots=6)}
+    # fewer poses than unknowns' worth of data is worst; beyond, more poses, less error
+    assert by_m[10] == max(by_m.values())
+    assert by_m[20] > by_m[40] > by_m[80] > by_m[160]
+    region = {r["calibrated_in"]: r["after_rms_mm"] for r in study_region(sim, val, robots=6)}
+    # validated over the whole workspace, a calibration in the middle half extrapolates
+    assert region["limited region"] > region["whole workspace"]
+    sel = study_selection(sim, val, robots=6)
+    assert sel[0]["selection"].startswith("optimised") and sel[1]["selection"] == "random"
+    assert sel[0]["O1"] > sel[1]["O1"]
+    assert sel[0]["after_rms_mm"] <= 1.1 * sel[1]["after_rms_mm"]
+
+
+def test_observability_study_uses_different_pose_sets(sim):
+    base = dataclasses.replace(sim.base_case(), select="random")
+    q1, q2 = sim.measurement_poses(base, variant=1), sim.measurement_poses(base, variant=2)
+    assert q1.shape == q2.shape and not np.allclose(q1, q2)
+    out = study_observability(sim, sim.validation_poses(60), sets=4, robots=3)
+    assert len(out["sets"]) == 4 and len({r["O1"] for r in out["sets"]}) == 4
+    assert all(v is None or -1 <= v <= 1 for v in out["spearman_vs_after_rms"].values())
