@@ -85,3 +85,27 @@ def test_pose_measurements_and_bad_arguments():
     with pytest.raises(ValueError, match="compliance_torques_validation"):
         calibration_transfer(MODEL, QM, QV, noise_position=SIGMA,
                              compliance_torques=np.ones((60, 1)), compliance_joints=[1])
+
+
+def test_pose_measurement_noise_left_at_the_validation_poses():
+    """Pose measurements (6-DoF instrument): robots without errors measured
+    with position noise σp and orientation noise σo per axis; the real
+    identification's error at the validation poses, Monte Carlo vs the
+    transfer's trace formula, and below what positions alone leave."""
+    from scipy.spatial.transform import Rotation
+    rng = np.random.default_rng(7)
+    R, sig_o = 300, 2e-5
+    tr = calibration_transfer(MODEL, QM, QV, measure="pose", noise_position=SIGMA,
+                              noise_orientation=sig_o)
+    nominal = MODEL.tool_pose(QM)
+    pos = nominal[None, :, :3, 3] + rng.normal(0, SIGMA, (R, QM.shape[0], 3))
+    turn = Rotation.from_rotvec(rng.normal(0, sig_o, (R * QM.shape[0], 3))).as_matrix()
+    rot = turn.reshape(R, QM.shape[0], 3, 3) @ nominal[None, :, :3, :3]
+    pop = identify_population(MODEL, QM, pos, measured_rotations=rot, noise_position=SIGMA,
+                              noise_orientation=sig_o)
+    e = MODEL.tool_position(QV[None], pop.delta[:, None]) - MODEL.tool_position(QV)[None]
+    per_robot = np.mean(np.sum(e ** 2, -1), 1)
+    z = (per_robot.mean() - tr.noise_ms.mean()) / (per_robot.std(ddof=1) / np.sqrt(R))
+    assert abs(z) < 4, z
+    positions_only = calibration_transfer(MODEL, QM, QV, noise_position=SIGMA)
+    assert tr.noise_ms.mean() < positions_only.noise_ms.mean()
