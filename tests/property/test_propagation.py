@@ -62,7 +62,14 @@ def test_per_robot_metric_matches_the_api_model():
 
 
 def test_yield_counts_robots_within_spec():
+    # The robots simulated here with the API model (not the result's own metric):
+    # the yield is the share of them within the accuracy, the spec its comparison.
     tol = uniform_tolerances(MODEL)
     r = propagate(MODEL, tol, POSES, samples=400, seed=2, accuracy=2.5e-4)
-    assert r.yield_fraction.value == np.mean(r.metric_per_robot <= 2.5e-4)
-    assert r.spec_met == (r.yield_fraction.value >= 0.9973)
+    d = tol.to_deltas(draw_inputs(tol, seed=2, start=0, stop=400))
+    dp = MODEL.tool_position(POSES[None], d[:, None]) - MODEL.tool_position(POSES)
+    worst = np.linalg.norm(dp, axis=-1).max(1)
+    within = np.count_nonzero(worst <= 2.5e-4)
+    assert 0 < within < 400                                 # the accuracy cuts the population
+    assert r.yield_fraction.value == within / 400
+    assert r.spec_met == (within / 400 >= 0.9973)
