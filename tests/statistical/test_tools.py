@@ -219,3 +219,21 @@ def test_a_taught_tcp_removes_the_j6_zero_and_keeps_the_axis_tilts(decided):
     assert out["after"]["judged_on"] == "every used tool: side"
     assert out["after"]["yield"] == side["yield"]
     assert set(side) >= {"rms_mm", "yield", "verdict", "yield_ci", "robots_needed_for_confidence"}
+
+
+def test_tcp_noise_adds_its_own_offset_and_nothing_else(tmp_path):
+    # The teach removes the part of the error constant in the tool frame, so the
+    # rest is orthogonal to any constant offset: a taught point off by n adds
+    # exactly |n|² to the robot's mean square over the poses.
+    d0 = _load(tmp_path, "position")
+    p = tmp_path / "noisy_teach.yaml"
+    p.write_text(DESIGN.replace("TCP", "position\n      tcp_noise: 0.05 mm"))
+    d1 = tolerance.load_design(p)
+    prep = prepare_calibration(d0, robots=12)
+    e0 = tool_errors_after(d0, prep)["side"]
+    e1 = tool_errors_after(d1, prep)["side"]
+    from tolerance.sampling import Stream, block_rng
+    n = np.array([block_rng(d1.analysis.seed, Stream.TCP_TEACH, r).standard_normal((1, 3))[0]
+                  for r in range(12)]) * 0.05e-3
+    np.testing.assert_allclose(np.mean(e1 ** 2, axis=1) - np.mean(e0 ** 2, axis=1),
+                               np.sum(n ** 2, axis=1), rtol=1e-6, atol=1e-15)
