@@ -23,16 +23,19 @@ from .common import (
     _write_results,
     app,
 )
-from .summary import out, print_calibration, print_inverse, print_summary
+from .summary import (out, print_calibration, print_inverse, print_sensitivity_after_calibration,
+                      print_summary)
 
 
-def _calibrate_and_decide(d, *, seed, robots=None, studies=(), physical=True, quiet=False):
+def _calibrate_and_decide(d, *, seed, robots=None, studies=(), physical=True, quiet=False,
+                          sensitivity=False):
     """The calibration block and the inverse mode on the same robots:
     (calibration dict, inverse-mode dict). calibration_and_decisions keeps
     BLAS on one thread itself (identification matrices are tiny)."""
     from ..decisions import calibration_and_decisions
     bar, say = _spinner(quiet)
-    kw = dict(seed=seed, robots=robots, studies=studies, physical=physical, progress=say)
+    kw = dict(seed=seed, robots=robots, studies=studies, physical=physical, progress=say,
+              sensitivity=sensitivity)
     if bar is None:
         cal, inv = calibration_and_decisions(d, **kw)
     else:
@@ -53,6 +56,9 @@ def add_calibration(data: dict, cal: dict, inv: dict) -> None:
     data["allocation"] = inv["allocation"]
     data["inverse"] = {k: inv[k] for k in INVERSE_KEYS if k in inv}
     data["inverse"]["notes"] = inv.get("notes", [])    # the engine's warnings, kept beside them
+    for key in ("sensitivity_after_calibration", "sensitivity_after_calibration_details"):
+        if key in inv:
+            data[key] = inv[key]
 
 
 def binding_verdicts(data: dict) -> dict:
@@ -77,6 +83,8 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             seed: Optional[int] = typer.Option(None, "--seed", min=0, max=MAX_SEED, help="random seed"),
             json_out: Optional[Path] = typer.Option(None, "--json", help="write the JSON result here"),
             html_out: Optional[Path] = typer.Option(None, "--html", help="write the HTML design report here"),
+            json_robots: bool = typer.Option(
+                False, "--json-robots", help="also every simulated robot's metric in the JSON"),
             sensitivity: Optional[bool] = typer.Option(
                 None, "--sensitivity/--no-sensitivity",
                 help="Sobol sensitivity (default: when the design asks for it)"),
@@ -138,7 +146,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                 res = run(d, **kw)
         finally:
             close_client(client)
-        data = res.to_dict()
+        data = res.to_dict(robots=json_robots)
         cal = None
         if with_calibration and d.calibration is None:
             raise InputError(f"{design}: --calibration needs a `calibration` section")
@@ -146,7 +154,9 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             else with_calibration
         if run_calibration:
             cal, inv = _calibrate_and_decide(d, seed=seed, physical=not geometry_only,
-                                             quiet=quiet)
+                                             quiet=quiet,
+                                             sensitivity=("sensitivity_details" in data) and
+                                             (sobol_n or True))
             add_calibration(data, cal, inv)
         from ..report import build_view
         _write_results(data, json_out, html_out,
@@ -156,6 +166,8 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
             if cal is not None:
                 print_calibration(data)
                 print_inverse(data)
+                if "sensitivity_after_calibration" in data:
+                    print_sensitivity_after_calibration(data)
             elif d.calibration is not None:
                 out.print("The simulated calibration and the inverse mode were left out "
                           "(--no-calibration).", markup=False, soft_wrap=True)

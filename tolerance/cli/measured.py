@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Optional
 
 from .. import __version__
-from .common import EXIT_MET, EXIT_NOT_MET, InputError, check_outputs, write_outputs
+from .common import EXIT_MET, EXIT_NOT_MET, InputError, _write_results, check_outputs, write_outputs
 
 
 def _read(path, d, what):
@@ -55,12 +55,6 @@ def calibrate_measured(design: Path, measurements: Path, *, validate: Optional[P
         data["validation_file"] = {"file": str(validate), "sha256": held.sha256,
                                    "layout": held.layout, "rows": int(len(held.q))}
     texts = {}
-    if html_out is not None:
-        from datetime import datetime, timezone
-
-        from ..report import render_html
-        texts[html_out] = render_html(_view(data, datetime.now(timezone.utc)
-                                            .strftime("%Y-%m-%d %H:%M UTC")))
     if export_parameters is not None or export_urdf is not None:
         from calibration.export import calibrated_urdf, identified_yaml
         if export_parameters is not None:
@@ -70,47 +64,11 @@ def calibrate_measured(design: Path, measurements: Path, *, validate: Optional[P
             texts[export_urdf] = calibrated_urdf(d.model, robot.delta, name=d.name)
         data["exports"] = {k: str(p) for k, p in (("parameters", export_parameters),
                                                   ("urdf", export_urdf)) if p is not None}
-    if json_out is not None:
-        import json
-        texts[json_out] = json.dumps(data, indent=1, allow_nan=False)
-    write_outputs(texts)              # all or none
+    _write_results(data, json_out, html_out, extra=texts)     # all or none
     if not quiet:
         print_measured_robot(data)
     met = data["calibration"]["validation"].get("spec_met")
     return EXIT_NOT_MET if met is False else EXIT_MET
-
-
-def _view(data, generated_at):
-    """A report of one calibrated robot, from the report's public pieces."""
-    from ..report import ReportView, Row, Table, fmt_mm
-    c = data["calibration"]
-    v = c["validation"]
-    met = v.get("spec_met")
-    verdict = (f"validated {v['metric']} {fmt_mm(v['metric_mm'])} mm ({v['method']})"
-               + ("" if met is None else
-                  f" — {'meets' if met else 'does not meet'} the {v['spec_mm']:g} mm after "
-                  f"calibration"))
-    facts = (("measurements", f"{data['measurements']['file']} ({data['measurements']['layout']}, "
-                              f"{data['measurements']['rows']} rows)"),
-             ("identifiable / total", f"{c['parameters_identifiable']} / {c['parameters_total']}"),
-             ("residual RMS", f"{fmt_mm(c['residual_rms_mm'])} mm (before "
-                              f"{fmt_mm(c['residual_rms_before_mm'])} mm)"),
-             ("outliers", ", ".join(f"line {o['line']}" for o in c["outliers"]) or "none"))
-    rows = tuple(Row((p["name"], f"{p['value']:+.4g}", f"{p['std']:.2g}", p["unit"], p["status"]))
-                 for p in c["identified"] if p["status"] != "not_identified")
-    tables = [Table("Identified parameters", ("parameter", "value", "std", "unit", "status"), rows,
-                    left=1, trailing=2)]
-    if c["identified_compliance"]:
-        tables.append(Table("Identified compliances", ("joint", "rad/(N·m)", "std", "N·m/rad"),
-                            tuple(Row((x["joint"], f"{x['value']:.4g}", f"{x['std']:.2g}",
-                                       "" if x["stiffness_N_m_per_rad"] is None
-                                       else f"{x['stiffness_N_m_per_rad']:.4g}"))
-                                  for x in c["identified_compliance"]), left=1))
-    return ReportView(title=f"{data['design']['name']} — one measured robot",
-                      design_file=data["design"]["file"], sha256=data["design"]["sha256"],
-                      generated_at=generated_at, tool_version=data["tool_version"],
-                      verdict=verdict, verdict_ok=met is not False, facts=facts,
-                      tables=tuple(tables), plot_svg="", notes=tuple(c["notes"]))
 
 
 def analyse_identified(design: Path, identified: Path, *, json_out, quiet: bool) -> int:

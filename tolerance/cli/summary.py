@@ -145,6 +145,15 @@ def print_sensitivity(result: dict, top: int = 10) -> None:
         out.print(f"by {g} (ST): {parts}", markup=False)
 
 
+def print_sensitivity_after_calibration(result: dict, top: int = 10) -> None:
+    """Sobol after calibration, in the forward table's form."""
+    out.print("Sensitivity after calibration (which tolerances still matter once the robots "
+              "are calibrated):", markup=False)
+    print_sensitivity({"sensitivity": result["sensitivity_after_calibration"],
+                       "sensitivity_details": result["sensitivity_after_calibration_details"]},
+                      top)
+
+
 def print_calibration(result: dict) -> None:
     c = result["calibration"]
     s = c["settings"]
@@ -247,6 +256,32 @@ def print_factors(inv: dict) -> None:
         out.print("What the savings would cost:", markup=False)
         for r in downs:
             out.print(f"  {factor_sentence(r)}", markup=False, soft_wrap=True)
+
+
+def print_allocation_at_edge(alloc: dict) -> None:
+    """`tolerance allocate`: each allocation's constraints at their edge and its bands."""
+    for key, res in alloc.items():
+        what = key.replace("_", " ")
+        if not res.get("feasible"):
+            out.print(f"Allocation {what}: not feasible — {res.get('note', '')}", markup=False,
+                      soft_wrap=True)
+            continue
+        out.print(f"Allocation {what}: cost {res['cost_design']:.4g} → {res['cost_allocated']:.4g}"
+                  f"; at its edge: {'yes' if res['at_edge'] else 'NO'}; exchange test "
+                  f"{'passed' if res['exchange_passed'] else 'NOT passed'}", markup=False)
+        for c in res["constraints"]:
+            out.print(f"  {c['name'].replace('_', ' ')}: simulated {fmt_mm_sig(c['simulated_mm'])} "
+                      f"mm = {c['ratio']:.3f} × limit {fmt_mm_sig(c['limit_mm'])} mm (first order "
+                      f"{fmt_mm_sig(c['first_order_mm'])})" + ("" if c["active"] else ", not active")
+                      + (f"; yield at the limit: {c['verdict']}" if c.get("verdict") else ""),
+                      markup=False)
+        t = Table(title=f"Bands {what}", title_justify="left")
+        for c in ("input", "design", "allocated", "factor", "held at"):
+            t.add_column(c, no_wrap=True, justify="right" if c == "factor" else "left")
+        for b in res["tolerances"]:
+            t.add_row(Text(b["name"]), Text(b["design"]), Text(b["allocated"]),
+                      fmt_factor(b["factor"]), b["at_bound"] or "")
+        out.print(t)
 
 
 def _print_contributors(inv: dict) -> None:
