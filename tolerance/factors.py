@@ -26,7 +26,6 @@ Lengths in m inside; `to_dict` speaks mm.
 """
 from __future__ import annotations
 
-import copy
 import dataclasses
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -132,7 +131,7 @@ class FactorStudy:
         """Validation displacements per source and the linearisation's residual."""
         from calibration.identify import tool_poses
         from calibration.simulate import draw_encoder_errors, true_poses
-        model, val, R, n = self.model, self.val, self.R, self.model.n_joints
+        model, val, R = self.model, self.val, self.R
         J6 = _joint_jacobian6(model, val)
         self.Jq_v = J6[:, :3]                                        # (V, 3, n)
         p0 = model.tool_position(val)
@@ -141,7 +140,7 @@ class FactorStudy:
         drives, enc, bear = np.zeros((R, V, 3, k)), np.zeros((R, V, 3)), np.zeros((R, V, 3))
         truth = np.zeros((R, V, 3))
         for r in range(R):
-            delta, cm = self.sim.robot(r)
+            _, cm = self.sim.robot(r)
             cm = cm if self.case.compliance else None
             e = np.zeros_like(val)
             if self.res is not None:
@@ -386,11 +385,13 @@ class FactorStudy:
 
 
 def _variant_simulator(sim, scales):
-    """The same robots (masses, draws) with drives, bearing or encoders changed."""
+    """The same robots (masses, draws) with drives, bearing or encoders changed:
+    a fresh simulator (none of the design's cached deflections) sharing only
+    the selected measurement poses."""
     from calibration.compliance import ComplianceModel, HarmonicDriveStiffness, LinearStiffness
-    out = copy.copy(sim)
-    out._robots = {}
-    out._deflections = {}            # they were the design's drives' deflections
+    from calibration.studies import Simulator
+    out = Simulator(sim.design, seed=sim.seed)
+    out._poses = sim._poses
     cm = sim.compliance
     if cm is not None:
         drives = {}
@@ -475,5 +476,9 @@ def what_to_buy(design, prepared, transfer, *, confirm: int = CONFIRM_TOP,
                 "figure": f"{spec.metric} over the validation poses at the "
                           f"{spec.yield_required:.4g} quantile of {st.R} robots",
                 "method": "first-order recombination of each robot's sources "
-                          "(calibration.transfer.linear_estimator), same robots"}
+                          "(calibration.transfer.linear_estimator), same robots",
+                "judged_at": "the measured point (robot.tool)"}
+    if getattr(design, "tools", ()):
+        settings["note"] = ("judged at the measured point only: the used tools (robot.tools) "
+                            "are not split by source yet")
     return FactorsResult([r for _, r in ups + downs], st.split, settings)
