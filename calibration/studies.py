@@ -31,7 +31,7 @@ from tolerance.transforms import homogeneous, rot_x, rot_y
 from .identify import identify, identify_population, tool_poses
 from .physical import compliance_model, encoder_resolutions, gravity_model
 from .poses import select_poses
-from .simulate import simulate_measurements, true_positions
+from .simulate import simulate_measurements
 
 MASS_TOLERANCE = 0.05      # true link masses differ from the model's by ±5 % (uniform)
 PAYLOAD_TOLERANCE = 0.10   # and the payload by ±10 %
@@ -95,6 +95,23 @@ def accuracy_block(errors, metric="max", spec=None, yield_required=None, *, look
             out["yield_required"] = yield_required
             out.update(yield_judgement(k, per_robot.size, yield_required, looks=looks))
     return out
+
+
+@dataclass(frozen=True)
+class TrueState:
+    """Simulated robots at commanded configurations (robot-major).
+
+    encoder_errors : (R, m, n) motor position − reading [rad, m]
+    q_link : (R, m, n) link values after the drives' deflection
+    tilt : (R, m, 2) bearing tilt or None (no tilt)
+    noise_position, noise_orientation : (R, m, 3) standard normal draws of
+        the instrument noise (measured configurations only), or None
+    """
+    encoder_errors: np.ndarray
+    q_link: np.ndarray
+    tilt: Optional[np.ndarray]
+    noise_position: Optional[np.ndarray] = None
+    noise_orientation: Optional[np.ndarray] = None
 
 
 class Simulator:
@@ -243,21 +260,61 @@ class Simulator:
         return tuple(np.stack([p[k] for p in parts]) if parts[0][k] is not None else None
                      for k in range(len(parts[0])))
 
-    def _links(self, role, q, e, a, b, lm, pm, cm_on):
-        """(q_link, tilt) of robots a … b−1 at motor positions q + e (R, m, n);
-        the deflections (which do not depend on δ) are kept for the next run."""
+    def _links(self, role, q, e, res, a, b, lm, pm, cm_on):
+        """(q_link, tilt) of robots a … b−1 at motor positions q + e (R, m, n),
+        e drawn with resolutions res; the deflections (which do not depend on
+        δ) are kept for the next run of this compliance model."""
         q_motor = q[None] + e if e is not None else np.broadcast_to(q, (b - a,) + q.shape)
         if not cm_on:
             return np.array(q_motor), None
-        key = (role, q.shape, q.tobytes(), e is not None, a, b)
+        key = (role, q.shape, q.tobytes(), None if e is None else np.asarray(res).tobytes(), a, b)
         hit = self._deflections.get(key)
-        if hit is None:
+        # a copy of the simulator with other drives shares the dict: check whose it is
+        if hit is None or hit[0] is not self.compliance:
             d = self.compliance.deflect_robots(np.ascontiguousarray(q_motor), lm, pm)
-            hit = (d.q_link, d.tilt if np.any(d.tilt != 0.0) else None)
+            hit = (self.compliance, d.q_link, d.tilt if np.any(d.tilt != 0.0) else None)
             if len(self._deflections) >= 8:
                 self._deflections.pop(next(iter(self._deflections)))
             self._deflections[key] = hit
-        return hit
+        return hit[1:]
+
+    def _state(self, case: Case, role: str, q, a: int, b: int) -> "TrueState":
+        """Robots a … b−1 at commanded configurations q as `run` simulates
+        them: role "measured" (the draws of `simulate_measurements` from
+        Stream.NOISE: encoder, position noise, orientation noise) or
+        "validation" (`true_positions`' encoder draws from Stream.ENCODER)."""
+        m, n = q.shape
+        pose = case.measure == "pose"
+        _, _, lm, pm = self.population(b)
+        cm_on = case.compliance and self.compliance is not None and not self.compliance.is_rigid
+        res = self.resolution if case.encoder else None
+        n_pos = n_rot = None
+        if role == "measured":
+            res_m = np.zeros(n) if res is None else res
+            u, n_pos, n_rot = self._draws(
+                Stream.NOISE, a, b, lambda g: (g.random((m, n)), g.standard_normal((m, 3)),
+                                               g.standard_normal((m, 3)) if pose else None))
+            e, res_key = (u - 0.5) * res_m, res_m
+        elif res is not None and np.any(res > 0.0):
+            (u,) = self._draws(Stream.ENCODER, a, b, lambda g: (g.random((m, n)),))
+            e, res_key = (u - 0.5) * res, res
+        else:
+            e = res_key = None
+        ql, tilt = self._links(role, q, e, res_key, a, b, lm[a:b] if cm_on else None,
+                               pm[a:b] if cm_on else None, cm_on)
+        return TrueState(np.zeros((b - a,) + q.shape) if e is None else e, ql, tilt, n_pos, n_rot)
+
+    def true_state(self, case: Case, q, robots: int, *, role: str = "validation") -> "TrueState":
+        """`_state` of robots 0 … robots−1 (what-if studies that take the
+        simulated robots apart: the same draws and deflections as `run`)."""
+        parts = [self._state(case, role, np.asarray(q, dtype=float), a, min(robots, a + ROBOT_BLOCK))
+                 for a in range(0, robots, ROBOT_BLOCK)]
+        cat = lambda k: None if getattr(parts[0], k) is None else \
+            np.concatenate([getattr(p, k) for p in parts])
+        st = TrueState(*(cat(f.name) for f in dataclasses.fields(TrueState)))
+        if st.tilt is None:
+            st = dataclasses.replace(st, tilt=np.zeros(st.q_link.shape[:2] + (2,)))
+        return st
 
     @staticmethod
     def _mounted(model, q_link, tilt, deltas):
@@ -304,42 +361,28 @@ class Simulator:
         X, deltas, lm, pm = self.population(robots)
         if scale is not None:
             deltas = self.tolerances.to_deltas(scale * X)
-        cm_on = case.compliance and self.compliance is not None and not self.compliance.is_rigid
-        res = self.resolution if case.encoder else None
-        res_m = np.zeros(n) if res is None else res
         sp = np.broadcast_to(np.asarray(case.noise_position, dtype=float), (3,))
         so = np.broadcast_to(np.asarray(case.noise_orientation if pose and
                                         case.noise_orientation is not None else 0.0,
                                         dtype=float), (3,))
-        enc_val = res is not None and np.any(res > 0.0)
         meas_p = np.empty((robots, m, 3))
         meas_R = np.empty((robots, m, 3, 3)) if pose else None
         truth = np.empty((robots, V, 3))
         for a in range(0, robots, block):
             b = min(robots, a + block)
-            # simulate_measurements' draws: encoder, position noise, orientation noise
-            u, n_pos, n_rot = self._draws(
-                Stream.NOISE, a, b, lambda g: (g.random((m, n)), g.standard_normal((m, 3)),
-                                               g.standard_normal((m, 3)) if pose else None))
-            ql, tilt = self._links("measured", q, (u - 0.5) * res_m, a, b, lm[a:b] if cm_on else
-                                   None, pm[a:b] if cm_on else None, cm_on)
-            T_inst = T_true @ self._mounted(model, ql, tilt, deltas[a:b])
+            st = self._state(case, "measured", q, a, b)
+            T_inst = T_true @ self._mounted(model, st.q_link, st.tilt, deltas[a:b])
             p_true = T_inst[..., :3, 3]
-            meas_p[a:b] = p_true + n_pos * sp if np.any(sp > 0.0) else p_true
+            meas_p[a:b] = p_true + st.noise_position * sp if np.any(sp > 0.0) else p_true
             if pose:
                 true_R = T_inst[..., :3, :3]
                 if np.any(so > 0.0):
-                    noise = Rotation.from_rotvec((n_rot * so).reshape(-1, 3)).as_matrix()
-                    meas_R[a:b] = noise.reshape(true_R.shape) @ true_R
+                    noise = Rotation.from_rotvec((st.noise_orientation * so).reshape(-1, 3))
+                    meas_R[a:b] = noise.as_matrix().reshape(true_R.shape) @ true_R
                 else:
                     meas_R[a:b] = true_R
-            e_val = None
-            if enc_val:
-                (uv,) = self._draws(Stream.ENCODER, a, b, lambda g: (g.random((V, n)),))
-                e_val = (uv - 0.5) * res
-            ql, tilt = self._links("validation", validation, e_val, a, b, lm[a:b] if cm_on
-                                   else None, pm[a:b] if cm_on else None, cm_on)
-            truth[a:b] = self._mounted(model, ql, tilt, deltas[a:b])[..., :3, 3]
+            st = self._state(case, "validation", validation, a, b)
+            truth[a:b] = self._mounted(model, st.q_link, st.tilt, deltas[a:b])[..., :3, 3]
         kw = self.compliance_arguments(case, q)
         pop = identify_population(model, q, meas_p, measured_rotations=meas_R,
                                   noise_position=case.noise_position,

@@ -35,7 +35,6 @@ from typing import Optional
 import numpy as np
 
 from .propagate import robot_metric
-from .sampling import Stream, block_rng
 from .stats import quantile_estimate, wilson_interval
 
 CONFIRM_TOP = 3          # variants confirmed by a full simulation
@@ -130,8 +129,7 @@ class FactorStudy:
     def _validation(self):
         """Validation displacements per source and the linearisation's residual."""
         from calibration.identify import tool_poses
-        from calibration.simulate import draw_encoder_errors, true_poses
-        model, val, R, n = self.model, self.val, self.R, self.model.n_joints
+        model, val, R = self.model, self.val, self.R
         J6 = _joint_jacobian6(model, val)
         self.Jq_v = J6[:, :3]                                        # (V, 3, n)
         p0 = model.tool_position(val)
@@ -139,16 +137,13 @@ class FactorStudy:
         V = val.shape[0]
         drives, enc, bear = np.zeros((R, V, 3, k)), np.zeros((R, V, 3)), np.zeros((R, V, 3))
         truth = np.zeros((R, V, 3))
+        # the simulation's own robots at the validation poses, all at once
+        # (the same draws and deflections as its run)
+        st = self.sim.true_state(self.case, val, R, role="validation")
+        truth[:] = self.sim._mounted(model, st.q_link, None if not np.any(st.tilt) else st.tilt,
+                                     self.deltas)[..., :3, 3]
         for r in range(R):
-            delta, cm = self.sim.robot(r)
-            cm = cm if self.case.compliance else None
-            e = np.zeros_like(val)
-            if self.res is not None:
-                e = draw_encoder_errors(self.res, val.shape,
-                                        rng=block_rng(self.sim.seed, Stream.ENCODER, r))
-            T, q_link, tilt = true_poses(model, self.deltas[r], val, compliance=cm,
-                                         encoder_errors=e)
-            truth[r] = T[:, :3, 3]
+            e, q_link, tilt = st.encoder_errors[r], st.q_link[r], st.tilt[r]
             dq = q_link - (val + e)
             drives[r] = self.Jq_v[..., self.drives] * dq[:, None, self.drives]
             enc[r] = np.einsum("vin,vn->vi", self.Jq_v, e)
@@ -174,25 +169,26 @@ class FactorStudy:
         key = q.tobytes()
         if key in self._sides:
             return self._sides[key]
-        model, R, (m, n) = self.model, self.R, q.shape
+        model, R, m = self.model, self.R, q.shape[0]
         J6 = _joint_jacobian6(model, q)
         p0 = model.tool_position(q)
         k = len(self.drives)
         drives, enc, bear = np.zeros((R, m, 6, k)), np.zeros((R, m, 6)), np.zeros((R, m, 6))
         noise_p, noise_o = np.zeros((R, m, 3)), np.zeros((R, m, 3))
-        res = np.zeros(n) if self.res is None else self.res
+        # the draws of `simulate_measurements`, in its order, and the
+        # deflections of the simulation's run (all robots at once)
+        case = dataclasses.replace(self.case, measure="pose")
+        st = self.sim.true_state(case, q, R, role="measured")
+        cm = self.sim.compliance
+        deflects = self.case.compliance and cm is not None and not cm.is_rigid
         for r in range(R):
-            # the draws of `simulate_measurements`, in its order
-            rng = block_rng(self.sim.seed, Stream.NOISE, r)
-            e = (rng.random((m, n)) - 0.5) * res
-            noise_p[r] = rng.standard_normal((m, 3)) @ self.R_ib      # Rᵀ·n per row
-            noise_o[r] = rng.standard_normal((m, 3)) @ self.R_ib
-            _, cm = self.sim.robot(r)
-            if self.case.compliance and cm is not None and not cm.is_rigid:
-                d = cm.deflect(q + e)
-                dq = d.q_link - (q + e)
+            e = st.encoder_errors[r]
+            noise_p[r] = st.noise_position[r] @ self.R_ib      # Rᵀ·n per row
+            noise_o[r] = st.noise_orientation[r] @ self.R_ib
+            if deflects:
+                dq = st.q_link[r] - (q + e)
                 drives[r] = J6[..., self.drives] * dq[:, None, self.drives]
-                bear[r] = _tilt_effect(d.tilt, p0)
+                bear[r] = _tilt_effect(st.tilt[r], p0)
             enc[r] = np.einsum("min,mn->mi", J6, e)
         D = self.D_instr
         w = np.zeros(3)

@@ -147,3 +147,26 @@ def test_o1_scores_follow_the_eigenvalues():
     ref = np.exp(np.mean(np.log(np.sqrt(lam)), axis=-1)) / np.sqrt(m)
     np.testing.assert_allclose(got, ref, rtol=1e-10)
     np.testing.assert_allclose(got, _score(M + info, "O1", m), rtol=1e-10)
+
+
+def test_a_copy_with_other_drives_does_not_reuse_the_deflections(sim):
+    """What-if studies copy the simulator and change its drives: the kept
+    deflections belong to the model that made them."""
+    import copy
+    from calibration.compliance import ComplianceModel
+    case = dataclasses.replace(sim.base_case(), select="random")
+    q = sim.measurement_poses(case)
+    val = sim.validation_poses(30)
+    cm = sim.compliance
+    softer = ComplianceModel(cm.gravity, {j: LinearStiffness(2e3) for j in cm.drives},
+                             cm.bearing_stiffness)
+    a = sim.run(case, 3, val, q_measured=q)
+    other = copy.copy(sim)
+    other.compliance = softer
+    b = other.run(case, 3, val, q_measured=q)
+    fresh = Simulator(sim.design)
+    fresh.compliance = softer
+    c = fresh.run(case, 3, val, q_measured=q)
+    assert np.array_equal(b.error_after, c.error_after)
+    assert np.array_equal(b.error_before, c.error_before)
+    assert not np.allclose(a.error_before, b.error_before, rtol=1e-3, atol=0)
