@@ -201,6 +201,96 @@ def _logdet_gram(W):
     return out
 
 
+class _O1Exchange:
+    """O1's exchange phase without an L×L product per member: with C = B·M⁻¹
+    and G_k = B_k·M⁻¹·B_kᵀ for the current set, the set without member b has
+    (Woodbury) B_k·(M − bᵀb)⁻¹·B_kᵀ = G_k + X_k·S⁻¹·X_kᵀ, X_k = C_k·bᵀ,
+    S = I − b·M⁻¹·bᵀ, and det(M − bᵀb) = det M · det S. Rebuilt when the set
+    changes; a member whose removal leaves M singular goes the direct way."""
+
+    def __init__(self, M, B):
+        self.M = M
+        sign, self.logdet = np.linalg.slogdet(M)
+        self.ok = sign > 0
+        if self.ok:
+            N, rows, L = B.shape
+            self.C = (B.reshape(N * rows, L) @ np.linalg.inv(M)).reshape(N, rows, L)
+            self.G = np.einsum("nil,njl->nij", self.C, B)
+
+    def scores_without(self, j, B, info, m):
+        N, rows, L = B.shape
+        if self.ok:
+            b, c = B[j], self.C[j]
+            S = np.eye(rows) - c @ b.T
+            sign, ld_S = np.linalg.slogdet(S)
+            if sign > 0 and np.linalg.cond(S) < 1e6:
+                ld = _logdet_without(self.C, self.G, np.ascontiguousarray(b),
+                                     np.linalg.inv(S))
+                return np.exp((self.logdet + ld_S + ld) / (2.0 * L)) / np.sqrt(m)
+        return _scores_added(self.M - info[j], B, info, "O1", m, None)
+
+
+def _logdet_without_np(C, G, b, Sinv):
+    X = C @ b.T                                               # (N, r, r)
+    K = G + X @ Sinv @ np.swapaxes(X, -1, -2) + np.eye(b.shape[0])
+    sk, ld = np.linalg.slogdet(K)
+    return np.where(sk > 0, ld, -np.inf)
+
+
+if HAVE_NUMBA:
+    @njit(cache=True, nogil=True)
+    def _logdet_without_nb(C, G, b, Sinv, out):
+        """log det(I + G_k + X_k·S⁻¹·X_kᵀ), X_k = C_k·bᵀ, per candidate k (Cholesky)."""
+        N, r, L = C.shape
+        X = np.empty((r, r))
+        Y = np.empty((r, r))
+        K = np.empty((r, r))
+        for k in range(N):
+            for i in range(r):
+                for j in range(r):
+                    acc = 0.0
+                    for l in range(L):
+                        acc += C[k, i, l] * b[j, l]
+                    X[i, j] = acc
+            for i in range(r):
+                for j in range(r):
+                    acc = 0.0
+                    for l in range(r):
+                        acc += X[i, l] * Sinv[l, j]
+                    Y[i, j] = acc
+            for i in range(r):
+                for j in range(i + 1):
+                    acc = G[k, i, j] + (1.0 if i == j else 0.0)
+                    for l in range(r):
+                        acc += Y[i, l] * X[j, l]
+                    K[i, j] = acc
+            total = 0.0
+            for j in range(r):
+                d = K[j, j]
+                for l in range(j):
+                    d -= K[j, l] * K[j, l]
+                if not d > 0.0:
+                    total = -np.inf
+                    break
+                d = np.sqrt(d)
+                K[j, j] = d
+                total += 2.0 * np.log(d)
+                for i in range(j + 1, r):
+                    v = K[i, j]
+                    for l in range(j):
+                        v -= K[i, l] * K[j, l]
+                    K[i, j] = v / d
+            out[k] = total
+
+
+def _logdet_without(C, G, b, Sinv):
+    if not HAVE_NUMBA:
+        return _logdet_without_np(C, G, b, Sinv)
+    out = np.empty(C.shape[0])
+    _logdet_without_nb(C, np.ascontiguousarray(G), b, np.ascontiguousarray(Sinv), out)
+    return out
+
+
 def _proxy(M, ridge):
     """log det(M + εI) for the rank-deficient start of the greedy phase."""
     L = M.shape[-1]
@@ -288,11 +378,14 @@ def select_poses(model, candidates, m, *, index="O1", measure="position",
     for sweeps in range(1, int(max_sweeps) + 1):
         improved = False
         order = np.arange(m) if rng is None else rng.permutation(m)
+        ex = _O1Exchange(M, cand.B) if index == "O1" else None
         for j in order:
             if member.all():
                 break
             M_minus = M - info[S[j]]
-            vals = np.where(member, -np.inf, _scores_added(M_minus, cand.B, info, index, m, None))
+            scores = ex.scores_without(S[j], cand.B, info, m) if ex is not None else \
+                _scores_added(M_minus, cand.B, info, index, m, None)
+            vals = np.where(member, -np.inf, scores)
             k = int(np.argmax(vals))
             if vals[k] > current * (1.0 + _IMPROVE_RTOL) and vals[k] > current:
                 member[S[j]] = False
@@ -302,6 +395,8 @@ def select_poses(model, candidates, m, *, index="O1", measure="position",
                 current = float(vals[k])
                 swaps += 1
                 improved = True
+                if ex is not None:
+                    ex = _O1Exchange(M, cand.B)
         M = info[S].sum(0)                    # no drift from the updates
         current = float(_score(M, index, m))
         if not improved:

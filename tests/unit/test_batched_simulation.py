@@ -170,3 +170,21 @@ def test_a_copy_with_other_drives_does_not_reuse_the_deflections(sim):
     assert np.array_equal(b.error_after, c.error_after)
     assert np.array_equal(b.error_before, c.error_before)
     assert not np.allclose(a.error_before, b.error_before, rtol=1e-3, atol=0)
+
+
+def test_o1_exchange_scores_follow_the_eigenvalues():
+    """The exchange phase's Woodbury update of the set without one member
+    against the eigenvalues of (M − b_jᵀb_j) + B_kᵀB_k, formed directly."""
+    from calibration.poses import _O1Exchange
+    rng = np.random.default_rng(7)
+    L, N, rows, m = 6, 30, 3, 4
+    B = rng.normal(size=(N, rows, L))
+    info = np.swapaxes(B, -1, -2) @ B
+    members = [0, 3, 5, 8]
+    M = info[members].sum(0)
+    ex = _O1Exchange(M, B)
+    for j in members:
+        got = ex.scores_without(j, B, info, m)
+        lam = np.linalg.eigvalsh(M - info[j] + info)
+        ref = np.exp(np.mean(np.log(np.sqrt(lam)), axis=-1)) / np.sqrt(m)
+        np.testing.assert_allclose(got, ref, rtol=1e-9)
