@@ -1,8 +1,13 @@
-"""Benchmarks (issue #5): `python -m benchmarks [--quick]`.
+"""Benchmarks (issues #5, #10): `python -m benchmarks [--quick] [--targets-only] [--cold]`.
 
-Speeds are sample-poses per second (robots × poses / wall time), min and
-median of repeats, and ratios to the plain Pinocchio loop measured in the
-same run (this machine is shared and noisy: compare ratios, not seconds).
+First issue #10's targets, each measured on today's main (BEFORE, unpacked by
+`git archive` into a temporary folder) and on this checkout, in the same run,
+in child processes; then the kernels' detail rows. Speeds are sample-poses
+per second (robots × poses / wall time), min and median of repeats, and
+ratios to the plain Pinocchio loop measured in the same run (this machine is
+shared and noisy: compare ratios, not seconds). Nothing is written into the
+tracked tree: numba's cache of each checkout goes to a folder of its own
+under the user's cache, the CLI writes no files here.
 """
 import argparse
 import os
@@ -18,6 +23,8 @@ from tolerance.propagate import propagate
 from tolerance.sampling import draw_inputs, workspace_poses
 
 from .pinocchio_loop import pinocchio_loop
+
+BEFORE = "67580da"    # main when issue #10 was started (--before main,67580da: both)
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 from helpers import puma, uniform_tolerances  # noqa: E402
@@ -65,10 +72,17 @@ def peak_rss_run(code):
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m benchmarks")
     ap.add_argument("--quick", action="store_true", help="fewer repeats, no memory run")
+    ap.add_argument("--targets-only", action="store_true", help="only issue #10's before/after table")
+    ap.add_argument("--cold", action="store_true", help="also the first runs after install (minutes)")
+    ap.add_argument("--before", default=BEFORE, help="commits measured as 'before', comma-separated (default: main when #10 began)")
     args = ap.parse_args(argv)
     rep = 3 if args.quick else 5
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"python {platform.python_version()}, numba {'yes' if HAVE_NUMBA else 'no'}")
+    from .compare import targets_table
+    targets_table(args.before, quick=args.quick, cold=args.cold)
+    if args.targets_only:
+        return
     m = puma()
     tol = uniform_tolerances(m)
     P = 100
@@ -166,7 +180,7 @@ def cli_timings():
           f"included, caches warm): best {min(ts):.2f} s, median {np.median(ts):.2f} s")
 
 
-def scaling(path="benchmarks/scaling.png"):
+def scaling(path=None):
     """Time per robot-pose against robots × poses and against the number of joints."""
     from tolerance.kinematics import KinematicModel
     rows = []
@@ -202,6 +216,9 @@ def scaling(path="benchmarks/scaling.png"):
         ax[1].set_xlabel("joints")
         ax[1].set_ylabel("ns per robot-pose (8 M robot-poses)")
         fig.tight_layout()
+        if path is None:       # never into the tracked tree
+            import tempfile
+            path = os.path.join(tempfile.gettempdir(), "tolerance-scaling.png")
         fig.savefig(path, dpi=100)
         print(f"  plot: {path}")
     except Exception as e:  # noqa: BLE001 - the plot is a by-product
