@@ -2,6 +2,7 @@
 TOLERANCE_NO_NUMBA is set (to test them, or on platforms without a compiler)."""
 from __future__ import annotations
 
+import contextlib
 import os
 
 import numpy as np
@@ -59,3 +60,60 @@ def over_rows(kernel, n_rows: int, *args, min_rows: int = 256) -> None:
                for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
     for f in futures:
         f.result()
+
+
+COMPILE_MESSAGE = ("compiling the numerical kernels for this machine and chain (once: later "
+                   "runs load them from the cache) …")
+
+
+@contextlib.contextmanager
+def compile_notice(say, *, terminal: bool, after: float = 3.0):
+    """Say ``COMPILE_MESSAGE`` once if numba compiles inside the block: at the
+    first compile on a terminal, in a pipe only when compiling still goes on
+    `after` seconds later (a log gets one line, and none for a short one).
+    Loading a kernel from the cache is not compiling (numba's compile event
+    fires on cache misses only). Timing decides what is said, never what is
+    computed."""
+    if not HAVE_NUMBA:
+        yield
+        return
+    import threading
+    import time
+    from numba.core import event as ev
+    lock = threading.Lock()
+    state = {"said": False, "depth": 0, "last": 0.0, "timer": None}
+
+    def announce(check):
+        with lock:
+            if state["said"] or (check and state["depth"] == 0
+                                 and time.monotonic() - state["last"] > 0.5):
+                return
+            state["said"] = True
+        say(COMPILE_MESSAGE)
+
+    class _Listener(ev.Listener):
+        def on_start(self, event):
+            with lock:
+                state["depth"] += 1
+                first = state["timer"] is None
+                if first and not terminal:
+                    state["timer"] = threading.Timer(after, announce, args=(True,))
+                    state["timer"].daemon = True
+                    state["timer"].start()
+                elif first:
+                    state["timer"] = True
+            if first and terminal:
+                announce(False)
+
+        def on_end(self, event):
+            with lock:
+                state["depth"] -= 1
+                state["last"] = time.monotonic()
+
+    try:
+        with ev.install_listener("numba:compile", _Listener()):
+            yield
+    finally:
+        t = state["timer"]
+        if isinstance(t, threading.Timer):
+            t.cancel()

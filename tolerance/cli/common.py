@@ -202,7 +202,11 @@ def _run(fn, debug: bool):
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", DesignWarning)
             try:
-                code = fn()
+                from ..jit import compile_notice
+                # the first run compiles the kernels: say so (once) rather than sit silent
+                with compile_notice(lambda m: err.print(m, markup=False, soft_wrap=True),
+                                    terminal=sys.stderr.isatty() and not os.environ.get("CI")):
+                    code = fn()
             finally:
                 seen = set()
                 for w in caught:
