@@ -96,6 +96,8 @@ class RobotCalibration:
                                       self.std[len(self.delta):])],
                "residual_rms_mm": _rms_mm(self.residuals),
                "residual_rms_before_mm": _rms_mm(self.residuals_before),
+               # |measured − calibrated| per configuration used, in the file's order (the report)
+               "residuals_mm": np.round(np.linalg.norm(self.residuals, axis=-1) * 1e3, 6).tolist(),
                "parameters_total": int(len(self.delta)),
                "parameters_identifiable": int(self.identification.n_identifiable),
                "parameters_fitted": int(self.identification.n_fitted),
@@ -112,6 +114,7 @@ class RobotCalibration:
             fig = self.validation[f"{spec.metric}_mm"]
             out["validation"]["spec_mm"] = spec.after_calibration * 1e3
             out["validation"]["spec_met"] = bool(fig <= spec.after_calibration * 1e3)
+            out["validation"]["verdict"] = "met" if out["validation"]["spec_met"] else "not_met"
         return out
 
 
@@ -369,6 +372,11 @@ def _validate(sim, design, fit, q, positions, rotations, validation, folds):
             norms[test] = np.linalg.norm(pb - fi.predict(q[test])[1], axis=-1)
         out = _figures(norms, metric)
         out["method"] = f"{k}-fold cross-validation"
+    noise = np.sqrt(3.0) * cal.noise_position
+    out["noise_rms_mm"] = float(noise * 1e3)
+    # the model's own error, the stated noise taken out of the RMS in quadrature
+    out["model_rms_mm"] = float(np.sqrt(max(out["rms_mm"] ** 2 - (noise * 1e3) ** 2, 0.0)))
     out["reading"] = ("measured − calibrated model at configurations the identification did "
-                      "not use; the instrument's noise is in these figures")
+                      "not use; the instrument's noise is in these figures (noise_rms_mm: "
+                      "√3·σ; model_rms_mm: the RMS with it taken out in quadrature)")
     return out

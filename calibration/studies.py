@@ -23,6 +23,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 from scipy.stats import spearmanr
 
+from tolerance.distribution import distribution_summary
 from tolerance.propagate import robot_metric
 from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
 from tolerance.stats import quantile_estimate, wilson_interval, yield_judgement
@@ -91,6 +92,7 @@ def accuracy_block(errors, metric="max", spec=None, yield_required=None, *, look
         k = int(np.count_nonzero(per_robot <= spec))
         y = wilson_interval(k, per_robot.size)
         out.update({"spec_mm": spec * 1e3, "yield": y.value, "yield_ci": [y.low, y.high]})
+        out["distribution"] = distribution_summary(per_robot * 1e3)   # for the report
         if yield_required is not None:
             out["yield_required"] = yield_required
             out.update(yield_judgement(k, per_robot.size, yield_required, looks=looks))
@@ -329,8 +331,12 @@ class Simulator:
 
     # -- one case --------------------------------------------------------------------
     def run(self, case: Case, robots: int, validation: np.ndarray, *, q_measured=None,
-            scale=None, tolerance_cov=None, block: int = ROBOT_BLOCK) -> CaseResult:
-        """Calibrate robots 0 … robots−1 and validate them.
+            scale=None, tolerance_cov=None, start: int = 0,
+            block: int = ROBOT_BLOCK) -> CaseResult:
+        """Calibrate robots start … robots−1 and validate them.
+
+        start : the first robot (a population grows by whole robots: robot r
+            is the same whatever else is simulated, and whatever the block).
 
         scale : (n_inputs,) factors on the tolerance bands — robot r then has
             inputs scale·x_r (a band ±t becomes ±scale·t; the same robots,
@@ -358,31 +364,33 @@ class Simulator:
         pose = case.measure == "pose"
         m, n = q.shape
         V = validation.shape[0]
-        X, deltas, lm, pm = self.population(robots)
+        X, deltas = (a[start:] for a in self.population(robots)[:2])
+        R = robots - start
         if scale is not None:
             deltas = self.tolerances.to_deltas(scale * X)
         sp = np.broadcast_to(np.asarray(case.noise_position, dtype=float), (3,))
         so = np.broadcast_to(np.asarray(case.noise_orientation if pose and
                                         case.noise_orientation is not None else 0.0,
                                         dtype=float), (3,))
-        meas_p = np.empty((robots, m, 3))
-        meas_R = np.empty((robots, m, 3, 3)) if pose else None
-        truth = np.empty((robots, V, 3))
-        for a in range(0, robots, block):
+        meas_p = np.empty((R, m, 3))
+        meas_R = np.empty((R, m, 3, 3)) if pose else None
+        truth = np.empty((R, V, 3))
+        for a in range(start, robots, block):
             b = min(robots, a + block)
+            i, j = a - start, b - start                # rows of robots a … b−1 here
             st = self._state(case, "measured", q, a, b)
-            T_inst = T_true @ self._mounted(model, st.q_link, st.tilt, deltas[a:b])
+            T_inst = T_true @ self._mounted(model, st.q_link, st.tilt, deltas[i:j])
             p_true = T_inst[..., :3, 3]
-            meas_p[a:b] = p_true + st.noise_position * sp if np.any(sp > 0.0) else p_true
+            meas_p[i:j] = p_true + st.noise_position * sp if np.any(sp > 0.0) else p_true
             if pose:
                 true_R = T_inst[..., :3, :3]
                 if np.any(so > 0.0):
                     noise = Rotation.from_rotvec((st.noise_orientation * so).reshape(-1, 3))
-                    meas_R[a:b] = noise.as_matrix().reshape(true_R.shape) @ true_R
+                    meas_R[i:j] = noise.as_matrix().reshape(true_R.shape) @ true_R
                 else:
-                    meas_R[a:b] = true_R
+                    meas_R[i:j] = true_R
             st = self._state(case, "validation", validation, a, b)
-            truth[a:b] = self._mounted(model, st.q_link, st.tilt, deltas[a:b])[..., :3, 3]
+            truth[i:j] = self._mounted(model, st.q_link, st.tilt, deltas[i:j])[..., :3, 3]
         kw = self.compliance_arguments(case, q)
         pop = identify_population(model, q, meas_p, measured_rotations=meas_R,
                                   noise_position=case.noise_position,
@@ -396,10 +404,10 @@ class Simulator:
             truth = truth @ D[:3, :3].T + D[:3, 3]
         nominal = model.tool_position(validation)
         before = np.linalg.norm(truth - nominal, axis=-1)
-        after = np.empty((robots, V))
+        after = np.empty((robots - start, V))
         tau = self._torques(validation) if pop.compliance is not None else None   # (V, k)
-        for a in range(0, robots, block):
-            b = min(robots, a + block)
+        for a in range(0, robots - start, block):
+            b = min(robots - start, a + block)
             q_val = np.broadcast_to(validation, (b - a,) + validation.shape).copy()
             if tau is not None:
                 q_val[..., self.drive_joints] -= pop.compliance[a:b, None, :] * tau[None]
@@ -582,6 +590,8 @@ class Prepared:
     validation: np.ndarray             # (V, n)
     robots: int
     main: CaseResult
+    looks: int = 1                     # planned looks of a growing population (its verdict)
+    growth: Optional[dict] = None      # how it grew (`tolerance.decisions.grow`)
 
 
 def prepare_calibration(design, *, seed=None, robots=None) -> Prepared:
@@ -626,7 +636,8 @@ def calibrate_design(design, *, seed=None, robots=None, studies=tuple(STUDIES),
     }
     out["before"] = accuracy_block(main.error_before, metric, spec.accuracy, spec.yield_required)
     out["after"] = accuracy_block(main.error_after, metric, spec.after_calibration,
-                                  spec.yield_required if spec.after_calibration else None)
+                                  spec.yield_required if spec.after_calibration else None,
+                                  looks=prep.looks)
     out["converged_share"] = float(np.mean(main.converged))
     if main.compliance_hat is not None:
         out["identified_compliance_rad_per_Nm"] = {
