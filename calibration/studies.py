@@ -40,6 +40,7 @@ STUDY_ROBOTS = 40          # robots per point of a study (a study has many point
 STUDY_VALIDATION = 200     # validation configurations per study point
 INSTRUMENT_ERROR = (1e-3, np.radians(0.05))   # σ of an unknown instrument pose [m, rad]
 ROBOT_BLOCK = 256          # robots simulated at once in Simulator.run (memory only)
+KEPT_DEFLECTIONS = 96      # blocks of deflections kept between runs (they do not depend on δ)
 
 
 @dataclass(frozen=True)
@@ -136,6 +137,7 @@ class Simulator:
         self._poses = {}
         self._pop = None
         self._deflections = {}
+        self._kept_draws = {}
 
     # -- robots ------------------------------------------------------------------
     def robot(self, r: int):
@@ -255,12 +257,20 @@ class Simulator:
         return x[:stop], d[:stop], None if lm is None else lm[:stop], \
             None if pm is None else pm[:stop]
 
-    def _draws(self, stream, a, b, shape_of):
-        """Per-robot draws of robots a … b−1 from their own blocks of a stream,
-        cached: shape_of(rng) draws one robot's arrays (a tuple)."""
+    def _draws(self, stream, a, b, shape_of, key=None):
+        """Per-robot draws of robots a … b−1 from their own blocks of a stream:
+        shape_of(rng) draws one robot's arrays (a tuple); kept under key."""
+        k = (self.seed, stream, key, a, b)
+        if key is not None and k in self._kept_draws:
+            return self._kept_draws[k]
         parts = [shape_of(block_rng(self.seed, stream, r)) for r in range(a, b)]
-        return tuple(np.stack([p[k] for p in parts]) if parts[0][k] is not None else None
-                     for k in range(len(parts[0])))
+        out = tuple(np.stack([p[i] for p in parts]) if parts[0][i] is not None else None
+                    for i in range(len(parts[0])))
+        if key is not None:
+            if len(self._kept_draws) >= KEPT_DEFLECTIONS:
+                self._kept_draws.pop(next(iter(self._kept_draws)))
+            self._kept_draws[k] = out
+        return out
 
     def _links(self, role, q, e, res, a, b, lm, pm, cm_on):
         """(q_link, tilt) of robots a … b−1 at motor positions q + e (R, m, n),
@@ -275,7 +285,9 @@ class Simulator:
         if hit is None or hit[0] is not self.compliance:
             d = self.compliance.deflect_robots(np.ascontiguousarray(q_motor), lm, pm)
             hit = (self.compliance, d.q_link, d.tilt if np.any(d.tilt != 0.0) else None)
-            if len(self._deflections) >= 8:
+            # every block of a grown population, measured and validation sets,
+            # for the design and a what-if model or two (~16 MB per block)
+            if len(self._deflections) >= KEPT_DEFLECTIONS:
                 self._deflections.pop(next(iter(self._deflections)))
             self._deflections[key] = hit
         return hit[1:]
@@ -295,10 +307,11 @@ class Simulator:
             res_m = np.zeros(n) if res is None else res
             u, n_pos, n_rot = self._draws(
                 Stream.NOISE, a, b, lambda g: (g.random((m, n)), g.standard_normal((m, 3)),
-                                               g.standard_normal((m, 3)) if pose else None))
+                                               g.standard_normal((m, 3)) if pose else None),
+                key=(m, n, pose))
             e, res_key = (u - 0.5) * res_m, res_m
         elif res is not None and np.any(res > 0.0):
-            (u,) = self._draws(Stream.ENCODER, a, b, lambda g: (g.random((m, n)),))
+            (u,) = self._draws(Stream.ENCODER, a, b, lambda g: (g.random((m, n)),), key=(m, n))
             e, res_key = (u - 0.5) * res, res
         else:
             e = res_key = None
