@@ -1,7 +1,8 @@
 """Every kind of report built once per test session from the shipped examples
 (small populations): the forward mode with Sobol indices, the simulated
-calibration with a study, the as-built check of the example fleet, and a
-batch check against a baseline that one design regresses from."""
+calibration with a study and the inverse mode, the as-built check of the
+example fleet, one robot calibrated from its measurement file, and a batch
+check against a baseline that one design regresses from."""
 from __future__ import annotations
 
 import json
@@ -27,10 +28,14 @@ def report_cases(tmp_path_factory) -> dict:
     if _CASES:
         return _CASES
     d = tmp_path_factory.mktemp("report-cases")
+    small = d / "puma560_small.yaml"        # fewer validation poses and candidates: quicker
+    small.write_text((EX / "puma560.yaml").read_text().replace("validation_poses: 1000",
+                                                                 "validation_poses: 200")
+                     .replace("candidates: 2000", "candidates: 300"))
     runs = {
-        "forward": ["analyse", EX / "puma560.yaml", "--samples", "400", "--sobol-n", "128",
+        "forward": ["analyse", EX / "puma560.yaml", "--samples", "256", "--sobol-n", "64",
                     "--json-robots", "--no-calibration"],
-        "calibration": ["calibrate", EX / "puma560.yaml", "--robots", "20", "--studies", "noise"],
+        "calibration": ["calibrate", small, "--robots", "20", "--studies", "noise"],
         "fleet": ["asbuilt", EX / "puma560.yaml", EX / "puma560_end_of_line.csv"],
     }
     for kind, args in runs.items():
@@ -39,6 +44,24 @@ def report_cases(tmp_path_factory) -> dict:
         out["exit"] = _run(out["args"])
         out["data"] = json.loads(out["json"].read_text())
         _CASES[kind] = out
+    # one robot calibrated from its measurement file: the first robot of the example's
+    # end-of-line file, 60 configurations to calibrate on and 20 held out
+    lines = (EX / "puma560_end_of_line.csv").read_text().splitlines()
+    header = next(i for i, x in enumerate(lines) if x and not x.startswith("#"))
+    rows = [x for x in lines[header + 1:] if x and not x.startswith("#")]
+    rows = [x for x in rows if x.split(",")[0] == rows[0].split(",")[0]]
+    mdir = d / "robot"
+    mdir.mkdir()
+    (mdir / "robot.csv").write_text("\n".join(lines[:header + 1] + rows[:60]) + "\n")
+    (mdir / "held_out.csv").write_text("\n".join(lines[:header + 1] + rows[60:]) + "\n")
+    out = {"json": d / "robot.json", "html": d / "robot.html"}
+    out["args"] = ["calibrate", EX / "puma560.yaml", "--measurements",
+                   mdir / "robot.csv", "--validate", mdir / "held_out.csv",
+                   "--export-urdf", d / "robot.urdf", "--json", out["json"], "--html", out["html"],
+                   "--quiet"]
+    out["exit"] = _run(out["args"])
+    out["data"] = json.loads(out["json"].read_text())
+    _CASES["measured-robot"] = out
     # a batch check whose baseline had ur5's P99.73 20 % lower: a regression to show
     designs = [EX / "ur5.yaml", EX / "arm6_urdf.yaml"]
     base = d / "baseline.json"

@@ -232,8 +232,8 @@ def result_kind(data: dict) -> str:
         return "check"
     if "as_built" in data:
         return "fleet"
-    if "identified" in data.get("calibration", {}):
-        return "measured-robot"
+    if data.get("calibration", {}).get("kind") or "identified" in data.get("calibration", {}):
+        return data["calibration"].get("kind", "measured-robot")
     return "simulated-population"
 
 

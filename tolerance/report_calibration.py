@@ -157,7 +157,7 @@ def _contributors(inv) -> list:
 
 
 def _pct(v):
-    return "—" if v is None else f"{v:+.1f} %"
+    return "—" if v is None else f"{v:+.1f}"
 
 
 def _factors(factors, settings=None, promise=None) -> list:
@@ -185,8 +185,8 @@ def _factors(factors, settings=None, promise=None) -> list:
                       f.get("verdict", "").replace("_", " ")))
                  for f, ci_ in zip(factors, ci))
     out.append(Table("What to buy, ranked (largest gain first, then the savings)",
-                     ("change", "RMS change", "RMS after (mm)", "P95 after (mm)",
-                      "spec figure (mm)", "95 % interval", "simulated RMS change", "verdict"),
+                     ("change", "RMS change (%)", "RMS after (mm)", "P95 after (mm)",
+                      "spec figure (mm)", "95 % interval", "simulated RMS change (%)", "verdict"),
                      rows, left=1, trailing=1, sortable=True,
                      note="Recombined to first order from each robot's sources; the top ones "
                           "confirmed by a simulation (simulated RMS change)."))

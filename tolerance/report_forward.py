@@ -281,28 +281,30 @@ def _sobol_table(rows, det, title) -> Table:
 def contributors_section(data: dict) -> Optional[Section]:
     an = data.get("accuracy", {}).get("analytic", {})
     contrib = an.get("contributions")
-    if not contrib:
-        return None
-    blocks = [Figure("fig-pareto", figures.pareto([c["name"] for c in contrib],
-                                                  [c["linear_share"] for c in contrib], "fig-pareto"),
-                     alt="Pareto chart of the tolerance inputs' first-order shares of the "
-                         "mean-square position error.",
-                     caption="Pareto of the first-order shares ‖J_k‖²σ_k² / Σ‖J_j‖²σ_j², pooled "
-                             "over the workspace poses (bars), and their cumulative share (line).")]
-    top = Table("Largest first-order contributors", ("input", "tolerance", "distribution",
-                                                     "share of the mean-square error",
-                                                     "mean offset (mm)"),
-                tuple(Row((c["name"], c["tolerance"], c["distribution"],
-                           Cell(fmt_pct(c["linear_share"]), c["linear_share"]),
-                           Cell(fmt_mm(c["mean_offset_mm"], 4), c["mean_offset_mm"])))
-                      for c in contrib), left=3, sortable=True,
-                note="First-order (RSS) shares pooled over the workspace poses; not a Sobol "
-                     "index of the metric.")
-    if len(contrib) > 15:
-        blocks.append(Table(top.title + " (the first 15)", top.header, top.rows[:15], left=3))
-        blocks.append(Details(f"All {len(contrib)} inputs (sortable)", (top,)))
-    else:
-        blocks.append(top)
+    blocks = []
+    if contrib:
+        blocks.append(Figure("fig-pareto", figures.pareto([c["name"] for c in contrib],
+                                                          [c["linear_share"] for c in contrib],
+                                                          "fig-pareto"),
+                             alt="Pareto chart of the tolerance inputs' first-order shares of the "
+                                 "mean-square position error.",
+                             caption="Pareto of the first-order shares ‖J_k‖²σ_k² / Σ‖J_j‖²σ_j², "
+                                     "pooled over the workspace poses (bars), and their cumulative "
+                                     "share (line)."))
+        top = Table("Largest first-order contributors", ("input", "tolerance", "distribution",
+                                                         "share of the mean-square error",
+                                                         "mean offset (mm)"),
+                    tuple(Row((c["name"], c["tolerance"], c["distribution"],
+                               Cell(fmt_pct(c["linear_share"]), c["linear_share"]),
+                               Cell(fmt_mm(c["mean_offset_mm"], 4), c["mean_offset_mm"])))
+                          for c in contrib), left=3, sortable=True,
+                    note="First-order (RSS) shares pooled over the workspace poses; not a Sobol "
+                         "index of the metric.")
+        if len(contrib) > 15:
+            blocks.append(Table(top.title + " (the first 15)", top.header, top.rows[:15], left=3))
+            blocks.append(Details(f"All {len(contrib)} inputs (sortable)", (top,)))
+        else:
+            blocks.append(top)
     det = data.get("sensitivity_details", {})
     for key, label, fid in (("sensitivity", "uncalibrated", "fig-sobol"),
                             ("sensitivity_after_calibration", "after calibration", "fig-sobol-after")):
@@ -318,7 +320,7 @@ def contributors_section(data: dict) -> Optional[Section]:
                              caption=head + ". Bars: S1 and ST of the 15 largest, with 95 % "
                                             "intervals."))
         blocks.append(Details(f"Sobol indices, {label}: every input", (_sobol_table(rows, d, head),)))
-    return Section("contributors", "Contributors", tuple(blocks))
+    return Section("contributors", "Contributors", tuple(blocks)) if blocks else None
 
 
 __all__ = ["verdicts", "key_facts", "capability_section", "design_section",

@@ -1,10 +1,11 @@
 """The HTML report: filters, fragments, escaping, offline."""
-import json
 import re
 from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
+
+from report_cases import report_cases
 
 from tolerance.cli import app
 from tolerance.report import (build_view, fmt_factor, fmt_index, fmt_interval, fmt_mm,
@@ -25,12 +26,8 @@ def test_filters():
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
-    d = tmp_path_factory.mktemp("rep")
-    r = runner.invoke(app, ["analyse", str(ROOT / "examples/puma560.yaml"), "--samples", "400",
-                            "--sobol-n", "128", "--html", str(d / "r.html"), "--json",
-                            str(d / "r.json"), "--quiet", "--no-calibration"])
-    assert r.exit_code in (0, 1), r.output
-    return (d / "r.html").read_text(), json.loads((d / "r.json").read_text())
+    case = report_cases(tmp_path_factory)["forward"]
+    return case["html"].read_text(), case["data"]
 
 
 def test_report_holds_the_figures_of_the_json(report):
@@ -112,7 +109,9 @@ FEASIBLE = {"feasible": True, "verified": True, "target_mm": 0.2, "predicted_aft
 
 
 def _render(forward, allocation):
-    data = {**forward, **_inverse(allocation)}
+    # the forward result's frame only: its figures are tested elsewhere
+    data = {**{k: forward[k] for k in ("schema_version", "tool_version", "design", "kind")},
+            **_inverse(allocation)}
     return render_html(build_view(data, "2024-01-01 00:00 UTC"))
 
 
@@ -161,7 +160,7 @@ def test_report_inverse_section_without_a_feasible_allocation(report):
     assert "NOT verified" in html and "×4 → 0.250 mm (missed); ×2 → 0.210 mm (missed)" in html
     html = _render(report[1], None)
     assert "Allocation: not run — the design gives no tolerances.costs." in html
-    assert "Inverse mode" not in render_html(build_view(report[1], "x"))     # forward only
+    assert "Inverse mode" not in report[0]                                  # forward only
 
 
 def test_loosen_check_sentence_says_why_it_did_not_run():

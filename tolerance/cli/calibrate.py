@@ -1,7 +1,6 @@
 """`tolerance calibrate`: the simulated calibration with its studies."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Optional
 

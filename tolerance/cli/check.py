@@ -1,7 +1,6 @@
 """`tolerance check`: batch checks for a design-review pipeline."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Optional
 

@@ -45,7 +45,7 @@ def calibrate_measured(design: Path, measurements: Path, *, validate: Optional[P
                                     else (held.q, held.positions[:, 0]))
     except ValueError as e:
         raise InputError(f"{measurements}: {e}")
-    data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
+    data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__, "kind": "measured-robot",
             "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
             "measurements": {"file": str(measurements), "sha256": f.sha256, "layout": f.layout,
                              "rows": int(len(f.q))},
