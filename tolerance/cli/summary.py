@@ -72,7 +72,26 @@ def print_summary(result: dict) -> None:
         print_sensitivity(result)
     for note in result.get("notes", []):
         out.print(f"note: {note}", markup=False)
+    _print_tools(acc, "uncalibrated")
     out.print(verdict_line(acc, "SPEC"))
+
+
+def _print_tools(block: dict, when: str) -> None:
+    """One line per used tool (robot.tools): its figures and verdict."""
+    for u, b in (block.get("per_tool") or {}).items():
+        p = b.get("p99_73_mm", b.get("robot_metric_p95_mm"))
+        label = "P99.73" if "p99_73_mm" in b else "robot P95"
+        text = (f"tool {u} ({when}): RMS {fmt_mm(b['rms_mm'])} mm, " if "rms_mm" in b
+                else f"tool {u} ({when}): mean {fmt_mm(b['mean_mm'])} mm, ")
+        text += f"{label} {fmt_mm(p)} mm"
+        if "verdict" in b:
+            lo, hi = b["yield_ci"]
+            text += (f", yield {format_yield(b['yield'])} ({format_yield(lo)} … "
+                     f"{format_yield(hi)}): {b['verdict'].replace('_', ' ')}")
+        out.print(Text(text))
+    if block.get("judged_on"):
+        out.print(Text(f"The verdict is judged on {block['judged_on']} (a robot passes only if "
+                       f"every used tool passes)."))
 
 
 VERDICT_WORDS = {"met": "[green]{} MET[/green]", "not_met": "[red]{} NOT MET[/red]",
@@ -124,6 +143,15 @@ def print_sensitivity(result: dict, top: int = 10) -> None:
         parts = ", ".join(f"{r['name']} {_pm(r['ST'], r['ST_conf'])}"
                           for r in sorted(recs, key=lambda r: -(r["ST"] or 0))[:6])
         out.print(f"by {g} (ST): {parts}", markup=False)
+
+
+def print_sensitivity_after_calibration(result: dict, top: int = 10) -> None:
+    """Sobol after calibration, in the forward table's form."""
+    out.print("Sensitivity after calibration (which tolerances still matter once the robots "
+              "are calibrated):", markup=False)
+    print_sensitivity({"sensitivity": result["sensitivity_after_calibration"],
+                       "sensitivity_details": result["sensitivity_after_calibration_details"]},
+                      top)
 
 
 def print_calibration(result: dict) -> None:
@@ -187,9 +215,17 @@ def print_inverse(result: dict) -> None:
               markup=False, soft_wrap=True)
     if result.get("allocation") is not None:
         _print_allocation(result["allocation"], inv["settings"].get("robots"))
+    growth = inv["settings"].get("growth")
+    if growth and len(growth["looks"]) > 1:
+        out.print("The calibrated population grew until its verdict was decided: "
+                  + " → ".join(f"{x['robots']} robots ({x['verdict'].replace('_', ' ')})"
+                               for x in growth["looks"])
+                  + f" (planned looks {', '.join(map(str, growth['planned_looks']))}).",
+                  markup=False, soft_wrap=True)
     if inv.get("factors"):
         print_factors(inv)
     after = result.get("accuracy_after_calibration") or {}
+    _print_tools(after, "after calibration")
     if after.get("verdict") is not None:
         out.print(verdict_line(after, "PROMISE AFTER CALIBRATION"), soft_wrap=True)
 
@@ -220,6 +256,32 @@ def print_factors(inv: dict) -> None:
         out.print("What the savings would cost:", markup=False)
         for r in downs:
             out.print(f"  {factor_sentence(r)}", markup=False, soft_wrap=True)
+
+
+def print_allocation_at_edge(alloc: dict) -> None:
+    """`tolerance allocate`: each allocation's constraints at their edge and its bands."""
+    for key, res in alloc.items():
+        what = key.replace("_", " ")
+        if not res.get("feasible"):
+            out.print(f"Allocation {what}: not feasible — {res.get('note', '')}", markup=False,
+                      soft_wrap=True)
+            continue
+        out.print(f"Allocation {what}: cost {res['cost_design']:.4g} → {res['cost_allocated']:.4g}"
+                  f"; at its edge: {'yes' if res['at_edge'] else 'NO'}; exchange test "
+                  f"{'passed' if res['exchange_passed'] else 'NOT passed'}", markup=False)
+        for c in res["constraints"]:
+            out.print(f"  {c['name'].replace('_', ' ')}: simulated {fmt_mm_sig(c['simulated_mm'])} "
+                      f"mm = {c['ratio']:.3f} × limit {fmt_mm_sig(c['limit_mm'])} mm (first order "
+                      f"{fmt_mm_sig(c['first_order_mm'])})" + ("" if c["active"] else ", not active")
+                      + (f"; yield at the limit: {c['verdict']}" if c.get("verdict") else ""),
+                      markup=False)
+        t = Table(title=f"Bands {what}", title_justify="left")
+        for c in ("input", "design", "allocated", "factor", "held at"):
+            t.add_column(c, no_wrap=True, justify="right" if c == "factor" else "left")
+        for b in res["tolerances"]:
+            t.add_row(Text(b["name"]), Text(b["design"]), Text(b["allocated"]),
+                      fmt_factor(b["factor"]), b["at_bound"] or "")
+        out.print(t)
 
 
 def _print_contributors(inv: dict) -> None:
@@ -321,19 +383,55 @@ def print_asbuilt(data: dict) -> None:
             out.print(f"  spread ×{dirn['variance_ratio']:.2f} in variance (chance alone "
                       f"≈ ×{dirn['chance_edge']:.2f}) along {dirn['components']} — most like "
                       f"{like['input']} (match {like['cos2']:.0%})", markup=False, soft_wrap=True)
+    # what explains the spread first: inputs that are off only because their
+    # footprints overlap an attributed one are named after it, without a band
+    named = {x["input"] for x in a.get("attribution", ())} | \
+        {n for x in a.get("attribution", ()) for n in x["indistinguishable_from"]}
+    if a.get("attribution"):
+        out.print("  the spread is explained by: " + "; ".join(
+            f"{x['input']} ({x['tolerance']}) built ×{x['band_factor']:.2f}"
+            + (f" (or {', '.join(x['indistinguishable_from'])})" if x["indistinguishable_from"]
+               else "") for x in a["attribution"]), markup=False, soft_wrap=True)
+    for x in a.get("centre_attribution", ()):
+        out.print(f"  the centre is explained by: {x['input']} ({x['tolerance']}) off by "
+                  f"{x['offset']:+.3g} {x['offset_unit']} (p = {x['p']:.2g})", markup=False,
+                  soft_wrap=True)
+    centred = {x["input"] for x in a.get("centre_attribution", ())}
+    overlap = []
     for row in a["inputs"]:
-        if not row["off"]:
+        if not row["off"] or row["input"] in named or row["input"] in centred:
+            continue
+        if a.get("attribution") or centred:
+            overlap.append(row["input"])
             continue
         wide = (f"built ×{row['band_factor']:.2f} its band" if row["band_factor"] is not None
                 else f"variance ×{row['variance_ratio']:.2f} along it")
         out.print(f"  [red]off[/red] {row['input']} ({row['tolerance']}): {wide} "
                   f"(p = {row['p_spread']:.2g}); centre {row['offset']:+.3g} {row['offset_unit']} "
                   f"(p = {row['p_centre']:.2g})", soft_wrap=True)
-    if a.get("attribution"):
-        out.print("  the spread is explained by: " + "; ".join(
-            f"{x['input']} ({x['tolerance']}) built ×{x['band_factor']:.2f}"
-            + (f" (or {', '.join(x['indistinguishable_from'])})" if x["indistinguishable_from"]
-               else "") for x in a["attribution"]), markup=False, soft_wrap=True)
+    if overlap:
+        out.print(f"  also off along their own footprints, which overlap the above (no band of "
+                  f"their own is shown): {', '.join(overlap)}", markup=False, soft_wrap=True)
+    rob = a.get("robots_identified") or []
+    if rob and rob[0]["identified_compliance"]:
+        import statistics
+        parts = []
+        for i, x in enumerate(rob[0]["identified_compliance"]):
+            vals = [r["identified_compliance"][i]["value"] for r in rob]
+            parts.append(f"{x['joint']} {statistics.fmean(vals):.4g} rad/(N·m) "
+                         f"(robots' sd {statistics.pstdev(vals):.2g})")
+        out.print("  identified compliances: " + "; ".join(parts), markup=False, soft_wrap=True)
+    rr = a.get("rerun")
+    if rr:
+        dsg, blt = rr["design"], rr["as_built"]
+        changed = ", ".join(f"{c['input']} {c['design']} → {c['as_built']}" for c in rr["changes"])
+        out.print(f"  rerun ({rr['samples']} robots, {rr['metric']} over the workspace) with "
+                  f"{changed or 'the design tolerances (nothing differs)'}:", markup=False,
+                  soft_wrap=True)
+        for label, f in (("design", dsg), ("as built", blt)):
+            out.print(f"    {label:9s} mean {f['mean_mm']:.3f}, P95 {f['p95_mm']:.3f}, P99.73 "
+                      f"{f['p99_73_mm']:.3f} mm; yield (≤ {rr['spec_mm']:g} mm) "
+                      f"{format_yield(f['yield'])}", markup=False, soft_wrap=True)
     flagged = a["robots_out_of_family"]
     out.print(f"  robots out of family (p < 0.0027): {', '.join(map(str, flagged)) or 'none'}",
               markup=False, soft_wrap=True)
@@ -381,8 +479,9 @@ def print_measured_robot(data: dict) -> None:
                   f"p = {o['p']:.2g} < {o['threshold_p']:.2g})"
                   + (" — left out" if o["dropped"] else ""), markup=False)
     out.print(f"  validation ({v['method']}, instrument noise included): mean "
-              f"{fmt_mm(v['mean_mm'])}, RMS {fmt_mm(v['rms_mm'])}, max {fmt_mm(v['max_mm'])} mm",
-              markup=False, soft_wrap=True)
+              f"{fmt_mm(v['mean_mm'])}, RMS {fmt_mm(v['rms_mm'])}, max {fmt_mm(v['max_mm'])} mm "
+              f"(the noise alone: RMS {fmt_mm(v['noise_rms_mm'])} mm; the model's own, noise "
+              f"taken out: RMS {fmt_mm(v['model_rms_mm'])} mm)", markup=False, soft_wrap=True)
     for n in c["notes"]:
         out.print(f"  note: {n}", markup=False, soft_wrap=True)
     for what, path in data.get("exports", {}).items():
