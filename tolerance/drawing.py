@@ -21,10 +21,11 @@ def reference_configuration(model) -> tuple[np.ndarray, str]:
     return q, text
 
 
-def nominal_frames(model) -> dict:
+def nominal_frames(model, tools=()) -> dict:
     """Joint frames and the tool point of the nominal robot at the reference
     configuration, in the mounting frame (mm); each joint's axis as a unit
-    vector in that frame; the named transforms As_i between the frames."""
+    vector in that frame; the named transforms As_i between the frames; the
+    used tools (`tools.UsedTool`), each carried rigidly on the tool frame."""
     q, text = reference_configuration(model)
     J = model.joint_transforms(q)
     T = np.eye(4)
@@ -46,8 +47,11 @@ def nominal_frames(model) -> dict:
             frame["joint_type"] = model.joint_types[i]
             T = T @ J[i]
         frames.append(frame)
+    used = [{"name": u.name, "origin_mm": np.round((T @ u.T_rel)[:3, 3] * 1e3, 6).tolist(),
+             "offset_mm": np.round(u.T_rel[:3, 3] * 1e3, 6).tolist(),
+             "tcp_calibration": u.tcp_calibration} for u in tools]
     scale = np.where(model.prismatic, 1e3, 180.0 / np.pi)
-    return {"reference": text, "q": np.round(q * scale, 6).tolist(),
+    return {"reference": text, "tools": used, "q": np.round(q * scale, 6).tolist(),
             "q_units": ["mm" if p else "deg" for p in model.prismatic],
             "frames": frames, "transforms": transforms,
             "convention": model.convention, "aliases": dict(model.aliases)}

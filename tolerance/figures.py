@@ -75,6 +75,11 @@ def arm_drawing(nominal: dict, fid: str, tool_points_mm=None) -> str:
     tool = P[-1]
     ax.scatter(*tool, color=ORANGE, s=30, marker="*", depthshade=False)
     ax.text(*(tool + 0.03 * span), "tool point", fontsize=7, color=ORANGE)
+    used = [(u["name"], np.asarray(u["origin_mm"], dtype=float)) for u in nominal.get("tools", ())]
+    for name, o in used:
+        ax.plot(*np.c_[tool, o], color=ORANGE, lw=1, ls=":")
+        ax.scatter(*o, color=ORANGE, s=18, marker="^", depthshade=False)
+        ax.text(*(o - 0.06 * span), name, fontsize=6.5, color=ORANGE)
     for k, c in enumerate(("#c0392b", "#27ae60", "#2c3e8f")):    # the mounting frame x, y, z
         e = np.zeros(3)
         e[k] = 0.15 * span
@@ -99,6 +104,9 @@ def arm_drawing(nominal: dict, fid: str, tool_points_mm=None) -> str:
     top.scatter(P[1:-1, 0], P[1:-1, 1], color=BLUE, s=14, zorder=3, label="joint origins")
     top.scatter([tool[0]], [tool[1]], color=ORANGE, marker="*", s=40, zorder=3,
                 label="tool point")
+    if used:
+        U = np.array([o for _, o in used])
+        top.scatter(U[:, 0], U[:, 1], color=ORANGE, marker="^", s=18, zorder=3, label="used tools")
     top.set_aspect("equal", adjustable="datalim")
     top.set_xlabel("x [mm]")
     top.set_ylabel("y [mm]")

@@ -246,7 +246,50 @@ def _allocation(alloc, robots) -> list:
     return out
 
 
+def _at_edge(alloc: dict) -> list:
+    """`tolerance allocate`'s allocations (`allocation_at_edge`): per problem the
+    cost before and after, each constraint simulated against its limit, the bands."""
+    out = []
+    for key, res in alloc.items():
+        what = key.replace("_", " ")
+        if not res.get("feasible"):
+            out.append(Para(f"Allocation {what}: not feasible — {res.get('note', '')}."))
+            continue
+        lo, hi = res.get("edge_window", (0.98, 1.0))
+        out.append(Para(f"Allocation {what}: cost {res['cost_design']:.4g} → "
+                        f"{res['cost_allocated']:.4g} (design → allocated, in the units of "
+                        f"tolerances.costs); at its edge: {'yes' if res.get('at_edge') else 'NO'} "
+                        f"(every active constraint simulated within {lo:g}–{hi:.2f} × its limit); "
+                        f"exchange test {'passed' if res.get('exchange_passed') else 'NOT passed'}."))
+        out.append(Table(f"Allocation {what}: constraints", (
+            "constraint", "limit (mm)", "first order (mm)", "simulated (mm)", "× limit", "active",
+            "verdict at the limit"),
+            tuple(Row((c["name"].replace("_", " "), _c(c["limit_mm"], fmt_mm_sig),
+                       _c(c["first_order_mm"], fmt_mm_sig), _c(c["simulated_mm"], fmt_mm_sig),
+                       _c(c["ratio"], lambda v: f"{v:.3f}"), "yes" if c["active"] else "no",
+                       (c.get("verdict") or "").replace("_", " ")))
+                  for c in res["constraints"]), trailing=2))
+        bands = res["tolerances"]
+        fid = f"fig-bands-{len(out)}"
+        out.append(Figure(fid, figures.hbars(
+            [t["name"] for t in bands], [t["factor"] for t in bands], fid,
+            "allocated band ÷ design band", ref=1.0, logx=True,
+            colours=[figures.GREY if t.get("at_bound") else figures.BLUE for t in bands]),
+            alt=f"Bar chart of each band's allocated factor, {what}.",
+            caption=f"Allocation {what}: each band as allocated ÷ the design's (dashed: 1; grey: "
+                    f"held at a bound)."))
+        out.append(Details(f"Allocation {what}: bands ({len(bands)} inputs)", (Table(
+            f"Allocation {what}: bands", ("input", "design", "allocated", "factor", "held at"),
+            tuple(Row((t["name"], t["design"], t["allocated"], _c(t["factor"], fmt_factor),
+                       t.get("at_bound") or "")) for t in bands),
+            left=3, trailing=1, sortable=True),)))
+    return out
+
+
 def inverse_section(data: dict) -> Optional[Section]:
+    if data.get("allocation_at_edge") and "recommendations" not in data:
+        return Section("allocation", "Allocation at its edge",
+                       tuple(_at_edge(data["allocation_at_edge"])))
     if "recommendations" not in data or "inverse" not in data:
         if data.get("allocation"):          # `tolerance allocate` alone
             robots = data["allocation"].get("robots")
@@ -263,6 +306,8 @@ def inverse_section(data: dict) -> Optional[Section]:
                        id="loosen-check"))
     if "allocation" in data:
         blocks += _allocation(data["allocation"], settings.get("robots"))
+    if data.get("allocation_at_edge"):
+        blocks += _at_edge(data["allocation_at_edge"])
     return Section("inverse", "Inverse mode: which tolerances to tighten, keep or loosen",
                    tuple(blocks))
 

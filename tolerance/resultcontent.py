@@ -18,8 +18,11 @@ def add_forward_content(out: dict, result, robots: bool = False) -> dict:
     d, acc = result.design, result.accuracy
     an = acc.analytic
     out.setdefault("kind", "simulated-population")
-    out["design"]["nominal"] = nominal_frames(d.model)
+    out["design"]["nominal"] = nominal_frames(d.model, getattr(d, "tools", ()))
     out["design"]["tolerances"] = tolerances_as_written(d.tolerances)
+    mounts = getattr(d, "tool_mounts", None)
+    if mounts is not None:                     # the used tools' own mount bands
+        out["design"]["tolerances"] += tolerances_as_written(mounts)
     a = out["accuracy"]
     per_robot_mm = np.asarray(acc.metric_per_robot, dtype=float) * 1e3
     a["distribution"] = distribution_summary(per_robot_mm)

@@ -11,7 +11,7 @@ from html.parser import HTMLParser
 
 import numpy as np
 import pytest
-from report_cases import report_cases
+from report_cases import EX, report_cases
 from typer.testing import CliRunner
 
 from tolerance.cli import app
@@ -340,3 +340,22 @@ def test_allocation_alone_and_fleet_identified_parameters(cases):
     html = render_report(fleet, "x")
     assert "The 1 robots&#39; identified parameters" in html and ("0.0123", "0.0123") in parse(html).cells
     assert "bars: 95 % interval" in html
+
+
+def test_used_tools_in_the_drawing_data(tmp_path):
+    """A used tool is carried rigidly on the flange: at the reference
+    configuration its point is the DH chain's last frame times its offset."""
+    from tolerance.drawing import nominal_frames, tolerances_as_written
+    from tolerance.schema import load_design
+    src = (EX / "puma560.yaml").read_text().replace(
+        "  tool: {xyz: [0, 0, 100], units: {length: mm}}",
+        "  tool: {xyz: [0, 0, 100], units: {length: mm}}\n  tools:\n"
+        "    probe: {xyz: [100, 0, 50], units: {length: mm}, mount: {da: ±0.05 mm}}", 1)
+    p = tmp_path / "tools.yaml"
+    p.write_text(src)
+    d = load_design(p)
+    n = nominal_frames(d.model, d.tools)
+    flange = _puma_chain([0.0] * 6)[0][-1]
+    np.testing.assert_allclose(n["tools"][0]["origin_mm"], (flange @ [100, 0, 50, 1.0])[:3],
+                               atol=1e-6)
+    assert tolerances_as_written(d.tool_mounts)[0]["band"] == "±0.05 mm"

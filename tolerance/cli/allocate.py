@@ -2,7 +2,6 @@
 with and without calibration, simulated at their edge."""
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Optional
 
@@ -10,35 +9,6 @@ import typer
 
 from .common import EXIT_MET, EXIT_NOT_MET, InputError, _run, _spinner, _write_results, app
 from .summary import print_allocation_at_edge
-
-
-def allocation_tables(alloc: dict) -> list:
-    """The allocations as report tables (`report.Table`)."""
-    from ..report import Row, Table, fmt_factor, fmt_mm_sig
-    out = []
-    for key, res in alloc.items():
-        what = key.replace("_", " ")
-        if not res.get("feasible"):
-            out.append(Table(f"Allocation {what}: not feasible", ("note",),
-                             (Row((res.get("note", ""),)),)))
-            continue
-        out.append(Table(
-            f"Allocation {what}: constraints (cost {res['cost_design']:.4g} → "
-            f"{res['cost_allocated']:.4g})",
-            ("constraint", "limit (mm)", "first order (mm)", "simulated (mm)", "× limit", "active"),
-            tuple(Row((c["name"].replace("_", " "), fmt_mm_sig(c["limit_mm"]),
-                       fmt_mm_sig(c["first_order_mm"]), fmt_mm_sig(c["simulated_mm"]),
-                       f"{c['ratio']:.3f}", "yes" if c["active"] else "no"))
-                  for c in res["constraints"]),
-            note=f"At its edge: {'yes' if res['at_edge'] else 'NO'} (every active constraint "
-                 f"simulated within {res['edge_window'][0]:g}–1.00 × its limit); exchange "
-                 f"test {'passed' if res['exchange_passed'] else 'NOT passed'}."))
-        out.append(Table(f"Allocation {what}: bands", ("input", "design", "allocated", "factor",
-                                                       "held at"),
-                         tuple(Row((t["name"], t["design"], t["allocated"],
-                                    fmt_factor(t["factor"]), t["at_bound"] or ""))
-                               for t in res["tolerances"]), left=3, trailing=1))
-    return out
 
 
 @app.command()
@@ -94,12 +64,7 @@ def allocate(design: Path = typer.Argument(..., help="design.yaml with tolerance
             with bar:
                 alloc = work()
         data["allocation_at_edge"] = alloc
-
-        def view(when):
-            from ..report import build_view
-            v = build_view(data, when)
-            return dataclasses.replace(v, tables=v.tables + tuple(allocation_tables(alloc)))
-        _write_results(data, json_out, html_out, view)
+        _write_results(data, json_out, html_out)      # the report renders allocation_at_edge
         if not quiet:
             print_allocation_at_edge(alloc)
         ok = all(r.get("feasible") and r.get("verified") and r.get("at_edge")
