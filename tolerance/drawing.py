@@ -74,7 +74,11 @@ def tolerances_as_written(tolerances) -> list:
         row = {"name": inp.name, "band": inp.text, "unit": m.group(1) if m else "",
                "kind": inp.kind, "distribution": inp.distribution,
                "k": inp.k if inp.distribution == "normal" else None,
-               "feature": bool(inp.feature)}
+               "feature": bool(inp.feature),
+               # the band's limits in the report's units (mm for lengths, deg for angles)
+               "limits": [round(float(v) * (1e3 if inp.kind == "length" else 180.0 / np.pi), 9)
+                          for v in (inp.low, inp.high)],
+               "limits_unit": "mm" if inp.kind == "length" else "deg"}
         if inp.feature:
             row["moves"] = {k: float(v) for k, v in inp.coefficients.items()}
         out.append(row)

@@ -278,3 +278,20 @@ def residuals(values_mm, fid: str, flagged=(), ylabel="residual [mm]") -> str:
     ax.set_ylabel(ylabel)
     fig.tight_layout()
     return to_svg(fig, fid)
+
+
+def band_strips(names, values, fid: str, xlabel: str) -> str:
+    """One row per parameter: each robot's value as a dot (values: list of
+    lists, in units of the design's half-band), the band as the ±1 lines."""
+    y = np.arange(len(names))[::-1]
+    fig, ax = _fig(0.7 + 0.2 * len(names))
+    for yi, vals in zip(y, values):
+        v = np.asarray(vals, dtype=float)
+        ax.plot(v, np.full(v.size, yi), "o", ms=2.5, color=BLUE, alpha=0.6)
+    for edge in (-1.0, 1.0):
+        ax.axvline(edge, color=RED, ls="--", lw=1)
+    ax.axvline(0, color="#444", lw=0.6)
+    ax.set_yticks(y, list(names), fontsize=6.5)
+    ax.set_xlabel(xlabel)
+    fig.tight_layout()
+    return to_svg(fig, fid)

@@ -66,16 +66,7 @@ def as_built_section(data: dict) -> Optional[Section]:
                        _c(d["chance_edge"], lambda v: f"{v:.2f}"), d["components"],
                        d["most_like"][0]["input"])) for d in a["widest_directions"]),
             left=0, trailing=2))
-    robots = a.get("robots_identified") or a.get("identified")
-    if isinstance(robots, dict) and robots:
-        blocks.append(Details(f"The {len(robots)} robots' identified parameters", tuple(
-            Table(f"Robot {rid}", ("parameter", "value", "unit", "std", "status"),
-                  tuple(Row((n, _c(p.get("value"), lambda v: f"{v:.4g}"), p.get("unit", ""),
-                             _c(p.get("std"), lambda v: "—" if v is None else f"{v:.3g}"),
-                             p.get("status", "")))
-                        for n, p in (r.get("identified", r).items() if isinstance(r, dict) else ())),
-                  trailing=1)
-            for rid, r in robots.items())))
+    blocks += _robots_identified(a.get("robots_identified") or [], data)
     acc = a.get("accuracy")
     if acc:
         blocks.append(Table(f"Workspace accuracy ({acc['metric']} over the poses, geometry), mm",
@@ -85,12 +76,20 @@ def as_built_section(data: dict) -> Optional[Section]:
                              Row(("design (Monte Carlo)", _c(acc["design"]["mean_mm"], fmt_mm),
                                   _c(acc["design"]["p95_mm"], fmt_mm)))),
                             note=f"two-sample KS p = {acc['ks_p']:.3g}"))
-    rerun = a.get("rerun") or data.get("rerun")
-    if isinstance(rerun, dict) and rerun.get("accuracy"):
-        r = rerun["accuracy"]
-        blocks.append(Para(f"The design re-run with the spreads and centres production shows: "
-                           f"mean {fmt_mm(r.get('mean_mm'))}, P95 {fmt_mm(r.get('p95_mm'))}, "
-                           f"P99.73 {fmt_mm(r.get('p99_73_mm'))} mm, yield {fmt_pct(r.get('yield'))}."))
+    rerun = a.get("rerun")
+    if isinstance(rerun, dict) and rerun.get("design"):
+        keys = [("mean_mm", "mean (mm)", fmt_mm), ("p95_mm", "P95 (mm)", fmt_mm),
+                ("p99_73_mm", "P99.73 (mm)", fmt_mm), ("yield", f"yield (≤ {rerun['spec_mm']:g} mm)",
+                                                       fmt_pct)]
+        blocks.append(Table(f"The fleet re-run: the design's Monte Carlo with the bands and centres "
+                            f"production shows ({rerun['samples']} robots, {rerun['metric']} metric)",
+                            ("population",) + tuple(h for _, h, _ in keys),
+                            tuple(Row((label,) + tuple(_c(rerun[k].get(key), f) for key, _, f in keys))
+                                  for label, k in (("design", "design"), ("as built", "as_built"))),
+                            note="changed: " + ("; ".join(
+                                c if isinstance(c, str) else ", ".join(f"{k} {v}" for k, v in c.items())
+                                for c in rerun.get("changes", ())) or "nothing (production holds the "
+                                                                     "design's bands and centres)")))
     blocks += [Para(f"note: {n}", "note") for n in a.get("notes", ())]
     return Section("as-built", "As built", tuple(blocks))
 
@@ -159,3 +158,40 @@ def check_markdown(data: dict) -> str:
 
 def _md(text: str) -> str:
     return str(text).replace("|", "\\|").replace("`", "'").replace("\n", " ")
+
+
+def _robots_identified(robots: list, data: dict) -> list:
+    """Each robot's identified parameters against the design's bands: a strip
+    per parameter identified alone, in units of its half-band; every value in
+    a folded table."""
+    if not robots:
+        return []
+    bands = {t["name"]: t for t in data.get("design", {}).get("tolerances", ())
+             if not t.get("feature") and t.get("limits")}
+    names = [p["name"] for p in robots[0]["identified"]
+             if p.get("status") == "alone" and p["name"] in bands]
+    out = []
+    if names:
+        vals = []
+        for n in names:
+            lo, hi = bands[n]["limits"]
+            mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+            vals.append([(next(p["value"] for p in r["identified"] if p["name"] == n) - mid) / half
+                         for r in robots])
+        out.append(Figure("fig-robots", figures.band_strips(
+            names, vals, "fig-robots", "identified value − band centre, ÷ the design's half-band"),
+            alt="Each robot's identified parameters against the design's tolerance bands.",
+            caption=f"The {len(robots)} robots' identified parameters (those identified alone), "
+                    f"each robot a dot, in units of the design's half-band around its centre: "
+                    f"dashed, the band's limits (the identification's own noise included)."))
+    tables = []
+    for r in robots:
+        rows = tuple(Row((p["name"], Cell(f"{p['value']:+.4g}", p["value"]), p.get("unit", ""),
+                          _c(p.get("std"), lambda v: "—" if v is None else f"{v:.3g}"),
+                          p.get("status", ""))) for p in r["identified"])
+        note = (f"residual RMS {fmt_mm(r['residual_rms_mm'])} mm"
+                if r.get("residual_rms_mm") is not None else "")
+        tables.append(Table(f"Robot {r['robot']}", ("parameter", "value", "unit", "std", "status"),
+                            rows, trailing=1, sortable=True, note=note))
+    out.append(Details(f"The {len(robots)} robots' identified parameters, one by one", tuple(tables)))
+    return out

@@ -46,6 +46,7 @@ def asbuilt(design: Path = typer.Argument(..., help="the design the robots were 
 
         from ..analysis import SCHEMA_VERSION, design_poses
         from ..measurements import MeasurementError, read_end_of_line
+        from ..drawing import tolerances_as_written
         from ..schema import load_design
         if samples is not None and not rerun:
             raise InputError("--samples: only with --rerun")
@@ -67,7 +68,8 @@ def asbuilt(design: Path = typer.Argument(..., help="the design the robots were 
                 from calibration.asbuilt import rerun as rerun_design
                 rr = rerun_design(d, res, samples=samples)
         data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__, "kind": "fleet",
-                "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
+                "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256,
+                           "tolerances": tolerances_as_written(d.tolerances)},   # the report's
                 "measurements": str(measurements), "as_built": res.to_dict()}
         if rr is not None:
             data["as_built"]["rerun"] = rr
