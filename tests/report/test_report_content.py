@@ -223,7 +223,7 @@ def test_each_kind_has_its_sections(cases):
     assert ids["forward"] == ["verdict", "capability", "design", "distribution", "workspace",
                               "contributors"]
     assert ids["calibration"] == ["verdict", "calibration", "inverse"]
-    assert ids["fleet"] == ["verdict", "as-built"] and ids["check"] == ["verdict", "check"]
+    assert ids["fleet"] == ["verdict", "design", "as-built"] and ids["check"] == ["verdict", "check"]
     assert ids["measured-robot"] == ["verdict", "one-robot"]
     html = cases["check"]["html"].read_text()
     assert 'id="fig-check"' in html and '<tr class="regression">' in html
@@ -332,13 +332,17 @@ def test_allocation_alone_and_fleet_identified_parameters(cases):
     html = render_report(data, "x")
     assert "cost 77.55 → 51.64" in html and ("0.9915", "0.9915") in parse(html).cells
     fleet = copy.deepcopy(cases["fleet"]["data"])
-    fleet["as_built"]["robots_identified"] = {"S01": {"identified": {
-        "base.da": {"value": 0.0123, "unit": "mm", "std": 0.004, "status": "alone"}}}}
+    robots = fleet["as_built"]["robots_identified"]
+    p = parse(cases["fleet"]["html"].read_text())
+    assert "fig-robots" in p.figures and len(robots) == fleet["as_built"]["robots"]
+    first = robots[0]["identified"][0]
+    assert (f"{first['value']:+.4g}", json.dumps(first["value"])) in p.cells
     for r in fleet["as_built"]["inputs"]:
         if r["band_factor"] is not None:
             r["band_factor_ci"] = [0.8 * r["band_factor"], 1.25 * r["band_factor"]]
+    fleet["as_built"]["robots_identified"] = robots[:2]
     html = render_report(fleet, "x")
-    assert "The 1 robots&#39; identified parameters" in html and ("0.0123", "0.0123") in parse(html).cells
+    assert "The 2 robots&#39; identified parameters, one by one" in html
     assert "bars: 95 % interval" in html
 
 
