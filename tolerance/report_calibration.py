@@ -208,12 +208,18 @@ def _recommendations(recs, settings) -> list:
         rows.append(Row((action, ", ".join(r["name"] for r in group), Cell(str(len(group)), len(group)),
                          _c(factor, fmt_factor), _effect_range(group, "effect_before_mm"),
                          _effect_range(group, "effect_after_mm")), kind=f"{action} group"))
+    tools = sorted({u for r in ordered for u in (r.get("per_tool") or {})})
+
+    def at_tool(r, u):
+        return _c(((r.get("per_tool") or {}).get(u) or {}).get("effect_after_mm"), fmt_mm_sig)
     full = Table("Every recommendation with its reason", (
         "input", "tolerance", "action", "factor (band / design band)", "effect before (mm RMS)",
-        "effect after (mm RMS)", "share before", "share after", "reason"),
+        "effect after (mm RMS)") + tuple(f"after, at {u} (mm RMS)" for u in tools)
+        + ("share before", "share after", "reason"),
         tuple(Row((r["name"], r["tolerance"], r["action"], _c(r["factor"], fmt_factor),
-                   _c(r["effect_before_mm"], fmt_mm_sig), _c(r["effect_after_mm"], fmt_mm_sig),
-                   _c(r["share_before"], fmt_share), _c(r["share_after"], fmt_share), r["reason"]),
+                   _c(r["effect_before_mm"], fmt_mm_sig), _c(r["effect_after_mm"], fmt_mm_sig))
+                  + tuple(at_tool(r, u) for u in tools)
+                  + (_c(r["share_before"], fmt_share), _c(r["share_after"], fmt_share), r["reason"]),
                   kind=r["action"]) for r in ordered), left=3, trailing=1, sortable=True)
     note = (f"Effect: the RMS position error the input alone brings at the "
             f"{settings.get('validation_poses')} validation poses, to first order, without and "
@@ -298,7 +304,20 @@ def inverse_section(data: dict) -> Optional[Section]:
     inv = data["inverse"]
     settings = inv.get("settings", {})
     promise = (inv.get("after") or {}).get("spec_mm")
-    blocks = _contributors(inv) + _factors(inv.get("factors"), (inv.get("after_split") or {})
+    after = data.get("accuracy_after_calibration") or {}
+    per_tool = after.get("per_tool") or {}
+    tool_blocks = []
+    if per_tool and after.get("rms_mm") is not None:
+        labels = ["the measured point"] + [f"tool {u}" for u in per_tool]
+        tool_blocks.append(Figure("fig-tools", figures.hbars(
+            labels, [after["rms_mm"]] + [b.get("rms_mm") or 0.0 for b in per_tool.values()],
+            "fig-tools", "RMS position error after calibration [mm]"),
+            alt="Bar chart of the RMS error after calibration at the measured point and at each "
+                "used tool.",
+            caption="After calibration, per tool: the RMS position error over the robots and "
+                    "validation poses at the point the calibration measured and at each tool the "
+                    "robot is used with (what the measurements cannot see moves the others)."))
+    blocks = tool_blocks + _contributors(inv) + _factors(inv.get("factors"), (inv.get("after_split") or {})
                                            .get("settings"), promise)
     blocks += _recommendations(data["recommendations"], settings)
     blocks += [Para(f"note: {n}", "note") for n in inv.get("notes", ())]

@@ -170,9 +170,10 @@ def design_section(data: dict) -> Optional[Section]:
                                  "seen from above.",
                              caption=f"The nominal arm at the reference configuration "
                                      f"({nominal['reference']}: {q}). Blue: joint origins and axes; "
-                                     f"star: the tool point; red, green, blue: the mounting frame's "
-                                     f"x, y, z. Grey dots (from above): the tool point at the "
-                                     f"workspace poses."))
+                                     f"star: the tool point"
+                                     + ("; triangles: the used tools" if nominal.get("tools") else "")
+                                     + "; red, green, blue: the mounting frame's x, y, z. Grey dots "
+                                       "(from above): the tool point at the workspace poses."))
         rows = tuple(Row((t["name"], t["from"], t["to"],
                           ", ".join(f"{v:g}" for v in t["xyz_mm"]),
                           ", ".join(f"{v:g}" for v in t["rpy_deg"]),
@@ -182,6 +183,14 @@ def design_section(data: dict) -> Optional[Section]:
                             f"{nominal['convention']})",
                             ("transform", "from", "to", "xyz (mm)", "rpy (deg)", "length (mm)"),
                             rows, left=5))
+    if nominal and nominal.get("tools"):
+        blocks.append(Table("Used tools (carried rigidly on the measured tool frame)",
+                            ("tool", "offset from the tool point (mm)", "point at the reference (mm)",
+                             "TCP calibration"),
+                            tuple(Row((u["name"], ", ".join(f"{v:g}" for v in u["offset_mm"]),
+                                       ", ".join(f"{v:g}" for v in u["origin_mm"]),
+                                       u["tcp_calibration"])) for u in nominal["tools"]),
+                            left=4))
     if tol:
         rows = tuple(Row((t["name"], t["band"], t["unit"], t["distribution"]
                           + (f" (±{t['k']:g}σ)" if t.get("k") else ""),

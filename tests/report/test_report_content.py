@@ -363,3 +363,22 @@ def test_used_tools_in_the_drawing_data(tmp_path):
     np.testing.assert_allclose(n["tools"][0]["origin_mm"], (flange @ [100, 0, 50, 1.0])[:3],
                                atol=1e-6)
     assert tolerances_as_written(d.tool_mounts)[0]["band"] == "±0.05 mm"
+
+
+def test_inverse_mode_per_tool(cases):
+    """Issue 9's per-tool keys: the after-calibration figures at each used tool
+    beside the measured point, and each recommendation's effect at each tool."""
+    cal = cases["calibration"]["data"]
+    data = {k: copy.deepcopy(cal[k]) for k in ("schema_version", "tool_version", "kind", "design",
+                                               "recommendations", "inverse",
+                                               "accuracy_after_calibration")}
+    after = data["accuracy_after_calibration"]
+    after["per_tool"] = {"probe": {**_block(1.0, 0.9, 1.0), "rms_mm": 0.0501}}
+    data["recommendations"][0]["per_tool"] = {"probe": {"effect_before_mm": 0.2,
+                                                        "effect_after_mm": 0.0175}}
+    html = render_report(data, "x")
+    p = parse(html)
+    assert "fig-tools" in p.figures and "fig-left" in p.figures
+    assert "after, at probe (mm RMS)" in html and ("0.0175", "0.0175") in p.cells
+    assert [v.label for v in build_report(data, "x").verdicts] == ["After calibration",
+                                                                   "After calibration, tool probe"]
