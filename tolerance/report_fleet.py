@@ -115,20 +115,15 @@ def check_section(data: dict) -> Optional[Section]:
     blocks = [Table("Designs", ("file", "status", "design") + tuple(h for _, h, _ in shown)
                     + ("regressions against the baseline",), tuple(rows), left=3, trailing=1,
                     sortable=True)]
-    with_base = [e for e in designs if e.get("baseline") and "p99_73_mm" in e["figures"]]
-    if with_base:
-        labels, now, base = [], [], []
-        for e in with_base:
-            labels.append(Path(e["file"]).name)
-            now.append(e["figures"]["p99_73_mm"])
-            base.append(e["baseline"].get("p99_73_mm") or 0.0)
-        change = [100.0 * (n - b) / b if b else 0.0 for n, b in zip(now, base)]
+    changes = baseline_changes(data)
+    if changes:
         blocks.append(Figure("fig-check", figures.hbars(
-            labels, change, "fig-check", "P99.73 change against the baseline [%]",
-            colours=[figures.RED if e["regressions"] else figures.BLUE for e in with_base]),
+            [c[0] for c in changes], [c[1] for c in changes], "fig-check",
+            "P99.73 change against the baseline [%]",
+            colours=[figures.RED if c[2] else figures.BLUE for c in changes]),
             alt="Bar chart of each design's P99.73 change against the baseline.",
-            caption="Each design's P99.73 against its baseline entry (red: a regression beyond "
-                    "the margin)."))
+            caption="Each design's P99.73 against its baseline entry, in per cent of the "
+                    "baseline's (red: a regression beyond the margin)."))
     for e in designs:
         if e["status"] in ("invalid", "error"):
             blocks.append(Para(f"{Path(e['file']).name}: {e['message'].rstrip()}", "note"))
@@ -137,6 +132,18 @@ def check_section(data: dict) -> Optional[Section]:
         blocks.append(Para("In the baseline but not checked: "
                            + ", ".join(data["baseline_designs_not_checked"]), "note"))
     return Section("check", "Batch check", tuple(blocks), major=False)
+
+
+def baseline_changes(data: dict) -> list:
+    """(file name, P99.73 change against the baseline [%], regressed) per design
+    that has a baseline entry with that figure."""
+    out = []
+    for e in data["designs"]:
+        base = ((e.get("baseline") or {}).get("figures") or {}).get("p99_73_mm")
+        now = e["figures"].get("p99_73_mm")
+        if base and now is not None:
+            out.append((Path(e["file"]).name, 100.0 * (now - base) / base, bool(e["regressions"])))
+    return out
 
 
 def check_markdown(data: dict) -> str:

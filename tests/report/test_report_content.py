@@ -382,3 +382,11 @@ def test_inverse_mode_per_tool(cases):
     assert "after, at probe (mm RMS)" in html and ("0.0175", "0.0175") in p.cells
     assert [v.label for v in build_report(data, "x").verdicts] == ["After calibration",
                                                                    "After calibration, tool probe"]
+
+
+def test_check_chart_is_each_designs_change_against_its_baseline(cases):
+    from tolerance.report_fleet import baseline_changes
+    changes = {name: (pct, reg) for name, pct, reg in baseline_changes(cases["check"]["data"])}
+    # the baseline had ur5's P99.73 lowered to 0.8 of the run's: the same run is 1/0.8 − 1 above it
+    assert changes["ur5.yaml"][0] == pytest.approx(25.0, abs=1e-9) and changes["ur5.yaml"][1]
+    assert changes["arm6_urdf.yaml"] == (pytest.approx(0.0, abs=1e-9), False)
