@@ -72,7 +72,6 @@ def allocate(design: Path = typer.Argument(..., help="design.yaml with tolerance
             with bar:
                 alloc = work()
         data["allocation_at_edge"] = alloc
-
         _write_results(data, json_out, html_out)      # the report renders allocation_at_edge
         if not quiet:
             print_allocation_at_edge(alloc)
