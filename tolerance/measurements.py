@@ -116,8 +116,11 @@ def expected_headers(model, *, markers: int = 1) -> str:
 
 # -- reading ----------------------------------------------------------------------------
 def _text(path):
+    from .limits import DATA, FileTooLarge, read_limited
     try:
-        raw = path.read_bytes()
+        raw = read_limited(path, DATA, "a measurement file")
+    except FileTooLarge as e:
+        raise MeasurementError(path, [(0, None, str(e))]) from None
     except OSError as e:
         raise MeasurementError(path, [(0, None, f"cannot read: {e.strerror or e}")]) from None
     try:

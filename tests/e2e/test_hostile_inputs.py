@@ -298,9 +298,7 @@ EOL_CASES = [
              [r"eol\.csv:1: .*z_mm"]),
     eol_case("eol-empty", "", [r"eol\.csv"]),
     eol_case("eol-over-256-MiB", None, [r"eol\.csv: larger than the 256 MiB limit"],
-             setup=lambda tmp: _sparse(tmp / "eol.csv", 257 * 2 ** 20),
-             marks=pytest.mark.xfail(strict=True, reason="the measurement reader (issue of real "
-                                                         "measurements) reads the whole file")),
+             setup=lambda tmp: _sparse(tmp / "eol.csv", 257 * 2 ** 20)),
 ]
 
 
