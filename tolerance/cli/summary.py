@@ -32,6 +32,7 @@ def yield_interval(lo, hi) -> str:
     high = "100 %" if hi >= 1.0 else f"{100.0 * hi:.{digits}f} %"
     return f"{low} … {high}"
 
+
 def print_summary(result: dict) -> None:
     acc = result["accuracy"]
     s = result["settings"]
@@ -105,7 +106,7 @@ def verdict_line(block: dict, what: str) -> str:
     lo, hi = block["verdict_yield_ci"]
     looks = block.get("verdict_looks", 1)
     line = (f"{VERDICT_WORDS[block['verdict']].format(what)}: yield "
-            f"{format_yield(block['yield'])} (interval {format_yield(lo)} … {format_yield(hi)}"
+            f"{format_yield(block['yield'])} (interval {yield_interval(lo, hi)}"
             + (f", Bonferroni over {looks} looks" if looks > 1 else "")
             + f") against the required {format_yield(req)} for {block['metric']} error ≤ "
             f"{spec:g} mm.")
