@@ -130,13 +130,13 @@ def test_figaroh_two_markers_with_orientation(tmp_path):
 
 def test_figaroh_header_defects_all_at_once(tmp_path):
     from tolerance.measurements import read_measurements
-    header = ["x1", "y1", "phix1", "x2", "y2", "z2"] + list(J[:4])
+    header = ["x1", "y1", "phix1", "x2", "y2", "z2"] + list(J[:4]) + ["J 5"]
     with pytest.raises(MeasurementError) as e:
         read_measurements(_figaroh(tmp_path, header, [[0] * len(header)]), MODEL)
     msg = str(e.value)
     for part in ("figaroh.csv:1: missing column z1", "missing column phiy1",
                  "missing column phix2", "missing joint column(s) J5, J6",
-                 "expected header: x1,y1,z1"):
+                 "expected header: x1,y1,z1", "figaroh.csv:1:11: column 'J 5' is not one"):
         assert part in msg
 
 
@@ -155,6 +155,8 @@ BAD = {   # name → (file text, the located message expected)
     "unit": ("robot,J1_deg,J2_deg,J3_deg,J4_deg,J5_deg,J6_deg,x_in,y_mm,z_mm\nA,0,0,0,0,0,0,1,2,3\n",
              r"bad.csv:1:8: x_in: expected x_mm or x_m"),
     "empty": ("# nothing\n\n", r"bad.csv:1: empty file"),
+    "twice": ("x1,y1,z1,J1,J2,J3,J4,J5,J6,J3\n1,2,3,0,0,0,0,0,0,0\n",
+              r"bad.csv:1:10: column J3 given twice \(columns 6 and 10\)"),
     "header only": ("x1,y1,z1,J1,J2,J3,J4,J5,J6\n", r"bad.csv:1: no data rows"),
 }
 
@@ -186,3 +188,19 @@ def test_one_robot_file_needs_rows_and_one_robot(tmp_path):
     rows = [["A", 10, 20, 30, 40, 50, 60, 1000, 2, 3], ["B", 10, 20, 30, 40, 50, 60, 1000, 2, 3]]
     with pytest.raises(MeasurementError, match=r"eol.csv:3: 2 robots in the file"):
         read_robot(_write(tmp_path, _header(), rows), MODEL)
+
+
+def test_missing_file_is_named(tmp_path):
+    from tolerance.measurements import read_measurements
+    with pytest.raises(MeasurementError, match=r"nope.csv: cannot read"):
+        read_measurements(tmp_path / "nope.csv", MODEL)
+
+
+def test_value_and_limit_defects_together(tmp_path):
+    from tolerance.measurements import read_measurements
+    p = tmp_path / "bad.csv"
+    p.write_text("x1,y1,z1,J1,J2,J3,J4,J5,J6\n1,2,3,0,0,0,0,0,0\n1,nan,3,0,0,0,0,0,0\n"
+                 "1,2,3,0,0,0,0,9,0\n")
+    with pytest.raises(MeasurementError) as e:
+        read_measurements(p, MODEL)
+    assert [(line, col) for line, col, _ in e.value.problems] == [(3, 2), (4, 8)]

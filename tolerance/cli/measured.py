@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Optional
 
 from .. import __version__
-from .common import EXIT_MET, EXIT_NOT_MET, InputError, _write_results, check_outputs, write_outputs
+from .common import EXIT_MET, EXIT_NOT_MET, InputError, _write_results, check_outputs
 
 
 def _read(path, d, what):
@@ -46,7 +46,7 @@ def calibrate_measured(design: Path, measurements: Path, *, validate: Optional[P
                                     else (held.q, held.positions[:, 0]))
     except ValueError as e:
         raise InputError(f"{measurements}: {e}")
-    data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
+    data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__, "kind": "measured-robot",
             "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
             "measurements": {"file": str(measurements), "sha256": f.sha256, "layout": f.layout,
                              "rows": int(len(f.q))},
@@ -67,18 +67,19 @@ def calibrate_measured(design: Path, measurements: Path, *, validate: Optional[P
     _write_results(data, json_out, html_out, extra=texts)     # all or none
     if not quiet:
         print_measured_robot(data)
-    met = data["calibration"]["validation"].get("spec_met")
-    return EXIT_NOT_MET if met is False else EXIT_MET
+    verdict = data["calibration"]["validation"].get("verdict")
+    return EXIT_NOT_MET if verdict not in (None, "met") else EXIT_MET
 
 
-def analyse_identified(design: Path, identified: Path, *, json_out, quiet: bool) -> int:
+def analyse_identified(design: Path, identified: Path, *, json_out, html_out=None,
+                       quiet: bool) -> int:
     """`analyse --identified`: one calibrated robot over the design's workspace."""
     from calibration.identified import IdentifiedError, calibrated_workspace, load_identified
 
     from ..analysis import SCHEMA_VERSION, design_poses
     from ..schema import load_design
     from .summary import print_calibrated_robot
-    check_outputs(json_out)
+    check_outputs(json_out, html_out)
     d = load_design(design)
     try:
         ident = load_identified(identified, d)
@@ -87,13 +88,14 @@ def analyse_identified(design: Path, identified: Path, *, json_out, quiet: bool)
     poses = design_poses(d, d.analysis.seed)
     res = calibrated_workspace(d, ident, poses)
     data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
+            "kind": "calibrated-robot",
             "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
             "identified": {"file": str(identified), "measurements_sha256": ident.measurements_sha256},
             "calibrated_robot": res.to_dict(d.spec)}
-    if json_out is not None:
-        import json
-        write_outputs({json_out: json.dumps(data, indent=1, allow_nan=False)})
+    # the report renders what it knows of this kind (its own sections are the report's)
+    _write_results(data, json_out, html_out)
     if not quiet:
         print_calibrated_robot(data)
     met = data["calibrated_robot"]["deviation_from_nominal"]["spec_met"]
     return EXIT_MET if met else EXIT_NOT_MET
+
