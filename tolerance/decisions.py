@@ -526,7 +526,7 @@ class _Study:
         if removable and not cand and check is None:
             notes.append("no band that calibration removes can be loosened without the "
                          "uncalibrated robots passing their limit")
-        elif not self.met:
+        elif not self.met and not self.forward_only and self.after_verdict != "not_shown":
             notes.append("nothing is proposed looser while the after-calibration promise is "
                          "missed")
         return removable, cand, ok, check, notes
