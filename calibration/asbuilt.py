@@ -277,9 +277,10 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
         names = fits[0].names
     comp_joints = [model.joint_names[j] for j in
                    _compliance(drives, qs[0], identify_c).get("compliance_joints", [])]
+    resid = _residuals(design, drives, qs, meas, delta_hat, comp_hat, identify_c)
     detail = tuple(_robot_row(rid, names, delta_hat[r],
                               None if comp_hat is None else comp_hat[r], comp_joints, std[r],
-                              status[r], rms_after[r])
+                              status[r], rms_after[r], resid[r])
                    for r, rid in enumerate(robot_ids))
     centre = _attribute_centre(tol, a, na, z, zbar, R, groups, P_centre)
     return ProductionCheck(robot_ids, delta_hat, k, d2, mean_test, spread_test,
@@ -310,7 +311,22 @@ def _per_robot(q, measured_positions):
     return qs, meas
 
 
-def _robot_row(rid, names, delta, comp, joints, std, status, rms):
+def _residuals(design, drives, qs, meas, delta_hat, comp_hat, identify_c):
+    """Per robot, |measured − identified model| at each of its configurations [m]."""
+    from .identify import tool_poses
+    T = design.calibration.T_instrument_base
+    out = []
+    for r, (q, p) in enumerate(zip(qs, meas)):
+        q_eff = np.array(q, dtype=float)
+        kw = _compliance(drives, q, identify_c)
+        if comp_hat is not None and kw:
+            q_eff[:, kw["compliance_joints"]] -= comp_hat[r] * kw["compliance_torques"]
+        pred = tool_poses(design.model, q_eff, delta_hat[r])[1].reshape(-1, 3)
+        out.append(np.linalg.norm(p - (pred @ T[:3, :3].T + T[:3, 3]), axis=-1))
+    return out
+
+
+def _robot_row(rid, names, delta, comp, joints, std, status, rms, resid):
     from .single import _param_row
     theta = np.r_[delta, [] if comp is None else comp]
     n = len(delta)
@@ -320,7 +336,8 @@ def _robot_row(rid, names, delta, comp, joints, std, status, rms):
             "identified_compliance": [{"joint": j, "value": float(c), "std": float(s),
                                        "unit": "rad/(N*m)"}
                                       for j, c, s in zip(joints, theta[n:], std[n:])],
-            "residual_rms_mm": float(rms * 1e3)}
+            "residual_rms_mm": float(rms * 1e3),
+            "residuals_mm": [float(v * 1e3) for v in resid]}
 
 
 def _attribute_centre(tol, a, na, z, zbar, R, groups, P_centre, max_inputs=5):
@@ -502,66 +519,3 @@ def _accuracy(design, poses, delta_hat) -> dict:
             "reading": "the identified robots' errors over the workspace against the design's "
                        "Monte Carlo; the estimate's noise widens the as-built side a little"}
 
-
-def as_built_tolerances(tol, check: ProductionCheck):
-    """The design's tolerances with the spreads and centres production shows
-    where they differ: each input of the attribution gets its band × the
-    factor the robots show, each input of the centre attribution its band
-    moved by the offset they show. Returns (ToleranceSet, changes)."""
-    from dataclasses import replace
-
-    from tolerance.tolerances import ToleranceSet
-    names = tol.names
-    factors = np.ones(tol.n_inputs)
-    for row in check.attribution:
-        factors[names.index(row["input"])] = row["band_factor"]
-    built = tol.scaled(factors)
-    shift = np.zeros(tol.n_inputs)
-    for row in check.centre_attribution:
-        shift[names.index(row["input"])] = row["offset_si"]
-    built = ToleranceSet(tuple(replace(inp, low=inp.low + s, high=inp.high + s) if s else inp
-                               for inp, s in zip(built.inputs, shift)), built.param_names)
-    changes = []
-    for j, inp in enumerate(tol.inputs):
-        if factors[j] != 1.0 or shift[j] != 0.0:
-            unit, conv = ("mm", 1e3) if inp.kind == "length" else ("arcsec", 180 / np.pi * 3600)
-            changes.append({"input": inp.name, "design": inp.text, "as_built": built.inputs[j].text,
-                            "band_factor": float(factors[j]), "offset": float(shift[j] * conv),
-                            "offset_unit": unit})
-    return built, changes
-
-
-def rerun(design, check: ProductionCheck, *, samples: Optional[int] = None,
-          seed: Optional[int] = None) -> dict:
-    """The design's forward analysis again with the tolerances production
-    shows (`as_built_tolerances`), beside the design's own: the same robots'
-    deviates, poses and drive effects (common random numbers), so the
-    difference is the tolerances'. Figures in mm."""
-    from tolerance.propagate import propagate
-    from tolerance.sampling import Stream, workspace_poses
-
-    from .physical import forward_effects
-    samples = design.analysis.samples if samples is None else int(samples)
-    seed = design.analysis.seed if seed is None else int(seed)
-    ws, spec = design.workspace, design.spec
-    poses = workspace_poses(ws.limits, ws.n_poses, ws.sampling, seed=seed, stream=Stream.POSES)
-    effects = forward_effects(design, poses, seed=seed)
-    built, changes = as_built_tolerances(design.tolerances, check)
-    kw = dict(samples=samples, seed=seed, metric=spec.metric, accuracy=spec.accuracy,
-              yield_required=spec.yield_required, effects=effects)
-    fig = {}
-    for what, tol in (("design", design.tolerances), ("as_built", built)):
-        res = propagate(design.model, tol, poses, **kw)
-        m = res.metric_per_robot
-        fig[what] = {"mean_mm": float(m.mean() * 1e3),
-                     "p95_mm": float(np.quantile(m, 0.95) * 1e3),
-                     "p99_73_mm": float(np.quantile(m, 0.9973) * 1e3),
-                     "max_mm": float(m.max() * 1e3),
-                     "yield": float(res.yield_fraction.value),
-                     "yield_ci": [float(res.yield_fraction.low), float(res.yield_fraction.high)],
-                     "spec_met": bool(res.spec_met)}
-    return {"changes": changes, "samples": samples, "seed": seed, "metric": spec.metric,
-            "spec_mm": spec.accuracy * 1e3, "design": fig["design"], "as_built": fig["as_built"],
-            "reading": "the design's Monte Carlo again with the bands and centres production "
-                       "shows where they differ from the design (same robots' deviates, poses "
-                       "and drive effects), beside the design's own"}

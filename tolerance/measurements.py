@@ -66,7 +66,8 @@ class MeasurementError(ValueError):
         self.problems = sorted((p if len(p) == 3 else (p[0], None, p[1]) for p in problems),
                                key=lambda p: (p[0], p[1] or 0))
         self.expected = expected
-        lines = [f"{self.path}:{line}:{col}: {msg}" if col else f"{self.path}:{line}: {msg}"
+        lines = [f"{self.path}:{line}:{col}: {msg}" if col else
+                 f"{self.path}:{line}: {msg}" if line else f"{self.path}: {msg}"
                  for line, col, msg in self.problems]
         if expected:
             lines.append(f"expected header: {expected}")
@@ -115,8 +116,11 @@ def expected_headers(model, *, markers: int = 1) -> str:
 
 # -- reading ----------------------------------------------------------------------------
 def _text(path):
+    from .limits import DATA, FileTooLarge, read_limited
     try:
-        raw = path.read_bytes()
+        raw = read_limited(path, DATA, "a measurement file")
+    except FileTooLarge as e:
+        raise MeasurementError(path, [(0, None, str(e))]) from None
     except OSError as e:
         raise MeasurementError(path, [(0, None, f"cannot read: {e.strerror or e}")]) from None
     try:
@@ -245,11 +249,23 @@ def read_measurements(path, model, *, T_instrument_base=None) -> MeasurementFile
     head_line, header = rows[0]
     header = [h.strip() for h in header]
     problems = []
+    seen = {}
+    for i, h in enumerate(header):
+        if h and h in seen:
+            problems.append((head_line, i + 1, f"column {h} given twice (columns {seen[h] + 1} "
+                                               f"and {i + 1})"))
+        seen.setdefault(h, i)
     figaroh = any(_MARKER_RE.match(h) and h[0].lower() in "xyz" for h in header)
     layout = (_figaroh_layout if figaroh else _eol_layout)(header, model, head_line, problems)
     K = len(layout.markers)
     expected = expected_headers(model, markers=max(K, 1))
     if problems:
+        # point at the columns that were not read: a misspelt name is among them
+        cells = [x for x in layout.joints] + [x for mk in layout.markers for x in mk]
+        used = {x[0] for x in cells if x is not None and x[0] is not None} | {layout.robot}
+        located = {col for _, col, _ in problems if col}
+        problems += [(head_line, i + 1, f"column {h!r} is not one this layout reads")
+                     for i, h in enumerate(header) if i not in used and h and i + 1 not in located]
         raise MeasurementError(path, problems, expected)
     n = model.n_joints
     cols = [c for c, _ in layout.joints] + [c for mk in layout.markers for c, _ in mk]
@@ -279,10 +295,11 @@ def read_measurements(path, model, *, T_instrument_base=None) -> MeasurementFile
         data.append(vals)
         lines.append(lineno)
         robots.append(row[layout.robot].strip() if layout.robot is not None else None)
-    if not data and not problems:
-        problems.append((head_line, None, "no data rows after the header"))
-    if problems:
+    if not data:
+        if not problems:
+            problems.append((head_line, None, "no data rows after the header"))
         raise MeasurementError(path, problems, expected)
+    # the rows that parsed are checked too: every defect of the file at once
     vals = np.array(data, dtype=float)
     q = vals[:, :n]
     _check_limits(model, q, lines, layout, header, figaroh, problems)

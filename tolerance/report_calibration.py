@@ -157,7 +157,7 @@ def _contributors(inv) -> list:
 
 
 def _pct(v):
-    return "—" if v is None else f"{v:+.1f} %"
+    return "—" if v is None else f"{v:+.1f}"
 
 
 def _factors(factors, settings=None, promise=None) -> list:
@@ -185,8 +185,8 @@ def _factors(factors, settings=None, promise=None) -> list:
                       f.get("verdict", "").replace("_", " ")))
                  for f, ci_ in zip(factors, ci))
     out.append(Table("What to buy, ranked (largest gain first, then the savings)",
-                     ("change", "RMS change", "RMS after (mm)", "P95 after (mm)",
-                      "spec figure (mm)", "95 % interval", "simulated RMS change", "verdict"),
+                     ("change", "RMS change (%)", "RMS after (mm)", "P95 after (mm)",
+                      "spec figure (mm)", "95 % interval", "simulated RMS change (%)", "verdict"),
                      rows, left=1, trailing=1, sortable=True,
                      note="Recombined to first order from each robot's sources; the top ones "
                           "confirmed by a simulation (simulated RMS change)."))
@@ -208,12 +208,18 @@ def _recommendations(recs, settings) -> list:
         rows.append(Row((action, ", ".join(r["name"] for r in group), Cell(str(len(group)), len(group)),
                          _c(factor, fmt_factor), _effect_range(group, "effect_before_mm"),
                          _effect_range(group, "effect_after_mm")), kind=f"{action} group"))
+    tools = sorted({u for r in ordered for u in (r.get("per_tool") or {})})
+
+    def at_tool(r, u):
+        return _c(((r.get("per_tool") or {}).get(u) or {}).get("effect_after_mm"), fmt_mm_sig)
     full = Table("Every recommendation with its reason", (
         "input", "tolerance", "action", "factor (band / design band)", "effect before (mm RMS)",
-        "effect after (mm RMS)", "share before", "share after", "reason"),
+        "effect after (mm RMS)") + tuple(f"after, at {u} (mm RMS)" for u in tools)
+        + ("share before", "share after", "reason"),
         tuple(Row((r["name"], r["tolerance"], r["action"], _c(r["factor"], fmt_factor),
-                   _c(r["effect_before_mm"], fmt_mm_sig), _c(r["effect_after_mm"], fmt_mm_sig),
-                   _c(r["share_before"], fmt_share), _c(r["share_after"], fmt_share), r["reason"]),
+                   _c(r["effect_before_mm"], fmt_mm_sig), _c(r["effect_after_mm"], fmt_mm_sig))
+                  + tuple(at_tool(r, u) for u in tools)
+                  + (_c(r["share_before"], fmt_share), _c(r["share_after"], fmt_share), r["reason"]),
                   kind=r["action"]) for r in ordered), left=3, trailing=1, sortable=True)
     note = (f"Effect: the RMS position error the input alone brings at the "
             f"{settings.get('validation_poses')} validation poses, to first order, without and "
@@ -246,8 +252,55 @@ def _allocation(alloc, robots) -> list:
     return out
 
 
+def _at_edge(alloc: dict) -> list:
+    """`tolerance allocate`'s allocations (`allocation_at_edge`): per problem the
+    cost before and after, each constraint simulated against its limit, the bands."""
+    out = []
+    for key, res in alloc.items():
+        what = key.replace("_", " ")
+        if not res.get("feasible"):
+            out.append(Para(f"Allocation {what}: not feasible — {res.get('note', '')}."))
+            continue
+        lo, hi = res.get("edge_window", (0.98, 1.0))
+        out.append(Para(f"Allocation {what}: cost {res['cost_design']:.4g} → "
+                        f"{res['cost_allocated']:.4g} (design → allocated, in the units of "
+                        f"tolerances.costs); at its edge: {'yes' if res.get('at_edge') else 'NO'} "
+                        f"(every active constraint simulated within {lo:g}–{hi:.2f} × its limit); "
+                        f"exchange test {'passed' if res.get('exchange_passed') else 'NOT passed'}."))
+        out.append(Table(f"Allocation {what}: constraints", (
+            "constraint", "limit (mm)", "first order (mm)", "simulated (mm)", "× limit", "active",
+            "verdict at the limit"),
+            tuple(Row((c["name"].replace("_", " "), _c(c["limit_mm"], fmt_mm_sig),
+                       _c(c["first_order_mm"], fmt_mm_sig), _c(c["simulated_mm"], fmt_mm_sig),
+                       _c(c["ratio"], lambda v: f"{v:.3f}"), "yes" if c["active"] else "no",
+                       (c.get("verdict") or "").replace("_", " ")))
+                  for c in res["constraints"]), trailing=2))
+        bands = res["tolerances"]
+        fid = f"fig-bands-{len(out)}"
+        out.append(Figure(fid, figures.hbars(
+            [t["name"] for t in bands], [t["factor"] for t in bands], fid,
+            "allocated band ÷ design band", ref=1.0, logx=True,
+            colours=[figures.GREY if t.get("at_bound") else figures.BLUE for t in bands]),
+            alt=f"Bar chart of each band's allocated factor, {what}.",
+            caption=f"Allocation {what}: each band as allocated ÷ the design's (dashed: 1; grey: "
+                    f"held at a bound)."))
+        out.append(Details(f"Allocation {what}: bands ({len(bands)} inputs)", (Table(
+            f"Allocation {what}: bands", ("input", "design", "allocated", "factor", "held at"),
+            tuple(Row((t["name"], t["design"], t["allocated"], _c(t["factor"], fmt_factor),
+                       t.get("at_bound") or "")) for t in bands),
+            left=3, trailing=1, sortable=True),)))
+    return out
+
+
 def inverse_section(data: dict) -> Optional[Section]:
+    if data.get("allocation_at_edge") and "recommendations" not in data:
+        return Section("allocation", "Allocation at its edge",
+                       tuple(_at_edge(data["allocation_at_edge"])))
     if "recommendations" not in data or "inverse" not in data:
+        if data.get("allocation_at_edge"):  # `tolerance allocate`
+            from .report_allocation import allocation_edge_blocks
+            return Section("allocation", "Allocation",
+                           tuple(allocation_edge_blocks(data["allocation_at_edge"])))
         if data.get("allocation"):          # `tolerance allocate` alone
             robots = data["allocation"].get("robots")
             return Section("allocation", "Allocation", tuple(_allocation(data["allocation"], robots)))
@@ -255,7 +308,20 @@ def inverse_section(data: dict) -> Optional[Section]:
     inv = data["inverse"]
     settings = inv.get("settings", {})
     promise = (inv.get("after") or {}).get("spec_mm")
-    blocks = _contributors(inv) + _factors(inv.get("factors"), (inv.get("after_split") or {})
+    after = data.get("accuracy_after_calibration") or {}
+    per_tool = after.get("per_tool") or {}
+    tool_blocks = []
+    if per_tool and after.get("rms_mm") is not None:
+        labels = ["the measured point"] + [f"tool {u}" for u in per_tool]
+        tool_blocks.append(Figure("fig-tools", figures.hbars(
+            labels, [after["rms_mm"]] + [b.get("rms_mm") or 0.0 for b in per_tool.values()],
+            "fig-tools", "RMS position error after calibration [mm]"),
+            alt="Bar chart of the RMS error after calibration at the measured point and at each "
+                "used tool.",
+            caption="After calibration, per tool: the RMS position error over the robots and "
+                    "validation poses at the point the calibration measured and at each tool the "
+                    "robot is used with (what the measurements cannot see moves the others)."))
+    blocks = tool_blocks + _contributors(inv) + _factors(inv.get("factors"), (inv.get("after_split") or {})
                                            .get("settings"), promise)
     blocks += _recommendations(data["recommendations"], settings)
     blocks += [Para(f"note: {n}", "note") for n in inv.get("notes", ())]
@@ -263,6 +329,8 @@ def inverse_section(data: dict) -> Optional[Section]:
                        id="loosen-check"))
     if "allocation" in data:
         blocks += _allocation(data["allocation"], settings.get("robots"))
+    if data.get("allocation_at_edge"):
+        blocks += _at_edge(data["allocation_at_edge"])
     return Section("inverse", "Inverse mode: which tolerances to tighten, keep or loosen",
                    tuple(blocks))
 

@@ -170,9 +170,10 @@ def design_section(data: dict) -> Optional[Section]:
                                  "seen from above.",
                              caption=f"The nominal arm at the reference configuration "
                                      f"({nominal['reference']}: {q}). Blue: joint origins and axes; "
-                                     f"star: the tool point; red, green, blue: the mounting frame's "
-                                     f"x, y, z. Grey dots (from above): the tool point at the "
-                                     f"workspace poses."))
+                                     f"star: the tool point"
+                                     + ("; triangles: the used tools" if nominal.get("tools") else "")
+                                     + "; red, green, blue: the mounting frame's x, y, z. Grey dots "
+                                       "(from above): the tool point at the workspace poses."))
         rows = tuple(Row((t["name"], t["from"], t["to"],
                           ", ".join(f"{v:g}" for v in t["xyz_mm"]),
                           ", ".join(f"{v:g}" for v in t["rpy_deg"]),
@@ -182,6 +183,14 @@ def design_section(data: dict) -> Optional[Section]:
                             f"{nominal['convention']})",
                             ("transform", "from", "to", "xyz (mm)", "rpy (deg)", "length (mm)"),
                             rows, left=5))
+    if nominal and nominal.get("tools"):
+        blocks.append(Table("Used tools (carried rigidly on the measured tool frame)",
+                            ("tool", "offset from the tool point (mm)", "point at the reference (mm)",
+                             "TCP calibration"),
+                            tuple(Row((u["name"], ", ".join(f"{v:g}" for v in u["offset_mm"]),
+                                       ", ".join(f"{v:g}" for v in u["origin_mm"]),
+                                       u["tcp_calibration"])) for u in nominal["tools"]),
+                            left=4))
     if tol:
         rows = tuple(Row((t["name"], t["band"], t["unit"], t["distribution"]
                           + (f" (±{t['k']:g}σ)" if t.get("k") else ""),
@@ -281,28 +290,30 @@ def _sobol_table(rows, det, title) -> Table:
 def contributors_section(data: dict) -> Optional[Section]:
     an = data.get("accuracy", {}).get("analytic", {})
     contrib = an.get("contributions")
-    if not contrib:
-        return None
-    blocks = [Figure("fig-pareto", figures.pareto([c["name"] for c in contrib],
-                                                  [c["linear_share"] for c in contrib], "fig-pareto"),
-                     alt="Pareto chart of the tolerance inputs' first-order shares of the "
-                         "mean-square position error.",
-                     caption="Pareto of the first-order shares ‖J_k‖²σ_k² / Σ‖J_j‖²σ_j², pooled "
-                             "over the workspace poses (bars), and their cumulative share (line).")]
-    top = Table("Largest first-order contributors", ("input", "tolerance", "distribution",
-                                                     "share of the mean-square error",
-                                                     "mean offset (mm)"),
-                tuple(Row((c["name"], c["tolerance"], c["distribution"],
-                           Cell(fmt_pct(c["linear_share"]), c["linear_share"]),
-                           Cell(fmt_mm(c["mean_offset_mm"], 4), c["mean_offset_mm"])))
-                      for c in contrib), left=3, sortable=True,
-                note="First-order (RSS) shares pooled over the workspace poses; not a Sobol "
-                     "index of the metric.")
-    if len(contrib) > 15:
-        blocks.append(Table(top.title + " (the first 15)", top.header, top.rows[:15], left=3))
-        blocks.append(Details(f"All {len(contrib)} inputs (sortable)", (top,)))
-    else:
-        blocks.append(top)
+    blocks = []
+    if contrib:
+        blocks.append(Figure("fig-pareto", figures.pareto([c["name"] for c in contrib],
+                                                          [c["linear_share"] for c in contrib],
+                                                          "fig-pareto"),
+                             alt="Pareto chart of the tolerance inputs' first-order shares of the "
+                                 "mean-square position error.",
+                             caption="Pareto of the first-order shares ‖J_k‖²σ_k² / Σ‖J_j‖²σ_j², "
+                                     "pooled over the workspace poses (bars), and their cumulative "
+                                     "share (line)."))
+        top = Table("Largest first-order contributors", ("input", "tolerance", "distribution",
+                                                         "share of the mean-square error",
+                                                         "mean offset (mm)"),
+                    tuple(Row((c["name"], c["tolerance"], c["distribution"],
+                               Cell(fmt_pct(c["linear_share"]), c["linear_share"]),
+                               Cell(fmt_mm(c["mean_offset_mm"], 4), c["mean_offset_mm"])))
+                          for c in contrib), left=3, sortable=True,
+                    note="First-order (RSS) shares pooled over the workspace poses; not a Sobol "
+                         "index of the metric.")
+        if len(contrib) > 15:
+            blocks.append(Table(top.title + " (the first 15)", top.header, top.rows[:15], left=3))
+            blocks.append(Details(f"All {len(contrib)} inputs (sortable)", (top,)))
+        else:
+            blocks.append(top)
     det = data.get("sensitivity_details", {})
     for key, label, fid in (("sensitivity", "uncalibrated", "fig-sobol"),
                             ("sensitivity_after_calibration", "after calibration", "fig-sobol-after")):
@@ -318,7 +329,7 @@ def contributors_section(data: dict) -> Optional[Section]:
                              caption=head + ". Bars: S1 and ST of the 15 largest, with 95 % "
                                             "intervals."))
         blocks.append(Details(f"Sobol indices, {label}: every input", (_sobol_table(rows, d, head),)))
-    return Section("contributors", "Contributors", tuple(blocks))
+    return Section("contributors", "Contributors", tuple(blocks)) if blocks else None
 
 
 __all__ = ["verdicts", "key_facts", "capability_section", "design_section",
