@@ -74,13 +74,14 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="fewer repeats, no memory run")
     ap.add_argument("--targets-only", action="store_true", help="only issue #10's before/after table")
     ap.add_argument("--cold", action="store_true", help="also the first runs after install (minutes)")
+    ap.add_argument("--no-cli", action="store_true", help="leave out the command-line runs (minutes each)")
     ap.add_argument("--before", default=BEFORE, help="commits measured as 'before', comma-separated (default: main when #10 began)")
     args = ap.parse_args(argv)
     rep = 3 if args.quick else 5
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"python {platform.python_version()}, numba {'yes' if HAVE_NUMBA else 'no'}")
     from .compare import targets_table
-    targets_table(args.before, quick=args.quick, cold=args.cold)
+    targets_table(args.before, quick=args.quick, cold=args.cold, cli=not args.no_cli)
     if args.targets_only:
         return
     m = puma()

@@ -99,7 +99,7 @@ def cli_ratios(ck, design, repeats, studies=False):
     return min(fwd), min(inv), (min(cal) if cal else None)
 
 
-def targets_table(befores, *, quick=False, cold=False):
+def targets_table(befores, *, quick=False, cold=False, cli=True):
     """befores: commits to compare with this checkout, comma-separated."""
     work = Path(tempfile.mkdtemp(prefix="tolerance-bench-"))
     try:
@@ -111,23 +111,26 @@ def targets_table(befores, *, quick=False, cold=False):
               f"run, alternating")
         rows = []
         designs = {"PUMA example": ROOT / "examples" / "puma560.yaml", "7-joint URDF arm": work / "arm7.yaml"}
-        for ck in cks:          # warm the caches (compiling is timed in --cold only)
-            for d in designs.values():
-                ck.cli("analyse", str(d), "--quiet", "--calibration")
-            ck.cli("calibrate", str(designs["PUMA example"]), "--quiet")
-        reps = 1 if quick else 2
-        res = {ck.label: {} for ck in cks}
-        for name, d in designs.items():
-            for ck in cks:
-                res[ck.label][name] = cli_ratios(ck, d, reps, studies=name == "PUMA example")
         labels = [ck.label for ck in cks]
-        for name in designs:
-            rows.append((f"analyse, inverse mode / forward only — {name} (goal ≤ 2)",
-                         *(f"{r[1] / r[0]:.2f} ({r[1]:.1f}/{r[0]:.1f} s)"
-                           for r in (res[lab][name] for lab in labels))))
-        rows.append(("calibrate with all studies / analyse forward only — PUMA (goal ≤ 3)",
-                     *(f"{r[2] / r[0]:.2f} ({r[2]:.1f} s)"
-                       for r in (res[lab]["PUMA example"] for lab in labels))))
+        res = {ck.label: {} for ck in cks}
+        if cli:
+            for ck in cks:          # warm the caches (compiling is timed in --cold only)
+                for d in designs.values():
+                    ck.cli("analyse", str(d), "--quiet", "--calibration")
+                ck.cli("calibrate", str(designs["PUMA example"]), "--quiet")
+            reps = 1 if quick else 2
+            res = {ck.label: {} for ck in cks}
+            for name, d in designs.items():
+                for ck in cks:
+                    res[ck.label][name] = cli_ratios(ck, d, reps, studies=name == "PUMA example")
+            labels = [ck.label for ck in cks]
+            for name in designs:
+                rows.append((f"analyse, inverse mode / forward only — {name} (goal ≤ 2)",
+                             *(f"{r[1] / r[0]:.2f} ({r[1]:.1f}/{r[0]:.1f} s)"
+                               for r in (res[lab][name] for lab in labels))))
+            rows.append(("calibrate with all studies / analyse forward only — PUMA (goal ≤ 3)",
+                         *(f"{r[2] / r[0]:.2f} ({r[2]:.1f} s)"
+                           for r in (res[lab]["PUMA example"] for lab in labels))))
         t = {ck.label: {k: ck.target(k, 1 if quick else 3) for k in
                         ("calibrated_robot", "sobol", "identify", "api", "mc")} for ck in cks}
         get = lambda lab, k, f: t[lab][k].get(f)
