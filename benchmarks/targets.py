@@ -116,6 +116,7 @@ def target_calibrated_robot(rep):
         first = best(lambda: sim.run(base, R, val, q_measured=q), 1)[0]
         again = best(lambda: sim.run(base, R, val, q_measured=q,
                                      scale=np.full(d.tolerances.n_inputs, 1.5)), 1)[0]
+        Simulator(d).measurement_poses(base)          # compiled, warm
         t0 = time.perf_counter()
         sim2 = Simulator(d)
         sim2.measurement_poses(base)
