@@ -26,7 +26,6 @@ Lengths in m inside; `to_dict` speaks mm.
 """
 from __future__ import annotations
 
-import copy
 import dataclasses
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -382,10 +381,13 @@ class FactorStudy:
 
 
 def _variant_simulator(sim, scales):
-    """The same robots (masses, draws) with drives, bearing or encoders changed."""
+    """The same robots (masses, draws) with drives, bearing or encoders changed:
+    a fresh simulator (none of the design's cached deflections) sharing only
+    the selected measurement poses."""
     from calibration.compliance import ComplianceModel, HarmonicDriveStiffness, LinearStiffness
-    out = copy.copy(sim)
-    out._robots = {}
+    from calibration.studies import Simulator
+    out = Simulator(sim.design, seed=sim.seed)
+    out._poses = sim._poses
     cm = sim.compliance
     if cm is not None:
         drives = {}
@@ -470,5 +472,9 @@ def what_to_buy(design, prepared, transfer, *, confirm: int = CONFIRM_TOP,
                 "figure": f"{spec.metric} over the validation poses at the "
                           f"{spec.yield_required:.4g} quantile of {st.R} robots",
                 "method": "first-order recombination of each robot's sources "
-                          "(calibration.transfer.linear_estimator), same robots"}
+                          "(calibration.transfer.linear_estimator), same robots",
+                "judged_at": "the measured point (robot.tool)"}
+    if getattr(design, "tools", ()):
+        settings["note"] = ("judged at the measured point only: the used tools (robot.tools) "
+                            "are not split by source yet")
     return FactorsResult([r for _, r in ups + downs], st.split, settings)

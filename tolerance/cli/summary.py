@@ -32,6 +32,7 @@ def yield_interval(lo, hi) -> str:
     high = "100 %" if hi >= 1.0 else f"{100.0 * hi:.{digits}f} %"
     return f"{low} … {high}"
 
+
 def print_summary(result: dict) -> None:
     acc = result["accuracy"]
     s = result["settings"]
@@ -105,7 +106,7 @@ def verdict_line(block: dict, what: str) -> str:
     lo, hi = block["verdict_yield_ci"]
     looks = block.get("verdict_looks", 1)
     line = (f"{VERDICT_WORDS[block['verdict']].format(what)}: yield "
-            f"{format_yield(block['yield'])} (interval {format_yield(lo)} … {format_yield(hi)}"
+            f"{format_yield(block['yield'])} (interval {yield_interval(lo, hi)}"
             + (f", Bonferroni over {looks} looks" if looks > 1 else "")
             + f") against the required {format_yield(req)} for {block['metric']} error ≤ "
             f"{spec:g} mm.")
@@ -455,10 +456,12 @@ def print_measured_robot(data: dict) -> None:
     m = data["measurements"]
     out.print(f"[bold]{data['design']['name']}[/bold] — one measured robot, {m['file']} "
               f"({m['layout']} layout, {m['rows']} configurations)", soft_wrap=True)
-    out.print(f"  identified {c['parameters_fitted']} of {c['parameters_total']} geometric "
-              f"parameters and compliances ({c['parameters_identifiable']} identifiable, "
-              f"condition number {c['condition_number']:.3g}); {c['message']}", markup=False,
-              soft_wrap=True)
+    k = len(c["identified_compliance"])
+    out.print(f"  {c['parameters_total']} geometric parameters"
+              + (f" and {k} compliances" if k else "")
+              + f": {c['parameters_identifiable']} directions identifiable, "
+              f"{c['parameters_fitted']} fitted (condition number {c['condition_number']:.3g}); "
+              f"{c['message']}", markup=False, soft_wrap=True)
     out.print(f"  residual RMS {fmt_mm(c['residual_rms_mm'])} mm (nominal model: "
               f"{fmt_mm(c['residual_rms_before_mm'])} mm)", markup=False)
     t = Table(title="Identified parameters (largest relative to their std)", title_justify="left")
@@ -486,10 +489,13 @@ def print_measured_robot(data: dict) -> None:
         out.print(f"  note: {n}", markup=False, soft_wrap=True)
     for what, path in data.get("exports", {}).items():
         out.print(f"  wrote {what}: {path}", markup=False)
-    if "spec_met" in v:
-        verdict = "[green]SPEC MET[/green]" if v["spec_met"] else "[red]SPEC NOT MET[/red]"
-        out.print(f"{verdict}: validated {v['metric']} {fmt_mm(v['metric_mm'])} mm against "
-                  f"{v['spec_mm']:g} mm after calibration")
+    if "verdict" in v:
+        verdict = {"met": "[green]SPEC MET[/green]", "not_met": "[red]SPEC NOT MET[/red]",
+                   "not_shown": "[yellow]SPEC NOT SHOWN[/yellow]"}[v["verdict"]]
+        ci = v.get("metric_ci_mm")
+        out.print(f"{verdict}: validated {v['metric']} {fmt_mm(v['metric_mm'])} mm"
+                  + (f" (95 % interval {fmt_mm(ci[0])} … {fmt_mm(ci[1])})" if ci else "")
+                  + f" against {v['spec_mm']:g} mm after calibration")
 
 
 def print_calibrated_robot(data: dict) -> None:
