@@ -265,11 +265,13 @@ def _at_edge(alloc: dict) -> list:
         out.append(Para(f"Allocation {what}: cost {res['cost_design']:.4g} → "
                         f"{res['cost_allocated']:.4g} (design → allocated, in the units of "
                         f"tolerances.costs); at its edge: {'yes' if res.get('at_edge') else 'NO'} "
-                        f"(every active constraint simulated within {lo:g}–{hi:.2f} × its limit); "
-                        f"exchange test {'passed' if res.get('exchange_passed') else 'NOT passed'}."))
+                        f"— every active constraint simulated within {lo:g}–{hi:.2f} × its limit; "
+                        f"exchange test (one band wider, the others tightened to restore every "
+                        f"constraint, the cost must not fall): "
+                        f"{'passed' if res.get('exchange_passed') else 'NOT passed'}."))
         out.append(Table(f"Allocation {what}: constraints", (
             "constraint", "limit (mm)", "first order (mm)", "simulated (mm)", "× limit", "active",
-            "verdict at the limit"),
+            "yield at the limit"),
             tuple(Row((c["name"].replace("_", " "), _c(c["limit_mm"], fmt_mm_sig),
                        _c(c["first_order_mm"], fmt_mm_sig), _c(c["simulated_mm"], fmt_mm_sig),
                        _c(c["ratio"], lambda v: f"{v:.3f}"), "yes" if c["active"] else "no",
@@ -297,10 +299,6 @@ def inverse_section(data: dict) -> Optional[Section]:
         return Section("allocation", "Allocation at its edge",
                        tuple(_at_edge(data["allocation_at_edge"])))
     if "recommendations" not in data or "inverse" not in data:
-        if data.get("allocation_at_edge"):  # `tolerance allocate`
-            from .report_allocation import allocation_edge_blocks
-            return Section("allocation", "Allocation",
-                           tuple(allocation_edge_blocks(data["allocation_at_edge"])))
         if data.get("allocation"):          # `tolerance allocate` alone
             robots = data["allocation"].get("robots")
             return Section("allocation", "Allocation", tuple(_allocation(data["allocation"], robots)))
