@@ -116,13 +116,18 @@ def check_design(path, *, baselines: Optional[dict] = None, samples: Optional[in
     acc = data["accuracy"]
     entry.figures = figures_of(data)
     entry.spec = {"accuracy_mm": acc["spec_accuracy_mm"], "metric": acc["metric"],
-                  "yield_required": acc["yield_required"], "spec_met": acc["spec_met"]}
-    met = acc["spec_met"]
+                  "yield_required": acc["yield_required"], "spec_met": acc["spec_met"],
+                  "verdict": _verdict_of(acc), "binding": acc.get("binding", True),
+                  "yield_ci": acc.get("verdict_yield_ci", acc.get("yield_ci"))}
+    # a design passes only when every binding verdict is `met` (shown by its interval)
+    met = entry.spec["verdict"] == "met" or not entry.spec["binding"]
     after = data.get("accuracy_after_calibration")
     if after is not None and after.get("spec_met") is not None:
         entry.spec["after_calibration_mm"] = after.get("spec_mm")
         entry.spec["after_calibration_met"] = after["spec_met"]
-        met = met and after["spec_met"]
+        entry.spec["after_calibration_verdict"] = _verdict_of(after)
+        if after.get("binding", True):
+            met = met and entry.spec["after_calibration_verdict"] == "met"
     if not met:
         entry.status = "not_met"
     if baselines is not None:
@@ -247,15 +252,30 @@ def _pct(y) -> str:
     return f"{100.0 * y:.2f} %"
 
 
+def _verdict_of(block: dict) -> str:
+    """A block's verdict; from its point estimate for results without one."""
+    v = block.get("verdict")
+    return v if v is not None else ("met" if block.get("spec_met") else "not_met")
+
+
 def spec_missed_text(entry: dict) -> str:
     """What a design missed, in words: 'spec not met: yield 97.10 % of robots
     within 1.2 mm (max error), 99.73 % required'."""
     spec, fig = entry["spec"], entry["figures"]
     parts = []
-    if not spec.get("spec_met", True):
+    verdict = spec.get("verdict", "met" if spec.get("spec_met", True) else "not_met")
+    if verdict != "met" and spec.get("binding", True):
         got = f"yield {_pct(fig['yield'])}" if fig.get("yield") is not None else "the yield"
-        parts.append(f"{got} of robots within {spec['accuracy_mm']:g} mm ({spec['metric']} "
-                     f"error), {_pct(spec['yield_required'])} required")
+        text = (f"{got} of robots within {spec['accuracy_mm']:g} mm ({spec['metric']} "
+                f"error), {_pct(spec['yield_required'])} required")
+        if verdict == "not_shown":
+            ci = spec.get("yield_ci")
+            text += (" — not shown by the sample" + ("" if not ci else
+                     f" (interval {_pct(ci[0])} … {_pct(ci[1])}): more robots would tell"))
+        parts.append(text)
+    if spec.get("after_calibration_verdict") == "not_shown" and \
+            spec.get("after_calibration_met") is not False:
+        parts.append("after calibration: the promise is not shown by the simulated robots")
     if spec.get("after_calibration_met") is False:
         after = fig.get("after_calibration_p95_mm")
         got = "" if after is None else f"P95 {after:.4g} mm "
