@@ -37,7 +37,8 @@ from .propagate import robot_metric
 from .stats import quantile_estimate, verdict
 
 CONFIRM_TOP = 3          # variants confirmed by a full simulation
-MAX_ROBOTS = 1024        # robots 0 … MAX_ROBOTS−1 of a grown population are enough to rank
+# Ranking needs the design's population (`calibration.robots`), not the one
+# grown until the verdict is decided: robots 0 … R−1 of it, the same robots.
 
 
 @dataclass(frozen=True)
@@ -107,10 +108,12 @@ class FactorStudy:
     """The design's calibrated robots broken into sources once; variants
     recombined from them (module docstring)."""
 
-    def __init__(self, design, prepared, transfer, *, max_robots: int = MAX_ROBOTS):
+    def __init__(self, design, prepared, transfer, *, max_robots: Optional[int] = None):
         self.design, self.p, self.transfer = design, prepared, transfer
         sim = prepared.sim
         self.sim, self.case, self.model = sim, prepared.case, design.model
+        if max_robots is None:
+            max_robots = design.calibration.robots
         self.R = min(prepared.robots, int(max_robots))
         self.q, self.val = prepared.q, prepared.validation
         cm = sim.compliance if self.case.compliance else None
@@ -474,7 +477,14 @@ def what_to_buy(design, prepared, transfer, *, confirm: int = CONFIRM_TOP,
                 "method": "first-order recombination of each robot's sources "
                           "(calibration.transfer.linear_estimator), same robots",
                 "judged_at": "the measured point (robot.tool)"}
+    notes = []
     if getattr(design, "tools", ()):
-        settings["note"] = ("judged at the measured point only: the used tools (robot.tools) "
-                            "are not split by source yet")
+        notes.append("judged at the measured point only: the used tools (robot.tools) are not "
+                     "split by source yet")
+    if st.R < prepared.robots:
+        notes.append(f"ranked on robots 0 … {st.R - 1} of the {prepared.robots}: figures, "
+                     f"intervals and verdicts are those robots' (fewer than the population's "
+                     f"verdict was decided on, so a verdict may stay not_shown)")
+    if notes:
+        settings["notes"] = notes
     return FactorsResult([r for _, r in ups + downs], st.split, settings)
