@@ -350,6 +350,24 @@ if HAVE_NUMBA:
                     G[j, l] = 0.0 - (cx_ * g0 + cy_ * g1 + cz_ * g2)
 
     @njit(cache=True, nogil=True)
+    def _phi_nb(tau, kind, hd):
+        """A drive's deflection at torque tau: kind 1 linear (hd[0] = k),
+        kind 2 the harmonic drive's three segments (hd: T1, T2, K1, K2, K3
+        and the deflections at T1 and T2), else rigid."""
+        if kind == 1:
+            return tau / hd[0]
+        if kind == 2:
+            x = abs(tau)
+            if x <= hd[0]:
+                f = x / hd[2]
+            elif x <= hd[1]:
+                f = hd[5] + (x - hd[0]) / hd[3]
+            else:
+                f = hd[6] + (x - hd[1]) / hd[4]
+            return np.sign(tau) * f
+        return 0.0
+
+    @njit(cache=True, nogil=True)
     def _deflect_robots_nb(a, b, q_motor, shapes, axes, prismatic, masses, coms, gvec,
                            offsets, kind, hd, kb, q_link, tilt, gen, iters, resid):
         """`ComplianceModel._deflect` of robots a … b−1 (q_motor (R, P, n),
@@ -391,19 +409,7 @@ if HAVE_NUMBA:
                         change = 0.0
                         for j in range(n):
                             tau = G[2 + j, l]
-                            if kind[j] == 1:
-                                phi = tau / hd[j, 0]
-                            elif kind[j] == 2:
-                                x = abs(tau)
-                                if x <= hd[j, 0]:
-                                    f = x / hd[j, 2]
-                                elif x <= hd[j, 1]:
-                                    f = hd[j, 5] + (x - hd[j, 0]) / hd[j, 3]
-                                else:
-                                    f = hd[j, 6] + (x - hd[j, 1]) / hd[j, 4]
-                                phi = np.sign(tau) * f
-                            else:
-                                phi = 0.0
+                            phi = _phi_nb(tau, kind[j], hd[j])
                             new = QM[j, l] - phi
                             change = max(change, abs(new - QL[j, l]))
                             QL[j, l] = new
@@ -471,19 +477,7 @@ if HAVE_NUMBA:
                 change = 0.0
                 for j in range(n):
                     tau = g[2 + j]
-                    if kind[j] == 1:
-                        phi = tau / hd[j, 0]
-                    elif kind[j] == 2:
-                        x = abs(tau)
-                        if x <= hd[j, 0]:
-                            f = x / hd[j, 2]
-                        elif x <= hd[j, 1]:
-                            f = hd[j, 5] + (x - hd[j, 0]) / hd[j, 3]
-                        else:
-                            f = hd[j, 6] + (x - hd[j, 1]) / hd[j, 4]
-                        phi = np.sign(tau) * f
-                    else:
-                        phi = 0.0
+                    phi = _phi_nb(tau, kind[j], hd[j])
                     new = q_motor[k, j] - phi
                     change = max(change, abs(new - ql[j]))
                     ql[j] = new

@@ -154,6 +154,29 @@ def _scores_added(M, B, info, index, m, ridge):
     return np.exp(total / (2.0 * L)) / np.sqrt(m)
 
 
+if HAVE_NUMBA:
+    @njit(cache=True, nogil=True)
+    def _chol_logdet_nb(K, r):
+        """log det of the symmetric r × r matrix whose lower triangle K holds,
+        by an in-place Cholesky factor; −inf when it is not positive definite."""
+        total = 0.0
+        for j in range(r):
+            d = K[j, j]
+            for l in range(j):
+                d -= K[j, l] * K[j, l]
+            if not d > 0.0:
+                return -np.inf
+            d = np.sqrt(d)
+            K[j, j] = d
+            total += 2.0 * np.log(d)
+            for i in range(j + 1, r):
+                v = K[i, j]
+                for l in range(j):
+                    v -= K[i, l] * K[j, l]
+                K[i, j] = v / d
+        return total
+
+
 def _logdet_gram_np(W):
     K = np.einsum("nil,njl->nij", W, W) + np.eye(W.shape[1])
     sk, ld = np.linalg.slogdet(K)
@@ -173,23 +196,7 @@ if HAVE_NUMBA:
                     for l in range(L):
                         acc += W[k, i, l] * W[k, j, l]
                     K[i, j] = acc
-            total = 0.0
-            for j in range(r):
-                d = K[j, j]
-                for l in range(j):
-                    d -= K[j, l] * K[j, l]
-                if not d > 0.0:
-                    total = -np.inf
-                    break
-                d = np.sqrt(d)
-                K[j, j] = d
-                total += 2.0 * np.log(d)
-                for i in range(j + 1, r):
-                    v = K[i, j]
-                    for l in range(j):
-                        v -= K[i, l] * K[j, l]
-                    K[i, j] = v / d
-            out[k] = total
+            out[k] = _chol_logdet_nb(K, r)
 
 
 def _logdet_gram(W):
@@ -264,23 +271,7 @@ if HAVE_NUMBA:
                     for l in range(r):
                         acc += Y[i, l] * X[j, l]
                     K[i, j] = acc
-            total = 0.0
-            for j in range(r):
-                d = K[j, j]
-                for l in range(j):
-                    d -= K[j, l] * K[j, l]
-                if not d > 0.0:
-                    total = -np.inf
-                    break
-                d = np.sqrt(d)
-                K[j, j] = d
-                total += 2.0 * np.log(d)
-                for i in range(j + 1, r):
-                    v = K[i, j]
-                    for l in range(j):
-                        v -= K[i, l] * K[j, l]
-                    K[i, j] = v / d
-            out[k] = total
+            out[k] = _chol_logdet_nb(K, r)
 
 
 def _logdet_without(C, G, b, Sinv):
