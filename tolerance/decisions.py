@@ -421,14 +421,17 @@ class _Study:
         non-linearity. The parts add up to the total unless the drives' part
         comes out negative by chance (then 0)."""
         p = self.prepared
+        # a split of mean squares, not a verdict: the design's population
+        # (robots 0 … R−1 of a grown one) estimates it to well under 1 %
+        R = min(p.robots, int(self.design.calibration.robots))
         self.say("rigid robots with exact encoders")
         rigid = p.sim.run(dataclasses.replace(p.case, compliance=False, encoder=False),
-                          p.robots, p.validation, q_measured=p.q)
+                          R, p.validation, q_measured=p.q)
         rigid_ms = float(np.mean(rigid.error_after ** 2))
         noise = float(np.mean(self.transfer.noise_ms))
         first = float(sum(e.ms_after for e in self.effects))
         rigid_rest = max(rigid_ms - first, 0.0)
-        total = self.prepared_total
+        total = float(np.mean(p.main.error_after[:R] ** 2))      # the same robots
         return {"total": total, "tolerances_first_order": first,
                 "instrument_noise": min(noise, rigid_rest),
                 "drives": max(total - rigid_ms, 0.0),
