@@ -63,16 +63,18 @@ def report_cases(tmp_path_factory) -> dict:
     out["data"] = json.loads(out["json"].read_text())
     _CASES["measured-robot"] = out
     # a batch check whose baseline had ur5's P99.73 20 % lower: a regression to show
+    # (4,000 robots: enough for both designs' yield of 1.0 to show 99.73 %, so
+    # that they pass but for the regression; 200 could not show it)
     designs = [EX / "ur5.yaml", EX / "arm6_urdf.yaml"]
     base = d / "baseline.json"
-    _run(["check", *designs, "--samples", "200", "--json", base, "--quiet"])
+    _run(["check", *designs, "--samples", "4000", "--json", base, "--quiet"])
     b = json.loads(base.read_text())
     for e in b["designs"]:
         if e["file"].endswith("ur5.yaml"):
             e["figures"]["p99_73_mm"] *= 0.8
     base.write_text(json.dumps(b))
     out = {"json": d / "check.json", "html": d / "check.html", "markdown": d / "check.md"}
-    out["args"] = ["check", *designs, "--samples", "200", "--baseline", base, "--json", out["json"],
+    out["args"] = ["check", *designs, "--samples", "4000", "--baseline", base, "--json", out["json"],
                    "--html", out["html"], "--markdown", out["markdown"], "--quiet"]
     out["exit"] = _run(out["args"])
     out["data"] = json.loads(out["json"].read_text())
