@@ -420,8 +420,8 @@ class MassBlock(_Model):
         return _with_units(data, {"com": "length"}, _block_units(data))
 
 
-class MountTolerance(_Model):
-    """A used tool's own mount error δ_u (inputs tools.<u>.da …)."""
+class TransformTolerance(_Model):
+    """The bands of one transform's six error parameters."""
     dalpha: Optional[AngleTolerance] = None
     dbeta: Optional[AngleTolerance] = None
     dgamma: Optional[AngleTolerance] = None
@@ -430,6 +430,11 @@ class MountTolerance(_Model):
     dc: Optional[LengthTolerance] = None
     distribution: Optional[Distribution] = None
     k: Optional[PositiveFloat] = None
+
+
+class MountTolerance(TransformTolerance):
+    """A used tool's own mount error δ_u (inputs tools.<u>.da …): the bands
+    of a transform's six parameters."""
 
 
 class UsedToolBlock(Placement):
@@ -496,17 +501,6 @@ class DefaultTolerance(_Model):
     angle: Optional[AngleTolerance] = None
     distribution: Distribution = "normal"
     k: PositiveFloat = 3.0
-
-
-class TransformTolerance(_Model):
-    dalpha: Optional[AngleTolerance] = None
-    dbeta: Optional[AngleTolerance] = None
-    dgamma: Optional[AngleTolerance] = None
-    da: Optional[LengthTolerance] = None
-    db: Optional[LengthTolerance] = None
-    dc: Optional[LengthTolerance] = None
-    distribution: Optional[Distribution] = None
-    k: Optional[PositiveFloat] = None
 
 
 class FeatureBlock(_Model):
