@@ -40,6 +40,9 @@ def test_check_exit_codes_json_junit_and_baseline(tmp_path):
     bad.write_text(ur5.replace("accuracy: 2.0 mm", "accuracy: 2.0 kg"))
     r = run("check", good, bad, "--samples", 400)
     assert r.exit_code == 2 and "bad.yaml:" in r.output
+    # --quiet drops the table, not the reason a design is invalid
+    r = run("check", bad, "--quiet")
+    assert r.exit_code == 2 and re.search(r"bad\.yaml:\d+: spec\.accuracy", r.output), r.output
     assert run("check", good, "--baseline", tmp_path / "nothing.json").exit_code == 2
 
 

@@ -17,7 +17,7 @@ from .common import (
     _write_results,
     close_client,
 )
-from .summary import print_check
+from .summary import err, print_check
 
 
 @app.command()
@@ -73,5 +73,12 @@ def check(designs: list[Path] = typer.Argument(..., help="design files (a shell 
         _write_results(res, json_out, html_out, extra=extra)
         if not quiet:
             print_check(res)
+        else:       # a pipeline's log must still say why a design is invalid (exit 2)
+            for e in res["designs"]:
+                if e["status"] == "invalid":
+                    err.print(e["message"].rstrip(), markup=False, soft_wrap=True)
+                elif e["status"] == "error":
+                    err.print(f"{e['file']}: internal error (a bug; the traceback is in the "
+                              f"JSON's message)", markup=False, soft_wrap=True)
         return res["exit_code"]
     _run(job, debug)
