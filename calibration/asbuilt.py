@@ -340,6 +340,14 @@ def _robot_row(rid, names, delta, comp, joints, std, status, rms, resid):
             "residuals_mm": [float(v * 1e3) for v in resid]}
 
 
+def _one_per_footprint(tol, na, groups) -> list:
+    """The inputs the measurements see (a nonzero footprint), one of each
+    group of indistinguishable inputs: what an attribution may name."""
+    twins = {name for g in groups for name in g[1:]}
+    return [j for j in range(len(tol.inputs)) if na[j] > 1e-12
+            and tol.inputs[j].name not in twins]
+
+
 def _attribute_centre(tol, a, na, z, zbar, R, groups, P_centre, max_inputs=5):
     """Which offset inputs explain the centre, one at a time: the most
     significant input along its own footprint (a t-test against the robots'
@@ -351,9 +359,7 @@ def _attribute_centre(tol, a, na, z, zbar, R, groups, P_centre, max_inputs=5):
     if R < 3:
         return []
     Sobs = (z - zbar).T @ (z - zbar) / (R - 1)
-    twins = {name for g in groups for name in g[1:]}
-    judged = [j for j in range(len(tol.inputs)) if na[j] > 1e-12
-              and tol.inputs[j].name not in twins]
+    judged = _one_per_footprint(tol, na, groups)
     alpha = POPULATION_ALPHA / max(len(judged), 1)
     left = zbar.copy()
     out, chosen = [], set()
@@ -452,9 +458,7 @@ def _attribute(tol, a, na, z, zbar, R, groups, max_inputs=5):
     I + Σ (f² − 1)·a_j·a_jᵀ, and the others are judged again against it —
     so inputs that were off only because their footprints overlap a wider
     one drop out. Stops when none is off (same Bonferroni level)."""
-    judged = [j for j in range(len(tol.inputs)) if na[j] > 1e-12]
-    twins = {name for g in groups for name in g[1:]}
-    judged = [j for j in judged if tol.inputs[j].name not in twins]    # one per footprint
+    judged = _one_per_footprint(tol, na, groups)
     alpha = POPULATION_ALPHA / max(len(judged), 1)
     k = z.shape[1]
     Sobs = (z - zbar).T @ (z - zbar) / (R - 1)
