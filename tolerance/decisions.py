@@ -616,7 +616,7 @@ class _Study:
 
     def _forward_recommendation(self, j, tighten, cand, loosen_ok, check):
         """`spec.applies_to: uncalibrated`: the forward decisions alone."""
-        e, spec = self.effects[j], self.design.spec
+        e = self.effects[j]
         share = e.ms_before / self.ms_forward if self.ms_forward > 0 else 0.0
         eb, ea = np.sqrt(e.ms_before), np.sqrt(e.ms_after)
         left = f"{_mm(eb)} mm RMS uncalibrated, {share:.0%} of the first-order mean square"
@@ -715,7 +715,7 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
     prepared : `calibration.studies.Prepared` — the design's robots already
         calibrated (shared with the calibration block).
     """
-    from calibration.studies import accuracy_block, prepare_calibration
+    from calibration.studies import prepare_calibration
     from calibration.transfer import calibration_transfer
     from .allocation import allocate
 
@@ -724,7 +724,7 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
         say("calibration of the design's robots")
         prepared = prepare_calibration(design, seed=seed, robots=robots)
     sim, case, q, val = prepared.sim, prepared.case, prepared.q, prepared.validation
-    tol, spec = design.tolerances, design.spec
+    tol = design.tolerances
     kw = sim.compliance_arguments(case, q)
     if kw:
         kw["compliance_torques_validation"] = sim._torques(val)

@@ -316,8 +316,6 @@ def build_view(data: dict, generated_at: str, calibration: Optional[dict] = None
     return build_report(roundtrip(data), generated_at)
 
 
-build_asbuilt_view = build_view
-
 
 # -- the inverse mode (shared with the terminal summary) ---------------------------
 CONTRIBUTOR_LABELS = {

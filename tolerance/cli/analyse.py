@@ -159,9 +159,7 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                                              sensitivity=("sensitivity_details" in data) and
                                              (sobol_n or True))
             add_calibration(data, cal, inv)
-        from ..report import build_view
-        _write_results(data, json_out, html_out,
-                       lambda when: build_view(data, when, calibration=cal))
+        _write_results(data, json_out, html_out)
         if not quiet:
             print_summary(data)
             if cal is not None:

@@ -73,8 +73,7 @@ def asbuilt(design: Path = typer.Argument(..., help="the design the robots were 
                 "measurements": str(measurements), "as_built": res.to_dict()}
         if rr is not None:
             data["as_built"]["rerun"] = rr
-        from ..report import build_asbuilt_view
-        _write_results(data, json_out, html_out, lambda when: build_asbuilt_view(data, when))
+        _write_results(data, json_out, html_out)
         if not quiet:
             print_asbuilt(data)
         return EXIT_MET if res.holding else EXIT_NOT_MET

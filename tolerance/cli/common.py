@@ -183,12 +183,11 @@ def write_atomic(path: Path, text: str) -> None:
     write_outputs({path: text})
 
 
-def _write_results(data: dict, json_out, html_out, view=None, extra=None) -> None:
+def _write_results(data: dict, json_out, html_out, extra=None) -> None:
     """The JSON and the HTML report of a result (any kind), all or none, both
     stamped with the command line and its wall time. The report is rendered
     from the JSON as written (`tolerance report` gives the same page) before
-    anything is written. `extra`: more {path: text} to write with them.
-    (`view` is no longer used: the report renders the result itself.)"""
+    anything is written. `extra`: more {path: text} to write with them."""
     stamp_run(data)
     html = None
     if html_out is not None:
