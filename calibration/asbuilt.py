@@ -434,7 +434,7 @@ def _per_input(tol, a, na, z, zbar, R, P_centre):
 
 def _drive_model(design):
     """The design's drives and bearing under its nominal masses, or None."""
-    from .physical import compliance_model, gravity_model
+    from tolerance.drives import compliance_model, gravity_model
     if not design.drives and design.base_bearing is None:
         return None
     return compliance_model(design, gravity_model(design))

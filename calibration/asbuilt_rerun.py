@@ -53,7 +53,7 @@ def rerun(design, check: ProductionCheck, *, samples: Optional[int] = None,
     from tolerance.propagate import propagate
     from tolerance.sampling import Stream, workspace_poses
 
-    from .physical import forward_effects
+    from tolerance.drives import forward_effects
     samples = design.analysis.samples if samples is None else int(samples)
     seed = design.analysis.seed if seed is None else int(seed)
     ws, spec = design.workspace, design.spec

@@ -78,7 +78,7 @@ def load_identified(path, design) -> Identified:
 def calibrated_positions(design, ident: Identified, q, *, gravity=None):
     """Tool points of the calibrated robot at readings q (m, n), mounting frame,
     and the Jacobian (m, 3, N) in its unknowns [δ, c]."""
-    from .physical import gravity_model
+    from tolerance.drives import gravity_model
     model = design.model
     q = np.asarray(q, dtype=float)
     jidx = [model.joint_names.index(j) for j in ident.compliance_joints]

@@ -7,7 +7,7 @@ One measurement at a commanded configuration ``q_cmd``:
    quantisation error, uniform on ±res/2 per joint (σ = res/√12);
 3. the compliant drives let the links lag, ``q_link = q_motor − φ(g(q_link))``,
    and the base bearing tilts the arm by ``t = −M/k_b`` (the encoder sits on
-   the motor and does not see either; see :mod:`calibration.compliance`);
+   the motor and does not see either; see :mod:`tolerance.compliance`);
 4. the tool pose is the exact forward kinematics with the true errors δ at
    ``q_link``, tilted about the mounting origin:
    ``T_base_tool = Rx(t_x)·Ry(t_y)·As_0·E(δ_0)·J_1(q_link,1)·…``;
@@ -24,7 +24,7 @@ of the others unchanged (common random numbers between studies). Callers use
 ``block_rng(seed, Stream.NOISE, block)`` for a measurement campaign, and
 ``block_rng(seed, Stream.ENCODER, block)`` for :func:`true_positions` on
 validation poses; the true robot's masses come from ``Stream.MASSES``
-(:func:`calibration.compliance.perturb_masses`).
+(:func:`tolerance.compliance.perturb_masses`).
 """
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ from scipy.spatial.transform import Rotation
 
 from tolerance.transforms import homogeneous, rot_x, rot_y
 
-from .compliance import ComplianceModel, encoder_resolution as encoder_resolution  # noqa: F401
+from tolerance.compliance import ComplianceModel, encoder_resolution as encoder_resolution  # noqa: F401
 from .identify import tool_poses
 
 __all__ = ["Measurements", "MeasurementSettings", "simulate_measurements", "true_positions",

@@ -242,7 +242,7 @@ def analyse(design, samples: Optional[int] = None, seed: Optional[int] = None, *
     poses = design_poses(design, seed)
     effects = None
     if physical:
-        from calibration.physical import forward_effects
+        from tolerance.drives import forward_effects
         effects = forward_effects(design, poses, seed=seed)
     acc = propagate(design.model, design.tolerances, poses, samples=samples, seed=seed,
                     metric=design.spec.metric, accuracy=design.spec.accuracy,

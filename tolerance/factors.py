@@ -387,7 +387,7 @@ def _variant_simulator(sim, scales):
     """The same robots (masses, draws) with drives, bearing or encoders changed:
     a fresh simulator (none of the design's cached deflections) sharing only
     the selected measurement poses."""
-    from calibration.compliance import ComplianceModel, HarmonicDriveStiffness, LinearStiffness
+    from tolerance.compliance import ComplianceModel, HarmonicDriveStiffness, LinearStiffness
     from calibration.studies import Simulator
     out = Simulator(sim.design, seed=sim.seed)
     out._poses = sim._poses

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from calibration.compliance import (ComplianceModel, GravityModel, HarmonicDriveStiffness,
+from tolerance.compliance import (ComplianceModel, GravityModel, HarmonicDriveStiffness,
                                     LinearStiffness)
 from calibration.simulate import (draw_encoder_errors, encoder_resolution,
                                   simulate_measurements, true_poses, true_positions)

@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 import tolerance
-from calibration.physical import forward_effects
+from tolerance.drives import forward_effects
 from calibration.studies import Simulator
 from tolerance.analysis import design_poses
 from tolerance.cli import app

@@ -6,7 +6,7 @@ import pytest
 
 import tolerance
 from tolerance.analysis import design_poses
-from calibration.physical import compliance_model, forward_effects
+from tolerance.drives import compliance_model, forward_effects
 from calibration.simulate import true_positions
 from tolerance.kernelgen import quantisation_errors
 from tolerance.propagate import propagate

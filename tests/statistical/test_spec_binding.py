@@ -46,7 +46,7 @@ def _load(tmp, name, **kw):
 def _forward_figure(d, scale):
     """The proposal's uncalibrated figure on the decisions' robots (same seed,
     same count), by the forward Monte Carlo itself."""
-    from calibration.physical import forward_effects
+    from tolerance.drives import forward_effects
     seed = d.analysis.seed
     poses = design_poses(d, seed)
     r = propagate(d.model, d.tolerances.scaled(scale), poses, samples=FORWARD_ROBOTS, seed=seed,

@@ -19,7 +19,7 @@ import pinocchio as pin
 import pytest
 
 import tolerance
-from calibration.compliance import HarmonicDriveStiffness, LinearStiffness
+from tolerance.compliance import HarmonicDriveStiffness, LinearStiffness
 from calibration.identify import _chain, tool_poses
 from calibration.poses import _score, _scores_added
 from calibration.studies import Simulator
@@ -153,7 +153,7 @@ def test_a_copy_with_other_drives_does_not_reuse_the_deflections(sim):
     """What-if studies copy the simulator and change its drives: the kept
     deflections belong to the model that made them."""
     import copy
-    from calibration.compliance import ComplianceModel
+    from tolerance.compliance import ComplianceModel
     case = dataclasses.replace(sim.base_case(), select="random")
     q = sim.measurement_poses(case)
     val = sim.validation_poses(30)

@@ -1,6 +1,6 @@
 """Stiffness curves, gravity torques, bearing moments and joint deflection.
 
-References come from routes independent of ``calibration.compliance``:
+References come from routes independent of ``tolerance.compliance``:
 - the three-segment curve: its breakpoints and slopes written out by hand;
 - gravity torques: Pinocchio models parsed from URDF text written in this
   file (``pin.buildModelFromXML`` / ``buildModelFromUrdf``), and central
@@ -20,7 +20,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from calibration.compliance import (MAX_PASSES, PASS_TOL, ComplianceModel, GravityModel,
+from tolerance.compliance import (MAX_PASSES, PASS_TOL, ComplianceModel, GravityModel,
                                     HarmonicDriveStiffness, LinearStiffness,
                                     encoder_resolution, perturb_masses)
 from helpers import PUMA_A, PUMA_ALPHA, PUMA_D, puma

@@ -7,8 +7,8 @@ import pinocchio as pin
 import pytest
 
 import tolerance
-from calibration.compliance import GravityModel
-from calibration.physical import (compliance_model, encoder_resolutions, gravity_model,
+from tolerance.compliance import GravityModel
+from tolerance.drives import (compliance_model, encoder_resolutions, gravity_model,
                                   link_inertials)
 from tolerance.kinematics import KinematicModel
 from tolerance.urdf import read_urdf_inertials

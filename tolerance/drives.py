@@ -12,7 +12,7 @@ from typing import Optional
 
 import numpy as np
 
-from tolerance.urdf import read_urdf_inertials
+from .urdf import read_urdf_inertials
 
 from .compliance import ComplianceModel, GravityModel, HarmonicDriveStiffness, LinearStiffness
 
@@ -89,10 +89,10 @@ def forward_effects(design, q, *, seed: int):
     at the commanded rather than the quantised pose differs by
     (∂τ/∂q)·e/K ≈ 1e-3 × 2.5e-5 rad: nanometres at the tool.
     """
-    from tolerance.kernelgen import quantisation_key
-    from tolerance.kernels import JointEffects
-    from tolerance.sampling import Stream
-    from tolerance.transforms import rot_x, rot_y
+    from .kernelgen import quantisation_key
+    from .kernels import JointEffects
+    from .sampling import Stream
+    from .transforms import rot_x, rot_y
     cm = compliance_model(design)
     res = encoder_resolutions(design)
     if cm is None and res is None:

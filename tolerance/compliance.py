@@ -47,9 +47,9 @@ from typing import Mapping, Optional
 import numpy as np
 import pinocchio as pin
 
-from tolerance.jit import HAVE_NUMBA, njit
-from tolerance.kinematics import KinematicModel
-from tolerance.transforms import error_transform
+from .jit import HAVE_NUMBA, njit
+from .kinematics import KinematicModel
+from .transforms import error_transform
 
 __all__ = ["LinearStiffness", "HarmonicDriveStiffness", "GravityModel", "ComplianceModel",
            "Deflection", "perturb_masses", "encoder_resolution", "MAX_PASSES", "PASS_TOL",
@@ -927,7 +927,7 @@ class ComplianceModel:
                              f"{masses.shape[0]}")
         if not HAVE_NUMBA or self.is_rigid or R_rob * P == 0:
             return self._deflect_each(q_motor, masses, coms)
-        from tolerance.jit import over_rows
+        from .jit import over_rows
         shapes, axes, prismatic = self.gravity._chain_arrays[:3]
         kind = np.zeros(n, dtype=np.int64)
         hd = np.zeros((n, 7))
