@@ -30,7 +30,7 @@ from tolerance.stats import quantile_estimate, wilson_interval, yield_judgement
 from tolerance.transforms import homogeneous, rot_x, rot_y
 
 from .identify import identify, identify_population, tool_poses
-from tolerance.drives import compliance_model, encoder_resolutions, gravity_model
+from .physical import compliance_model, encoder_resolutions, gravity_model
 from .poses import select_poses
 from .simulate import simulate_measurements
 

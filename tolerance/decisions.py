@@ -819,7 +819,7 @@ class ForwardFigure:
         self.poses = design_poses(design, self.seed)
         self.effects = None
         if physical:
-            from tolerance.drives import forward_effects
+            from calibration.physical import forward_effects
             self.effects = forward_effects(design, self.poses, seed=self.seed)
         self._cache = {}
 

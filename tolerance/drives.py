@@ -1,5 +1,6 @@
 """The physical robot of a design: masses, drives, bearing and encoders, as
-the calibration simulation needs them (SI throughout).
+the forward Monte Carlo and the calibration simulation need them (SI
+throughout).
 
 Masses come from `robot.masses` (each centre of mass in its link's own frame:
 the DH frame at the end of row i for dh, the joint frame otherwise) or, for a
@@ -12,9 +13,10 @@ from typing import Optional
 
 import numpy as np
 
+from .compliance import ComplianceModel
+from .gravity import GravityModel
+from .stiffness import HarmonicDriveStiffness, LinearStiffness
 from .urdf import read_urdf_inertials
-
-from .compliance import ComplianceModel, GravityModel, HarmonicDriveStiffness, LinearStiffness
 
 
 def link_inertials(design):
