@@ -7,10 +7,10 @@ from itertools import groupby
 from typing import Optional
 
 from . import figures
-from .report import (Cell, Details, Facts, Figure, Para, Row, Section, Table, allocation_sentences,
-                     changed_tolerances, contributor_label, fmt_factor, fmt_interval, fmt_mm,
-                     fmt_mm_sig, fmt_pct, fmt_share, loosen_check_sentence,
-                     ordered_recommendations)
+from .report_blocks import (Cell, Details, Facts, Figure, Para, Row, Section, Table, allocation_sentences,
+                            changed_tolerances, contributor_label, fmt_factor, fmt_interval, fmt_mm,
+                            fmt_mm_sig, fmt_pct, fmt_share, loosen_check_sentence,
+                            ordered_recommendations)
 
 STUDY_AXES = {"measurements": ("measurements", "measurements per robot", True),
               "noise": ("noise_mm", "instrument noise σ [mm]", True)}

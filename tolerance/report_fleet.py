@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Optional
 
 from . import figures
-from .report import Cell, Details, Facts, Figure, Para, Row, Section, Table, fmt_factor, fmt_mm, fmt_pct
+from .report_blocks import Cell, Details, Facts, Figure, Para, Row, Section, Table, fmt_factor, fmt_mm, fmt_pct
 
 
 def _c(x, fmt):

@@ -5,8 +5,8 @@ from __future__ import annotations
 from typing import Optional
 
 from . import figures
-from .report import (Cell, Details, Facts, Figure, Para, Row, Section, Table, Verdict,
-                     fmt_index, fmt_interval, fmt_mm, fmt_mm_sig, fmt_pct, fmt_ppm, fmt_share)
+from .report_blocks import (Cell, Details, Facts, Figure, Para, Row, Section, Table, Verdict,
+                            fmt_index, fmt_interval, fmt_mm, fmt_mm_sig, fmt_pct, fmt_ppm, fmt_share)
 
 STATUS_WORDS = {"met": "met", "not_met": "not met", "not_shown": "not shown"}
 
