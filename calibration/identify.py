@@ -1488,7 +1488,9 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
         active = all_idx.copy()
         ra = r
         for it in range(1, int(max_iter) + 1):
-            dX = (ra @ Pinv.T) @ Vf.T                           # (S, n)
+            # einsum, not BLAS: a robot's row must not depend on which robots
+            # share the matrix (gemm's blocking follows the row count)
+            dX = np.einsum("sf,nf->sn", np.einsum("sm,fm->sf", ra, Pinv), Vf)   # (S, n)
             X[active] += dX
             iterations[active] = it
             step = np.linalg.norm(dX, axis=1)
@@ -1512,7 +1514,7 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
                 Lc = np.linalg.cholesky(Nrm)
                 y = np.linalg.solve(np.swapaxes(Lc, -1, -2),
                                     np.linalg.solve(Lc, g[..., None]))[..., 0]
-                dX = y @ Vf.T
+                dX = np.einsum("sf,nf->sn", y, Vf)
                 X[sl] += dX
                 last[sl] = np.linalg.norm(dX, axis=1)
         if gn_steps:

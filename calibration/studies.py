@@ -29,7 +29,7 @@ from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
 from tolerance.stats import quantile_estimate, wilson_interval, yield_judgement
 from tolerance.transforms import homogeneous, rot_x, rot_y
 
-from .identify import identify, identify_population, tool_poses
+from .identify import _chain, identify, identify_population, tool_poses
 from .physical import compliance_model, encoder_resolutions, gravity_model
 from .poses import select_poses
 from .simulate import simulate_measurements
@@ -71,6 +71,7 @@ class CaseResult:
     deltas_true: np.ndarray            # (R, n_params)
     deltas_hat: np.ndarray             # (R, n_params)
     compliance_hat: Optional[np.ndarray]
+    residual_after: Optional[np.ndarray] = None   # (R, V, 3) true − calibrated model [m]
 
     def summary(self, metric="max"):
         return {"before": accuracy_block(self.error_before, metric),
@@ -138,6 +139,7 @@ class Simulator:
         self._pop = None
         self._deflections = {}
         self._kept_draws = {}
+        self._jac_key = self._jac = None
 
     # -- robots ------------------------------------------------------------------
     def robot(self, r: int):
@@ -263,9 +265,13 @@ class Simulator:
         k = (self.seed, stream, key, a, b)
         if key is not None and k in self._kept_draws:
             return self._kept_draws[k]
-        parts = [shape_of(block_rng(self.seed, stream, r)) for r in range(a, b)]
-        out = tuple(np.stack([p[i] for p in parts]) if parts[0][i] is not None else None
-                    for i in range(len(parts[0])))
+        first = shape_of(block_rng(self.seed, stream, a))
+        out = tuple(None if x is None else np.empty((b - a,) + x.shape) for x in first)
+        for r in range(a, b):
+            part = first if r == a else shape_of(block_rng(self.seed, stream, r))
+            for o, x in zip(out, part):
+                if o is not None:
+                    o[r - a] = x
         if key is not None:
             if len(self._kept_draws) >= KEPT_DEFLECTIONS:
                 self._kept_draws.pop(next(iter(self._kept_draws)))
@@ -342,6 +348,22 @@ class Simulator:
             T = homogeneous(rot_x(tilt[..., 0]) @ rot_y(tilt[..., 1]), np.zeros(3)) @ T
         return T
 
+    @staticmethod
+    def _mounted_positions(model, q_link, tilt, deltas):
+        """The tool positions (R, m, 3) of `_mounted`, without building the
+        4×4 poses: the bearing tilt Rx(t_x)·Ry(t_y) applied to the positions
+        component by component (the validation needs no rotations)."""
+        p = tool_poses(model, q_link, deltas)[1]
+        if tilt is None:
+            return p
+        x, y, z = p[..., 0], p[..., 1], p[..., 2]
+        ca, sa = np.cos(tilt[..., 0]), np.sin(tilt[..., 0])
+        cb, sb = np.cos(tilt[..., 1]), np.sin(tilt[..., 1])
+        x1, z1 = cb * x + sb * z, cb * z - sb * x          # Ry(t_y)
+        out = np.empty_like(p)
+        out[..., 0], out[..., 1], out[..., 2] = x1, ca * y - sa * z1, sa * y + ca * z1
+        return out
+
     # -- one case --------------------------------------------------------------------
     def run(self, case: Case, robots: int, validation: np.ndarray, *, q_measured=None,
             scale=None, tolerance_cov=None, start: int = 0,
@@ -361,39 +383,123 @@ class Simulator:
             streams and every step is row by row).
         """
         model = self.model
-        if scale is not None:
-            scale = np.asarray(scale, dtype=float)
-            if scale.shape != (self.tolerances.n_inputs,) or np.any(~(scale > 0)):
-                raise ValueError(f"scale must hold {self.tolerances.n_inputs} positive factors")
-        q = self.measurement_poses(case) if q_measured is None else q_measured
-        q = np.asarray(q, dtype=float)
+        q = np.asarray(self.measurement_poses(case) if q_measured is None else q_measured,
+                       dtype=float)
         validation = np.asarray(validation, dtype=float)
-        T_ib = self.cal.T_instrument_base
+        deltas = self._deltas(start, robots, scale)
+        meas_p, meas_R, truth = self._measure(case, q, deltas, start, robots, block,
+                                              validation=validation)
+        pop = self._identify(case, q, meas_p, meas_R, tolerance_cov)
+        T_ib, T_true = self.cal.T_instrument_base, self._instrument(case)
+        if not case.instrument_known:
+            # both sides in the instrument frame, then back through the nominal pose
+            D = np.linalg.solve(T_ib, T_true)
+            truth = truth @ D[:3, :3].T + D[:3, 3]
+        nominal = model.tool_position(validation)
+        before = np.linalg.norm(truth - nominal, axis=-1)
+        residual = np.empty_like(truth)
+        tau = self._torques(validation) if pop.compliance is not None else None   # (V, k)
+        for a in range(0, robots - start, block):
+            b = min(robots - start, a + block)
+            q_val = np.broadcast_to(validation, (b - a,) + validation.shape).copy()
+            if tau is not None:
+                q_val[..., self.drive_joints] -= pop.compliance[a:b, None, :] * tau[None]
+            residual[a:b] = truth[a:b] - tool_poses(model, q_val, pop.delta[a:b])[1]
+        return CaseResult(case, q, self.observability(case, q), before,
+                          np.linalg.norm(residual, axis=-1), pop.converged, deltas.copy(),
+                          pop.delta, pop.compliance, residual)
+
+    def rerun(self, base: CaseResult, validation, *, scale, tolerance_cov=None,
+              block: int = ROBOT_BLOCK) -> CaseResult:
+        """`run` of base's robots (0 … R−1) with bands ×scale, the same draws:
+        measured and identified exactly; validated to first order in the
+        change — residual' = residual + J_v·((δ'−δ) − (δ̂'−δ̂)) + J_q·(ĉ'−ĉ)·τ,
+        J_v, J_q the nominal chain's error and joint Jacobians at the
+        validation poses. The term left out is of second order: the change
+        times the robot's distance from the nominal chain (its errors and
+        deflections, ~1e-3), well under a micrometre for bands ×2. Each
+        validation FK is replaced by a product with one (V·3, n_params)
+        matrix, so a re-simulation costs the measurements and identifications.
+        `error_before` stays base's (the uncalibrated robots are the forward
+        Monte Carlo's business)."""
+        if base.residual_after is None:
+            raise ValueError("rerun needs the base run's residual vectors")
+        case, q = base.case, base.q_measured
+        validation = np.asarray(validation, dtype=float)
+        R = base.deltas_true.shape[0]
+        deltas = self._deltas(0, R, scale)
+        meas_p, meas_R, _ = self._measure(case, q, deltas, 0, R, block, validation=None)
+        pop = self._identify(case, q, meas_p, meas_R, tolerance_cov)
+        J_v, J_q = self._validation_jacobians(validation)
+        change = (deltas - base.deltas_true) - (pop.delta - base.deltas_hat)
+        V = validation.shape[0]
+        d_truth = (change @ J_v.reshape(V * 3, -1).T).reshape(R, V, 3)
+        if pop.compliance is not None:
+            # pred(q − ĉ·τ): ∂pred/∂ĉ_k = −J_q[:, k]·τ_k, so −Δpred = +J_q·(Δĉ·τ)
+            tau = self._torques(validation)                               # (V, k)
+            Jt = J_q[..., self.drive_joints] * tau[:, None, :]            # (V, 3, k)
+            dc = pop.compliance - base.compliance_hat
+            d_truth += np.einsum("vik,rk->rvi", Jt, dc)
+        if not case.instrument_known:
+            D = np.linalg.solve(self.cal.T_instrument_base, self._instrument(case))
+            d_truth = d_truth @ D[:3, :3].T
+        residual = base.residual_after + d_truth
+        return CaseResult(case, q, base.observability, base.error_before,
+                          np.linalg.norm(residual, axis=-1), pop.converged, deltas, pop.delta,
+                          pop.compliance, residual)
+
+    def _validation_jacobians(self, validation):
+        """(J_v (V, 3, n_params), J_q (V, 3, n)) of the nominal chain (kept)."""
+        key = validation.tobytes()
+        if self._jac_key != key:
+            _, _, Jd, Jq = _chain(self.model, validation, np.zeros((1, self.model.n_params)),
+                                  pose=False, joint=True)
+            self._jac = (np.ascontiguousarray(Jd[0, :, :3]), np.ascontiguousarray(Jq[0, :, :3]))
+            self._jac_key = key
+        return self._jac
+
+    def _deltas(self, start, robots, scale):
+        """δ of robots start … robots−1, with bands ×scale when given."""
+        X, deltas = (a[start:] for a in self.population(robots)[:2])
+        if scale is None:
+            return deltas
+        scale = np.asarray(scale, dtype=float)
+        if scale.shape != (self.tolerances.n_inputs,) or np.any(~(scale > 0)):
+            raise ValueError(f"scale must hold {self.tolerances.n_inputs} positive factors")
+        return self.tolerances.to_deltas(scale * X)
+
+    def _instrument(self, case):
         # An unknown instrument pose: the robot really stands at T_true; the
         # identification uses the nominal one and the base errors absorb the
         # difference (As_0·E(δ_0) spans any left-hand error). Accuracy is then
         # judged in the instrument's frame, where the calibrated model is right.
-        T_true = T_ib if case.instrument_known else self.instrument_true()
-        pose = case.measure == "pose"
-        m, n = q.shape
-        V = validation.shape[0]
-        X, deltas = (a[start:] for a in self.population(robots)[:2])
+        return self.cal.T_instrument_base if case.instrument_known else self.instrument_true()
+
+    def _measure(self, case, q, deltas, start, robots, block, *, validation):
+        """What the instrument records of robots start … robots−1 at q
+        (positions (R, m, 3), rotations (R, m, 3, 3) or None), and with
+        validation poses the true tool positions there (R, V, 3), base frame."""
+        model, pose = self.model, case.measure == "pose"
+        T_true = self._instrument(case)
+        m = q.shape[0]
         R = robots - start
-        if scale is not None:
-            deltas = self.tolerances.to_deltas(scale * X)
         sp = np.broadcast_to(np.asarray(case.noise_position, dtype=float), (3,))
         so = np.broadcast_to(np.asarray(case.noise_orientation if pose and
                                         case.noise_orientation is not None else 0.0,
                                         dtype=float), (3,))
         meas_p = np.empty((R, m, 3))
         meas_R = np.empty((R, m, 3, 3)) if pose else None
-        truth = np.empty((R, V, 3))
+        truth = None if validation is None else np.empty((R, validation.shape[0], 3))
         for a in range(start, robots, block):
             b = min(robots, a + block)
             i, j = a - start, b - start                # rows of robots a … b−1 here
             st = self._state(case, "measured", q, a, b)
-            T_inst = T_true @ self._mounted(model, st.q_link, st.tilt, deltas[i:j])
-            p_true = T_inst[..., :3, 3]
+            if pose:
+                T_inst = T_true @ self._mounted(model, st.q_link, st.tilt, deltas[i:j])
+                p_true = T_inst[..., :3, 3]
+            else:
+                p_true = self._mounted_positions(model, st.q_link, st.tilt, deltas[i:j]) \
+                    @ T_true[:3, :3].T + T_true[:3, 3]
             meas_p[i:j] = p_true + st.noise_position * sp if np.any(sp > 0.0) else p_true
             if pose:
                 true_R = T_inst[..., :3, :3]
@@ -402,32 +508,20 @@ class Simulator:
                     meas_R[i:j] = noise.as_matrix().reshape(true_R.shape) @ true_R
                 else:
                     meas_R[i:j] = true_R
-            st = self._state(case, "validation", validation, a, b)
-            truth[i:j] = self._mounted(model, st.q_link, st.tilt, deltas[i:j])[..., :3, 3]
-        kw = self.compliance_arguments(case, q)
-        pop = identify_population(model, q, meas_p, measured_rotations=meas_R,
-                                  noise_position=case.noise_position,
-                                  noise_orientation=case.noise_orientation if pose else None,
-                                  tolerance_cov=self.tolerances.delta_cov
-                                  if tolerance_cov is None else tolerance_cov,
-                                  T_instrument_base=T_ib, **kw)
-        if not case.instrument_known:
-            # both sides in the instrument frame, then back through the nominal pose
-            D = np.linalg.solve(T_ib, T_true)
-            truth = truth @ D[:3, :3].T + D[:3, 3]
-        nominal = model.tool_position(validation)
-        before = np.linalg.norm(truth - nominal, axis=-1)
-        after = np.empty((robots - start, V))
-        tau = self._torques(validation) if pop.compliance is not None else None   # (V, k)
-        for a in range(0, robots - start, block):
-            b = min(robots - start, a + block)
-            q_val = np.broadcast_to(validation, (b - a,) + validation.shape).copy()
-            if tau is not None:
-                q_val[..., self.drive_joints] -= pop.compliance[a:b, None, :] * tau[None]
-            pred = tool_poses(model, q_val, pop.delta[a:b])[1]
-            after[a:b] = np.linalg.norm(truth[a:b] - pred, axis=-1)
-        return CaseResult(case, q, self.observability(case, q), before, after, pop.converged,
-                          deltas.copy(), pop.delta, pop.compliance)
+            if validation is not None:
+                st = self._state(case, "validation", validation, a, b)
+                truth[i:j] = self._mounted_positions(model, st.q_link, st.tilt, deltas[i:j])
+        return meas_p, meas_R, truth
+
+    def _identify(self, case, q, meas_p, meas_R, tolerance_cov):
+        pose = case.measure == "pose"
+        return identify_population(self.model, q, meas_p, measured_rotations=meas_R,
+                                   noise_position=case.noise_position,
+                                   noise_orientation=case.noise_orientation if pose else None,
+                                   tolerance_cov=self.tolerances.delta_cov
+                                   if tolerance_cov is None else tolerance_cov,
+                                   T_instrument_base=self.cal.T_instrument_base,
+                                   **self.compliance_arguments(case, q))
 
 
 # -- the report's numbers ---------------------------------------------------------------

@@ -403,8 +403,9 @@ class _Study:
         if self.forward_only:
             ok, fwd = self.forward_ok(looser)
             return ok, fwd, fwd
-        res = p.sim.run(p.case, p.robots, p.validation, q_measured=p.q, scale=scale,
-                        tolerance_cov=looser.delta_cov)
+        res, self.last_first_order = simulate_rescaled(
+            p, scale, looser.delta_cov, self.design.calibration.robots, self.promise,
+            self.design.spec.metric)
         errors = judged(self.design, p, res)
         ok, fig = self.acceptable(errors)
         self.last_errors = errors
@@ -514,6 +515,8 @@ class _Study:
                      "left_out": [effects[j].name for j in removable if j not in cand]}
             if self.promise is not None and not self.forward_only:
                 check.update(_yield_keys(self.last_errors, spec, self.promise, LOOSEN_ATTEMPTS))
+            if getattr(self, "last_first_order", None) is not None:
+                check["first_order"] = self.last_first_order
             if fwd is not None:
                 check.update({"before_mm": self.forward_now * 1e3,
                               "before_loosened_mm": fwd * 1e3,
@@ -675,6 +678,46 @@ def _verdict_of(errors, spec, limit, *, looks=1) -> str:
     per_robot = _per_robot(errors, spec.metric)
     return verdict(int(np.count_nonzero(per_robot <= limit)), per_robot.size,
                    spec.yield_required, looks=looks)
+
+
+FIRST_ORDER_MARGIN = 10.0    # robots this many confirmed deviations from the limit: exact
+
+
+def simulate_rescaled(prepared, scale, tolerance_cov, confirm: int, limit=None,
+                      metric: str = "max"):
+    """The prepared robots with bands ×scale, calibrated with the looser
+    prior: (CaseResult, how it was simulated). Every robot is measured and
+    identified again; its validation is carried to first order in the change
+    (`Simulator.rerun`) and confirmed by the exact simulation of the first
+    `confirm` robots, whose largest deviation is reported. When any robot's
+    first-order figure lies within FIRST_ORDER_MARGIN deviations of the limit
+    (its verdict could turn), or the run has no residual vectors, all robots
+    are simulated exactly."""
+    p = prepared
+    exact = lambda stop: p.sim.run(p.case, stop, p.validation, q_measured=p.q, scale=scale,
+                                   tolerance_cov=tolerance_cov)
+    if p.main.residual_after is None or p.robots <= confirm:
+        return exact(p.robots), None
+    fo = p.sim.rerun(p.main, p.validation, scale=scale, tolerance_cov=tolerance_cov)
+    sure = exact(confirm)
+    dev = float(np.max(np.abs(fo.error_after[:confirm] - sure.error_after)))
+    how = {"robots": p.robots, "confirmed_exactly": confirm, "max_deviation_mm": dev * 1e3,
+           "method": "measured and identified again; validation errors carried to first "
+                     "order in the change (nominal Jacobians), the first robots simulated "
+                     "exactly"}
+    if limit is not None:
+        from .propagate import robot_metric
+        near = np.abs(robot_metric(fo.error_after, metric) - limit) <= FIRST_ORDER_MARGIN * dev
+        if np.any(near):
+            how.update(method=f"exact: {int(np.count_nonzero(near))} robots within "
+                              f"{FIRST_ORDER_MARGIN:g} deviations of the limit",
+                       confirmed_exactly=p.robots)
+            return exact(p.robots), how
+    # the confirmed robots are exact; the rest first order
+    fo = dataclasses.replace(fo, error_after=np.concatenate(
+        [sure.error_after, fo.error_after[confirm:]]), residual_after=np.concatenate(
+        [sure.residual_after, fo.residual_after[confirm:]]))
+    return fo, how
 
 
 def _yield_keys(errors, spec, limit, looks) -> dict:
@@ -884,7 +927,8 @@ def _joined(a, b):
         a, error_before=cat(a.error_before, b.error_before),
         error_after=cat(a.error_after, b.error_after), converged=cat(a.converged, b.converged),
         deltas_true=cat(a.deltas_true, b.deltas_true), deltas_hat=cat(a.deltas_hat, b.deltas_hat),
-        compliance_hat=cat(a.compliance_hat, b.compliance_hat))
+        compliance_hat=cat(a.compliance_hat, b.compliance_hat),
+        residual_after=cat(a.residual_after, b.residual_after))
 
 
 def grow(design, prepared, *, max_robots: Optional[int] = None,

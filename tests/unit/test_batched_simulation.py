@@ -188,3 +188,39 @@ def test_o1_exchange_scores_follow_the_eigenvalues():
         lam = np.linalg.eigvalsh(M - info[j] + info)
         ref = np.exp(np.mean(np.log(np.sqrt(lam)), axis=-1)) / np.sqrt(m)
         np.testing.assert_allclose(got, ref, rtol=1e-9)
+
+
+@pytest.mark.parametrize("variant", ["position", "pose", "unknown_instrument"])
+def test_rerun_carries_the_validation_to_first_order_in_the_change(sim, variant):
+    """`Simulator.rerun` (bands ×scale, validation by the nominal Jacobians)
+    against the exact `run` of the same robots with the same bands. Calibration
+    removes the change of the geometry to first order, so the residuals move
+    by a second-order amount and what rerun leaves out is of second order too:
+    the tool's movement times the robots' distance from the nominal chain
+    (deflections ~7e-4 rad, an unknown instrument ~1e-3 rad). Its deviation
+    must stay within 2e-3 of how far the bands move the uncalibrated tool; and
+    with nothing changed it is the base run exactly."""
+    case = dataclasses.replace(sim.base_case(), select="random")
+    if variant == "pose":
+        case = dataclasses.replace(case, measure="pose", noise_orientation=np.radians(0.002))
+    if variant == "unknown_instrument":
+        case = dataclasses.replace(case, instrument_known=False)
+    q = sim.measurement_poses(case)
+    val = sim.validation_poses(50)
+    base = sim.run(case, 6, val, q_measured=q)
+    n = sim.tolerances.n_inputs
+    scale = np.ones(n)
+    scale[::3] = 3.0
+    cov = sim.tolerances.scaled(scale).delta_cov
+    exact = sim.run(case, 6, val, q_measured=q, scale=scale, tolerance_cov=cov)
+    first = sim.rerun(base, val, scale=scale, tolerance_cov=cov)
+    assert np.array_equal(first.deltas_hat, exact.deltas_hat)      # identified exactly
+    moved = np.max(np.abs(tool_poses(sim.model, val, exact.deltas_true)[1]
+                          - tool_poses(sim.model, val, base.deltas_true)[1]))
+    assert moved > 1e-4                                             # 0.54 mm here
+    dev = np.max(np.abs(first.residual_after - exact.residual_after))
+    assert dev < 2e-3 * moved, (dev, moved)
+    np.testing.assert_allclose(first.error_after,
+                               np.linalg.norm(first.residual_after, axis=-1), rtol=1e-15)
+    same = sim.rerun(base, val, scale=np.ones(n))
+    np.testing.assert_allclose(same.residual_after, base.residual_after, rtol=0, atol=1e-15)
