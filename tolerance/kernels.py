@@ -7,8 +7,9 @@ M'_i = R_a,iᵀ·As_i·E(δ_i)·R_a,i+1 (per robot, exact) and Z a rotation abou
 or a translation along z (per pose). The tool point is carried backwards,
 one exact float64 affine map per factor; nothing is linearised.
 
-Two backends give the same figures to rounding: a numba kernel (parallel
-over groups of robots, compiled once and cached on disk) and numpy.
+Two backends give the same figures to rounding: a numba kernel (serial over
+a range of groups of robots, the ranges spread over a thread pool; compiled
+once and cached on disk) and numpy.
 Reproducibility: robots are handled in aligned groups of GROUP whose sums are
 formed in one fixed order, so results do not depend on chunking or threads.
 """
@@ -19,7 +20,7 @@ from typing import Optional
 
 import numpy as np
 
-from .jit import HAVE_NUMBA, njit, prange, resolve_backend
+from .jit import HAVE_NUMBA, njit, over_rows, resolve_backend
 
 from .kernelgen import quantisation_errors, specialised_kernel
 from .transforms import rot_x
@@ -105,7 +106,8 @@ class ChainKernel:
             # cost more in page faults than the arithmetic that fills them.
             C = self._buffer("C", (n_tiles, self.n_joints + 1, 12, TILE)) if reuse else \
                 np.empty((n_tiles, self.n_joints + 1, 12, TILE))
-            _coefficients_nb(np.ascontiguousarray(deltas), self.pre, self.post, C)
+            over_rows(_coefficients_nb, n_tiles, np.ascontiguousarray(deltas), self.pre,
+                      self.post, C, min_rows=16)
             return C
         padded = np.zeros((n_tiles * TILE, self.n_params))
         padded[:S] = deltas
@@ -128,10 +130,16 @@ class ChainKernel:
         C = self.coefficients(deltas)
         # The nominal positions go through the very same arithmetic as the
         # robots, so that zero errors give exactly zero; computed once per pose set.
-        key = np.ascontiguousarray(q, dtype=float).tobytes()
+        # With effects, the nominal goes through the robots' compiled variant
+        # with no tilt and no quantum (the same bits as the variant without
+        # them, checked in the tests): one kernel compiled, not two.
+        variant = None if effects is None else \
+            (effects.tilt is not None, effects.quantised_joints)
+        key = (np.ascontiguousarray(q, dtype=float).tobytes(), variant)
         if self._p0 is None or self._p0[0] != key:
             nominal = self._run(self.coefficients(np.zeros((1, self.n_params)), reuse=False),
-                                (cs, sn, lin), np.zeros((P, 3)), 1, "none", False, None, 0)
+                                (cs, sn, lin), np.zeros((P, 3)), 1, "none", False, None, 0,
+                                variant=variant)
             self._p0 = (key, np.ascontiguousarray(nominal.s1[0]))
         p0 = self._p0[1]
         actual = self.pose_data(effects.q_actual) if effects is not None else (cs, sn, lin)
@@ -142,7 +150,9 @@ class ChainKernel:
             out.norms = None
         return out
 
-    def _run(self, C, pose, p0, S, metric, store, effects, robot0):
+    def _run(self, C, pose, p0, S, metric, store, effects, robot0, variant=None):
+        """variant : (tilt, quantised joints) of the compiled kernel to run
+        without effects (identity tilt, zero quanta), or None: the effects'."""
         cs, sn, lin = pose
         P = cs.shape[0]
         G = -(-S // GROUP)
@@ -153,20 +163,26 @@ class ChainKernel:
         code = METRIC_CODES[metric]
         tilt = effects is not None and effects.tilt is not None
         quant = effects.quantised_joints if effects is not None else ()
+        if variant is not None:
+            tilt, quant = variant
         if self.backend == "numba":
             fn = specialised_kernel(self.types, TILE, GROUP, tilt, quant) if self.specialise else None
             if fn is not None:
-                RT = effects.tilt.reshape(P, 9) if tilt else np.eye(3).reshape(1, 9)
-                res = effects.resolution if quant else np.zeros(self.n_joints)
+                if effects is not None and effects.tilt is not None:
+                    RT = effects.tilt.reshape(P, 9)
+                else:
+                    RT = np.tile(np.eye(3).reshape(1, 9), (P if tilt else 1, 1))
+                res = effects.resolution if effects is not None and quant \
+                    else np.zeros(self.n_joints)
                 key = np.uint64(effects.key if effects is not None else 0)
-                fn(C, cs, sn, lin, p0, code, S, store,
-                   out.metric, out.norms, out.s1, out.s2, out.s4, out.mx,
-                   np.ascontiguousarray(RT), np.ascontiguousarray(res, dtype=float), key,
-                   int(robot0))
+                over_rows(fn, G, C, cs, sn, lin, p0, code, S, store,
+                          out.metric, out.norms, out.s1, out.s2, out.s4, out.mx,
+                          np.ascontiguousarray(RT), np.ascontiguousarray(res, dtype=float), key,
+                          int(robot0), min_rows=1)
                 return out
             if effects is None:
-                _chain_stats_nb(C, cs, sn, lin, self.prismatic, p0, code, S, store,
-                                out.metric, out.norms, out.s1, out.s2, out.s4, out.mx)
+                over_rows(_chain_stats_nb, G, C, cs, sn, lin, self.prismatic, p0, code, S, store,
+                          out.metric, out.norms, out.s1, out.s2, out.s4, out.mx, min_rows=1)
                 return out
         _chain_stats_np(C, cs, sn, lin, self.prismatic, p0, code, S, store, out,
                         effects=effects, robot0=robot0)
@@ -321,14 +337,14 @@ if HAVE_NUMBA:
                 s[i] = np.sin(x[i])
                 c[i] = np.cos(x[i])
 
-    @njit(cache=True, parallel=True, nogil=True, fastmath={"contract"})
-    def _coefficients_nb(deltas, pre, post, C):
-        """M'_i = pre_i·E(δ_i)·post_i of every robot, tile by tile; rows past
-        the last robot get δ = 0. sin/cos of the error angles as in
+    @njit(cache=True, nogil=True, fastmath={"contract"})
+    def _coefficients_nb(a, b, deltas, pre, post, C):
+        """M'_i = pre_i·E(δ_i)·post_i of every robot of tiles a … b−1; rows
+        past the last robot get δ = 0. sin/cos of the error angles as in
         `_small_sincos_nb`, lane by lane so that the loop vectorises."""
         S = deltas.shape[0]
         n1 = pre.shape[0]
-        for t in prange(C.shape[0]):
+        for t in range(a, b):
             ang = np.zeros((3, TILE))
             tr = np.zeros((3, TILE))
             cs = np.empty((3, TILE))
@@ -367,15 +383,16 @@ if HAVE_NUMBA:
     # 'contract' lets LLVM fuse a·b + c into one FMA (one rounding instead of
     # two): still exact float64 arithmetic, and every robot of a tile takes
     # the same vector path, so results stay independent of chunking.
-    @njit(cache=True, parallel=True, nogil=True, fastmath={"contract"})
-    def _chain_stats_nb(C, cs, sn, lin, prismatic, p0, code, S, store,
+    @njit(cache=True, nogil=True, fastmath={"contract"})
+    def _chain_stats_nb(g0, g1, C, cs, sn, lin, prismatic, p0, code, S, store,
                         metric, norms, s1, s2, s4, mx):
+        """The generic chain of groups g0 … g1−1 (the generated kernel's
+        fallback and cross-check)."""
         n_tiles, n1 = C.shape[0], C.shape[1]
         n = n1 - 1
         P = cs.shape[0]
         tpg = GROUP // TILE
-        G = s1.shape[0]
-        for g in prange(G):
+        for g in range(g0, g1):
             vx = np.empty(TILE)
             vy = np.empty(TILE)
             vz = np.empty(TILE)
