@@ -15,6 +15,7 @@ whatever else is simulated. Lengths in m inside; `to_dict` speaks mm.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 from dataclasses import dataclass
 from typing import Optional
@@ -140,6 +141,9 @@ class Simulator:
         self._deflections = {}
         self._kept_draws = {}
         self._jac_key = self._jac = None
+        self._rows = None
+        self._tau = {}
+        self.client = None          # a dask.distributed.Client: blocks of robots run there
 
     # -- robots ------------------------------------------------------------------
     def robot(self, r: int):
@@ -188,7 +192,14 @@ class Simulator:
     def _torques(self, q):
         if not self.drive_joints:
             return None
-        return self.gravity.torques(q)[:, self.drive_joints]
+        # a what-if copy shares the dict: the torques are kept with whose they are
+        key = (q.shape, q.tobytes(), tuple(self.drive_joints))
+        hit = self._tau.get(key)
+        if hit is None or hit[0] is not self.gravity:
+            if len(self._tau) > 8:
+                self._tau.clear()
+            hit = self._tau[key] = (self.gravity, self.gravity.torques(q)[:, self.drive_joints])
+        return hit[1]
 
     # -- measurement configurations ------------------------------------------------
     def measurement_poses(self, case: Case, *, variant: int = 0) -> np.ndarray:
@@ -238,18 +249,7 @@ class Simulator:
         counter-based inputs, masses from its own block of Stream.MASSES."""
         have = 0 if self._pop is None else self._pop[0].shape[0]
         if stop > have:
-            x = draw_inputs(self.tolerances, seed=self.seed, start=have, stop=stop)
-            d = self.tolerances.to_deltas(x)
-            lm = pm = None
-            if self.compliance is not None:
-                g = self.compliance.gravity
-                n = self.model.n_joints
-                tol = np.r_[np.full(n, MASS_TOLERANCE), PAYLOAD_TOLERANCE]
-                # perturb_masses, robot by robot (one generator each), in arrays
-                eps = np.array([block_rng(self.seed, Stream.MASSES, r).uniform(-1.0, 1.0, n + 1)
-                                for r in range(have, stop)]).reshape(-1, n + 1) * tol
-                lm = np.maximum(g.masses * (1.0 + eps[:, :n]), 0.0)
-                pm = np.maximum(g.payload_mass * (1.0 + eps[:, n]), 0.0)
+            x, d, lm, pm = self._draw(have, stop)
             if self._pop is not None:
                 x, d = np.concatenate([self._pop[0], x]), np.concatenate([self._pop[1], d])
                 if lm is not None:
@@ -258,6 +258,33 @@ class Simulator:
         x, d, lm, pm = self._pop
         return x[:stop], d[:stop], None if lm is None else lm[:stop], \
             None if pm is None else pm[:stop]
+
+    def rows(self, a: int, b: int):
+        """`population`'s rows a … b−1, drawn alone when they are not kept
+        (a worker simulating one block draws only its own robots)."""
+        have = 0 if self._pop is None else self._pop[0].shape[0]
+        if b <= have:
+            return tuple(None if v is None else v[a:b] for v in self._pop)
+        if a <= have:
+            return tuple(None if v is None else v[a:b] for v in self.population(b))
+        if self._rows is None or self._rows[0] != (a, b):
+            self._rows = ((a, b), self._draw(a, b))
+        return self._rows[1]
+
+    def _draw(self, a, b):
+        x = draw_inputs(self.tolerances, seed=self.seed, start=a, stop=b)
+        d = self.tolerances.to_deltas(x)
+        lm = pm = None
+        if self.compliance is not None:
+            g = self.compliance.gravity
+            n = self.model.n_joints
+            tol = np.r_[np.full(n, MASS_TOLERANCE), PAYLOAD_TOLERANCE]
+            # perturb_masses, robot by robot (one generator each), in arrays
+            eps = np.array([block_rng(self.seed, Stream.MASSES, r).uniform(-1.0, 1.0, n + 1)
+                            for r in range(a, b)]).reshape(-1, n + 1) * tol
+            lm = np.maximum(g.masses * (1.0 + eps[:, :n]), 0.0)
+            pm = np.maximum(g.payload_mass * (1.0 + eps[:, n]), 0.0)
+        return x, d, lm, pm
 
     def _draws(self, stream, a, b, shape_of, key=None):
         """Per-robot draws of robots a … b−1 from their own blocks of a stream:
@@ -305,7 +332,7 @@ class Simulator:
         "validation" (`true_positions`' encoder draws from Stream.ENCODER)."""
         m, n = q.shape
         pose = case.measure == "pose"
-        _, _, lm, pm = self.population(b)
+        _, _, lm, pm = self.rows(a, b)
         cm_on = case.compliance and self.compliance is not None and not self.compliance.is_rigid
         res = self.resolution if case.encoder else None
         n_pos = n_rot = None
@@ -321,8 +348,8 @@ class Simulator:
             e, res_key = (u - 0.5) * res, res
         else:
             e = res_key = None
-        ql, tilt = self._links(role, q, e, res_key, a, b, lm[a:b] if cm_on else None,
-                               pm[a:b] if cm_on else None, cm_on)
+        ql, tilt = self._links(role, q, e, res_key, a, b, lm if cm_on else None,
+                               pm if cm_on else None, cm_on)
         return TrueState(np.zeros((b - a,) + q.shape) if e is None else e, ql, tilt, n_pos, n_rot)
 
     def true_state(self, case: Case, q, robots: int, *, role: str = "validation") -> "TrueState":
@@ -378,36 +405,21 @@ class Simulator:
             masses, noise and encoder errors: common random numbers).
         tolerance_cov : Σ_δ the identification assumes (weak directions);
             default the design's.
-        block : robots simulated at once (memory; robot r's figures are the
-            same whatever the block: its draws come from its own blocks of the
-            streams and every step is row by row).
+        block : robots simulated at once, and one task each on a Dask cluster
+            (`client`); robot r's figures are the same, bit for bit, whatever
+            the block or the worker: its draws come from its own blocks of the
+            streams and every step is row by row.
         """
-        model = self.model
         q = np.asarray(self.measurement_poses(case) if q_measured is None else q_measured,
                        dtype=float)
         validation = np.asarray(validation, dtype=float)
-        deltas = self._deltas(start, robots, scale)
-        meas_p, meas_R, truth = self._measure(case, q, deltas, start, robots, block,
-                                              validation=validation)
-        pop = self._identify(case, q, meas_p, meas_R, tolerance_cov)
-        T_ib, T_true = self.cal.T_instrument_base, self._instrument(case)
-        if not case.instrument_known:
-            # both sides in the instrument frame, then back through the nominal pose
-            D = np.linalg.solve(T_ib, T_true)
-            truth = truth @ D[:3, :3].T + D[:3, 3]
-        nominal = model.tool_position(validation)
-        before = np.linalg.norm(truth - nominal, axis=-1)
-        residual = np.empty_like(truth)
-        tau = self._torques(validation) if pop.compliance is not None else None   # (V, k)
-        for a in range(0, robots - start, block):
-            b = min(robots - start, a + block)
-            q_val = np.broadcast_to(validation, (b - a,) + validation.shape).copy()
-            if tau is not None:
-                q_val[..., self.drive_joints] -= pop.compliance[a:b, None, :] * tau[None]
-            residual[a:b] = truth[a:b] - tool_poses(model, q_val, pop.delta[a:b])[1]
-        return CaseResult(case, q, self.observability(case, q), before,
-                          np.linalg.norm(residual, axis=-1), pop.converged, deltas.copy(),
-                          pop.delta, pop.compliance, residual)
+        self._check_scale(scale)
+        parts = self._blocks(_run_block, start, robots, block,
+                             (case, q, validation, scale, tolerance_cov))
+        cat = lambda k: None if parts[0][k] is None else np.concatenate([p[k] for p in parts])
+        return CaseResult(case, q, self.observability(case, q), cat("before"), cat("after"),
+                          cat("converged"), cat("deltas"), cat("delta_hat"), cat("compliance"),
+                          cat("residual"))
 
     def rerun(self, base: CaseResult, validation, *, scale, tolerance_cov=None,
               block: int = ROBOT_BLOCK) -> CaseResult:
@@ -415,38 +427,90 @@ class Simulator:
         measured and identified exactly; validated to first order in the
         change — residual' = residual + J_v·((δ'−δ) − (δ̂'−δ̂)) + J_q·(ĉ'−ĉ)·τ,
         J_v, J_q the nominal chain's error and joint Jacobians at the
-        validation poses. The term left out is of second order: the change
-        times the robot's distance from the nominal chain (its errors and
-        deflections, ~1e-3), well under a micrometre for bands ×2. Each
-        validation FK is replaced by a product with one (V·3, n_params)
-        matrix, so a re-simulation costs the measurements and identifications.
-        `error_before` stays base's (the uncalibrated robots are the forward
-        Monte Carlo's business)."""
+        validation poses. The term left out is of second order: the tool's
+        movement times the robot's distance from the nominal chain (its errors,
+        deflections and instrument frame, ~1e-3 rad) — under a micrometre for
+        the PUMA's bands ×3 to ×10. Each validation FK is replaced by a
+        product with one (V·3, n_params) matrix, so a re-simulation costs the
+        measurements and identifications. `error_before` stays base's (the
+        uncalibrated robots are the forward Monte Carlo's business)."""
         if base.residual_after is None:
             raise ValueError("rerun needs the base run's residual vectors")
-        case, q = base.case, base.q_measured
         validation = np.asarray(validation, dtype=float)
+        self._check_scale(scale)
         R = base.deltas_true.shape[0]
-        deltas = self._deltas(0, R, scale)
-        meas_p, meas_R, _ = self._measure(case, q, deltas, 0, R, block, validation=None)
-        pop = self._identify(case, q, meas_p, meas_R, tolerance_cov)
-        J_v, J_q = self._validation_jacobians(validation)
-        change = (deltas - base.deltas_true) - (pop.delta - base.deltas_hat)
-        V = validation.shape[0]
-        d_truth = (change @ J_v.reshape(V * 3, -1).T).reshape(R, V, 3)
+        parts = self._blocks(_rerun_block, 0, R, block,
+                             (base.case, base.q_measured, validation, scale, tolerance_cov),
+                             per_block=lambda a, b: (
+                                 base.deltas_true[a:b], base.deltas_hat[a:b],
+                                 None if base.compliance_hat is None else base.compliance_hat[a:b],
+                                 base.residual_after[a:b]))
+        cat = lambda k: None if parts[0][k] is None else np.concatenate([p[k] for p in parts])
+        residual = cat("residual")
+        return CaseResult(base.case, base.q_measured, base.observability, base.error_before,
+                          np.linalg.norm(residual, axis=-1), cat("converged"), cat("deltas"),
+                          cat("delta_hat"), cat("compliance"), residual)
+
+    def _blocks(self, fn, start, stop, block, shared, per_block=None):
+        """fn(sim, *shared, a, b, *per_block(a, b)) for the blocks of robots
+        start … stop−1, in order: here, or one task per block on `client`
+        (the simulator shipped once, without its kept draws and deflections)."""
+        spans = [(a, min(stop, a + block)) for a in range(start, stop, block)]
+        extra = (lambda a, b: ()) if per_block is None else per_block
+        if self.client is None:
+            return [fn(self, *shared, a, b, *extra(a, b)) for a, b in spans]
+        client = self.client
+        remote = client.scatter(self.for_worker(), broadcast=True)
+        futures = [client.submit(_on_worker, fn, remote, shared, a, b, extra(a, b), pure=False)
+                   for a, b in spans]
+        return [f.result() for f in futures]
+
+    def for_worker(self) -> "Simulator":
+        """A copy to ship: no client, nothing kept (each task starts afresh)."""
+        out = copy.copy(self)
+        out.client = None
+        out._deflections, out._kept_draws, out._robots = {}, {}, {}
+        out._pop = out._rows = None
+        out._poses, out._tau = dict(self._poses), dict(self._tau)
+        return out
+
+    def _check_scale(self, scale):
+        if scale is None:
+            return
+        scale = np.asarray(scale, dtype=float)
+        if scale.shape != (self.tolerances.n_inputs,) or np.any(~(scale > 0)):
+            raise ValueError(f"scale must hold {self.tolerances.n_inputs} positive factors")
+
+    def _validate(self, case, validation, truth, pop):
+        """(before, residual) of robots whose true tool positions at the
+        validation poses are `truth`, identified as `pop`."""
+        model = self.model
+        if not case.instrument_known:
+            # both sides in the instrument frame, then back through the nominal pose
+            D = np.linalg.solve(self.cal.T_instrument_base, self._instrument(case))
+            truth = truth @ D[:3, :3].T + D[:3, 3]
+        before = np.linalg.norm(truth - model.tool_position(validation), axis=-1)
+        q_val = np.broadcast_to(validation, (truth.shape[0],) + validation.shape).copy()
         if pop.compliance is not None:
+            tau = self._torques(validation)                                      # (V, k)
+            q_val[..., self.drive_joints] -= pop.compliance[:, None, :] * tau[None]
+        return before, truth - tool_poses(model, q_val, pop.delta)[1]
+
+    def _first_order(self, case, validation, change, dc):
+        """The change of the residuals at the validation poses (R, V, 3) that
+        an error change `change` (R, n_params) left after the identification
+        and a compliance change dc (R, k) or None bring, to first order."""
+        J_v, J_q = self._validation_jacobians(validation)
+        V = validation.shape[0]
+        d = (change @ J_v.reshape(V * 3, -1).T).reshape(change.shape[0], V, 3)
+        if dc is not None:
             # pred(q − ĉ·τ): ∂pred/∂ĉ_k = −J_q[:, k]·τ_k, so −Δpred = +J_q·(Δĉ·τ)
             tau = self._torques(validation)                               # (V, k)
-            Jt = J_q[..., self.drive_joints] * tau[:, None, :]            # (V, 3, k)
-            dc = pop.compliance - base.compliance_hat
-            d_truth += np.einsum("vik,rk->rvi", Jt, dc)
+            d += np.einsum("vik,rk->rvi", J_q[..., self.drive_joints] * tau[:, None, :], dc)
         if not case.instrument_known:
             D = np.linalg.solve(self.cal.T_instrument_base, self._instrument(case))
-            d_truth = d_truth @ D[:3, :3].T
-        residual = base.residual_after + d_truth
-        return CaseResult(case, q, base.observability, base.error_before,
-                          np.linalg.norm(residual, axis=-1), pop.converged, deltas, pop.delta,
-                          pop.compliance, residual)
+            d = d @ D[:3, :3].T
+        return d
 
     def _validation_jacobians(self, validation):
         """(J_v (V, 3, n_params), J_q (V, 3, n)) of the nominal chain (kept)."""
@@ -460,13 +524,10 @@ class Simulator:
 
     def _deltas(self, start, robots, scale):
         """δ of robots start … robots−1, with bands ×scale when given."""
-        X, deltas = (a[start:] for a in self.population(robots)[:2])
+        X, deltas = self.rows(start, robots)[:2]
         if scale is None:
             return deltas
-        scale = np.asarray(scale, dtype=float)
-        if scale.shape != (self.tolerances.n_inputs,) or np.any(~(scale > 0)):
-            raise ValueError(f"scale must hold {self.tolerances.n_inputs} positive factors")
-        return self.tolerances.to_deltas(scale * X)
+        return self.tolerances.to_deltas(np.asarray(scale, dtype=float) * X)
 
     def _instrument(self, case):
         # An unknown instrument pose: the robot really stands at T_true; the
@@ -475,42 +536,34 @@ class Simulator:
         # judged in the instrument's frame, where the calibrated model is right.
         return self.cal.T_instrument_base if case.instrument_known else self.instrument_true()
 
-    def _measure(self, case, q, deltas, start, robots, block, *, validation):
-        """What the instrument records of robots start … robots−1 at q
-        (positions (R, m, 3), rotations (R, m, 3, 3) or None), and with
+    def _measure(self, case, q, deltas, a, b, *, validation):
+        """What the instrument records of robots a … b−1 (errors `deltas`) at
+        q (positions (R, m, 3), rotations (R, m, 3, 3) or None), and with
         validation poses the true tool positions there (R, V, 3), base frame."""
         model, pose = self.model, case.measure == "pose"
         T_true = self._instrument(case)
-        m = q.shape[0]
-        R = robots - start
         sp = np.broadcast_to(np.asarray(case.noise_position, dtype=float), (3,))
         so = np.broadcast_to(np.asarray(case.noise_orientation if pose and
                                         case.noise_orientation is not None else 0.0,
                                         dtype=float), (3,))
-        meas_p = np.empty((R, m, 3))
-        meas_R = np.empty((R, m, 3, 3)) if pose else None
-        truth = None if validation is None else np.empty((R, validation.shape[0], 3))
-        for a in range(start, robots, block):
-            b = min(robots, a + block)
-            i, j = a - start, b - start                # rows of robots a … b−1 here
-            st = self._state(case, "measured", q, a, b)
-            if pose:
-                T_inst = T_true @ self._mounted(model, st.q_link, st.tilt, deltas[i:j])
-                p_true = T_inst[..., :3, 3]
+        st = self._state(case, "measured", q, a, b)
+        meas_R = None
+        if pose:
+            T_inst = T_true @ self._mounted(model, st.q_link, st.tilt, deltas)
+            p_true, true_R = T_inst[..., :3, 3], T_inst[..., :3, :3]
+            if np.any(so > 0.0):
+                noise = Rotation.from_rotvec((st.noise_orientation * so).reshape(-1, 3))
+                meas_R = noise.as_matrix().reshape(true_R.shape) @ true_R
             else:
-                p_true = self._mounted_positions(model, st.q_link, st.tilt, deltas[i:j]) \
-                    @ T_true[:3, :3].T + T_true[:3, 3]
-            meas_p[i:j] = p_true + st.noise_position * sp if np.any(sp > 0.0) else p_true
-            if pose:
-                true_R = T_inst[..., :3, :3]
-                if np.any(so > 0.0):
-                    noise = Rotation.from_rotvec((st.noise_orientation * so).reshape(-1, 3))
-                    meas_R[i:j] = noise.as_matrix().reshape(true_R.shape) @ true_R
-                else:
-                    meas_R[i:j] = true_R
-            if validation is not None:
-                st = self._state(case, "validation", validation, a, b)
-                truth[i:j] = self._mounted_positions(model, st.q_link, st.tilt, deltas[i:j])
+                meas_R = true_R
+        else:
+            p_true = self._mounted_positions(model, st.q_link, st.tilt, deltas) \
+                @ T_true[:3, :3].T + T_true[:3, 3]
+        meas_p = p_true + st.noise_position * sp if np.any(sp > 0.0) else p_true
+        truth = None
+        if validation is not None:
+            st = self._state(case, "validation", validation, a, b)
+            truth = self._mounted_positions(model, st.q_link, st.tilt, deltas)
         return meas_p, meas_R, truth
 
     def _identify(self, case, q, meas_p, meas_R, tolerance_cov):
@@ -522,6 +575,36 @@ class Simulator:
                                    if tolerance_cov is None else tolerance_cov,
                                    T_instrument_base=self.cal.T_instrument_base,
                                    **self.compliance_arguments(case, q))
+
+
+def _run_block(sim, case, q, validation, scale, tolerance_cov, a, b) -> dict:
+    """Robots a … b−1 of `Simulator.run`: measured, identified, validated."""
+    deltas = sim._deltas(a, b, scale)
+    meas_p, meas_R, truth = sim._measure(case, q, deltas, a, b, validation=validation)
+    pop = sim._identify(case, q, meas_p, meas_R, tolerance_cov)
+    before, residual = sim._validate(case, validation, truth, pop)
+    return {"before": before, "after": np.linalg.norm(residual, axis=-1),
+            "converged": pop.converged, "deltas": deltas, "delta_hat": pop.delta,
+            "compliance": pop.compliance, "residual": residual}
+
+
+def _rerun_block(sim, case, q, validation, scale, tolerance_cov, a, b, deltas0, hat0,
+                 compliance0, residual0) -> dict:
+    """Robots a … b−1 of `Simulator.rerun` (their base rows given)."""
+    deltas = sim._deltas(a, b, scale)
+    meas_p, meas_R, _ = sim._measure(case, q, deltas, a, b, validation=None)
+    pop = sim._identify(case, q, meas_p, meas_R, tolerance_cov)
+    dc = None if pop.compliance is None else pop.compliance - compliance0
+    residual = residual0 + sim._first_order(case, validation, (deltas - deltas0)
+                                            - (pop.delta - hat0), dc)
+    return {"converged": pop.converged, "deltas": deltas, "delta_hat": pop.delta,
+            "compliance": pop.compliance, "residual": residual}
+
+
+def _on_worker(fn, sim, shared, a, b, extra):
+    """One block on a Dask worker, on a copy of the shipped simulator (tasks
+    running side by side on one worker share nothing)."""
+    return fn(sim.for_worker(), *shared, a, b, *extra)
 
 
 # -- the report's numbers ---------------------------------------------------------------
@@ -701,8 +784,11 @@ class Prepared:
     growth: Optional[dict] = None      # how it grew (`tolerance.decisions.grow`)
 
 
-def prepare_calibration(design, *, seed=None, robots=None) -> Prepared:
+def prepare_calibration(design, *, seed=None, robots=None, client=None) -> Prepared:
+    """The design's calibration case on its robots (`client`: a Dask client
+    the blocks of robots run on)."""
     sim = Simulator(design, seed=seed)
+    sim.client = client
     base = sim.base_case()
     robots = sim.cal.robots if robots is None else int(robots)
     q = sim.measurement_poses(base)

@@ -963,19 +963,21 @@ def grow(design, prepared, *, max_robots: Optional[int] = None,
 def calibration_and_decisions(design, *, seed: Optional[int] = None,
                               robots: Optional[int] = None, studies=(), physical: bool = True,
                               progress: Optional[Callable[[str], None]] = None,
-                              sensitivity=False, factors: bool = True):
+                              sensitivity=False, factors: bool = True, client=None):
     """The calibration block (`calibration.studies.calibrate_design`) and the
     inverse mode on the same calibrated robots: (dict, InverseResult). The
     population grows (`grow`) until its verdict is decided, unless `robots`
     fixes it; sensitivity (True or a Sobol N): also Sobol after calibration;
-    factors: what to buy (`tolerance.factors`, on by default)."""
+    factors: what to buy (`tolerance.factors`, on by default); client: a
+    `dask.distributed.Client` the calibrated robots run on, block by block
+    (the same numbers as here)."""
     from calibration.studies import calibrate_design, prepare_calibration
     from threadpoolctl import threadpool_limits
     say = progress or (lambda _: None)
     # tiny matrices: one BLAS thread is several times faster than OpenBLAS's default
     with threadpool_limits(limits=1, user_api="blas"):
         say("calibration of the design's robots")
-        prep = prepare_calibration(design, seed=seed, robots=robots)
+        prep = prepare_calibration(design, seed=seed, robots=robots, client=client)
         prep = grow(design, prep, max_robots=robots, progress=progress)
         cal = calibrate_design(design, prepared=prep, studies=studies, progress=progress)
         inv = inverse_mode(design, prepared=prep, progress=progress,

@@ -64,3 +64,44 @@ def test_worker_processes_reproduce_the_local_run_bit_for_bit(monkeypatch):
     np.testing.assert_array_equal(local.metric_per_robot, remote.metric_per_robot)
     np.testing.assert_array_equal(local.pose_map.mean_square, remote.pose_map.mean_square)
     assert local.p95 == remote.p95 and local.yield_fraction == remote.yield_fraction
+
+
+@pytest.mark.slow
+def test_calibrated_robots_on_worker_processes_are_the_local_ones_bit_for_bit(monkeypatch):
+    """The inverse mode's population (Simulator.run, block by block, and the
+    loosening check's rerun) on worker processes: each task unpickles the
+    simulator, draws only its own robots and identifies them alone — the
+    same numbers as the local run, and a robot's figures do not depend on
+    the block it was computed in."""
+    import dataclasses
+    from pathlib import Path
+    import tolerance
+    from calibration.studies import Simulator
+    root = Path(__file__).resolve().parents[2]
+    monkeypatch.setenv("PYTHONPATH", str(root))
+    design = tolerance.load_design(root / "examples" / "puma560.yaml")
+    local = Simulator(design)
+    case = dataclasses.replace(local.base_case(), select="random")
+    q = local.measurement_poses(case)
+    val = local.validation_poses(24)
+    scale = np.ones(design.tolerances.n_inputs)
+    scale[::2] = 2.0
+    a = local.run(case, 40, val, q_measured=q, block=16)
+    a_more = local.run(case, 40, val, q_measured=q, block=40)
+    ra = local.rerun(a, val, scale=scale, block=16)
+    with distributed.LocalCluster(processes=True, n_workers=2, threads_per_worker=1,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        remote = Simulator(design)
+        remote.client = client
+        b = remote.run(case, 40, val, q_measured=q, block=16)
+        rb = remote.rerun(b, val, scale=scale, block=16)
+        pids = set(client.run(lambda: __import__("os").getpid()).values())
+    assert len(pids) == 2 and __import__("os").getpid() not in pids
+    for k in ("error_before", "error_after", "deltas_true", "deltas_hat", "compliance_hat",
+              "residual_after", "converged"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+        np.testing.assert_array_equal(getattr(a, k), getattr(a_more, k), err_msg=k)
+    np.testing.assert_array_equal(ra.residual_after, rb.residual_after)
+    np.testing.assert_array_equal(ra.deltas_hat, rb.deltas_hat)
+    assert np.median(a.error_after) < 0.2 * np.median(a.error_before)

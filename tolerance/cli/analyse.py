@@ -28,14 +28,14 @@ from .summary import (out, print_calibration, print_inverse, print_sensitivity_a
 
 
 def _calibrate_and_decide(d, *, seed, robots=None, studies=(), physical=True, quiet=False,
-                          sensitivity=False):
+                          sensitivity=False, client=None):
     """The calibration block and the inverse mode on the same robots:
     (calibration dict, inverse-mode dict). calibration_and_decisions keeps
     BLAS on one thread itself (identification matrices are tiny)."""
     from ..decisions import calibration_and_decisions
     bar, say = _spinner(quiet)
     kw = dict(seed=seed, robots=robots, studies=studies, physical=physical, progress=say,
-              sensitivity=sensitivity)
+              sensitivity=sensitivity, client=client)
     if bar is None:
         cal, inv = calibration_and_decisions(d, **kw)
     else:
@@ -103,7 +103,8 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                      "on when the design has a `calibration` section"),
             scheduler: Optional[str] = typer.Option(
                 None, "--scheduler",
-                help="address of a Dask scheduler (tcp://host:8786) to run the Monte Carlo on"),
+                help="address of a Dask scheduler (tcp://host:8786) to run the Monte Carlo and "
+                     "the calibrated robots on"),
             geometry_only: bool = typer.Option(
                 False, "--geometry-only",
                 help="leave out drive compliance, bearing tilt and encoder quantisation"),
@@ -145,20 +146,21 @@ def analyse(design: Path = typer.Argument(..., help="design.yaml"),
                     res = run(d, progress=cb, **kw)
             else:
                 res = run(d, **kw)
+            data = res.to_dict(robots=json_robots)
+            cal = None
+            if with_calibration and d.calibration is None:
+                raise InputError(f"{design}: --calibration needs a `calibration` section")
+            run_calibration = d.calibration is not None if with_calibration is None \
+                else with_calibration
+            if run_calibration:
+                # the calibrated robots run on the cluster too, block by block
+                cal, inv = _calibrate_and_decide(d, seed=seed, physical=not geometry_only,
+                                                 quiet=quiet, client=client,
+                                                 sensitivity=("sensitivity_details" in data) and
+                                                 (sobol_n or True))
+                add_calibration(data, cal, inv)
         finally:
             close_client(client)
-        data = res.to_dict(robots=json_robots)
-        cal = None
-        if with_calibration and d.calibration is None:
-            raise InputError(f"{design}: --calibration needs a `calibration` section")
-        run_calibration = d.calibration is not None if with_calibration is None \
-            else with_calibration
-        if run_calibration:
-            cal, inv = _calibrate_and_decide(d, seed=seed, physical=not geometry_only,
-                                             quiet=quiet,
-                                             sensitivity=("sensitivity_details" in data) and
-                                             (sobol_n or True))
-            add_calibration(data, cal, inv)
         _write_results(data, json_out, html_out)
         if not quiet:
             print_summary(data)

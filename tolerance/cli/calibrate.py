@@ -15,7 +15,9 @@ from .common import (
     InputError,
     _run,
     ALLOW_LARGE_HELP,
+    _client,
     app,
+    close_client,
     check_budget,
     _write_results,
     check_outputs,
@@ -48,6 +50,9 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
                   None, "--export-parameters", help="identified.yaml (with --measurements)"),
               export_urdf: Optional[Path] = typer.Option(
                   None, "--export-urdf", help="calibrated.urdf (with --measurements)"),
+              scheduler: Optional[str] = typer.Option(
+                  None, "--scheduler", help="address of a Dask scheduler (tcp://host:8786) to "
+                                            "run the simulated robots on, block by block"),
               quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress"),
               debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
     """Simulated calibration, its studies and which tolerances to tighten; or one real robot.
@@ -86,9 +91,14 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
         d = load_design(design)
         if d.calibration is None:
             raise InputError(f"{design}: the design has no `calibration` section")
-        check_budget(d, allow_large=allow_large, quiet=quiet, samples=0, sensitivity=False,
-                     calibration=True)
-        cal, inv = _calibrate_and_decide(d, seed=seed, robots=robots, studies=chosen, quiet=quiet)
+        client = _client(scheduler)
+        try:
+            check_budget(d, allow_large=allow_large, client=client, quiet=quiet, samples=0,
+                         sensitivity=False, calibration=True)
+            cal, inv = _calibrate_and_decide(d, seed=seed, robots=robots, studies=chosen,
+                                             quiet=quiet, client=client)
+        finally:
+            close_client(client)
         data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
                 "kind": "simulated-population",
                 "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
