@@ -131,7 +131,7 @@ class FactorStudy:
     # -- the two sides -----------------------------------------------------------
     def _validation(self):
         """Validation displacements per source and the linearisation's residual."""
-        from calibration.identify import tool_poses
+        from .chain import tool_poses
         model, val, R = self.model, self.val, self.R
         J6 = _joint_jacobian6(model, val)
         self.Jq_v = J6[:, :3]                                        # (V, 3, n)

@@ -1,0 +1,445 @@
+"""The exact chain of a serial arm for many robots at once: tool poses, the
+error Jacobian ∂(p, ω)/∂δ and the joint Jacobian ∂(p, ω)/∂q in one pass.
+
+The identification's Gauss–Newton and the measurement simulation evaluate the
+chain here; the same formulas as `KinematicModel.tool_pose`, `error_jacobian`
+and `joint_jacobian` (the numpy reference, tested against Pinocchio and
+finite differences), written for S robots × P configurations. Two backends:
+numba kernels (robots spread over threads) and a numpy twin used without
+numba. This module belongs to the model layer and imports nothing from
+`calibration/`.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .jit import HAVE_NUMBA, njit, over_rows, prange
+from .transforms import rot_x, rot_y, rot_z
+
+__all__ = ["chain_with_jacobians", "joint_jacobian", "tool_poses"]
+
+
+def _cross(a, b):
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], -1)
+
+
+def _joint_shapes(model, q):
+    """J_i(q_i)·As_i for all joints at once: rotations (..., n, 3, 3) and
+    translations (..., n, 3). Rodrigues' formula, vectorised over the joints
+    (the same transform as ``model.joint_transforms``, fewer array calls)."""
+    qq = q + model.offsets
+    a = model.axes                                                        # (n, 3)
+    c, s = np.cos(qq), np.sin(qq)
+    c = np.where(model.prismatic, 1.0, c)[..., None, None]
+    s = np.where(model.prismatic, 0.0, s)[..., None, None]
+    K = np.zeros((a.shape[0], 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -a[:, 2], a[:, 1], -a[:, 0]
+    K -= np.swapaxes(K, -1, -2)
+    aaT = a[:, :, None] * a[:, None, :]
+    R = c * np.eye(3) + s * K + (1.0 - c) * aaT                           # (..., n, 3, 3)
+    tJ = np.where(model.prismatic[:, None], qq[..., None] * a, 0.0)        # (..., n, 3)
+    SR, St = model.shapes[1:, :3, :3], model.shapes[1:, :3, 3]
+    return R @ SR, np.einsum("...ij,...j->...i", R, St) + tJ
+
+
+def _chain_numpy(model, q, deltas, *, pose, joint=False):
+    """Tool pose and Jacobians of S robots at P configurations.
+
+    q : (P, n) shared or (S, P, n); deltas : (S, n_params).
+    Returns R_tool (S, P, 3, 3), p_tool (S, P, 3), J_delta (S, P, rows,
+    n_params) and, with joint=True, J_q (S, P, 6, n) (rows [∂p/∂q; axis]).
+
+    Same formulas as ``KinematicModel.error_jacobian`` (checked against it and
+    against ``tool_pose`` in tests/property/test_identify.py), written for many
+    robots at once: with u the vector from the point where E_k's rotation acts
+    to the tool point, ∂p/∂(α, β, γ) = a_(α, β, γ) × u with the base-frame axes
+    a_α = R_F e_x, a_β = R_F Rx e_y, a_γ = R_F Rx Ry e_z, and ∂p/∂t = R_F.
+    """
+    n, K = model.n_joints, model.n_joints + 1
+    S = deltas.shape[0]
+    P = q.shape[-2]
+    d = deltas.reshape(S, K, 6)
+    Rx, Ry = rot_x(d[..., 0]), rot_y(d[..., 1])
+    Rxy = Rx @ Ry
+    ER = Rxy @ rot_z(d[..., 2])                                           # (S, K, 3, 3)
+    Et = d[..., 3:]                                                       # (S, K, 3)
+    JR, Jt = _joint_shapes(model, q)                                      # (..., P, n, ...)
+    RF = np.empty((S, P, K, 3, 3))
+    pF = np.empty((S, P, K, 3))
+    RF[:, :, 0] = model.shapes[0, :3, :3]
+    pF[:, :, 0] = model.shapes[0, :3, 3]
+    # T = As_0·E_0, then T ← T·(J_i·As_i) = F_i, T ← F_i·E_i.
+    R = (model.shapes[0, :3, :3] @ ER[:, 0])[:, None]                     # (S, 1, 3, 3)
+    t = (Et[:, 0] @ model.shapes[0, :3, :3].T + model.shapes[0, :3, 3])[:, None]
+    if joint:
+        z = np.empty((S, P, n, 3))
+        o = np.empty((S, P, n, 3))
+    for i in range(n):
+        if joint:
+            z[:, :, i] = R @ model.axes[i]
+            o[:, :, i] = t
+        tF = np.einsum("...ij,...j->...i", R, Jt[..., i, :]) + t
+        RFi = R @ JR[..., i, :, :]
+        RF[:, :, i + 1] = RFi
+        pF[:, :, i + 1] = tF
+        t = np.einsum("...ij,...j->...i", RFi, Et[:, None, i + 1]) + tF
+        R = RFi @ ER[:, None, i + 1]
+    p = t
+    u = p[:, :, None, :] - pF - np.einsum("spkij,skj->spki", RF, Et)
+    axes_local = np.empty((S, K, 3, 3))
+    axes_local[..., :, 0] = (1.0, 0.0, 0.0)
+    axes_local[..., :, 1] = Rx[..., :, 1]
+    axes_local[..., :, 2] = Rxy[..., :, 2]
+    a = RF @ axes_local[:, None]                                          # (S, P, K, 3, 3)
+    rows = 6 if pose else 3
+    Jd = np.zeros((S, P, rows, K, 6))
+    Jd[:, :, :3, :, 0:3] = np.moveaxis(_cross(np.swapaxes(a, -1, -2), u[..., None, :]),
+                                        (2, 3, 4), (3, 4, 2))
+    Jd[:, :, :3, :, 3:6] = np.moveaxis(RF, 2, 3)
+    if pose:
+        Jd[:, :, 3:, :, 0:3] = np.moveaxis(a, 2, 3)
+    Jd = Jd.reshape(S, P, rows, 6 * K)
+    if not joint:
+        return R, p, Jd, None
+    lin = np.where(model.prismatic[:, None], z, _cross(z, p[:, :, None, :] - o))
+    ang = np.where(model.prismatic[:, None], 0.0, z)
+    Jq_out = np.concatenate([np.swapaxes(lin, -1, -2), np.swapaxes(ang, -1, -2)], -2)
+    return R, p, Jd, Jq_out
+
+
+# -- numba backend of _chain (same formulas, one pose at a time) -------------
+
+if HAVE_NUMBA:
+    @njit(cache=True)
+    def _chain_pose_nb(s, p, q, shapes, axes, prismatic, offsets, ER, Et, AL,
+                       rows, joint, Rout, pout, Jd, Jq, RF, pF, z, o):
+        n = axes.shape[0]
+        K = n + 1
+        qi = np.int64(0)
+        if q.shape[0] > 1:
+            qi = np.int64(s)
+        qs = q[qi, p]
+        R = np.empty((3, 3))
+        t = np.empty(3)
+        JR = np.empty((3, 3))
+        JSR = np.empty((3, 3))
+        JSt = np.empty(3)
+        for r in range(3):
+            for c in range(3):
+                RF[0, r, c] = shapes[0, r, c]
+            pF[0, r] = shapes[0, r, 3]
+        for r in range(3):
+            for c in range(3):
+                R[r, c] = (shapes[0, r, 0] * ER[s, 0, 0, c] + shapes[0, r, 1] * ER[s, 0, 1, c]
+                           + shapes[0, r, 2] * ER[s, 0, 2, c])
+            t[r] = (shapes[0, r, 0] * Et[s, 0, 0] + shapes[0, r, 1] * Et[s, 0, 1]
+                    + shapes[0, r, 2] * Et[s, 0, 2] + shapes[0, r, 3])
+        for i in range(n):
+            ax, ay, az = axes[i, 0], axes[i, 1], axes[i, 2]
+            if joint:
+                for r in range(3):
+                    z[i, r] = R[r, 0] * ax + R[r, 1] * ay + R[r, 2] * az
+                    o[i, r] = t[r]
+            th = qs[i] + offsets[i]
+            tjx, tjy, tjz = 0.0, 0.0, 0.0
+            if prismatic[i]:
+                for r in range(3):
+                    for c in range(3):
+                        JR[r, c] = 1.0 if r == c else 0.0
+                tjx, tjy, tjz = th * ax, th * ay, th * az
+            else:
+                cq, sq = np.cos(th), np.sin(th)
+                v = 1.0 - cq
+                JR[0, 0] = cq + ax * ax * v
+                JR[0, 1] = ax * ay * v - az * sq
+                JR[0, 2] = ax * az * v + ay * sq
+                JR[1, 0] = ay * ax * v + az * sq
+                JR[1, 1] = cq + ay * ay * v
+                JR[1, 2] = ay * az * v - ax * sq
+                JR[2, 0] = az * ax * v - ay * sq
+                JR[2, 1] = az * ay * v + ax * sq
+                JR[2, 2] = cq + az * az * v
+            for r in range(3):
+                for c in range(3):
+                    JSR[r, c] = (JR[r, 0] * shapes[i + 1, 0, c] + JR[r, 1] * shapes[i + 1, 1, c]
+                                 + JR[r, 2] * shapes[i + 1, 2, c])
+            JSt[0] = (JR[0, 0] * shapes[i + 1, 0, 3] + JR[0, 1] * shapes[i + 1, 1, 3]
+                      + JR[0, 2] * shapes[i + 1, 2, 3]) + tjx
+            JSt[1] = (JR[1, 0] * shapes[i + 1, 0, 3] + JR[1, 1] * shapes[i + 1, 1, 3]
+                      + JR[1, 2] * shapes[i + 1, 2, 3]) + tjy
+            JSt[2] = (JR[2, 0] * shapes[i + 1, 0, 3] + JR[2, 1] * shapes[i + 1, 1, 3]
+                      + JR[2, 2] * shapes[i + 1, 2, 3]) + tjz
+            for r in range(3):
+                for c in range(3):
+                    RF[i + 1, r, c] = (R[r, 0] * JSR[0, c] + R[r, 1] * JSR[1, c]
+                                       + R[r, 2] * JSR[2, c])
+                pF[i + 1, r] = R[r, 0] * JSt[0] + R[r, 1] * JSt[1] + R[r, 2] * JSt[2] + t[r]
+            for r in range(3):
+                for c in range(3):
+                    R[r, c] = (RF[i + 1, r, 0] * ER[s, i + 1, 0, c]
+                               + RF[i + 1, r, 1] * ER[s, i + 1, 1, c]
+                               + RF[i + 1, r, 2] * ER[s, i + 1, 2, c])
+                t[r] = (RF[i + 1, r, 0] * Et[s, i + 1, 0] + RF[i + 1, r, 1] * Et[s, i + 1, 1]
+                        + RF[i + 1, r, 2] * Et[s, i + 1, 2] + pF[i + 1, r])
+        for r in range(3):
+            for c in range(3):
+                Rout[s, p, r, c] = R[r, c]
+            pout[s, p, r] = t[r]
+        for k in range(K if rows > 0 else 0):        # rows = 0: the pose only
+            e0, e1, e2 = Et[s, k, 0], Et[s, k, 1], Et[s, k, 2]
+            # u: from the point where E_k's rotation acts to the tool point
+            ux = t[0] - pF[k, 0] - (RF[k, 0, 0] * e0 + RF[k, 0, 1] * e1 + RF[k, 0, 2] * e2)
+            uy = t[1] - pF[k, 1] - (RF[k, 1, 0] * e0 + RF[k, 1, 1] * e1 + RF[k, 1, 2] * e2)
+            uz = t[2] - pF[k, 2] - (RF[k, 2, 0] * e0 + RF[k, 2, 1] * e1 + RF[k, 2, 2] * e2)
+            for j in range(3):
+                # b: base-frame axis of the j-th elementary rotation of E_k
+                a0, a1, a2 = AL[s, k, 0, j], AL[s, k, 1, j], AL[s, k, 2, j]
+                bx = RF[k, 0, 0] * a0 + RF[k, 0, 1] * a1 + RF[k, 0, 2] * a2
+                by = RF[k, 1, 0] * a0 + RF[k, 1, 1] * a1 + RF[k, 1, 2] * a2
+                bz = RF[k, 2, 0] * a0 + RF[k, 2, 1] * a1 + RF[k, 2, 2] * a2
+                Jd[s, p, 0, 6 * k + j] = by * uz - bz * uy
+                Jd[s, p, 1, 6 * k + j] = bz * ux - bx * uz
+                Jd[s, p, 2, 6 * k + j] = bx * uy - by * ux
+                if rows == 6:
+                    Jd[s, p, 3, 6 * k + j] = bx
+                    Jd[s, p, 4, 6 * k + j] = by
+                    Jd[s, p, 5, 6 * k + j] = bz
+                for r in range(3):
+                    Jd[s, p, r, 6 * k + 3 + j] = RF[k, r, j]
+                    if rows == 6:
+                        Jd[s, p, 3 + r, 6 * k + 3 + j] = 0.0
+        if joint:
+            for i in range(n):
+                if prismatic[i]:
+                    for r in range(3):
+                        Jq[s, p, r, i] = z[i, r]
+                        Jq[s, p, 3 + r, i] = 0.0
+                else:
+                    dx, dy, dz = t[0] - o[i, 0], t[1] - o[i, 1], t[2] - o[i, 2]
+                    Jq[s, p, 0, i] = z[i, 1] * dz - z[i, 2] * dy
+                    Jq[s, p, 1, i] = z[i, 2] * dx - z[i, 0] * dz
+                    Jq[s, p, 2, i] = z[i, 0] * dy - z[i, 1] * dx
+                    for r in range(3):
+                        Jq[s, p, 3 + r, i] = z[i, r]
+
+    @njit(cache=True)
+    def _error_rotations_nb(deltas, ER, AL):
+        """ER = Rx(α)·Ry(β)·Rz(γ) and AL = [e_x, Rx e_y, Rx Ry e_z] per transform."""
+        for s in range(deltas.shape[0]):
+            for k in range(ER.shape[1]):
+                al, be, ga = deltas[s, 6 * k], deltas[s, 6 * k + 1], deltas[s, 6 * k + 2]
+                ca, sa, cb, sb = np.cos(al), np.sin(al), np.cos(be), np.sin(be)
+                cg, sg = np.cos(ga), np.sin(ga)
+                ER[s, k, 0, 0] = cb * cg
+                ER[s, k, 0, 1] = -cb * sg
+                ER[s, k, 0, 2] = sb
+                ER[s, k, 1, 0] = sa * sb * cg + ca * sg
+                ER[s, k, 1, 1] = ca * cg - sa * sb * sg
+                ER[s, k, 1, 2] = -sa * cb
+                ER[s, k, 2, 0] = -ca * sb * cg + sa * sg
+                ER[s, k, 2, 1] = sa * cg + ca * sb * sg
+                ER[s, k, 2, 2] = ca * cb
+                AL[s, k, 0, 0], AL[s, k, 1, 0], AL[s, k, 2, 0] = 1.0, 0.0, 0.0
+                AL[s, k, 0, 1], AL[s, k, 1, 1], AL[s, k, 2, 1] = 0.0, ca, sa
+                AL[s, k, 0, 2], AL[s, k, 1, 2], AL[s, k, 2, 2] = sb, -sa * cb, ca * cb
+
+    @njit(cache=True)
+    def _chain_nb_serial(q, shapes, axes, prismatic, offsets, ER, Et, AL, rows, joint,
+                         Rout, pout, Jd, Jq):
+        n = axes.shape[0]
+        RF = np.empty((n + 1, 3, 3))
+        pF = np.empty((n + 1, 3))
+        z = np.empty((n, 3))
+        o = np.empty((n, 3))
+        for s in range(ER.shape[0]):
+            for p in range(pout.shape[1]):
+                _chain_pose_nb(s, p, q, shapes, axes, prismatic, offsets, ER, Et, AL, rows,
+                               joint, Rout, pout, Jd, Jq, RF, pF, z, o)
+
+    @njit(cache=True, parallel=True)
+    def _chain_nb_parallel(q, shapes, axes, prismatic, offsets, ER, Et, AL, rows, joint,
+                           Rout, pout, Jd, Jq):
+        n = axes.shape[0]
+        for s in prange(ER.shape[0]):
+            RF = np.empty((n + 1, 3, 3))
+            pF = np.empty((n + 1, 3))
+            z = np.empty((n, 3))
+            o = np.empty((n, 3))
+            for p in range(pout.shape[1]):
+                _chain_pose_nb(s, p, q, shapes, axes, prismatic, offsets, ER, Et, AL, rows,
+                               joint, Rout, pout, Jd, Jq, RF, pF, z, o)
+
+
+    LANES = 8     # poses of one robot carried side by side (one AVX-512 register)
+
+    @njit(cache=True, nogil=True)
+    def _poses_rows_nb(a, b, q, shapes, axes, prismatic, offsets, ER, Et, Rout, pout):
+        """Tool poses of robots a … b−1 (`_chain_pose_nb` without Jacobians:
+        the same products in the same order, so the same bits), LANES poses
+        of a robot at a time so that the chain's products vectorise."""
+        n = axes.shape[0]
+        P = pout.shape[1]
+        L = LANES
+        R = np.empty((9, L))
+        t = np.empty((3, L))
+        cq = np.empty(L)
+        sq = np.empty(L)
+        th = np.empty(L)
+        for s in range(a, b):
+            qi = s if q.shape[0] > 1 else 0
+            R0 = np.empty(9)
+            t0 = np.empty(3)
+            for r in range(3):
+                for c in range(3):
+                    R0[3 * r + c] = (shapes[0, r, 0] * ER[s, 0, 0, c] + shapes[0, r, 1] * ER[s, 0, 1, c]
+                                     + shapes[0, r, 2] * ER[s, 0, 2, c])
+                t0[r] = (shapes[0, r, 0] * Et[s, 0, 0] + shapes[0, r, 1] * Et[s, 0, 1]
+                         + shapes[0, r, 2] * Et[s, 0, 2] + shapes[0, r, 3])
+            for p0 in range(0, P, L):
+                w = min(L, P - p0)
+                for l in range(L):
+                    for k in range(9):
+                        R[k, l] = R0[k]
+                    for k in range(3):
+                        t[k, l] = t0[k]
+                for i in range(n):
+                    ax, ay, az = axes[i, 0], axes[i, 1], axes[i, 2]
+                    for l in range(L):
+                        th[l] = q[qi, p0 + min(l, w - 1), i] + offsets[i]
+                    S00, S01, S02, S03 = shapes[i + 1, 0, 0], shapes[i + 1, 0, 1], shapes[i + 1, 0, 2], shapes[i + 1, 0, 3]
+                    S10, S11, S12, S13 = shapes[i + 1, 1, 0], shapes[i + 1, 1, 1], shapes[i + 1, 1, 2], shapes[i + 1, 1, 3]
+                    S20, S21, S22, S23 = shapes[i + 1, 2, 0], shapes[i + 1, 2, 1], shapes[i + 1, 2, 2], shapes[i + 1, 2, 3]
+                    E00, E01, E02 = ER[s, i + 1, 0, 0], ER[s, i + 1, 0, 1], ER[s, i + 1, 0, 2]
+                    E10, E11, E12 = ER[s, i + 1, 1, 0], ER[s, i + 1, 1, 1], ER[s, i + 1, 1, 2]
+                    E20, E21, E22 = ER[s, i + 1, 2, 0], ER[s, i + 1, 2, 1], ER[s, i + 1, 2, 2]
+                    e0, e1, e2 = Et[s, i + 1, 0], Et[s, i + 1, 1], Et[s, i + 1, 2]
+                    pr = prismatic[i]
+                    if not pr:
+                        for l in range(L):
+                            cq[l] = np.cos(th[l])
+                            sq[l] = np.sin(th[l])
+                    for l in range(L):
+                        if pr:
+                            J00, J01, J02 = 1.0, 0.0, 0.0
+                            J10, J11, J12 = 0.0, 1.0, 0.0
+                            J20, J21, J22 = 0.0, 0.0, 1.0
+                            tjx, tjy, tjz = th[l] * ax, th[l] * ay, th[l] * az
+                        else:
+                            c_, s_ = cq[l], sq[l]
+                            v = 1.0 - c_
+                            J00 = c_ + ax * ax * v
+                            J01 = ax * ay * v - az * s_
+                            J02 = ax * az * v + ay * s_
+                            J10 = ay * ax * v + az * s_
+                            J11 = c_ + ay * ay * v
+                            J12 = ay * az * v - ax * s_
+                            J20 = az * ax * v - ay * s_
+                            J21 = az * ay * v + ax * s_
+                            J22 = c_ + az * az * v
+                            tjx, tjy, tjz = 0.0, 0.0, 0.0
+                        # JS = J·shape_{i+1}
+                        A00 = J00 * S00 + J01 * S10 + J02 * S20
+                        A01 = J00 * S01 + J01 * S11 + J02 * S21
+                        A02 = J00 * S02 + J01 * S12 + J02 * S22
+                        A10 = J10 * S00 + J11 * S10 + J12 * S20
+                        A11 = J10 * S01 + J11 * S11 + J12 * S21
+                        A12 = J10 * S02 + J11 * S12 + J12 * S22
+                        A20 = J20 * S00 + J21 * S10 + J22 * S20
+                        A21 = J20 * S01 + J21 * S11 + J22 * S21
+                        A22 = J20 * S02 + J21 * S12 + J22 * S22
+                        a0 = (J00 * S03 + J01 * S13 + J02 * S23) + tjx
+                        a1 = (J10 * S03 + J11 * S13 + J12 * S23) + tjy
+                        a2 = (J20 * S03 + J21 * S13 + J22 * S23) + tjz
+                        for r in range(3):
+                            x0, x1, x2 = R[3 * r, l], R[3 * r + 1, l], R[3 * r + 2, l]
+                            # F = R·JS (RF), then R = F·E, t = F·e + pF
+                            F0 = x0 * A00 + x1 * A10 + x2 * A20
+                            F1 = x0 * A01 + x1 * A11 + x2 * A21
+                            F2 = x0 * A02 + x1 * A12 + x2 * A22
+                            pF = x0 * a0 + x1 * a1 + x2 * a2 + t[r, l]
+                            R[3 * r, l] = F0 * E00 + F1 * E10 + F2 * E20
+                            R[3 * r + 1, l] = F0 * E01 + F1 * E11 + F2 * E21
+                            R[3 * r + 2, l] = F0 * E02 + F1 * E12 + F2 * E22
+                            t[r, l] = F0 * e0 + F1 * e1 + F2 * e2 + pF
+                for l in range(w):
+                    for r in range(3):
+                        for c in range(3):
+                            Rout[s, p0 + l, r, c] = R[3 * r + c, l]
+                        pout[s, p0 + l, r] = t[r, l]
+
+
+def _chain_fast(model, q, deltas, *, pose, joint=False):
+    """:func:`_chain` by the numba kernel when numba is importable."""
+    if not HAVE_NUMBA:
+        return _chain_numpy(model, q, deltas, pose=pose, joint=joint)
+    n, K = model.n_joints, model.n_joints + 1
+    S = deltas.shape[0]
+    q3 = np.ascontiguousarray(q if q.ndim == 3 else q[None], dtype=float)
+    P = q3.shape[1]
+    ER = np.empty((S, K, 3, 3))
+    AL = np.empty((S, K, 3, 3))
+    Et = np.ascontiguousarray(deltas.reshape(S, K, 6)[..., 3:])
+    _error_rotations_nb(np.ascontiguousarray(deltas, dtype=float), ER, AL)
+    rows = 6 if pose else 3
+    Rout = np.empty((S, P, 3, 3))
+    pout = np.empty((S, P, 3))
+    Jd = np.empty((S, P, rows, 6 * K))
+    Jq = np.empty((S, P, 6, n)) if joint else np.empty((1, 1, 6, n))
+    kern = _chain_nb_parallel if S > 1 else _chain_nb_serial
+    kern(q3, np.ascontiguousarray(model.shapes), np.ascontiguousarray(model.axes),
+         model.prismatic, np.asarray(model.offsets, dtype=float), ER, Et, AL, rows,
+         bool(joint), Rout, pout, Jd, Jq)
+    return Rout, pout, Jd, (Jq if joint else None)
+
+
+def tool_poses(model, q, deltas):
+    """Tool rotations (S, P, 3, 3) and positions (S, P, 3) [m] of S robots,
+    robot s at its own configurations q[s] (S, P, n) or all at q (P, n):
+    the identification's exact chain without its Jacobians (numba, robots
+    spread over threads; numpy without numba)."""
+    deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
+    q = np.asarray(q, dtype=float)
+    if not HAVE_NUMBA:
+        T = model.tool_pose(q if q.ndim == 3 else q[None], deltas[:, None, :])
+        return T[..., :3, :3], T[..., :3, 3]
+    K = model.n_joints + 1
+    S = deltas.shape[0]
+    q3 = np.ascontiguousarray(q if q.ndim == 3 else q[None], dtype=float)
+    P = q3.shape[1]
+    ER, AL = np.empty((S, K, 3, 3)), np.empty((S, K, 3, 3))
+    _error_rotations_nb(np.ascontiguousarray(deltas), ER, AL)
+    Et = np.ascontiguousarray(deltas.reshape(S, K, 6)[..., 3:])
+    Rout, pout = np.empty((S, P, 3, 3)), np.empty((S, P, 3))
+    over_rows(_poses_rows_nb, S, q3, np.ascontiguousarray(model.shapes),
+              np.ascontiguousarray(model.axes), model.prismatic,
+              np.asarray(model.offsets, dtype=float), ER, Et, Rout, pout,
+              min_rows=max(1, 4096 // max(P, 1)))
+    return Rout, pout
+
+
+def _chain(model, q, deltas, *, pose, joint=False):
+    """Tool pose and Jacobians (see :func:`_chain_numpy`): numba when available."""
+    return _chain_fast(model, q, deltas, pose=pose, joint=joint)
+
+
+def joint_jacobian(model, q, deltas=None):
+    """Geometric joint Jacobian of the exact chain at (q, δ), base frame.
+
+    q : (P, n) [rad, m]; deltas : (n_params,) or None (δ = 0).
+    Returns (P, 6, n): rows 0–2 ∂p/∂q_j [m/rad | m/m] (``z_j × (p − o_j)`` for a
+    revolute joint, ``z_j`` for a prismatic one), rows 3–5 the base-frame
+    angular velocity per unit joint rate (``z_j`` or 0).
+
+    >>> from tolerance.kinematics import KinematicModel
+    >>> m = KinematicModel.from_dh([0.0], [1.0], [0.0])
+    >>> np.round(joint_jacobian(m, np.zeros((1, 1)))[0, :3, 0], 12)
+    array([0., 1., 0.])
+    """
+    q = np.atleast_2d(model._check_q(q))
+    deltas = model._check_deltas(deltas).reshape(1, model.n_params)
+    return _chain(model, q, deltas, pose=False, joint=True)[3][0]
+
+
+chain_with_jacobians = _chain
