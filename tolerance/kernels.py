@@ -21,7 +21,7 @@ import numpy as np
 
 from .jit import HAVE_NUMBA, njit, prange, resolve_backend
 
-from .kernelgen import quantisation_errors, specialised_kernel
+from .kernelgen import grid_kernel, quantisation_errors, specialised_kernel
 from .transforms import rot_x
 
 GROUP = 256          # robots per partial sum; equals propagate.SUM_BLOCK
@@ -194,6 +194,32 @@ class ChainKernel:
             v = (R[..., :, 0] * v[..., None, 0] + R[..., :, 1] * v[..., None, 1]
                  + R[..., :, 2] * v[..., None, 2]) + t
         return v
+
+    def grid_poses(self, q, deltas, poses: bool = True):
+        """Tool poses (S, P, 4, 4), or with poses=False tool positions
+        (S, P, 3) [m], of S robots at shared configurations q (P, n) or at
+        their own, q (S, P, n): the compiled chain (numba backend only). A
+        robot's result does not depend on the robots sharing the call."""
+        if self.backend != "numba":
+            raise ValueError("grid_poses runs on the numba backend")
+        from .jit import over_rows
+        deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
+        S = deltas.shape[0]
+        q = np.asarray(q, dtype=float)
+        cs, sn, lin = (a.reshape(-1, q.shape[-2], self.n_joints) for a in self.pose_data(
+            q.reshape(-1, self.n_joints)))
+        P = cs.shape[1]
+        C = self.coefficients(deltas, reuse=False)
+        out = np.empty((S, P, 16 if poses else 3))
+        rows = max(1, 16384 // (TILE * P))
+        fn = grid_kernel(self.types, TILE, poses) if self.specialise and cs.shape[0] == 1 \
+            else None
+        if fn is not None:
+            over_rows(fn, C.shape[0], C, cs, sn, lin, S, out, min_rows=rows)
+        else:
+            over_rows(_grid_poses_rows_nb, C.shape[0], C, cs, sn, lin, self.prismatic, S,
+                      bool(poses), out, min_rows=rows)
+        return out.reshape(S, P, 4, 4) if poses else out
 
     def positions(self, q, deltas):
         """Tool positions (S, P, 3) [m] through the kernel's factorisation."""
@@ -435,6 +461,85 @@ if HAVE_NUMBA:
                         metric[t * TILE + l] = np.sqrt(acc[l] / P)
             for p in range(P):
                 mx[g, p] = np.sqrt(mx[g, p])
+
+
+    @njit(cache=True, nogil=True, fastmath={"contract"})
+    def _grid_poses_rows_nb(a, b, C, cs, sn, lin, prismatic, S, rot, out):
+        """Tool positions out (S, P, 3), or with rot the poses out (S, P, 16)
+        (4×4 row-major), of the robots of tiles a … b−1 at P poses, shared
+        (cs (1, P, n)) or per robot (cs (S, P, n)): the chain from the tool
+        backwards as in `_chain_stats_nb`, the rotation's columns carried like
+        the point."""
+        n = C.shape[1] - 1
+        P = cs.shape[1]
+        shared = cs.shape[0] == 1
+        v = np.empty((12, TILE))        # t, then the columns of R
+        cl = np.empty(TILE)
+        sl = np.empty(TILE)
+        zl = np.empty(TILE)
+        nv = 12 if rot else 3
+        for t in range(a, b):
+            valid = min(TILE, S - t * TILE)
+            for p in range(P):
+                for l in range(TILE):
+                    v[0, l] = C[t, n, 9, l]
+                    v[1, l] = C[t, n, 10, l]
+                    v[2, l] = C[t, n, 11, l]
+                if rot:
+                    for c in range(3):
+                        for r in range(3):
+                            for l in range(TILE):
+                                v[3 + 3 * c + r, l] = C[t, n, 3 * r + c, l]
+                for i in range(n - 1, -1, -1):
+                    if shared:
+                        for l in range(TILE):
+                            cl[l] = cs[0, p, i]
+                            sl[l] = sn[0, p, i]
+                            zl[l] = lin[0, p, i]
+                    else:
+                        for l in range(TILE):
+                            s = min(t * TILE + l, S - 1)
+                            cl[l] = cs[s, p, i]
+                            sl[l] = sn[s, p, i]
+                            zl[l] = lin[s, p, i]
+                    if prismatic[i]:
+                        for l in range(TILE):
+                            v[2, l] += zl[l]
+                            sl[l] = 0.0
+                            cl[l] = 1.0
+                    # Z_i, then M'_i: on the point, then on the columns of R
+                    for l in range(TILE):
+                        x0, y0, z = v[0, l], v[1, l], v[2, l]
+                        x = cl[l] * x0 - sl[l] * y0
+                        y = sl[l] * x0 + cl[l] * y0
+                        v[0, l] = C[t, i, 0, l] * x + C[t, i, 1, l] * y + C[t, i, 2, l] * z \
+                            + C[t, i, 9, l]
+                        v[1, l] = C[t, i, 3, l] * x + C[t, i, 4, l] * y + C[t, i, 5, l] * z \
+                            + C[t, i, 10, l]
+                        v[2, l] = C[t, i, 6, l] * x + C[t, i, 7, l] * y + C[t, i, 8, l] * z \
+                            + C[t, i, 11, l]
+                    for k in range(3, nv, 3):
+                        for l in range(TILE):
+                            x0, y0, z = v[k, l], v[k + 1, l], v[k + 2, l]
+                            x = cl[l] * x0 - sl[l] * y0
+                            y = sl[l] * x0 + cl[l] * y0
+                            v[k, l] = C[t, i, 0, l] * x + C[t, i, 1, l] * y + C[t, i, 2, l] * z
+                            v[k + 1, l] = C[t, i, 3, l] * x + C[t, i, 4, l] * y \
+                                + C[t, i, 5, l] * z
+                            v[k + 2, l] = C[t, i, 6, l] * x + C[t, i, 7, l] * y \
+                                + C[t, i, 8, l] * z
+                for l in range(valid):
+                    s = t * TILE + l
+                    if rot:
+                        for r in range(3):
+                            for c in range(3):
+                                out[s, p, 4 * r + c] = v[3 + 3 * c + r, l]
+                            out[s, p, 4 * r + 3] = v[r, l]
+                            out[s, p, 12 + r] = 0.0
+                        out[s, p, 15] = 1.0
+                    else:
+                        for r in range(3):
+                            out[s, p, r] = v[r, l]
 
 
 class LinearisedKernel:

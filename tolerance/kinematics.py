@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .jit import HAVE_NUMBA
 from .transforms import (PARAM_KINDS, axis_rotation, error_transform, homogeneous,
                          pose_from_xyz_rpy, rot_x, rot_y, rot_z, shape_transform, trans)
 from .urdf import read_urdf_chain
@@ -23,6 +24,10 @@ __all__ = ["KinematicModel", "pose_from_xyz_rpy", "PARAM_KINDS"]
 
 JOINT_TYPES = ("revolute", "continuous", "prismatic")
 _EX, _EY, _EZ = np.eye(3)
+# Robot-poses from which tool_pose, tool_position and error_jacobian run the
+# compiled chain (when numba imports): the problem decides, never a cache.
+COMPILED_MIN = 4096
+BACKENDS = ("numpy", "numba")
 
 
 def _as_pose(T, what):
@@ -45,6 +50,24 @@ def _dh_table(d, a, alpha, offset, joint_types):
     joint_types = list(joint_types or ["revolute"] * n)
     pris = np.array([t == "prismatic" for t in joint_types], dtype=bool)
     return d, a, alpha, offset, joint_types, pris
+
+
+def _grid(q, deltas):
+    """The broadcast batch of (q, δ) as S robots × P poses: the leading axes
+    along which δ varies are the robots, the trailing ones along which it does
+    not are the poses. Returns (batch shape, δ (S, n_params), q (P, n) when
+    shared by the robots or (S, P, n))."""
+    B = np.broadcast_shapes(q.shape[:-1], deltas.shape[:-1])
+    db = np.broadcast_to(deltas, B + deltas.shape[-1:])
+    qb = np.broadcast_to(q, B + q.shape[-1:])
+    k = len(B)
+    while k and (B[k - 1] == 1 or db.strides[k - 1] == 0):
+        k -= 1
+    S = int(np.prod(B[:k], dtype=np.int64))
+    d2 = db[(slice(None),) * k + (0,) * (len(B) - k)].reshape(S, -1)
+    if all(B[j] == 1 or qb.strides[j] == 0 for j in range(k)):
+        return B, d2, qb[(0,) * k].reshape(-1, q.shape[-1])
+    return B, d2, qb.reshape(S, -1, q.shape[-1])
 
 
 def _cross(a, b):
@@ -261,9 +284,38 @@ class KinematicModel:
                                               + (self.n_joints + 1, 6))
         return self.shapes @ error_transform(d)
 
-    def tool_pose(self, q, deltas=None):
-        """T_base_tool, shape (..., 4, 4); q (..., n) [rad, m], deltas (..., n_params)."""
+    def _compiled(self, q, deltas, backend):
+        """(batch shape, δ (S, n_params), q) when the compiled chain is to run."""
+        if backend not in (None, *BACKENDS):
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if backend == "numpy" or not HAVE_NUMBA:
+            if backend == "numba":
+                raise ValueError("backend 'numba' requested but numba is not importable")
+            return None
+        size = int(np.prod(np.broadcast_shapes(q.shape[:-1], deltas.shape[:-1]), dtype=np.int64))
+        if backend is None and size < COMPILED_MIN:
+            return None
+        return _grid(q, deltas)
+
+    def _grid_poses(self, q, deltas, backend, poses):
+        grid = self._compiled(q, deltas, backend)
+        if grid is None:
+            return None
+        from .kernels import ChainKernel
+        B, d2, qq = grid
+        out = ChainKernel(self, backend="numba").grid_poses(qq, d2, poses)
+        return out.reshape(B + out.shape[2:])
+
+    def tool_pose(self, q, deltas=None, *, backend=None):
+        """T_base_tool, shape (..., 4, 4); q (..., n) [rad, m], deltas (..., n_params).
+
+        backend : None (the compiled chain from COMPILED_MIN robot-poses on,
+            where numba imports; numpy below), "numpy" (the reference) or "numba".
+        """
         q = self._check_q(q)
+        fast = self._grid_poses(q, self._check_deltas(deltas), backend, True)
+        if fast is not None:
+            return fast
         M = self.link_transforms(deltas)
         J = self.joint_transforms(q)
         T = M[..., 0, :, :]
@@ -271,9 +323,14 @@ class KinematicModel:
             T = T @ J[..., i, :, :] @ M[..., i + 1, :, :]
         return T
 
-    def tool_position(self, q, deltas=None):
-        """Tool point in the mounting frame, shape (..., 3) [m]."""
-        return self.tool_pose(q, deltas)[..., :3, 3]
+    def tool_position(self, q, deltas=None, *, backend=None):
+        """Tool point in the mounting frame, shape (..., 3) [m] (backend as
+        in `tool_pose`)."""
+        q = self._check_q(q)
+        fast = self._grid_poses(q, self._check_deltas(deltas), backend, False)
+        if fast is not None:
+            return fast
+        return self.tool_pose(q, deltas, backend="numpy")[..., :3, 3]
 
     def _frames(self, q, deltas):
         """F_i (pose of the end of As_i, before E_i), the tool pose, and E's factors."""
@@ -293,17 +350,24 @@ class KinematicModel:
                 T = T @ J[..., i, :, :]
         return F, T, d, Rx, Ry
 
-    def error_jacobian(self, q, deltas=None, pose=False):
+    def error_jacobian(self, q, deltas=None, pose=False, *, backend=None):
         """∂p/∂δ at δ (exact at any δ, not only at 0), in the mounting frame.
 
         q : (..., n) [rad, m]; deltas : (..., n_params) or None (δ = 0).
         Returns (..., 3, n_params) [m/rad | m/m]; with pose=True (..., 6, n_params):
         rows 3–5 are the base-frame rotation ω_k with ∂R/∂δ_k · Rᵀ = [ω_k]×.
+        backend as in `tool_pose` (compiled: `chain.chain_with_jacobians`).
 
         With p = p_F + R_F (t + Rx Ry Rz r) and w = Rx Ry Rz r = R_Fᵀ(p − p_F) − t:
         ∂p/∂t = R_F, ∂p/∂α = R_F (e_x × w), ∂p/∂β = R_F Rx (e_y × Rxᵀ w),
         ∂p/∂γ = R_F Rx Ry (e_z × (Rx Ry)ᵀ w).
         """
+        grid = self._compiled(self._check_q(q), self._check_deltas(deltas), backend)
+        if grid is not None:
+            from .chain import chain_with_jacobians
+            B, d2, qq = grid
+            Jd = chain_with_jacobians(self, qq, d2, pose=pose)[2]
+            return Jd.reshape(B + Jd.shape[-2:])
         F, T, d, Rx, Ry = self._frames(q, deltas)
         p = T[..., :3, 3]
         batch = np.broadcast_shapes(p.shape[:-1], d.shape[:-2])
