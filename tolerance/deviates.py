@@ -28,7 +28,7 @@ import operator
 
 import numpy as np
 
-from .jit import HAVE_NUMBA, njit, prange, resolve_backend
+from .jit import HAVE_NUMBA, njit, over_rows, resolve_backend
 
 R = 3.6541528853610088          # start of the normal tail (256 layers)
 V_PUBLISHED = 4.92867323399e-3  # area per layer as usually quoted for R
@@ -126,7 +126,7 @@ def normals(key: int, start: int, stop: int, n: int, *, backend: str | None = No
     if out.size:
         flat = out.reshape(-1)
         if backend == "numba":
-            _normals_nb(base, flat, _KI_S, WI, FI)
+            over_rows(_normals_nb, -(-flat.size // BLOCK), base, flat, _KI_S, WI, FI, min_rows=8)
         else:
             _normals_np(base, flat)
     return out
@@ -142,7 +142,7 @@ def uniforms(key: int, start: int, stop: int, n: int, *, backend: str | None = N
     if out.size:
         flat = out.reshape(-1)
         if backend == "numba":
-            _uniforms_nb(base, flat)
+            over_rows(_uniforms_nb, -(-flat.size // BLOCK), base, flat, min_rows=8)
         else:
             _uniforms_np(base, flat)
     return out
@@ -300,16 +300,16 @@ if HAVE_NUMBA:
             s += _G
             r = _mix_nb(s)
 
-    @njit(cache=True, parallel=True, nogil=True)
-    def _normals_nb(base, flat, ki, wi, fi):
+    @njit(cache=True, nogil=True)
+    def _normals_nb(b0, b1, base, flat, ki, wi, fi):
         """Fill flat[f] with the normal of word mix(base + (f + 1)·γ): rows
-        are contiguous, so blocks of BLOCK elements of the flattened output,
-        spread over the threads, are runs of rows. One scalar pass
+        are contiguous, so blocks b0 … b1−1 of BLOCK elements of the flattened
+        output (spread over a thread pool by `over_rows`) are runs of rows. One scalar pass
         with a branch to the rejection path: a vectorised pass that marks
         rejections and a second pass for them measured slower (the gathers
         and the re-scan cost more than the well-predicted branch)."""
         size = flat.size
-        for b in prange((size + BLOCK - 1) // BLOCK):
+        for b in range(b0, b1):
             lo = b * BLOCK
             c = base + np.uint64(lo) * _G
             for f in range(lo, min(lo + BLOCK, size)):
@@ -325,10 +325,10 @@ if HAVE_NUMBA:
                 else:
                     flat[f] = _rejected_nb(w, ki, wi, fi)
 
-    @njit(cache=True, parallel=True, nogil=True)
-    def _uniforms_nb(base, flat):
+    @njit(cache=True, nogil=True)
+    def _uniforms_nb(b0, b1, base, flat):
         size = flat.size
-        for b in prange((size + BLOCK - 1) // BLOCK):
+        for b in range(b0, b1):
             lo = b * BLOCK
             hi = min(lo + BLOCK, size)
             for f in range(lo, hi):

@@ -41,22 +41,44 @@ def threads() -> int:
     return max(1, os.cpu_count() or 1)
 
 
+_WORKER = None
+
+
+def _mark_worker():
+    _WORKER.flag = True
+
+
+def pool():
+    """The shared thread pool (`threads()` workers) of the serial kernels."""
+    global _POOL, _WORKER
+    k = threads()
+    if _POOL is None or _POOL._max_workers < k:
+        import threading
+        from concurrent.futures import ThreadPoolExecutor
+        _WORKER = _WORKER or threading.local()
+        _POOL = ThreadPoolExecutor(max_workers=k, thread_name_prefix="tolerance-rows",
+                                   initializer=_mark_worker)
+    return _POOL
+
+
+def in_pool() -> bool:
+    """True in a worker of `pool()` (which then runs nested work inline:
+    waiting there for queued tasks could block every worker)."""
+    return _WORKER is not None and getattr(_WORKER, "flag", False)
+
+
 def over_rows(kernel, n_rows: int, *args, min_rows: int = 256) -> None:
     """Call ``kernel(a, b, *args)`` on consecutive row ranges covering
     0 … n_rows−1, spread over a thread pool (the kernels are serial and
     release the GIL). Each row is computed by the same code whatever the
     ranges, so results do not depend on the number of threads."""
-    global _POOL
     k = min(threads(), max(1, n_rows // min_rows))
-    if k <= 1:
+    if k <= 1 or in_pool():
         kernel(0, n_rows, *args)
         return
-    if _POOL is None or _POOL._max_workers < k:
-        from concurrent.futures import ThreadPoolExecutor
-        _POOL = ThreadPoolExecutor(max_workers=k, thread_name_prefix="tolerance-rows")
     # a few ranges per thread: a loaded core then does less of the work
     bounds = np.linspace(0, n_rows, 4 * k + 1).astype(int)
-    futures = [_POOL.submit(kernel, int(a), int(b), *args)
+    futures = [pool().submit(kernel, int(a), int(b), *args)
                for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
     for f in futures:
         f.result()

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-_VERSION = "5"
+_VERSION = "6"
 
 
 def _cache_dir() -> Path:
@@ -41,16 +41,19 @@ def kernel_source(types: str, tile: int, group: int, tilt: bool = False,
     L = []
     w = L.append
     w("import numpy as np")
-    w("from numba import njit, prange")
+    w("from numba import njit")
     w("")
-    w("@njit(cache=True, parallel=True, nogil=True, fastmath={'contract'})")
-    w("def chain_stats(C, cs, sn, lin, p0, code, S, store, metric, norms, s1, s2, s4, mx,")
-    w("                RT, res, key, robot0):")
+    # Serial over groups g0 … g1−1 and `nogil`: a thread pool spreads the
+    # groups (a loaded core takes fewer), instead of a parallel region whose
+    # barrier waits for the slowest thread at every call.
+    w("@njit(cache=True, nogil=True, fastmath={'contract'})")
+    w("def chain_stats(g0, g1, C, cs, sn, lin, p0, code, S, store, metric, norms, s1, s2, s4,")
+    w("                mx, RT, res, key, robot0):")
     w(f"    TILE = {tile}")
     w(f"    tpg = {group // tile}")
     w("    n_tiles = C.shape[0]")
     w("    P = cs.shape[0]")
-    w("    for g in prange(s1.shape[0]):")
+    w("    for g in range(g0, g1):")
     # One buffer for the results of a tile: with a single output array LLVM
     # needs one runtime alias check against C and vectorises the chain loop
     # (with four it gives up and runs it scalar).

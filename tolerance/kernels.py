@@ -14,12 +14,13 @@ formed in one fixed order, so results do not depend on chunking or threads.
 """
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 
-from .jit import HAVE_NUMBA, njit, prange, resolve_backend
+from .jit import HAVE_NUMBA, njit, over_rows, prange, resolve_backend
 
 from .kernelgen import grid_kernel, quantisation_errors, specialised_kernel
 from .transforms import rot_x
@@ -27,6 +28,7 @@ from .transforms import rot_x
 GROUP = 256          # robots per partial sum; equals propagate.SUM_BLOCK
 TILE = 32            # robots per tile: one tile's coefficients stay in L1
 METRIC_CODES = {"max": 0, "rms": 1, "p95": 2, "none": 3}
+_ROWS_PER_TASK = 1 << 16   # robot-poses below which a range is not split off to a thread
 
 
 
@@ -82,7 +84,7 @@ class ChainKernel:
     def _buffer(self, name, shape):
         """A scratch array kept for the next call of the same shape (the
         coefficients returned are valid until then)."""
-        key = (name, tuple(shape))
+        key = (name, tuple(shape), threading.get_ident())     # chunks run on several threads
         buf = self._buffers.get(key)
         if buf is None:
             if len(self._buffers) > 16:      # chunk sizes vary little: keep it bounded
@@ -105,7 +107,8 @@ class ChainKernel:
             # cost more in page faults than the arithmetic that fills them.
             C = self._buffer("C", (n_tiles, self.n_joints + 1, 12, TILE)) if reuse else \
                 np.empty((n_tiles, self.n_joints + 1, 12, TILE))
-            _coefficients_nb(np.ascontiguousarray(deltas), self.pre, self.post, C)
+            over_rows(_coefficients_nb, n_tiles, np.ascontiguousarray(deltas), self.pre,
+                      self.post, C, min_rows=64)
             return C
         padded = np.zeros((n_tiles * TILE, self.n_params))
         padded[:S] = deltas
@@ -159,10 +162,10 @@ class ChainKernel:
                 RT = effects.tilt.reshape(P, 9) if tilt else np.eye(3).reshape(1, 9)
                 res = effects.resolution if quant else np.zeros(self.n_joints)
                 key = np.uint64(effects.key if effects is not None else 0)
-                fn(C, cs, sn, lin, p0, code, S, store,
-                   out.metric, out.norms, out.s1, out.s2, out.s4, out.mx,
-                   np.ascontiguousarray(RT), np.ascontiguousarray(res, dtype=float), key,
-                   int(robot0))
+                over_rows(fn, G, C, cs, sn, lin, p0, code, S, store,
+                          out.metric, out.norms, out.s1, out.s2, out.s4, out.mx,
+                          np.ascontiguousarray(RT), np.ascontiguousarray(res, dtype=float), key,
+                          int(robot0), min_rows=max(1, _ROWS_PER_TASK // (GROUP * P)))
                 return out
             if effects is None:
                 _chain_stats_nb(C, cs, sn, lin, self.prismatic, p0, code, S, store,
@@ -202,7 +205,6 @@ class ChainKernel:
         robot's result does not depend on the robots sharing the call."""
         if self.backend != "numba":
             raise ValueError("grid_poses runs on the numba backend")
-        from .jit import over_rows
         deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
         S = deltas.shape[0]
         q = np.asarray(q, dtype=float)
@@ -347,14 +349,14 @@ if HAVE_NUMBA:
                 s[i] = np.sin(x[i])
                 c[i] = np.cos(x[i])
 
-    @njit(cache=True, parallel=True, nogil=True, fastmath={"contract"})
-    def _coefficients_nb(deltas, pre, post, C):
-        """M'_i = pre_i·E(δ_i)·post_i of every robot, tile by tile; rows past
-        the last robot get δ = 0. sin/cos of the error angles as in
+    @njit(cache=True, nogil=True, fastmath={"contract"})
+    def _coefficients_nb(a, b, deltas, pre, post, C):
+        """M'_i = pre_i·E(δ_i)·post_i of the robots of tiles a … b−1; rows
+        past the last robot get δ = 0. sin/cos of the error angles as in
         `_small_sincos_nb`, lane by lane so that the loop vectorises."""
         S = deltas.shape[0]
         n1 = pre.shape[0]
-        for t in prange(C.shape[0]):
+        for t in range(a, b):
             ang = np.zeros((3, TILE))
             tr = np.zeros((3, TILE))
             cs = np.empty((3, TILE))

@@ -8,11 +8,13 @@ order at the end, so every figure is identical whatever the chunk size.
 """
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
 
+from .jit import in_pool, pool, threads
 from .kernels import GROUP, ChainKernel, LinearisedKernel
 from .linear import LinearResult, linear_propagation
 from .sampling import ROBOT_RNG, Stream, draw_inputs
@@ -152,8 +154,9 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
         chunks = _distributed_chunks(client, model, tolerances, poses, seed, samples, chunk,
                                      metric, effects, backend, starts)
     else:
-        chunks = (evaluate_chunk(model, tolerances, poses, seed, start, min(samples, start + chunk),
-                                 metric, effects, kernel=kernel) for start in starts)
+        chunks = _local_chunks(lambda start: evaluate_chunk(
+            model, tolerances, poses, seed, start, min(samples, start + chunk), metric, effects,
+            kernel=kernel), starts, pooled=isinstance(kernel, ChainKernel))
     for start, st in zip(starts, chunks):
         stop = min(samples, start + chunk)
         metric_all[start:stop] = st.metric
@@ -178,6 +181,28 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
         pose_map=PoseMap(poses, mean_err, ms, se, mx),
         analytic=linear_propagation(model, tolerances, poses, effects=effects),
         seed=int(seed), n_samples=int(samples), chunk=chunk, extras=checked)
+
+
+def _local_chunks(run, starts, *, pooled):
+    """run(start) for every chunk, in order. Pooled: whole chunks (draw,
+    coefficients, kernel) on the threads of `jit.pool`, a few ahead of the
+    one gathered, so that one join per chunk remains instead of one per
+    stage, and a loaded core takes fewer chunks; each chunk's figures are
+    those of a serial run, so nothing depends on which thread ran it."""
+    if not pooled or threads() < 2 or in_pool() or len(starts) < 2:
+        yield from (run(s) for s in starts)
+        return
+    ex, ahead, futures = pool(), 2 * threads(), deque()
+    try:
+        for s in starts:
+            futures.append(ex.submit(run, s))
+            if len(futures) > ahead:
+                yield futures.popleft().result()
+        while futures:
+            yield futures.popleft().result()
+    finally:
+        for f in futures:
+            f.cancel()
 
 
 def evaluate_chunk(model, tolerances, poses, seed, start, stop, metric, effects=None,
