@@ -32,6 +32,8 @@ class Identified:
     compliance_joints: tuple          # joint names
     covariance: np.ndarray            # (N, N) over [δ, c] [SI]
     measurements_sha256: str
+    source: dict = None               # where it came from: the file's sha256, the
+                                      # measurements, their residual and validation (mm)
 
 
 def load_identified(path, design) -> Identified:
@@ -71,8 +73,18 @@ def load_identified(path, design) -> Identified:
     bad = [j for j in joints if j not in design.model.joint_names]
     if bad:
         raise IdentifiedError(f"{path}: compliance of unknown joint(s) {', '.join(bad)}")
-    return Identified(path, delta, comp, joints, cov,
-                      str(doc.get("measurements", {}).get("sha256", "")))
+    import hashlib
+    meas = doc.get("measurements") or {}
+    val = doc.get("validation") or {}
+    source = {"sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+              "measurements_file": str(meas.get("file", "")),
+              "identified_against": str(dd.get("file", "")),
+              "residual_rms_mm": doc.get("residual_rms_mm"),
+              "validation": {k: val[k] for k in ("method", "configurations", "rms_mm", "metric",
+                                                 "metric_mm", "spec_mm", "verdict") if k in val},
+              "parameters": len(doc.get("parameters") or {}),
+              "compliances": list(joints)}
+    return Identified(path, delta, comp, joints, cov, str(meas.get("sha256", "")), source)
 
 
 def calibrated_positions(design, ident: Identified, q, *, gravity=None):

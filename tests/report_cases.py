@@ -1,7 +1,8 @@
 """Every kind of report built once per test session from the shipped examples
 (small populations): the forward mode with Sobol indices, the simulated
 calibration with a study and the inverse mode, the as-built check of the
-example fleet, one robot calibrated from its measurement file, and a batch
+example fleet, one robot calibrated from its measurement file and that robot
+over the workspace from its identified parameters (`analyse --identified`), and a batch
 check against a baseline that one design regresses from."""
 from __future__ import annotations
 
@@ -57,11 +58,19 @@ def report_cases(tmp_path_factory) -> dict:
     out = {"json": d / "robot.json", "html": d / "robot.html"}
     out["args"] = ["calibrate", EX / "puma560.yaml", "--measurements",
                    mdir / "robot.csv", "--validate", mdir / "held_out.csv",
-                   "--export-urdf", d / "robot.urdf", "--json", out["json"], "--html", out["html"],
-                   "--quiet"]
+                   "--export-urdf", d / "robot.urdf", "--export-parameters", d / "identified.yaml",
+                   "--json", out["json"], "--html", out["html"], "--quiet"]
     out["exit"] = _run(out["args"])
     out["data"] = json.loads(out["json"].read_text())
     _CASES["measured-robot"] = out
+    # that robot over the design's workspace, from its identified parameters
+    out = {"json": d / "calibrated.json", "html": d / "calibrated.html",
+           "identified": d / "identified.yaml"}
+    out["args"] = ["analyse", EX / "puma560.yaml", "--identified", out["identified"],
+                   "--json", out["json"], "--html", out["html"], "--quiet"]
+    out["exit"] = _run(out["args"])
+    out["data"] = json.loads(out["json"].read_text())
+    _CASES["calibrated-robot"] = out
     # a batch check whose baseline had ur5's P99.73 20 % lower: a regression to show
     # (4,000 robots: enough for both designs' yield of 1.0 to show 99.73 %, so
     # that they pass but for the regression; 200 could not show it)

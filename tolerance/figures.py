@@ -141,9 +141,9 @@ def distribution(series, fid: str, spec_mm=None, xlabel="robot metric [mm]") -> 
 
 
 # -- workspace -----------------------------------------------------------------------------
-def workspace_map(tool_mm, rms_mm, fid: str) -> str:
-    """RMS error over the robots at each pose, placed at the pose's reach
-    (distance from the first joint's axis, the mounting z axis) and height."""
+def workspace_map(tool_mm, rms_mm, fid: str, label="RMS position error [mm]") -> str:
+    """A value at each pose (by default the RMS error over the robots), placed
+    at the pose's reach (distance from the mounting z axis) and height."""
     T = np.asarray(tool_mm, dtype=float)
     v = np.asarray(rms_mm, dtype=float)
     reach = np.hypot(T[:, 0], T[:, 1])
@@ -151,7 +151,7 @@ def workspace_map(tool_mm, rms_mm, fid: str) -> str:
     order = np.argsort(v)                      # the worst poses drawn last, on top
     sc = ax.scatter(reach[order], T[order, 2], c=v[order], cmap="viridis", s=14)
     cb = fig.colorbar(sc, ax=ax)
-    cb.set_label("RMS position error [mm]")
+    cb.set_label(label)
     ax.set_xlabel("reach: distance from the mounting z axis [mm]")
     ax.set_ylabel("height z [mm]")
     ax.set_aspect("equal", adjustable="datalim")
@@ -170,6 +170,26 @@ def per_pose(mc_rms, an_rms, mx, fid: str) -> str:
     ax.plot(x, an[order], "--", color=ORANGE, label="RMS, first order")
     ax.set_xlabel("workspace pose (sorted by Monte-Carlo RMS)")
     ax.set_ylabel("position error [mm]")
+    ax.legend(loc="upper left")
+    fig.tight_layout()
+    return to_svg(fig, fid)
+
+
+def error_with_band(values_mm, std_mm, fid: str, spec_mm=None, k: float = 1.96,
+                    ylabel="position error [mm]") -> str:
+    """One robot's error at each pose, sorted, with its ±k·std band (the
+    uncertainty of the model that predicts it) and the spec line."""
+    v, s = np.asarray(values_mm, dtype=float), np.asarray(std_mm, dtype=float)
+    order = np.argsort(v, kind="stable")
+    x = np.arange(v.size)
+    fig, ax = _fig(2.6)
+    ax.fill_between(x, (v - k * s)[order], (v + k * s)[order], color=BLUE, alpha=0.25, lw=0,
+                    label=f"± {k:g} × prediction std")
+    ax.plot(x, v[order], "-", color=BLUE, label="deviation from the nominal model")
+    if spec_mm is not None:
+        ax.axhline(spec_mm, color=RED, ls="--", lw=1, label=f"spec {spec_mm:g} mm")
+    ax.set_xlabel("workspace pose (sorted by deviation)")
+    ax.set_ylabel(ylabel)
     ax.legend(loc="upper left")
     fig.tight_layout()
     return to_svg(fig, fid)

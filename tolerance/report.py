@@ -241,8 +241,8 @@ def _title(data: dict, kind: str) -> str:
     if kind == "check":
         return f"Design check — {len(data.get('designs', []))} designs"
     name = data.get("design", {}).get("name", "design")
-    return {"fleet": f"{name} — as built", "measured-robot": f"{name} — one robot calibrated"}\
-        .get(kind, name)
+    return {"fleet": f"{name} — as built", "measured-robot": f"{name} — one robot calibrated",
+            "calibrated-robot": f"{name} — one calibrated robot over the workspace"}.get(kind, name)
 
 
 def build_report(data: dict, generated_at: str) -> Report:
@@ -250,14 +250,16 @@ def build_report(data: dict, generated_at: str) -> Report:
     from . import report_calibration as cal
     from . import report_fleet as fleet
     from . import report_forward as fwd
+    from . import report_identified as ident
     kind = result_kind(data)
     builders = (fwd.capability_section, fwd.design_section, fwd.distribution_section,
                 fwd.workspace_section, fwd.contributors_section, cal.calibration_section,
-                cal.inverse_section, cal.one_robot_section, fleet.as_built_section,
-                fleet.check_section)
+                cal.inverse_section, cal.one_robot_section, ident.calibrated_robot_section,
+                fleet.as_built_section, fleet.check_section)
     sections = tuple(s for s in (b(data) for b in builders) if s is not None)
-    return Report(title=_title(data, kind), kind=kind, verdicts=tuple(fwd.verdicts(data)),
-                  key_facts=tuple(fwd.key_facts(data)), sections=sections,
+    return Report(title=_title(data, kind), kind=kind,
+                  verdicts=tuple(fwd.verdicts(data) + ident.verdicts(data)),
+                  key_facts=tuple(fwd.key_facts(data) + ident.key_facts(data)), sections=sections,
                   footer=tuple(footer_facts(data, generated_at)), generated_at=generated_at,
                   notes=tuple(data.get("notes", ())))
 

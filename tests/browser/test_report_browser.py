@@ -17,7 +17,7 @@ from report_cases import report_cases
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
          "--no-first-run"]
-KINDS = ("forward", "calibration", "fleet", "measured-robot", "check")
+KINDS = ("forward", "calibration", "fleet", "measured-robot", "calibrated-robot", "check")
 MM = 96 / 25.4                     # CSS px per mm
 A4_TEXT_PX = (210 - 2 * 12) * MM   # the print stylesheet's @page margins: 12 mm each side
 

@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 from tolerance.cli import app
 from tolerance.report import build_report, render_report
 
-KINDS = ("forward", "calibration", "fleet", "measured-robot", "check")
+KINDS = ("forward", "calibration", "fleet", "measured-robot", "calibrated-robot", "check")
 DATE = re.compile(r"\d{4}-\d\d-\d\d \d\d:\d\d UTC")
 
 
@@ -390,3 +390,51 @@ def test_check_chart_is_each_designs_change_against_its_baseline(cases):
     # the baseline had ur5's P99.73 lowered to 0.8 of the run's: the same run is 1/0.8 − 1 above it
     assert changes["ur5.yaml"][0] == pytest.approx(25.0, abs=1e-9) and changes["ur5.yaml"][1]
     assert changes["arm6_urdf.yaml"] == (pytest.approx(0.0, abs=1e-9), False)
+
+
+# -- one calibrated robot over the workspace (analyse --identified) -------------------------------
+def test_calibrated_robot_section_shows_the_jsons_numbers(cases):
+    import hashlib
+    case = cases["calibrated-robot"]
+    data, html = case["data"], case["html"].read_text()
+    assert _section_ids(html) == ["verdict", "calibrated-robot"]
+    p = parse(html)
+    assert p.figures == ["fig-cr-map", "fig-cr-std", "fig-cr-band"]
+    cr = data["calibrated_robot"]
+    dev = np.asarray(cr["deviation_from_nominal"]["per_pose_mm"])
+    std = np.asarray(cr["prediction_std"]["per_pose_mm"])
+    assert dev.size == std.size == cr["poses"] == len(cr["per_pose"]["q"])
+    # the identification it came from: the file's own sha256, computed here
+    assert hashlib.sha256(case["identified"].read_bytes()).hexdigest() in html
+    assert data["identified"]["measurements_file"].endswith("robot.csv")
+    assert data["identified"]["measurements_file"] in html
+    # the worst poses, found here by sorting the JSON's deviations independently
+    worst = np.argsort(-dev, kind="stable")[:10]
+    text = " ".join(t for t, _ in p.cells)
+    for i in worst:
+        assert " ".join(f"{v:.1f}" for v in cr["per_pose"]["q"][i]) in text
+        assert (f"{dev[i]:.3f}", json.dumps(float(dev[i]))) in p.cells
+        assert (f"{std[i]:.4f}", json.dumps(float(std[i]))) in p.cells
+    # the summary table: the JSON's figures against numpy's of the per-pose arrays
+    assert cr["deviation_from_nominal"]["max_mm"] == pytest.approx(dev.max())
+    assert cr["prediction_std"]["mean_mm"] == pytest.approx(std.mean())
+    for key in ("mean_mm", "max_mm", "metric_mm"):
+        v = cr["deviation_from_nominal"][key]
+        assert (f"{v:.3f}", json.dumps(v)) in p.cells
+    # the verdict's interval: ± 1.96 × the std at the pose of the largest deviation (max metric)
+    assert cr["metric"] == "max"
+    k = int(np.argmax(dev))
+    lo, hi = dev[k] - 1.96 * std[k], dev[k] + 1.96 * std[k]
+    spec = cr["deviation_from_nominal"]["spec_mm"]
+    status = "met" if hi <= spec else "not_met" if lo > spec else "not_shown"
+    assert f'<div class="verdict {status}">' in html
+    assert f"95 % interval {lo:.3f} … {hi:.3f} mm" in html
+    val = data["identified"]["validation"]
+    assert f'{val["metric_mm"]:.3f} mm at configurations the identification did not use' in html
+
+
+def test_calibrated_robot_tool_points_against_the_dh_closed_form(cases):
+    pp = cases["calibrated-robot"]["data"]["calibrated_robot"]["per_pose"]
+    assert pp["q_units"] == ["deg"] * 6
+    for i in (0, 31, len(pp["q"]) - 1):
+        np.testing.assert_allclose(pp["tool_mm"][i], _puma_chain(pp["q"][i])[1][:3], atol=1e-4)

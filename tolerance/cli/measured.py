@@ -76,7 +76,9 @@ def analyse_identified(design: Path, identified: Path, *, json_out, html_out=Non
     """`analyse --identified`: one calibrated robot over the design's workspace."""
     from calibration.identified import IdentifiedError, calibrated_workspace, load_identified
 
-    from ..analysis import SCHEMA_VERSION, design_poses
+    import numpy as np
+
+    from ..analysis import SCHEMA_VERSION, design_poses, joint_values_for_humans
     from ..schema import load_design
     from .summary import print_calibrated_robot
     check_outputs(json_out, html_out)
@@ -90,8 +92,14 @@ def analyse_identified(design: Path, identified: Path, *, json_out, html_out=Non
     data = {"schema_version": SCHEMA_VERSION, "tool_version": __version__,
             "kind": "calibrated-robot",
             "design": {"name": d.name, "file": str(d.path), "sha256": d.sha256},
-            "identified": {"file": str(identified), "measurements_sha256": ident.measurements_sha256},
+            "identified": {"file": str(identified), "measurements_sha256": ident.measurements_sha256,
+                           **(ident.source or {})},
             "calibrated_robot": res.to_dict(d.spec)}
+    # where each pose is, for the report's workspace figures (mm, deg)
+    q_h, q_units = joint_values_for_humans(d.model, poses)
+    data["calibrated_robot"]["per_pose"] = {
+        "q": np.round(q_h, 6).tolist(), "q_units": q_units,
+        "tool_mm": np.round(d.model.tool_position(poses) * 1e3, 6).tolist()}
     # the report renders what it knows of this kind (its own sections are the report's)
     _write_results(data, json_out, html_out)
     if not quiet:

@@ -24,9 +24,10 @@ def read_result(path: Path) -> dict:
     except json.JSONDecodeError as e:
         raise InputError(f"{path}: line {e.lineno}, column {e.colno}: not JSON ({e.msg})")
     if not isinstance(data, dict) or not ({"accuracy", "calibration", "as_built", "designs",
-                                           "allocation"} & set(data)):
+                                           "allocation", "allocation_at_edge",
+                                           "calibrated_robot"} & set(data)):
         raise InputError(f"{path}: not a tolerance result (no accuracy, calibration, as_built, "
-                         f"designs or allocation key)")
+                         f"designs, allocation or calibrated_robot key)")
     return data
 
 
