@@ -3,9 +3,12 @@ through the DevTools protocol (Playwright for Python, pointed at that
 executable; never a downloaded browser). One browser for the module.
 
 Each page: no console error, no network request, every figure drawn, a
-screenshot that is not blank; printed (print media at the A4 text width, the
-narrower of A4 and Letter) no element is wider than the page, and the
-browser's PDF of it comes out for both paper sizes. With CI set, a missing
+screenshot that is not blank. Printed on A4 and on Letter: under print media
+at that paper's text width no element is wider than the page, and the PDF
+the browser prints (read back with pypdf) has that paper's MediaBox, a page
+for the verdict and one more at least for each major section, every section
+title, every word the page shows (what falls beyond the page is not
+printed), and no text placed beyond the page's margins. With CI set, a missing
 Chromium or Playwright fails these tests instead of skipping them."""
 import io
 import os
@@ -19,7 +22,9 @@ FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-ne
          "--no-first-run"]
 KINDS = ("forward", "calibration", "fleet", "measured-robot", "calibrated-robot", "check")
 MM = 96 / 25.4                     # CSS px per mm
-A4_TEXT_PX = (210 - 2 * 12) * MM   # the print stylesheet's @page margins: 12 mm each side
+PT = 72 / 25.4                     # PDF points per mm
+PAPERS = {"A4": (210.0, 297.0), "Letter": (215.9, 279.4)}     # mm, ISO 216 and ANSI A
+MARGIN_MM = 12                     # the print stylesheet's @page margin left and right
 
 
 def _missing(why):
@@ -89,10 +94,12 @@ def test_report_in_chromium(browser, cases, kind, tmp_path):
     import numpy as np
     img = np.asarray(Image.open(io.BytesIO(shot)).convert("L"), dtype=float)
     assert img.shape[0] > 400 and (img < 200).mean() > 0.01 and img.std() > 10   # not blank
-    # print: nothing wider than the page
-    page.emulate_media(media="print")
-    page.set_viewport_size({"width": int(A4_TEXT_PX), "height": 1000})
-    too_wide = page.evaluate("""() => {
+    page.close()
+
+
+def _too_wide(page) -> list:
+    """Elements (outside the figures' insides) reaching past the viewport's width."""
+    return page.evaluate("""() => {
         const w = document.documentElement.clientWidth;
         const out = [];
         for (const e of document.body.querySelectorAll('*')) {
@@ -103,9 +110,104 @@ def test_report_in_chromium(browser, cases, kind, tmp_path):
         if (document.documentElement.scrollWidth > w + 1) out.push('page ' + document.documentElement.scrollWidth);
         return out;
     }""")
-    assert too_wide == []
-    for paper in ("A4", "Letter"):
-        pdf = page.pdf(format=paper)
-        assert pdf.startswith(b"%PDF") and pdf.count(b"/Type /Page") >= 2 or \
-            pdf.count(b"/Type/Page") >= 2
+
+
+def _pdf_pages(pdf: bytes) -> list:
+    """Each page of a PDF: (width, height) of its MediaBox [pt], its text, and
+    the origin (x, y) [pt] of every piece of text on it, in page space."""
+    import pypdf
+    out = []
+    for pg in pypdf.PdfReader(io.BytesIO(pdf)).pages:
+        box = pg.mediabox
+        origins = []
+
+        def visit(text, cm, tm, font, size):
+            if text.strip():          # the text matrix's origin through the current matrix
+                origins.append((tm[4] * cm[0] + tm[5] * cm[2] + cm[4],
+                                tm[4] * cm[1] + tm[5] * cm[3] + cm[5]))
+        text = pg.extract_text(visitor_text=visit)
+        out.append((float(box.width), float(box.height), text, origins))
+    return out
+
+
+def _outside(pages, paper) -> list:
+    """Text origins beyond the paper's left or right margin (1 mm of slack) or
+    off the page."""
+    w_mm, _ = PAPERS[paper]
+    lo, hi = (MARGIN_MM - 1) * PT, (w_mm - MARGIN_MM + 1) * PT
+    return [(k, round(x), round(y)) for k, (w, h, _, pts) in enumerate(pages)
+            for x, y in pts if not (lo <= x <= hi and 0 <= y <= h)]
+
+
+def _print(page, paper):
+    """The page under print media at the paper's text width: the elements too
+    wide, the PDF's pages, and the words the page shows that the PDF lacks (the
+    browser leaves out what falls beyond the page: a cut column's words)."""
+    import unicodedata
+    w_mm, _ = PAPERS[paper]
+    page.emulate_media(media="print")
+    page.set_viewport_size({"width": int((w_mm - 2 * MARGIN_MM) * MM), "height": 1000})
+    too_wide = _too_wide(page)
+    shown = page.evaluate("""() => {          // the words of every text node drawn
+        const out = [], walk = document.createTreeWalker(document.body, NodeFilter.SHOW_TEXT);
+        for (let n = walk.nextNode(); n; n = walk.nextNode()) {
+            const e = n.parentElement;
+            if (e.closest('script, style') || !e.checkVisibility()) continue;
+            const r = document.createRange();
+            r.selectNodeContents(n);
+            if (r.getClientRects().length) out.push(n.textContent);
+        }
+        return out.join(' ');
+    }""").split()
+    pages = _pdf_pages(page.pdf(format=paper))
+    printed = "".join(unicodedata.normalize("NFKC", t) for _, _, t, _ in pages)
+    printed = "".join(printed.split()).casefold()  # words broken over lines join again;
+    # a badge's words are printed in capitals (text-transform)
+    missing = sorted({w for w in shown if unicodedata.normalize("NFKC", w).casefold() not in printed})
+    return too_wide, pages, missing
+
+
+def _sections(html):
+    import re
+    return re.findall(r'<section id="[\w-]+"( class="major")?>\s*<h2>([^<]+)</h2>', html)
+
+
+@pytest.mark.parametrize("paper", PAPERS)
+@pytest.mark.parametrize("kind", KINDS)
+def test_report_printed_to_pdf(browser, cases, kind, paper):
+    import html as htmllib
+    case = cases[kind]
+    html = case["html"].read_text()
+    page = browser.new_page()
+    page.goto(case["html"].as_uri())
+    page.wait_for_load_state("load")
+    too_wide, pages, missing = _print(page, paper)
     page.close()
+    assert too_wide == [] and missing == []
+    w_mm, h_mm = PAPERS[paper]
+    assert len(pages) >= 1
+    for w, h, _, _ in pages:          # Chromium rounds the paper to 1/100 in: within 1 mm
+        assert w == pytest.approx(w_mm * PT, abs=PT) and h == pytest.approx(h_mm * PT, abs=PT)
+    sections = _sections(html)
+    majors = sum(1 for major, _ in sections if major)
+    assert len(pages) >= 1 + majors          # each major section starts a page
+    page_text = " ".join(" ".join(t.split()) for _, _, t, _ in pages)
+    for _, title in sections:                # every section is printed (ligatures aside)
+        words = [x for x in htmllib.unescape(title).split() if x.isalpha() and "f" not in x]
+        assert all(x in page_text for x in words), title
+    assert sum(len(pts) for *_, pts in pages) > 50
+    assert _outside(pages, paper) == []
+
+
+def test_the_pdf_check_sees_text_beyond_the_margin(browser, tmp_path):
+    """The print checks against a page made too wide on purpose: a line that
+    cannot wrap runs past the right margin, and its end is not in the PDF."""
+    f = tmp_path / "wide.html"
+    f.write_text("<!DOCTYPE html><html><head><style>@page { margin: 14mm 12mm; }</style></head>"
+                 "<body><p>fits</p><p style='white-space: nowrap'>"
+                 + " ".join(f"word{i}" for i in range(80)) + "</p></body></html>")
+    page = browser.new_page()
+    page.goto(f.as_uri())
+    too_wide, pages, missing = _print(page, "A4")
+    page.close()
+    assert too_wide and "word79" in missing and "word0" not in missing and "fits" not in missing
