@@ -522,20 +522,37 @@ def study_compliance(sim, validation, robots=STUDY_ROBOTS):
     return rows
 
 
-def study_region(sim, validation, robots=STUDY_ROBOTS):
-    """Calibrate in the measured region (or the middle half of every joint
-    range when the design names none) and validate over the whole workspace."""
+REGION_SHARES = (0.25, 0.5, 0.75)    # boxes of the region study: a share of each joint's range
+
+
+def study_region(sim, validation, robots=STUDY_ROBOTS, shares=REGION_SHARES):
+    """Calibrate in boxes of growing size and validate over the whole
+    workspace: boxes of each joint's range × share about the measured
+    region's centre (kept within the limits), the measured region itself (or
+    the middle half of every joint range when the design names none), and the
+    whole workspace. Each row says the box's share of the joint ranges (mean
+    over the joints), so the study is a curve."""
     base = sim.base_case()
     full = sim.design.workspace.limits
+    span = full[:, 1] - full[:, 0]
     region = base.region
     if np.allclose(region, full):
-        mid, half = full.mean(axis=1), 0.25 * (full[:, 1] - full[:, 0])
+        mid, half = full.mean(axis=1), 0.25 * span
         region = np.stack([mid - half, mid + half], axis=1)
+    centre = region.mean(axis=1)
+    boxes = []
+    for s in shares:
+        lo = np.clip(centre - 0.5 * s * span, full[:, 0], full[:, 1] - s * span)
+        boxes.append((f"{100 * s:g} % of each joint range", np.stack([lo, lo + s * span], axis=1)))
+    boxes = [(label, box) for label, box in boxes
+             if not np.allclose(box, region) and not np.allclose(box, full)]
+    boxes += [("limited region", region), ("whole workspace", full)]
+    share = lambda box: float(np.mean((box[:, 1] - box[:, 0]) / np.where(span > 0, span, 1.0)))
     rows = []
-    for label, box in (("whole workspace", full), ("limited region", region)):
+    for label, box in sorted(boxes, key=lambda b: share(b[1])):
         case = dataclasses.replace(base, region=box)
         r = sim.run(case, robots, validation)
-        rows.append({"calibrated_in": label, **_after_figures(r)})
+        rows.append({"calibrated_in": label, "range_share": share(box), **_after_figures(r)})
     return rows
 
 

@@ -1,6 +1,6 @@
 """Every kind of report built once per test session from the shipped examples
 (small populations): the forward mode with Sobol indices, the simulated
-calibration with a study and the inverse mode, the as-built check of the
+calibration with every study and the inverse mode, the as-built check of the
 example fleet, one robot calibrated from its measurement file and that robot
 over the workspace from its identified parameters (`analyse --identified`), and a batch
 check against a baseline that one design regresses from."""
@@ -36,7 +36,7 @@ def report_cases(tmp_path_factory) -> dict:
     runs = {
         "forward": ["analyse", EX / "puma560.yaml", "--samples", "256", "--sobol-n", "64",
                     "--json-robots", "--no-calibration"],
-        "calibration": ["calibrate", small, "--robots", "20", "--studies", "noise"],
+        "calibration": ["calibrate", small, "--robots", "20"],      # every study
         "fleet": ["asbuilt", EX / "puma560.yaml", EX / "puma560_end_of_line.csv"],
     }
     for kind, args in runs.items():

@@ -271,18 +271,49 @@ def hbars(labels, values, fid: str, xlabel: str, low=None, high=None, ref=None,
     return to_svg(fig, fid)
 
 
-def curves(series, fid: str, xlabel: str, ylabel: str, logx=False, ref=None) -> str:
-    """Lines (label, xs, ys) on one axis."""
+def curves(series, fid: str, xlabel: str, ylabel: str, logx=False, ref=None,
+           categories=None) -> str:
+    """Lines (label, xs, ys[, dashed[, colour]]) on one axis; with
+    `categories` the xs are their positions 0 … k−1, labelled by them."""
     fig, ax = _fig(2.6, w=5.0)
-    for k, (label, xs, ys) in enumerate(series):
-        ax.plot(xs, ys, "-o", ms=3, label=label, color=(BLUE, ORANGE, GREEN, GREY)[k % 4])
+    for k, (label, xs, ys, *style) in enumerate(series):
+        dashed = bool(style and style[0])
+        colour = style[1] if len(style) > 1 else (BLUE, ORANGE, GREEN, GREY)[k % 4]
+        ax.plot(xs, ys, "--o" if dashed else "-o", ms=3, label=label, color=colour,
+                alpha=0.6 if dashed else 1.0)
     if ref is not None:
         ax.axhline(ref, color=RED, ls="--", lw=1, label=f"promise {ref:g} mm")
-    if logx:
+    if logx and categories is None:
         ax.set_xscale("log")
+        xs = sorted({float(x) for _, x_, *_ in series for x in x_})
+        ax.set_xticks(xs, [f"{x:g}" for x in xs], minor=False)      # the studied values
+        ax.minorticks_off()
+    if categories is not None:
+        ax.set_xticks(range(len(categories)), list(categories), fontsize=6.5,
+                      rotation=15 if max(map(len, categories)) > 14 else 0)
+        ax.set_xlim(-0.4, len(categories) - 0.6)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.legend(loc="best")
+    ax.legend(loc="best", fontsize=6.5)
+    fig.tight_layout()
+    return to_svg(fig, fid)
+
+
+def index_panels(rows, indices, fid: str, ylabel: str, titles=None) -> str:
+    """One small panel per index: each row's value of it (x, log when it spans
+    a decade) against its `after_rms_mm` (y)."""
+    fig, axes = _fig(2.3, ncols=len(indices), sharey=True)
+    axes = np.atleast_1d(axes)
+    y = np.array([r["after_rms_mm"] for r in rows], dtype=float)
+    for ax, name in zip(axes, indices):
+        x = np.array([r[name] for r in rows], dtype=float)
+        ax.plot(x, y, "o", ms=3, color=BLUE)
+        if np.all(x > 0) and x.max() > 10 * x.min():
+            ax.set_xscale("log")
+        ax.set_xlabel(f"{name} [–]")
+        ax.set_title((titles or {}).get(name, name), fontsize=7)
+        ax.tick_params(axis="x", labelsize=6)
+    axes[0].set_ylabel(ylabel)
     fig.tight_layout()
     return to_svg(fig, fid)
 

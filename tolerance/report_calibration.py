@@ -3,6 +3,7 @@ studies, the inverse mode (what is left, what to buy, what to tighten, keep or
 loosen, the allocation) and one robot calibrated from its measurement file."""
 from __future__ import annotations
 
+import re
 from itertools import groupby
 from typing import Optional
 
@@ -12,9 +13,20 @@ from .report import (Cell, Details, Facts, Figure, Para, Row, Section, Table, al
                      fmt_mm_sig, fmt_pct, fmt_share, loosen_check_sentence,
                      ordered_recommendations)
 
-STUDY_AXES = {"measurements": ("measurements", "measurements per robot", True),
-              "noise": ("noise_mm", "instrument noise σ [mm]", True)}
-
+# a study's x axis: (its key, the axis label with its unit, scale to that unit, log)
+STUDY_AXES = {"measurements": ("measurements", "measurements per robot [count]", 1.0, True),
+              "noise": ("noise_mm", "instrument noise σ [mm]", 1.0, True),
+              "region": ("range_share", "calibrated region: share of each joint's range "
+                                        "(mean over the joints) [%]", 100.0, False)}
+STUDY_WHAT = {
+    "measurements": "random measurement sets of growing size",
+    "noise": "the same poses measured with the instrument's noise σ varied",
+    "region": "calibrated in boxes of growing size, validated over the whole workspace",
+    "selection": "the optimised pose set against a random set of the same size and region",
+    "compliance": "compliance left out, modelled but not identified, identified (the thesis' "
+                  "Table 1)"}
+FIGURE_WORDS = {"mean": ("mean", figures.BLUE), "rms": ("RMS", figures.ORANGE),
+                "max": ("max", figures.GREEN)}
 
 def _c(x, fmt=fmt_mm):
     return Cell(fmt(x), x)
@@ -75,32 +87,94 @@ def calibration_section(data: dict) -> Optional[Section]:
     return Section("calibration", "Simulated calibration", tuple(blocks))
 
 
+def _study_series(rows) -> list:
+    """(label, key, dashed, colour) of each error figure the rows hold: after
+    calibration solid, before dashed, one colour per figure."""
+    out = []
+    for when in ("after", "before"):
+        for fig, (word, colour) in FIGURE_WORDS.items():
+            key = f"{when}_{fig}_mm"
+            if all(isinstance(r.get(key), (int, float)) for r in rows):
+                out.append((f"{when}, {word}", key, when == "before", colour))
+    return out
+
+
+def _study_axis(name, rows):
+    """(xs, xlabel, log, categories) of a study: its numeric axis when the rows
+    have it, else the first column's values as categories."""
+    num = lambda k: all(isinstance(r.get(k), (int, float)) and not isinstance(r.get(k), bool)
+                        for r in rows)
+    if name in STUDY_AXES and num(STUDY_AXES[name][0]):
+        key, label, scale, log = STUDY_AXES[name]
+        return [scale * r[key] for r in rows], label, log, None
+    first = next(iter(rows[0]))
+    if num(first):
+        unit = "mm" if first.endswith("_mm") else "–"
+        return [r[first] for r in rows], f"{first.replace('_mm', '').replace('_', ' ')} [{unit}]", \
+            False, None
+    cats = [str(r[first]) for r in rows]
+    return list(range(len(rows))), first.replace("_", " "), False, cats
+
+
+def _observability(rows: dict) -> list:
+    corr = rows.get("spearman_vs_after_rms", {})
+    sets = rows.get("sets") or []
+    out = []
+    names = [k for k in corr if sets and all(isinstance(r.get(k), (int, float)) for r in sets)]
+    if names and all("after_rms_mm" in r for r in sets):
+        titles = {k: f"{k}: ρ = {corr[k]:+.2f}" if corr[k] is not None else f"{k}: ρ —"
+                  for k in names}
+        out.append(Figure("fig-study-observability", figures.index_panels(
+            sets, names, "fig-study-observability", "RMS after calibration [mm]", titles),
+            alt="Scatter of each random pose set's observability indices against the RMS error "
+                "after calibrating on it.",
+            caption=f"Study: observability — {len(sets)} random pose sets of the same size and "
+                    f"region: each index of the set (whitened, length-scaled stack, dimensionless) "
+                    f"against the RMS error after calibration; ρ: Spearman correlation (a good "
+                    f"predictor is strongly negative)."))
+    out.append(Para(f"Observability study over {len(sets)} random sets: Spearman correlation of "
+                    f"each index with the RMS after calibration — "
+                    + ", ".join(f"{k} {v:+.2f}" if v is not None else f"{k} —"
+                                for k, v in corr.items())
+                    + (f" ({rows['reading']})" if rows.get("reading") else "") + "."))
+    if sets:
+        keys = list(sets[0])
+        out.append(Details(f"The observability study's {len(sets)} pose sets", (Table(
+            "Study: observability (index values; RMS in mm)",
+            tuple(k.replace("_mm", " (mm)").replace("_", " ") for k in keys),
+            tuple(Row(tuple(_c(r[k], lambda v: f"{v:.4g}") if isinstance(r[k], float)
+                            else str(r[k]) for k in keys)) for r in sets), left=1),)))
+    return out
+
+
 def _studies(studies: dict, promise) -> list:
+    """Every study the result holds as a curve of the error after (and, where
+    the study has it, before) calibration against what the study varies,
+    with its table."""
     out = []
     for name, rows in studies.items():
-        if isinstance(rows, dict):            # observability: a correlation per index
-            corr = rows.get("spearman_vs_after_rms", {})
-            out.append(Para(f"Observability study over {len(rows.get('sets', []))} random sets: "
-                            f"Spearman correlation of each index with the RMS after calibration — "
-                            + ", ".join(f"{k} {v:+.2f}" if v is not None else f"{k} —"
-                                        for k, v in corr.items())
-                            + (f" ({rows['reading']})" if rows.get("reading") else "") + "."))
+        if isinstance(rows, dict):            # observability: indices of random sets
+            out.extend(_observability(rows))
             continue
         if not rows:
             continue
+        series = _study_series(rows)
+        fid = "fig-study-" + re.sub(r"[^\w-]", "-", name)
+        if series:
+            xs, xlabel, logx, cats = _study_axis(name, rows)
+            out.append(Figure(fid, figures.curves(
+                [(label, xs, [r[key] for r in rows], dashed, colour)
+                 for label, key, dashed, colour in series],
+                fid, xlabel, "position error [mm]", logx=logx,
+                ref=promise, categories=cats),
+                alt=f"Study of {name}: the position error after calibration against {xlabel}.",
+                caption=f"Study: {name} — " + STUDY_WHAT.get(name, f"varying {xlabel}")
+                        + f" ({len(rows)} cases): the position error (mean, RMS, max over the "
+                          f"robots and validation poses) after calibration"
+                        + (" (solid) and before (dashed)" if any(s[2] for s in series) else "")
+                        + (f"; dashed red: the promise {promise:g} mm" if promise is not None
+                           else "") + "."))
         keys = list(rows[0])
-        label = keys[0]
-        if name in STUDY_AXES and all(isinstance(r.get(label), (int, float)) for r in rows):
-            key, xlabel, logx = STUDY_AXES[name]
-            xs = [r[key] for r in rows]
-            out.append(Figure(f"fig-study-{name}", figures.curves(
-                [("mean", xs, [r["after_mean_mm"] for r in rows]),
-                 ("RMS", xs, [r["after_rms_mm"] for r in rows]),
-                 ("max", xs, [r["after_max_mm"] for r in rows])], f"fig-study-{name}",
-                xlabel, "error after calibration [mm]", logx=logx, ref=promise),
-                alt=f"Study of {name}: the error after calibration against {xlabel}.",
-                caption=f"Study: {name} — the position error after calibration (mean, RMS, max "
-                        f"over the robots and validation poses)."))
         title = ("Compliance: what identifying it buys (Table 1 of the thesis)" if name == "compliance"
                  else f"Study: {name}")
         out.append(Table(title + " (mm)", tuple(k.replace("_mm", " (mm)").replace("_", " ")

@@ -438,3 +438,47 @@ def test_calibrated_robot_tool_points_against_the_dh_closed_form(cases):
     assert pp["q_units"] == ["deg"] * 6
     for i in (0, 31, len(pp["q"]) - 1):
         np.testing.assert_allclose(pp["tool_mm"][i], _puma_chain(pp["q"][i])[1][:3], atol=1e-4)
+
+
+# -- the calibration studies as curves -----------------------------------------------------------
+def _svg_texts(html, fid):
+    start = html.index(f'<figure class="fig" id="{fid}"')
+    svg = html[start:html.index("</figure>", start)]
+    return [" ".join(t.split()) for t in re.findall(r"<text[^>]*>([^<]*)</text>", svg)]
+
+
+def test_every_calibration_study_is_a_curve_with_its_axis_units(cases):
+    case = cases["calibration"]
+    html, studies = case["html"].read_text(), case["data"]["calibration"]["studies"]
+    assert set(studies) == {"selection", "measurements", "noise", "compliance", "region",
+                            "observability"}
+    figs = parse(html).figures
+    units = {"measurements": "measurements per robot [count]", "noise": "instrument noise σ [mm]",
+             "region": "share of each joint's range (mean over the joints) [%]",
+             "observability": "O1 [–]"}
+    for name, rows in studies.items():
+        fid = f"fig-study-{name}"
+        assert fid in figs, name
+        texts = " | ".join(_svg_texts(html, fid))
+        assert "position error [mm]" in texts or "RMS after calibration [mm]" in texts
+        if name in units:
+            assert units[name] in texts, (name, texts)
+        if isinstance(rows, list):
+            # a categorical study is labelled by its cases, in the JSON's order
+            first = next(iter(rows[0]))
+            if isinstance(rows[0][first], str) and name != "region":
+                labels = [t for t in _svg_texts(html, fid) if t in {str(r[first]) for r in rows}]
+                assert labels == [str(r[first]) for r in rows]
+    # the region study: boxes of a quarter, a half (the middle half: the design names no
+    # region), three quarters and all of every joint range
+    region = studies["region"]
+    assert [r["range_share"] for r in region] == pytest.approx([0.25, 0.5, 0.75, 1.0])
+    assert region[-1]["calibrated_in"] == "whole workspace"
+    assert region[1]["calibrated_in"] == "limited region"
+    # validated over the whole workspace, the smallest box extrapolates worst
+    assert region[0]["after_rms_mm"] == max(r["after_rms_mm"] for r in region)
+    # the observability panels' titles carry the JSON's Spearman correlations
+    corr = studies["observability"]["spearman_vs_after_rms"]
+    texts = _svg_texts(html, "fig-study-observability")
+    for k, v in corr.items():
+        assert (f"{k}: ρ = {v:+.2f}" if v is not None else f"{k}: ρ —") in texts
