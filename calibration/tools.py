@@ -65,13 +65,21 @@ def complete(deltas_hat, A, cov, mean) -> np.ndarray:
     return mean + (np.atleast_2d(deltas_hat) - mean) @ P.T
 
 
-def _teach(e, R_u, noise=None):
-    """Remove from e (V, 3) the part constant in the tool frame R_u (V, 3, 3):
-    c = mean_v R_vᵀ e_v (least squares, R_v orthonormal), taught with noise."""
-    c = np.einsum("vji,vj->i", R_u, e) / e.shape[0]
+def teach(e, R_u, noise=None):
+    """Remove from e (…, V, 3) the part constant in the tool frame R_u
+    (…, V, 3, 3): c = mean_v R_vᵀ e_v (least squares, R_v orthonormal),
+    taught with noise (…, 3); leading dimensions are robots."""
+    c = np.einsum("...vji,...vj->...i", R_u, e) / e.shape[-2]
     if noise is not None:
         c = c + noise
-    return e - np.einsum("vij,j->vi", R_u, c)
+    return e - np.einsum("...vij,...j->...vi", R_u, c)
+
+
+def teach_noise(seed, tools, start, stop) -> np.ndarray:
+    """(stop − start, n_tools, 3) unit normal draws of the taught points of
+    robots start … stop−1 (Stream.TCP_TEACH, one block per robot)."""
+    return np.array([block_rng(seed, Stream.TCP_TEACH, r).standard_normal((len(tools), 3))
+                     for r in range(start, stop)]).reshape(stop - start, len(tools), 3)
 
 
 def tool_errors_after(design, prepared, main=None, *, scale_mounts=None) -> dict:
@@ -110,7 +118,6 @@ def tool_errors_after(design, prepared, main=None, *, scale_mounts=None) -> dict
         T, _, _ = true_poses(model, main.deltas_true[r], val, compliance=cm, encoder_errors=enc)
         if D is not None:
             T = D @ T
-        teach_rng = None
         for t in tools:
             Tu = T @ t.T_rel @ error_transform(mount_of(mounts[r:r + 1], t)[0])
             R_u_hat = R_hat[r] @ t.T_rel[:3, :3]
@@ -119,9 +126,8 @@ def tool_errors_after(design, prepared, main=None, *, scale_mounts=None) -> dict
             if t.tcp_calibration == "position":
                 noise = None
                 if t.tcp_noise > 0:
-                    teach_rng = teach_rng or block_rng(sim.seed, Stream.TCP_TEACH, r)
-                    noise = teach_rng.standard_normal((len(tools), 3))[t.index] * t.tcp_noise
-                e = _teach(e, R_u_hat, noise)
+                    noise = teach_noise(sim.seed, tools, r, r + 1)[0, t.index] * t.tcp_noise
+                e = teach(e, R_u_hat, noise)
             out[t.name][r] = np.linalg.norm(e, axis=-1)
     return out
 

@@ -34,9 +34,11 @@ from typing import Optional
 import numpy as np
 
 from .propagate import robot_metric
+from .sampling import Stream
 from .stats import quantile_estimate, verdict
 
 CONFIRM_TOP = 3          # variants confirmed by a full simulation
+TARGET_SPACING = 0.1     # m: targets on the flange this far from the measured point
 # Ranking needs the design's population (`calibration.robots`), not the one
 # grown until the verdict is decided: robots 0 … R−1 of it, the same robots.
 
@@ -56,6 +58,7 @@ class Variant:
     measure: Optional[str] = None
     noise_orientation: Optional[float] = None
     identify_compliance: Optional[bool] = None
+    targets: Optional[int] = None        # that many targets on the flange, measured in position
 
     @property
     def new_poses(self) -> bool:
@@ -104,9 +107,43 @@ class _Side:
     noise_o: np.ndarray
 
 
+@dataclass(frozen=True, eq=False)
+class _Point:
+    """Where an error after calibration is judged — the measured point or a
+    used tool — at the validation poses: each source's displacement there
+    (R, V, 3; drives (R, V, 3, k)), the calibrated model's prediction
+    columns (geometric (V, 3, n_params), compliance (V, 3, k_c) or None),
+    the simulated robots' error vectors (R, V, 3), and the taught point's
+    frame (V, 3, 3) when the integrator teaches it (a linear projection)."""
+    drives: np.ndarray
+    encoder: np.ndarray
+    bearing: np.ndarray
+    instrument: np.ndarray
+    tolerances: np.ndarray
+    P_geo: np.ndarray
+    P_c: Optional[np.ndarray]
+    sim: np.ndarray
+    taught: Optional[np.ndarray] = None
+    rest: Optional[np.ndarray] = None
+    completed: bool = False             # a used tool: predicted with the completed estimate
+
+    def teach(self, e):
+        if self.taught is None:
+            return e
+        from calibration.tools import teach
+        return teach(e, self.taught)
+
+
+def _offset_jacobian(J, r):
+    """Position rows at a point r (V, 3) off the frame whose (p, ω) rows J
+    (V, 6, k) are: J_p − r × J_ω (V, 3, k)."""
+    return J[:, :3] - np.cross(r[:, :, None], J[:, 3:], axisa=1, axisb=1, axisc=1)
+
+
 class FactorStudy:
     """The design's calibrated robots broken into sources once; variants
-    recombined from them (module docstring)."""
+    recombined from them (module docstring), at the measured point (key
+    None) and at every used tool (its name)."""
 
     def __init__(self, design, prepared, transfer, *, max_robots: Optional[int] = None):
         self.design, self.p, self.transfer = design, prepared, transfer
@@ -125,47 +162,105 @@ class FactorStudy:
             np.linalg.solve(T_ib, sim.instrument_true())
         self.R_ib = T_ib[:3, :3]
         self.deltas = prepared.main.deltas_true[:self.R]             # (R, n_params)
+        self.tools = tuple(getattr(design, "tools", ()) or ())
+        self.keys = [None] + [t.name for t in self.tools]
         self._sides, self._est = {}, {}
         self._validation()
 
+    @property
+    def sim_after(self) -> np.ndarray:
+        """The measured point's simulated error vectors (R, V, 3) [m]."""
+        return self.points[None].sim
+
+    @property
+    def rest(self) -> np.ndarray:
+        return self.points[None].rest
+
     # -- the two sides -----------------------------------------------------------
     def _validation(self):
-        """Validation displacements per source and the linearisation's residual."""
+        """Validation displacements per source and point, and the linearisation's residual."""
         from calibration.identify import tool_poses
-        model, val, R = self.model, self.val, self.R
-        J6 = _joint_jacobian6(model, val)
-        self.Jq_v = J6[:, :3]                                        # (V, 3, n)
-        p0 = model.tool_position(val)
-        k = len(self.drives)
-        V = val.shape[0]
-        drives, enc, bear = np.zeros((R, V, 3, k)), np.zeros((R, V, 3)), np.zeros((R, V, 3))
-        truth = np.zeros((R, V, 3))
+        model, val, R, sim = self.model, self.val, self.R, self.sim
+        J6 = _joint_jacobian6(model, val)                             # (V, 6, n)
+        T0 = model.tool_pose(val)
+        p0 = T0[:, :3, 3]
         # the simulation's own robots at the validation poses, all at once
         # (the same draws and deflections as its run)
-        st = self.sim.true_state(self.case, val, R, role="validation")
-        truth[:] = self.sim._mounted(model, st.q_link, None if not np.any(st.tilt) else st.tilt,
-                                     self.deltas)[..., :3, 3]
-        for r in range(R):
-            e, q_link, tilt = st.encoder_errors[r], st.q_link[r], st.tilt[r]
-            dq = q_link - (val + e)
-            drives[r] = self.Jq_v[..., self.drives] * dq[:, None, self.drives]
-            enc[r] = np.einsum("vin,vn->vi", self.Jq_v, e)
-            bear[r] = _tilt_effect(tilt, p0)[..., :3]
+        st = sim.true_state(self.case, val, R, role="validation")
+        T_true = sim._mounted(model, st.q_link, None if not np.any(st.tilt) else st.tilt,
+                              self.deltas)                            # (R, V, 4, 4)
+        e_enc = st.encoder_errors
+        dq = st.q_link - (val + e_enc)
         D = self.D_instr
-        truth = truth @ D[:3, :3].T + D[:3, 3]
-        self.v = {"drives": drives, "encoder": enc, "bearing": bear,
-                  "instrument": (p0 @ D[:3, :3].T + D[:3, 3] - p0)[None].repeat(R, 0),
-                  "tolerances": np.einsum("vip,rp->rvi", self.transfer.before, self.deltas)}
         main = self.p.main
         q_val = np.broadcast_to(val, (R,) + val.shape).copy()
+        tau_v = sim._torques(val) if sim.drive_joints else None       # (V, k_c)
         if main.compliance_hat is not None:
-            q_val[..., self.sim.drive_joints] -= main.compliance_hat[:R, None, :] * \
-                self.sim._torques(val)[None]
+            q_val[..., sim.drive_joints] -= main.compliance_hat[:R, None, :] * tau_v[None]
+        self.q_val = q_val
+        k = len(self.drives)
+
+        def point(r, P_geo, tol_v, truth, pred, taught=None):
+            Jq = _offset_jacobian(J6, r)
+            pu = p0 + r
+            drives = Jq[None][..., self.drives] * dq[:, :, None, self.drives] if k else \
+                np.zeros((R, val.shape[0], 3, 0))
+            Pc = None if tau_v is None else -Jq[..., sim.drive_joints] * tau_v[:, None, :]
+            truth = truth @ D[:3, :3].T + D[:3, 3]
+            return _Point(drives, np.einsum("vin,rvn->rvi", Jq, e_enc),
+                          _tilt_effect(st.tilt, pu)[..., :3],
+                          (pu @ D[:3, :3].T + D[:3, 3] - pu)[None].repeat(R, 0),
+                          tol_v, P_geo, Pc, truth - pred, taught)
+
         pred = tool_poses(model, q_val, main.deltas_hat[:R])[1]
-        self.sim_after = truth - pred                                # (R, V, 3)
+        P0 = self.transfer.before
+        self.points = {None: point(np.zeros_like(p0), P0,
+                                   np.einsum("vip,rp->rvi", P0, self.deltas),
+                                   T_true[..., :3, 3], pred)}
+        if self.tools:
+            self._tool_points(point, T0, T_true, q_val)
         # the linear sum of the design's own estimator; what it misses is n_r
-        lin = self._after(self._estimator(self._base_settings()), self._side(self.q), {})
-        self.rest = self.sim_after - lin
+        est, side = self._estimator(self._base_settings()), self._side(self.q)
+        lin = self._after_all(est, side, {})
+        for key, pt in self.points.items():
+            self.points[key] = dataclasses.replace(pt, rest=pt.sim - lin[key])
+
+    def _tool_points(self, point, T0, T_true, q_val):
+        """The used tools' points: each carried rigidly on the measured frame
+        with its own mount, predicted by the calibrated model completed with
+        the Σ-weighted representative (`calibration.tools`), taught or not."""
+        from calibration.identify import tool_poses
+        from calibration.tools import completion, measurement_stack, teach, teach_noise
+        from .tools import mount_deltas, mount_of
+        from .transforms import error_transform
+        model, tol, R, sim = self.model, self.design.tolerances, self.R, self.sim
+        Pi = completion(measurement_stack(model, self.q, self.case.measure), tol.delta_cov)
+        hat = tol.delta_mean + (self.p.main.deltas_hat[:R] - tol.delta_mean) @ Pi.T
+        R_hat, p_hat = tool_poses(model, q_val, hat)
+        J = model.error_jacobian(self.val, pose=True)                  # (V, 6, n_params)
+        mounts = mount_deltas(self.design.tool_mounts, seed=sim.seed, start=0, stop=R)
+        noise = teach_noise(sim.seed, self.tools, 0, R) if any(
+            t.tcp_noise > 0 for t in self.tools) else None
+        for t in self.tools:
+            r = T0[:, :3, :3] @ t.offset
+            Ju = _offset_jacobian(J, r)
+            Ru = T0[:, :3, :3] @ t.T_rel[:3, :3]
+            m = mount_of(mounts, t)                                    # (R, 6)
+            tol_v = (np.einsum("vip,rp->rvi", Ju, self.deltas)
+                     + np.einsum("vij,rj->rvi", Ru, m[:, 3:]))
+            truth = (T_true @ t.T_rel @ error_transform(m)[:, None])[..., :3, 3]
+            pred = p_hat + np.einsum("rvij,j->rvi", R_hat, t.offset)
+            taught = None
+            if t.tcp_calibration == "position":
+                taught = Ru
+                n = None if noise is None or t.tcp_noise <= 0 else \
+                    noise[:, t.index] * t.tcp_noise
+                pt = point(r, Ju, tol_v, truth, pred, taught)
+                e = teach(pt.sim, R_hat @ t.T_rel[:3, :3], n)
+                self.points[t.name] = dataclasses.replace(pt, sim=e, completed=True)
+            else:
+                self.points[t.name] = dataclasses.replace(point(r, Ju, tol_v, truth, pred),
+                                                          completed=True)
 
     def _side(self, q):
         """Measurement-side displacements of every source at configurations q."""
@@ -176,23 +271,23 @@ class FactorStudy:
         J6 = _joint_jacobian6(model, q)
         p0 = model.tool_position(q)
         k = len(self.drives)
-        drives, enc, bear = np.zeros((R, m, 6, k)), np.zeros((R, m, 6)), np.zeros((R, m, 6))
-        noise_p, noise_o = np.zeros((R, m, 3)), np.zeros((R, m, 3))
         # the draws of `simulate_measurements`, in its order, and the
         # deflections of the simulation's run (all robots at once)
         case = dataclasses.replace(self.case, measure="pose")
         st = self.sim.true_state(case, q, R, role="measured")
         cm = self.sim.compliance
         deflects = self.case.compliance and cm is not None and not cm.is_rigid
-        for r in range(R):
-            e = st.encoder_errors[r]
-            noise_p[r] = st.noise_position[r] @ self.R_ib      # Rᵀ·n per row
-            noise_o[r] = st.noise_orientation[r] @ self.R_ib
-            if deflects:
-                dq = st.q_link[r] - (q + e)
-                drives[r] = J6[..., self.drives] * dq[:, None, self.drives]
-                bear[r] = _tilt_effect(st.tilt[r], p0)
-            enc[r] = np.einsum("min,mn->mi", J6, e)
+        e = st.encoder_errors
+        if deflects:
+            dq = st.q_link - (q + e)
+            drives = J6[None][..., self.drives] * dq[:, :, None, self.drives] if k else \
+                np.zeros((R, m, 6, 0))
+            bear = _tilt_effect(st.tilt, p0)
+        else:
+            drives, bear = np.zeros((R, m, 6, k)), np.zeros((R, m, 6))
+        enc = np.einsum("min,rmn->rmi", J6, e)
+        noise_p = st.noise_position @ self.R_ib                        # Rᵀ·n per row
+        noise_o = st.noise_orientation @ self.R_ib
         D = self.D_instr
         w = np.zeros(3)
         Rd = D[:3, :3]
@@ -210,10 +305,12 @@ class FactorStudy:
                 bool(c.identify_compliance and self.sim.drive_joints), self.q.tobytes())
 
     def _estimator(self, settings):
-        """(E, A_δ·D, w, P) of the linearised identification for settings
-        (measure, σ_p, σ_o, identify compliance, poses)."""
+        """(E, A_δ·D, w, identifies compliance, Π) of the linearised
+        identification for settings (measure, σ_p, σ_o, identify compliance,
+        poses); Π the Σ-weighted completion of its stack (with used tools)."""
         if settings in self._est:
             return self._est[settings]
+        from calibration.tools import measurement_stack
         from calibration.transfer import linear_estimator
         measure, sp, so, ident, qkey = settings
         q = np.frombuffer(qkey).reshape(-1, self.model.n_joints)
@@ -225,78 +322,158 @@ class FactorStudy:
                                noise_orientation=so,
                                tolerance_cov=self.design.tolerances.delta_cov, **kw)
         k = est.n_params
-        P = self.transfer.before
-        if ident:
-            tau_v = self.sim._torques(self.val)                      # (V, k_c)
-            Pc = -self.Jq_v[..., self.sim.drive_joints] * tau_v[:, None, :]
-            P = np.concatenate([P, Pc], axis=-1)
-        out = (est.E, est.A[:, :k] * est.D[:k], est.problem.w, P)
+        out = (est.E, est.A[:, :k] * est.D[:k], est.problem.w, ident,
+               self._completion(measurement_stack(self.model, q, measure)))
         self._est[settings] = out
         return out
 
-    def _after(self, estimator, side, scales, *, only=None, noise=None):
-        """After-calibration error vectors (R, V, 3) of the first-order robots:
-        sources ×scales (only: that one source); noise σ_p (σ_o) the
-        instrument's, default the design's."""
-        E, Ad, w, P = estimator
+    def _completion(self, A):
+        """Π of a measurement stack when used tools need it (else None)."""
+        if not self.tools:
+            return None
+        from calibration.tools import completion
+        return completion(A, self.design.tolerances.delta_cov)
+
+    def _theta(self, estimator, side, scales, *, only=None, noise=None):
+        """Each robot's first-order estimate (R, n_unknowns) from its sources
+        ×scales (only: that one source); noise σ_p (σ_o) the instrument's,
+        default the design's."""
+        E, Ad, w = estimator[:3]
         rows = w.size
         R = self.R
         sp, so = noise if noise is not None else (self.case.noise_position,
                                                   self.case.noise_orientation or 0.0)
         y = np.zeros((R, side.drives.shape[1], rows))
-        v = np.zeros_like(self.sim_after)
 
-        def add(name, meas, valid, a=1.0):
-            nonlocal y, v
+        def add(name, meas, a=1.0):
             if only is not None and name != only or a == 0.0:
                 return
-            y += a * meas[..., :rows] * w
-            v += a * valid
+            y[...] += a * meas[..., :rows] * w
 
         if only in (None, "tolerances"):
-            yt = self.deltas @ Ad.T
-            y += yt.reshape(R, -1, rows)
-            v += self.v["tolerances"]
+            y += (self.deltas @ Ad.T).reshape(R, -1, rows)
         for i, j in enumerate(self.drives):
-            add(f"drive:{j}", side.drives[..., i], self.v["drives"][..., i],
-                scales.get(f"drive:{j}", 1.0))
-        add("encoder", side.encoder, self.v["encoder"], scales.get("encoder", 1.0))
-        add("bearing", side.bearing, self.v["bearing"], scales.get("bearing", 1.0))
-        add("instrument", side.instrument, self.v["instrument"])
+            add(f"drive:{j}", side.drives[..., i], scales.get(f"drive:{j}", 1.0))
+        add("encoder", side.encoder, scales.get("encoder", 1.0))
+        add("bearing", side.bearing, scales.get("bearing", 1.0))
+        add("instrument", side.instrument)
         if only in (None, "noise"):
             n = np.concatenate([side.noise_p * sp, side.noise_o * so], axis=-1)
             y += n[..., :rows] * w
-        theta = y.reshape(R, -1) @ E.T
-        return v - np.einsum("vin,rn->rvi", P, theta)
+        return y.reshape(R, -1) @ E.T
+
+    def _prediction(self, key, estimator):
+        """(P (V, 3, n_unknowns), constant (V, 3)): the calibrated model's
+        first-order prediction at a point, P·θ̂ + constant. At a used tool
+        the estimate is completed, δ̂* = μ + Π(δ̂ − μ), so its columns are
+        J_u·Π and the constant J_u·(I − Π)·μ."""
+        pt = self.points[key]
+        ident, Pi = estimator[3], estimator[4]
+        P, const = pt.P_geo, None
+        if pt.completed:
+            mu = self.design.tolerances.delta_mean
+            P = pt.P_geo @ Pi
+            const = pt.P_geo @ (mu - Pi @ mu)
+        if ident:
+            P = np.concatenate([P, pt.P_c], axis=-1)
+        return P, const
+
+    def _at(self, key, theta, estimator, scales, *, only=None):
+        """After-calibration error vectors (R, V, 3) at a point of the
+        first-order robots whose estimates are theta."""
+        pt = self.points[key]
+        v = np.zeros_like(pt.sim)
+
+        def add(name, valid, a=1.0):
+            nonlocal v
+            if only is not None and name != only or a == 0.0:
+                return
+            v += a * valid
+
+        add("tolerances", pt.tolerances)
+        for i, j in enumerate(self.drives):
+            add(f"drive:{j}", pt.drives[..., i], scales.get(f"drive:{j}", 1.0))
+        add("encoder", pt.encoder, scales.get("encoder", 1.0))
+        add("bearing", pt.bearing, scales.get("bearing", 1.0))
+        add("instrument", pt.instrument)
+        P, const = self._prediction(key, estimator)
+        if const is not None and only in (None, "tolerances"):
+            v = v - const
+        return pt.teach(v - np.einsum("vin,rn->rvi", P, theta))
+
+    def _after(self, estimator, side, scales, *, only=None, noise=None, point=None):
+        """After-calibration error vectors (R, V, 3) of the first-order robots
+        at one point (None: the measured point)."""
+        theta = self._theta(estimator, side, scales, only=only, noise=noise)
+        return self._at(point, theta, estimator, scales, only=only)
+
+    def _after_all(self, estimator, side, scales, *, only=None, noise=None) -> dict:
+        """`_after` at every point, {key: (R, V, 3)} (one estimate per robot)."""
+        theta = self._theta(estimator, side, scales, only=only, noise=noise)
+        return {k: self._at(k, theta, estimator, scales, only=only) for k in self.keys}
+
+    def transfer_at(self, key) -> tuple:
+        """(T (V, 3, n_params), M (V, 3, 6) or None): the first-order map from
+        a robot's errors δ (and its tool's mount δ_u) to what calibration
+        leaves at a point, with the design's estimator (at the measured
+        point T is `calibration.transfer`'s `after`)."""
+        est = self._estimator(self._base_settings())
+        E, Ad = est[:2]
+        pt = self.points[key]
+        P, _ = self._prediction(key, est)
+        T = pt.P_geo - np.einsum("vin,np->vip", P, E @ Ad)         # J − P·(θ̂ per unit δ)
+        if key is None:
+            return T, None
+        t = next(t for t in self.tools if t.name == key)
+        M = np.zeros(T.shape[:2] + (6,))
+        M[..., 3:] = self.model.tool_pose(self.val)[:, :3, :3] @ t.T_rel[:3, :3]
+        if pt.taught is not None:
+            T = np.moveaxis(pt.teach(np.moveaxis(T, -1, 0)), 0, -1)
+            M = np.moveaxis(pt.teach(np.moveaxis(M, -1, 0)), 0, -1)
+        return T, M
 
     # -- the split ----------------------------------------------------------------------
     @cached_property
-    def split(self) -> dict:
-        """Mean square after calibration by source [m²] (drives one by one and
-        their interaction: the deflections correlate over the poses)."""
+    def splits(self) -> dict:
+        """Mean square after calibration by source [m²] at every point, {key:
+        split} (drives one by one and their interaction: the deflections
+        correlate over the poses)."""
         est, side = self._estimator(self._base_settings()), self._side(self.q)
         ms = lambda e: float(np.mean(np.sum(e * e, axis=-1)))
         names = self.model.joint_names
-        out = {"instrument_noise": ms(self._after(est, side, {}, only="noise")),
-               "tolerances": ms(self._after(est, side, {}, only="tolerances"))}
-        drive_sum = 0.0
+        out = {k: {} for k in self.keys}
+
+        def put(label, errs):
+            for k in self.keys:
+                out[k][label] = ms(errs[k])
+
+        put("instrument_noise", self._after_all(est, side, {}, only="noise"))
+        put("tolerances", self._after_all(est, side, {}, only="tolerances"))
         zero = {f"drive:{j}": 0.0 for j in self.drives}
         for j in self.drives:
-            out[f"drive_{names[j]}"] = ms(self._after(est, side, {}, only=f"drive:{j}"))
-            drive_sum += out[f"drive_{names[j]}"]
+            put(f"drive_{names[j]}", self._after_all(est, side, {}, only=f"drive:{j}"))
         if len(self.drives) > 1:
-            together = self._after(est, side, {}, only=None) - self._after(est, side, zero)
-            out["drives_interaction"] = ms(together) - drive_sum
+            a, b = self._after_all(est, side, {}), self._after_all(est, side, zero)
+            for k in self.keys:
+                out[k]["drives_interaction"] = ms(a[k] - b[k]) - sum(
+                    out[k][f"drive_{names[j]}"] for j in self.drives)
         if self.res is not None:
-            out["encoder_quantisation"] = ms(self._after(est, side, {}, only="encoder"))
+            put("encoder_quantisation", self._after_all(est, side, {}, only="encoder"))
         if self.bearing:
-            out["base_bearing"] = ms(self._after(est, side, {}, only="bearing"))
+            put("base_bearing", self._after_all(est, side, {}, only="bearing"))
         if not self.case.instrument_known:
-            out["instrument_pose"] = ms(self._after(est, side, {}, only="instrument"))
-        out["non_linearity"] = ms(self.rest)
-        out["total"] = ms(self.sim_after)
-        out["cross_terms"] = out["total"] - sum(v for k, v in out.items() if k != "total")
+            put("instrument_pose", self._after_all(est, side, {}, only="instrument"))
+        for k, pt in self.points.items():
+            s = out[k]
+            s["non_linearity"] = ms(pt.rest)
+            s["total"] = ms(pt.sim)
+            s["cross_terms"] = s["total"] - sum(v for n, v in s.items() if n != "total")
         return out
+
+    @property
+    def split(self) -> dict:
+        """`splits` at the measured point."""
+        return self.splits[None]
 
     # -- variants ------------------------------------------------------------------------
     def variants(self) -> list:
@@ -320,11 +497,7 @@ class FactorStudy:
                                {"bearing": 2.0}))
         out.append(Variant("instrument_noise", "instrument noise ×0.5", False, {"noise": 0.5}))
         out.append(Variant("instrument_noise", "instrument noise ×2", True, {"noise": 2.0}))
-        if c.measure == "position":
-            so = c.noise_orientation or c.noise_position / self.model.characteristic_length()
-            out.append(Variant("instrument_6dof", f"a 6-DoF instrument (orientation σ "
-                               f"{np.degrees(so) * 3600:.3g} arcsec per axis)", False,
-                               measure="pose", noise_orientation=so))
+        out += self.measurement_variants()
         out.append(Variant("measurements", f"{2 * c.measurements} measurements instead of "
                            f"{c.measurements}", False, measurements=2 * c.measurements))
         other = "random" if c.select == "optimised" else "optimised"
@@ -340,6 +513,22 @@ class FactorStudy:
                                "identified" if on else "one compliance per drive identified",
                                on, identify_compliance=not on))
         return out
+
+    def measurement_variants(self) -> list:
+        """What measuring the flange's orientation would change: a 6-DoF
+        instrument, or 2 / 3 targets on the flange (position measurement)."""
+        c = self.case
+        if c.measure != "position":
+            return []
+        so = c.noise_orientation or c.noise_position / self.model.characteristic_length()
+        mm = TARGET_SPACING * 1e3
+        return [Variant("instrument_6dof", f"a 6-DoF instrument (orientation σ "
+                        f"{np.degrees(so) * 3600:.3g} arcsec per axis)", False,
+                        measure="pose", noise_orientation=so),
+                Variant("flange_targets", f"2 targets on the flange (the measured point and "
+                        f"{mm:g} mm along the tool x axis)", False, targets=2),
+                Variant("flange_targets", f"3 targets on the flange (the measured point and "
+                        f"{mm:g} mm along the tool x and y axes)", False, targets=3)]
 
     def _case(self, var: Variant):
         c = self.case
@@ -361,26 +550,130 @@ class FactorStudy:
                     * var.scales["noise"]
         return dataclasses.replace(c, **kw) if kw else c
 
-    def predict(self, var: Variant) -> np.ndarray:
-        """|after| (R, V) of the first-order robots under a variant [m]."""
-        case = self._case(var)
-        q = self.sim.measurement_poses(case) if var.new_poses else self.q
-        ident = bool(case.identify_compliance and self.sim.drive_joints)
-        so = case.noise_orientation if case.measure == "pose" else None
-        est = self._estimator((case.measure, case.noise_position, so, ident, q.tobytes()))
-        e = self._after(est, self._side(q), var.scales,
-                        noise=(case.noise_position, case.noise_orientation or 0.0)) + self.rest
-        return np.linalg.norm(e, axis=-1)
+    # -- several targets on the flange ------------------------------------------------------
+    def _targets(self, K):
+        """Target offsets t_k in the measured frame (K, 3) [m]: the point, then x, then y."""
+        return np.array([[0.0, 0.0, 0.0], [TARGET_SPACING, 0.0, 0.0],
+                         [0.0, TARGET_SPACING, 0.0]])[:K]
 
-    def simulate(self, var: Variant) -> np.ndarray:
-        """|after| (R, V) of a full simulation of the same robots under a variant [m]."""
+    def _target_side(self, K):
+        """The measurement side as K targets' positions (R, m, 3K) per source
+        (d_p − r_k × ω of each 6-vector), their noise one draw per target."""
+        key = ("targets", K)
+        if key in self._sides:
+            return self._sides[key]
+        side, q, R = self._side(self.q), self.q, self.R
+        Rt = self.model.tool_pose(q)[:, :3, :3]
+        r = np.einsum("mij,kj->mki", Rt, self._targets(K))          # (m, K, 3)
+
+        def at(x):                                                   # (…, m, 6[, k]) → (…, m, 3K[, k])
+            tail = x.ndim == 4
+            y = x if tail else x[..., None]
+            dp, w = y[..., :3, :], y[..., 3:, :]
+            out = dp[..., None, :, :] - np.cross(r[..., None], w[..., None, :, :],
+                                                 axisa=-2, axisb=-2, axisc=-2)
+            out = out.reshape(out.shape[:-3] + (3 * K, out.shape[-1]))
+            return out if tail else out[..., 0]
+
+        noise = [side.noise_p, side.noise_o]
+        extra = [np.array([np.random.Generator(np.random.SFC64(np.random.SeedSequence(
+            [r_, int(Stream.NOISE), self.sim.seed, k]))).standard_normal((q.shape[0], 3))
+            for r_ in range(R)]) for k in range(2, K)]
+        ts = _Side(at(side.drives), at(side.encoder), at(side.bearing), at(side.instrument),
+                   np.concatenate((noise + extra)[:K], axis=-1), np.zeros((R, q.shape[0], 0)))
+        self._sides[key] = ts
+        return ts
+
+    def _target_estimator(self, K):
+        """The linearised identification from K targets' positions at the
+        design's poses (σ_p each): `linear_estimator`'s procedure on that
+        stack — the same column scaling, weak directions left out the same way."""
+        key = ("targets", K)
+        if key in self._est:
+            return self._est[key]
+        from calibration.identify import _subspace
+        from calibration.transfer import linear_estimator
+        c, q, model, sim = self.case, self.q, self.model, self.sim
+        ident = bool(c.identify_compliance and sim.drive_joints)
+        kw = dict(compliance_torques=sim._torques(q), compliance_joints=sim.drive_joints) \
+            if ident else {}
+        base = linear_estimator(model, q, measure="position", noise_position=c.noise_position,
+                                tolerance_cov=self.design.tolerances.delta_cov, **kw)
+        pm = base.problem
+        Rt = model.tool_pose(q)[:, :3, :3]
+        r = np.einsum("mij,kj->mki", Rt, self._targets(K))
+        Jg = model.error_jacobian(q, pose=True)                          # (m, 6, n_params)
+        cols = [Jg]
+        if ident:
+            tau = sim._torques(q)
+            cols.append(-_joint_jacobian6(model, q)[..., sim.drive_joints] * tau[:, None, :])
+        J = np.concatenate(cols, axis=-1)                                # (m, 6, n_unknowns)
+        rows = [J[:, :3] - np.cross(r[:, k, :, None], J[:, 3:], axisa=1, axisb=1, axisc=1)
+                for k in range(K)]
+        A_si = np.stack(rows, axis=1).reshape(-1, J.shape[-1]) / c.noise_position
+        A = A_si / pm.D                                                  # scaled: x = D·θ
+        sub = _subspace(pm, A, self.design.tolerances.delta_cov, 1e-8)
+        Vf = sub.fit
+        if Vf.shape[1]:
+            Q, Rb = np.linalg.qr(A @ Vf)
+            E = (Vf @ np.linalg.solve(Rb, Q.T)) / pm.D[:, None]
+        else:
+            E = np.zeros((pm.n, A.shape[0]))
+        k = pm.n_params
+        out = (E, A[:, :k] * pm.D[:k], np.full(3 * K, 1.0 / c.noise_position), ident,
+               self._completion(A_si[:, :k]))
+        self._est[key] = out
+        return out
+
+    # -- one variant ----------------------------------------------------------------------
+    def predict_all(self, var: Variant) -> dict:
+        """|after| (R, V) at every point of the first-order robots under a variant [m]."""
+        case = self._case(var)
+        if var.targets is not None:
+            est, side = self._target_estimator(var.targets), self._target_side(var.targets)
+            noise = (case.noise_position, 0.0)
+        else:
+            q = self.sim.measurement_poses(case) if var.new_poses else self.q
+            ident = bool(case.identify_compliance and self.sim.drive_joints)
+            so = case.noise_orientation if case.measure == "pose" else None
+            est = self._estimator((case.measure, case.noise_position, so, ident, q.tobytes()))
+            side = self._side(q)
+            noise = (case.noise_position, case.noise_orientation or 0.0)
+        errs = self._after_all(est, side, var.scales, noise=noise)
+        return {k: np.linalg.norm(e + self.points[k].rest, axis=-1) for k, e in errs.items()}
+
+    def predict(self, var: Variant) -> np.ndarray:
+        """|after| (R, V) at the measured point under a variant [m]."""
+        return self.predict_all(var)[None]
+
+    def simulable(self, var: Variant) -> Optional[str]:
+        """None when `simulate` can run the variant, else why not."""
+        if var.targets is not None:
+            return ("first order only: the simulated identification measures one point "
+                    "(several targets on the flange are not simulated)")
+        return None
+
+    def simulate_all(self, var: Variant) -> dict:
+        """|after| (R, V) at every point of a full simulation of the same
+        robots under a variant [m] (the used tools as `calibration.tools`
+        judges them)."""
         case = self._case(var)
         sim = self.sim
         if any(k in var.scales for k in ("encoder", "bearing")) or \
                 any(k.startswith("drive:") for k in var.scales):
             sim = _variant_simulator(self.sim, var.scales)
         q = sim.measurement_poses(case) if var.new_poses else self.q
-        return sim.run(case, self.R, self.val, q_measured=q).error_after
+        res = sim.run(case, self.R, self.val, q_measured=q)
+        out = {None: res.error_after}
+        if self.tools:
+            from calibration.tools import tool_errors_after
+            prep = dataclasses.replace(self.p, sim=sim, case=case, q=q, robots=self.R, main=res)
+            out.update(tool_errors_after(self.design, prep))
+        return out
+
+    def simulate(self, var: Variant) -> np.ndarray:
+        """|after| (R, V) at the measured point of a full simulation [m]."""
+        return self.simulate_all(var)[None]
 
 
 def _variant_simulator(sim, scales):
@@ -414,13 +707,14 @@ def _variant_simulator(sim, scales):
     return out
 
 
-def _figures(errors, spec, promise, looks=1):
-    """The figures of one population of |after| (R, V) [m] → dict (mm)."""
-    per_robot = np.sort(robot_metric(errors, spec.metric))
+def _figures(errors, spec, promise, looks=1, per_robot=None):
+    """The figures of one population of |after| (R, V) [m] → dict (mm);
+    per_robot: the metric the figure and verdict judge (default the errors')."""
+    own = np.sort(robot_metric(errors, spec.metric))
+    per_robot = own if per_robot is None else np.sort(per_robot)
     fig = quantile_estimate(per_robot, spec.yield_required, assume_sorted=True)
     out = {"after_rms_mm": float(np.sqrt(np.mean(errors ** 2)) * 1e3),
-           "after_p95_mm": float(quantile_estimate(per_robot, 0.95, assume_sorted=True).value
-                                 * 1e3),
+           "after_p95_mm": float(quantile_estimate(own, 0.95, assume_sorted=True).value * 1e3),
            "figure_mm": fig.value * 1e3,
            "figure_ci_mm": [None if not np.isfinite(b) else b * 1e3 for b in (fig.low, fig.high)],
            "verdict": None}
@@ -430,61 +724,113 @@ def _figures(errors, spec, promise, looks=1):
     return out
 
 
+def _judged(errs: dict, spec, promise, looks, base=None) -> dict:
+    """A row's figures from {point: |after| (R, V)}: RMS and P95 the measured
+    point's; with used tools the figure and verdict judge every tool (a robot
+    passes only if every used tool passes) and `per_tool` has each tool's
+    figures; change_rms_pct against base (the same shape)."""
+    tools = [k for k in errs if k is not None]
+    worst = None
+    if tools:
+        worst = np.max([robot_metric(errs[u], spec.metric) for u in tools], axis=0)
+    out = _figures(errs[None], spec, promise, looks, per_robot=worst)
+    if tools:
+        out["per_tool"] = {u: _figures(errs[u], spec, promise, looks) for u in tools}
+    if base is not None:
+        pct = lambda a, b: 100.0 * (a / b - 1.0) if b > 0 else 0.0
+        out["change_rms_pct"] = pct(out["after_rms_mm"], base["after_rms_mm"])
+        for u in tools:
+            out["per_tool"][u]["change_rms_pct"] = pct(out["per_tool"][u]["after_rms_mm"],
+                                                       base["per_tool"][u]["after_rms_mm"])
+    return out
+
+
+def _mm_split(split: dict) -> dict:
+    total = max(split["total"], 1e-300)
+    return {"rms_mm": {k: float(np.sqrt(max(v, 0.0)) * 1e3) for k, v in split.items()},
+            "share": {k: float(v / total) for k, v in split.items() if k != "total"}}
+
+
 @dataclass(frozen=True)
 class FactorsResult:
     factors: list                   # dicts, best first, then the savings
     split: dict                     # mean square after calibration by source [m²]
     settings: dict
+    split_per_tool: dict = field(default_factory=dict)     # tool → split [m²]
+    measurement_alternatives: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
-        total = max(self.split["total"], 1e-300)
-        return {"factors": self.factors,
-                "after_split": {
-                    "rms_mm": {k: float(np.sqrt(max(v, 0.0)) * 1e3) for k, v in self.split.items()},
-                    "share": {k: float(v / total) for k, v in self.split.items() if k != "total"},
-                    "settings": self.settings}}
+        split = {**_mm_split(self.split), "settings": self.settings}
+        if self.split_per_tool:
+            split["per_tool"] = {u: _mm_split(s) for u, s in self.split_per_tool.items()}
+        out = {"factors": self.factors, "after_split": split}
+        if self.measurement_alternatives:
+            out["measurement_alternatives"] = self.measurement_alternatives
+        return out
 
 
 def what_to_buy(design, prepared, transfer, *, confirm: int = CONFIRM_TOP,
                 progress=None) -> FactorsResult:
     """`inverse.factors` of a calibrated design (module docstring): every
-    variant recombined to first order, the top `confirm` upgrades simulated."""
+    variant recombined to first order, the top `confirm` upgrades simulated;
+    with used tools judged on every tool, and each tool's figures beside."""
     say = progress or (lambda _: None)
     say("what to buy: the robots' error by source")
     st = FactorStudy(design, prepared, transfer)
     spec = design.spec
     promise = spec.after_calibration
     looks = getattr(prepared, "looks", 1)       # the population's planned looks (growth)
-    base = _figures(np.linalg.norm(st.sim_after, axis=-1), spec, promise, looks)
+    base = _judged({k: np.linalg.norm(pt.sim, axis=-1) for k, pt in st.points.items()},
+                   spec, promise, looks)
     rows = []
     for var in st.variants():
         say(f"what to buy: {var.change}")
-        fig = _figures(st.predict(var), spec, promise, looks)
-        fig["change_rms_pct"] = 100.0 * (fig["after_rms_mm"] / base["after_rms_mm"] - 1.0)
-        rows.append((var, {"factor": var.factor, "change": var.change, **fig,
-                           "saving": var.saving}))
+        fig = _judged(st.predict_all(var), spec, promise, looks, base)
+        row = {"factor": var.factor, "change": var.change, **fig, "saving": var.saving}
+        why = st.simulable(var)
+        if why is not None:
+            row["not_simulated"] = why
+        rows.append((var, row))
     key = lambda vr: (vr[1]["figure_mm"], vr[1]["after_rms_mm"])
     ups = sorted([vr for vr in rows if not vr[0].saving], key=key)
     downs = sorted([vr for vr in rows if vr[0].saving], key=key)
-    for var, row in ups[:confirm]:
+    # the top upgrades a simulation can run, whatever their kind (drives, bearing,
+    # link-side encoders, instrument, poses …)
+    confirmed = [vr for vr in ups if st.simulable(vr[0]) is None][:confirm]
+    for var, row in confirmed:
         say(f"what to buy: simulating {var.change}")
-        sim = _figures(st.simulate(var), spec, promise, looks)
-        sim["change_rms_pct"] = 100.0 * (sim["after_rms_mm"] / base["after_rms_mm"] - 1.0)
-        row["simulated"] = sim
-    settings = {"robots": st.R, "base": base, "confirmed": min(confirm, len(ups)),
+        row["simulated"] = _judged(st.simulate_all(var), spec, promise, looks, base)
+    alternatives = []
+    for var in st.measurement_variants():
+        row = next(r for v, r in rows if (v.factor, v.change) == (var.factor, var.change))
+        alternatives.append({k: row[k] for k in ("factor", "change", "after_rms_mm",
+                                                 "figure_mm", "figure_ci_mm", "verdict",
+                                                 "change_rms_pct", "per_tool", "simulated",
+                                                 "not_simulated") if k in row})
+    if alternatives:
+        alternatives.insert(0, {"factor": "as_designed",
+                                "change": f"as designed ({st.case.measure} of the measured "
+                                          f"point)", **base, "change_rms_pct": 0.0})
+    settings = {"robots": st.R, "base": base, "confirmed": len(confirmed),
                 "figure": f"{spec.metric} over the validation poses at the "
                           f"{spec.yield_required:.4g} quantile of {st.R} robots",
                 "method": "first-order recombination of each robot's sources "
                           "(calibration.transfer.linear_estimator), same robots",
-                "judged_at": "the measured point (robot.tool)"}
+                "judged_at": "the measured point (robot.tool)" if not st.tools else
+                             "every used tool (a robot passes only if every one passes): "
+                             + ", ".join(t.name for t in st.tools) + "; after_rms_mm, "
+                             "after_p95_mm and change_rms_pct are the measured point's, "
+                             "per_tool each tool's"}
+    if any(v.targets for v in st.variants()):
+        settings["flange_targets"] = (f"targets {TARGET_SPACING * 1e3:g} mm apart on the "
+                                      f"measured frame, each measured in position with the "
+                                      f"instrument's σ; first order only")
     notes = []
-    if getattr(design, "tools", ()):
-        notes.append("judged at the measured point only: the used tools (robot.tools) are not "
-                     "split by source yet")
     if st.R < prepared.robots:
         notes.append(f"ranked on robots 0 … {st.R - 1} of the {prepared.robots}: figures, "
                      f"intervals and verdicts are those robots' (fewer than the population's "
                      f"verdict was decided on, so a verdict may stay not_shown)")
     if notes:
         settings["notes"] = notes
-    return FactorsResult([r for _, r in ups + downs], st.split, settings)
+    return FactorsResult([r for _, r in ups + downs], st.split, settings,
+                         {u: st.splits[u] for u in st.keys if u is not None}, alternatives)

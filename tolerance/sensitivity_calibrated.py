@@ -41,21 +41,50 @@ DEFAULT_N = 1024
 MAX_N = 4096             # the convergence mode doubles N up to here
 
 
-def robot_parts(design, prepared, transfer):
-    """(T (V, 3, n_params), N (R, V, 3), E (R, V, 3)): the transfer, each
-    robot's non-tolerance part of its simulated after-calibration error and
-    that error [m] (robots 0 … R−1, R the design's `calibration.robots`)."""
+def robot_parts(design, prepared, transfer, *, tool=None, study=None):
+    """(T (V, 3, n_params), N (R, V, 3), E (R, V, 3), M (V, 3, 6) or None):
+    the transfer at the measured point (tool None) or at used tool `tool`,
+    each robot's non-tolerance part of its simulated after-calibration error
+    there, that error [m] (robots 0 … R−1, R the design's
+    `calibration.robots`), and the tool's mount transfer (what is left of
+    its own mount δ_u, all of it unless its point is taught)."""
     from .factors import FactorStudy
-    st = FactorStudy(design, prepared, transfer)
-    T = transfer.after
-    return T, st.sim_after - np.einsum("vip,rp->rvi", T, st.deltas), st.sim_after
+    st = study or FactorStudy(design, prepared, transfer)
+    pt = st.points[tool]
+    if tool is None:
+        T, M = transfer.after, None
+    else:
+        T, M = st.transfer_at(tool)
+    N = pt.sim - np.einsum("vip,rp->rvi", T, st.deltas)
+    if M is not None:
+        N = N - np.einsum("vij,rj->rvi", M, _mounts_of(design, prepared, tool, st.R))
+    return T, N, pt.sim, M
 
 
-def after_function(design, T, N, *, output="metric", pose=None, coordinate=None):
-    """callable(x (rows, D + 1)) → output per row, and its description."""
+def _mounts_of(design, prepared, tool, R):
+    from .tools import mount_deltas, mount_of
+    t = next(t for t in design.tools if t.name == tool)
+    return mount_of(mount_deltas(design.tool_mounts, seed=prepared.sim.seed, start=0, stop=R), t)
+
+
+def tool_mount_set(design, tool) -> ToleranceSet:
+    """Used tool `tool`'s own mount inputs as a ToleranceSet over its six
+    parameters (tools.<u>.dalpha … dc)."""
+    prefix = f"tools.{tool}."
+    ms = design.tool_mounts
+    params = tuple(p for p in ms.param_names if p.startswith(prefix))
+    return ToleranceSet(tuple(i for i in ms.inputs if i.name.startswith(prefix)), params)
+
+
+def after_function(design, T, N, *, output="metric", pose=None, coordinate=None,
+                   M=None, mounts: Optional[ToleranceSet] = None):
+    """callable(x (rows, D [+ D_m] + 1)) → output per row, and its
+    description; with M and mounts, the D_m inputs after the design's are
+    the tool's mount inputs."""
     tol = design.tolerances
     R, V = N.shape[0], N.shape[1]
     D = tol.n_inputs
+    Dm = 0 if mounts is None else mounts.n_inputs
     if output in ("coordinate", "norm"):
         if pose is None or not 0 <= int(pose) < V:
             raise ValueError(f"pose must be a validation pose index in 0 … {V - 1}, got {pose!r}")
@@ -63,16 +92,22 @@ def after_function(design, T, N, *, output="metric", pose=None, coordinate=None)
     if output == "coordinate" and coordinate not in COORDINATES:
         raise ValueError(f"coordinate must be one of {COORDINATES}, got {coordinate!r}")
     Tf = T.reshape(V * 3, -1)
+    Mf = None if M is None else M.reshape(V * 3, -1)
 
     def func(x):
-        r = np.minimum((x[:, D] * R).astype(int), R - 1)
+        r = np.minimum((x[:, D + Dm] * R).astype(int), R - 1)
         delta = tol.to_deltas(x[:, :D])
+        mount = mounts.to_deltas(x[:, D:D + Dm]) if Dm else None
         if output == "coordinate":
             i = COORDINATES.index(coordinate)
-            return delta @ T[pose, i] + N[r, pose, i]
+            out = delta @ T[pose, i] + N[r, pose, i]
+            return out + mount @ M[pose, i] if Dm else out
         if output == "norm":
-            return np.linalg.norm(delta @ T[pose].T + N[r, pose], axis=-1)
+            e = delta @ T[pose].T + N[r, pose]
+            return np.linalg.norm(e + mount @ M[pose].T if Dm else e, axis=-1)
         e = (delta @ Tf.T).reshape(-1, V, 3) + N[r]
+        if Dm:
+            e = e + (mount @ Mf.T).reshape(-1, V, 3)
         norms = np.linalg.norm(e, axis=-1)
         if output == "mean_square":
             return np.mean(norms ** 2, axis=1)
@@ -107,32 +142,50 @@ def _settings(design, n, converge):
 def after_calibration_sensitivity(design, prepared, transfer, *, n: Optional[int] = None,
                                   converge=None, seed: Optional[int] = None,
                                   output: Optional[str] = None, pose=None, coordinate=None,
-                                  groupings=None, progress=None):
+                                  groupings=None, progress=None, tool: Optional[str] = None,
+                                  study=None):
     """Sobol S1/ST of the after-calibration output (module docstring): a
-    `SensitivityResult` over the design's inputs and the non-tolerance input;
-    its linear_share is each input's first-order share of the after-calibration
-    mean square (the non-tolerance input: the rest)."""
+    `SensitivityResult` over the design's inputs (with `tool`, a used tool:
+    its own mount inputs too, judged at that tool) and the non-tolerance
+    input; its linear_share is each input's first-order share of the
+    after-calibration mean square (the non-tolerance input: the rest)."""
     out0, pose0, coord0, n, converge, groups0 = _settings(design, n, converge)
     output = output or out0
     pose = pose0 if pose is None else pose
     coordinate = coord0 if coordinate is None else coordinate
     groupings = groups0 if groupings is None else tuple(groupings)
     tol = design.tolerances
-    T, N, E = robot_parts(design, prepared, transfer)
-    func, desc = after_function(design, T, N, output=output, pose=pose, coordinate=coordinate)
+    T, N, E, M = robot_parts(design, prepared, transfer, tool=tool, study=study)
+    mounts = None if tool is None else tool_mount_set(design, tool)
+    func, desc = after_function(design, T, N, output=output, pose=pose, coordinate=coordinate,
+                                M=M, mounts=mounts)
+    if tool is not None:
+        desc = desc.replace("after calibration:", f"after calibration, at tool {tool}:")
     extra = ToleranceInput(NON_TOLERANCE, "length", "uniform", 0.0, 1.0,
                            text=f"one of the {N.shape[0]} calibrated robots")
-    ts = ToleranceSet(tuple(tol.inputs) + (extra,), tol.param_names)
-    pairs = [(g, list(group_labels(tol, g)) + [NON_TOLERANCE]) if isinstance(g, str) else
-             (g[0], list(g[1]) + [NON_TOLERANCE]) for g in groupings]
+    own = tuple(tol.inputs) + (tuple(mounts.inputs) if mounts is not None else ())
+    params = tuple(tol.param_names) + (tuple(mounts.param_names) if mounts is not None else ())
+    ts = ToleranceSet(own + (extra,), params)
+    base = ToleranceSet(own, params)
+    pairs = [(g, list(group_labels(base, g)) + [NON_TOLERANCE]) if isinstance(g, str) else
+             (g[0], list(g[1]) + ([inp.name for inp in mounts.inputs] if mounts is not None
+                                  else []) + [NON_TOLERANCE]) for g in groupings]
     _groupings(pairs, ts)
     seed = design.analysis.seed if seed is None else int(seed)
     res = sobol_for_function(func, ts, n=n, seed=seed, groupings=pairs, converge=converge,
                              chunk=max(1, (1 << 18) // max(N.shape[1], 1)), description=desc,
                              progress=progress)
-    C = tol.coefficient_matrix
     m2 = tol.input_mean ** 2 + tol.input_sigma ** 2
-    ms = transfer.mean_square(C, m2, after=True) if tol.n_inputs else np.zeros(0)
+    if tool is None:
+        C = tol.coefficient_matrix
+        ms = transfer.mean_square(C, m2, after=True) if tol.n_inputs else np.zeros(0)
+    else:
+        e = np.einsum("vip,kp->kvi", T, tol.coefficient_matrix)
+        ms = m2 * np.mean(np.sum(e * e, axis=2), axis=1)
+        if mounts.n_inputs:
+            em = np.einsum("vij,kj->kvi", M, mounts.coefficient_matrix)
+            ms = np.r_[ms, (mounts.input_mean ** 2 + mounts.input_sigma ** 2)
+                       * np.mean(np.sum(em * em, axis=2), axis=1)]
     total = float(np.mean(np.sum(E ** 2, axis=-1)))
     share = np.append(ms, max(total - ms.sum(), 0.0)) / max(total, 1e-300)
     return dataclasses.replace(res, linear_share=share,
@@ -155,20 +208,41 @@ def design_transfer(design, prepared):
         tolerance_cov=design.tolerances.delta_cov, **kw)
 
 
-def sensitivity_after_calibration_json(design, prepared, *, n: Optional[int] = None,
-                                       progress=None) -> dict:
-    """{'sensitivity_after_calibration': records (the forward entries' keys),
-    'sensitivity_after_calibration_details': how they were made}."""
+def _details(design, res, tool=None):
     from .describe import short_description
-    res = after_calibration_sensitivity(design, prepared, design_transfer(design, prepared),
-                                        n=n, progress=progress)
     details = res.to_dict()
     details.pop("inputs")
-    details["short_descriptions"] = {inp.name: short_description(inp)
-                                     for inp in design.tolerances.inputs}
+    inputs = list(design.tolerances.inputs)
+    if tool is not None:
+        inputs += list(tool_mount_set(design, tool).inputs)
+    details["short_descriptions"] = {inp.name: short_description(inp) for inp in inputs}
     details["short_descriptions"][NON_TOLERANCE] = (
         "one of the calibrated robots: its noise, masses, encoders")
     details["linear_share_is"] = ("first-order share of the after-calibration mean square "
                                   "(the non-tolerance input: the rest), not a Sobol index")
-    return {"sensitivity_after_calibration": res.to_records(),
-            "sensitivity_after_calibration_details": details}
+    return details
+
+
+def sensitivity_after_calibration_json(design, prepared, *, n: Optional[int] = None,
+                                       progress=None) -> dict:
+    """{'sensitivity_after_calibration': records (the forward entries' keys),
+    'sensitivity_after_calibration_details': how they were made}; with used
+    tools also 'sensitivity_after_calibration_per_tool': {tool: records}
+    (its mount inputs among them) and the details' `per_tool`."""
+    from .factors import FactorStudy
+    transfer = design_transfer(design, prepared)
+    study = FactorStudy(design, prepared, transfer)
+    res = after_calibration_sensitivity(design, prepared, transfer, n=n, progress=progress,
+                                        study=study)
+    out = {"sensitivity_after_calibration": res.to_records(),
+           "sensitivity_after_calibration_details": _details(design, res)}
+    tools = [t.name for t in getattr(design, "tools", ())]
+    if tools:
+        per, det = {}, {}
+        for u in tools:
+            r = after_calibration_sensitivity(design, prepared, transfer, n=n,
+                                              progress=progress, tool=u, study=study)
+            per[u], det[u] = r.to_records(), _details(design, r, u)
+        out["sensitivity_after_calibration_per_tool"] = per
+        out["sensitivity_after_calibration_details"]["per_tool"] = det
+    return out
