@@ -35,7 +35,7 @@ V_PUBLISHED = 4.92867323399e-3  # area per layer as usually quoted for R
 MASK64 = (1 << 64) - 1
 GAMMA = 0x9E3779B97F4A7C15      # SplitMix64 increment (odd: a full period)
 MIX1, MIX2 = 0xBF58476D1CE4E5B9, 0x94D049BB133111EB
-BLOCK = 4096                    # elements per block of a thread's range: 32 kB of output
+BLOCK = 4096                    # elements per parallel task: 32 kB of output
 _CHUNK = 1 << 13                # elements per numpy pass: 64 kB temporaries, in cache
                                 # and under malloc's mmap threshold (no page faults)
 _TWO_M52 = 2.0 ** -52
@@ -126,8 +126,7 @@ def normals(key: int, start: int, stop: int, n: int, *, backend: str | None = No
     if out.size:
         flat = out.reshape(-1)
         if backend == "numba":
-            over_rows(_normals_nb, -(-flat.size // BLOCK), base, flat, _KI_S, WI, FI,
-                      min_rows=16)
+            over_rows(_normals_nb, -(-flat.size // BLOCK), base, flat, _KI_S, WI, FI, min_rows=8)
         else:
             _normals_np(base, flat)
     return out
@@ -143,7 +142,7 @@ def uniforms(key: int, start: int, stop: int, n: int, *, backend: str | None = N
     if out.size:
         flat = out.reshape(-1)
         if backend == "numba":
-            over_rows(_uniforms_nb, -(-flat.size // BLOCK), base, flat, min_rows=16)
+            over_rows(_uniforms_nb, -(-flat.size // BLOCK), base, flat, min_rows=8)
         else:
             _uniforms_np(base, flat)
     return out
@@ -304,8 +303,8 @@ if HAVE_NUMBA:
     @njit(cache=True, nogil=True)
     def _normals_nb(b0, b1, base, flat, ki, wi, fi):
         """Fill flat[f] with the normal of word mix(base + (f + 1)·γ): rows
-        are contiguous, so blocks of BLOCK elements of the flattened output,
-        spread over the threads, are runs of rows. One scalar pass
+        are contiguous, so blocks b0 … b1−1 of BLOCK elements of the flattened
+        output (spread over a thread pool by `over_rows`) are runs of rows. One scalar pass
         with a branch to the rejection path: a vectorised pass that marks
         rejections and a second pass for them measured slower (the gathers
         and the re-scan cost more than the well-predicted branch)."""

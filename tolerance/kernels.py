@@ -7,27 +7,28 @@ M'_i = R_a,iᵀ·As_i·E(δ_i)·R_a,i+1 (per robot, exact) and Z a rotation abou
 or a translation along z (per pose). The tool point is carried backwards,
 one exact float64 affine map per factor; nothing is linearised.
 
-Two backends give the same figures to rounding: a numba kernel (serial over
-a range of groups of robots, the ranges spread over a thread pool; compiled
-once and cached on disk) and numpy.
+Two backends give the same figures to rounding: a numba kernel (parallel
+over groups of robots, compiled once and cached on disk) and numpy.
 Reproducibility: robots are handled in aligned groups of GROUP whose sums are
 formed in one fixed order, so results do not depend on chunking or threads.
 """
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 
-from .jit import HAVE_NUMBA, njit, over_rows, resolve_backend
+from .jit import HAVE_NUMBA, njit, over_rows, prange, resolve_backend
 
-from .kernelgen import quantisation_errors, specialised_kernel
+from .kernelgen import grid_kernel, quantisation_errors, specialised_kernel
 from .transforms import rot_x
 
 GROUP = 256          # robots per partial sum; equals propagate.SUM_BLOCK
 TILE = 32            # robots per tile: one tile's coefficients stay in L1
 METRIC_CODES = {"max": 0, "rms": 1, "p95": 2, "none": 3}
+_ROWS_PER_TASK = 1 << 16   # robot-poses below which a range is not split off to a thread
 
 
 
@@ -83,7 +84,7 @@ class ChainKernel:
     def _buffer(self, name, shape):
         """A scratch array kept for the next call of the same shape (the
         coefficients returned are valid until then)."""
-        key = (name, tuple(shape))
+        key = (name, tuple(shape), threading.get_ident())     # chunks run on several threads
         buf = self._buffers.get(key)
         if buf is None:
             if len(self._buffers) > 16:      # chunk sizes vary little: keep it bounded
@@ -107,7 +108,7 @@ class ChainKernel:
             C = self._buffer("C", (n_tiles, self.n_joints + 1, 12, TILE)) if reuse else \
                 np.empty((n_tiles, self.n_joints + 1, 12, TILE))
             over_rows(_coefficients_nb, n_tiles, np.ascontiguousarray(deltas), self.pre,
-                      self.post, C, min_rows=16)
+                      self.post, C, min_rows=64)
             return C
         padded = np.zeros((n_tiles * TILE, self.n_params))
         padded[:S] = deltas
@@ -132,7 +133,7 @@ class ChainKernel:
         # robots, so that zero errors give exactly zero; computed once per pose set.
         # With effects, the nominal goes through the robots' compiled variant
         # with no tilt and no quantum (the same bits as the variant without
-        # them, checked in the tests): one kernel compiled, not two.
+        # them, tested): one chain kernel compiled, not two.
         variant = None if effects is None else \
             (effects.tilt is not None, effects.quantised_joints)
         key = (np.ascontiguousarray(q, dtype=float).tobytes(), variant)
@@ -178,11 +179,11 @@ class ChainKernel:
                 over_rows(fn, G, C, cs, sn, lin, p0, code, S, store,
                           out.metric, out.norms, out.s1, out.s2, out.s4, out.mx,
                           np.ascontiguousarray(RT), np.ascontiguousarray(res, dtype=float), key,
-                          int(robot0), min_rows=1)
+                          int(robot0), min_rows=max(1, _ROWS_PER_TASK // (GROUP * P)))
                 return out
             if effects is None:
-                over_rows(_chain_stats_nb, G, C, cs, sn, lin, self.prismatic, p0, code, S, store,
-                          out.metric, out.norms, out.s1, out.s2, out.s4, out.mx, min_rows=1)
+                _chain_stats_nb(C, cs, sn, lin, self.prismatic, p0, code, S, store,
+                                out.metric, out.norms, out.s1, out.s2, out.s4, out.mx)
                 return out
         _chain_stats_np(C, cs, sn, lin, self.prismatic, p0, code, S, store, out,
                         effects=effects, robot0=robot0)
@@ -210,6 +211,31 @@ class ChainKernel:
             v = (R[..., :, 0] * v[..., None, 0] + R[..., :, 1] * v[..., None, 1]
                  + R[..., :, 2] * v[..., None, 2]) + t
         return v
+
+    def grid_poses(self, q, deltas, poses: bool = True):
+        """Tool poses (S, P, 4, 4), or with poses=False tool positions
+        (S, P, 3) [m], of S robots at shared configurations q (P, n) or at
+        their own, q (S, P, n): the compiled chain (numba backend only). A
+        robot's result does not depend on the robots sharing the call."""
+        if self.backend != "numba":
+            raise ValueError("grid_poses runs on the numba backend")
+        deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
+        S = deltas.shape[0]
+        q = np.asarray(q, dtype=float)
+        cs, sn, lin = (a.reshape(-1, q.shape[-2], self.n_joints) for a in self.pose_data(
+            q.reshape(-1, self.n_joints)))
+        P = cs.shape[1]
+        C = self.coefficients(deltas, reuse=False)
+        out = np.empty((S, P, 16 if poses else 3))
+        rows = max(1, 16384 // (TILE * P))
+        fn = grid_kernel(self.types, TILE, poses) if self.specialise and cs.shape[0] == 1 \
+            else None
+        if fn is not None:
+            over_rows(fn, C.shape[0], C, cs, sn, lin, S, out, min_rows=rows)
+        else:
+            over_rows(_grid_poses_rows_nb, C.shape[0], C, cs, sn, lin, self.prismatic, S,
+                      bool(poses), out, min_rows=rows)
+        return out.reshape(S, P, 4, 4) if poses else out
 
     def positions(self, q, deltas):
         """Tool positions (S, P, 3) [m] through the kernel's factorisation."""
@@ -339,7 +365,7 @@ if HAVE_NUMBA:
 
     @njit(cache=True, nogil=True, fastmath={"contract"})
     def _coefficients_nb(a, b, deltas, pre, post, C):
-        """M'_i = pre_i·E(δ_i)·post_i of every robot of tiles a … b−1; rows
+        """M'_i = pre_i·E(δ_i)·post_i of the robots of tiles a … b−1; rows
         past the last robot get δ = 0. sin/cos of the error angles as in
         `_small_sincos_nb`, lane by lane so that the loop vectorises."""
         S = deltas.shape[0]
@@ -383,16 +409,15 @@ if HAVE_NUMBA:
     # 'contract' lets LLVM fuse a·b + c into one FMA (one rounding instead of
     # two): still exact float64 arithmetic, and every robot of a tile takes
     # the same vector path, so results stay independent of chunking.
-    @njit(cache=True, nogil=True, fastmath={"contract"})
-    def _chain_stats_nb(g0, g1, C, cs, sn, lin, prismatic, p0, code, S, store,
+    @njit(cache=True, parallel=True, nogil=True, fastmath={"contract"})
+    def _chain_stats_nb(C, cs, sn, lin, prismatic, p0, code, S, store,
                         metric, norms, s1, s2, s4, mx):
-        """The generic chain of groups g0 … g1−1 (the generated kernel's
-        fallback and cross-check)."""
         n_tiles, n1 = C.shape[0], C.shape[1]
         n = n1 - 1
         P = cs.shape[0]
         tpg = GROUP // TILE
-        for g in range(g0, g1):
+        G = s1.shape[0]
+        for g in prange(G):
             vx = np.empty(TILE)
             vy = np.empty(TILE)
             vz = np.empty(TILE)
@@ -452,6 +477,85 @@ if HAVE_NUMBA:
                         metric[t * TILE + l] = np.sqrt(acc[l] / P)
             for p in range(P):
                 mx[g, p] = np.sqrt(mx[g, p])
+
+
+    @njit(cache=True, nogil=True, fastmath={"contract"})
+    def _grid_poses_rows_nb(a, b, C, cs, sn, lin, prismatic, S, rot, out):
+        """Tool positions out (S, P, 3), or with rot the poses out (S, P, 16)
+        (4×4 row-major), of the robots of tiles a … b−1 at P poses, shared
+        (cs (1, P, n)) or per robot (cs (S, P, n)): the chain from the tool
+        backwards as in `_chain_stats_nb`, the rotation's columns carried like
+        the point."""
+        n = C.shape[1] - 1
+        P = cs.shape[1]
+        shared = cs.shape[0] == 1
+        v = np.empty((12, TILE))        # t, then the columns of R
+        cl = np.empty(TILE)
+        sl = np.empty(TILE)
+        zl = np.empty(TILE)
+        nv = 12 if rot else 3
+        for t in range(a, b):
+            valid = min(TILE, S - t * TILE)
+            for p in range(P):
+                for l in range(TILE):
+                    v[0, l] = C[t, n, 9, l]
+                    v[1, l] = C[t, n, 10, l]
+                    v[2, l] = C[t, n, 11, l]
+                if rot:
+                    for c in range(3):
+                        for r in range(3):
+                            for l in range(TILE):
+                                v[3 + 3 * c + r, l] = C[t, n, 3 * r + c, l]
+                for i in range(n - 1, -1, -1):
+                    if shared:
+                        for l in range(TILE):
+                            cl[l] = cs[0, p, i]
+                            sl[l] = sn[0, p, i]
+                            zl[l] = lin[0, p, i]
+                    else:
+                        for l in range(TILE):
+                            s = min(t * TILE + l, S - 1)
+                            cl[l] = cs[s, p, i]
+                            sl[l] = sn[s, p, i]
+                            zl[l] = lin[s, p, i]
+                    if prismatic[i]:
+                        for l in range(TILE):
+                            v[2, l] += zl[l]
+                            sl[l] = 0.0
+                            cl[l] = 1.0
+                    # Z_i, then M'_i: on the point, then on the columns of R
+                    for l in range(TILE):
+                        x0, y0, z = v[0, l], v[1, l], v[2, l]
+                        x = cl[l] * x0 - sl[l] * y0
+                        y = sl[l] * x0 + cl[l] * y0
+                        v[0, l] = C[t, i, 0, l] * x + C[t, i, 1, l] * y + C[t, i, 2, l] * z \
+                            + C[t, i, 9, l]
+                        v[1, l] = C[t, i, 3, l] * x + C[t, i, 4, l] * y + C[t, i, 5, l] * z \
+                            + C[t, i, 10, l]
+                        v[2, l] = C[t, i, 6, l] * x + C[t, i, 7, l] * y + C[t, i, 8, l] * z \
+                            + C[t, i, 11, l]
+                    for k in range(3, nv, 3):
+                        for l in range(TILE):
+                            x0, y0, z = v[k, l], v[k + 1, l], v[k + 2, l]
+                            x = cl[l] * x0 - sl[l] * y0
+                            y = sl[l] * x0 + cl[l] * y0
+                            v[k, l] = C[t, i, 0, l] * x + C[t, i, 1, l] * y + C[t, i, 2, l] * z
+                            v[k + 1, l] = C[t, i, 3, l] * x + C[t, i, 4, l] * y \
+                                + C[t, i, 5, l] * z
+                            v[k + 2, l] = C[t, i, 6, l] * x + C[t, i, 7, l] * y \
+                                + C[t, i, 8, l] * z
+                for l in range(valid):
+                    s = t * TILE + l
+                    if rot:
+                        for r in range(3):
+                            for c in range(3):
+                                out[s, p, 4 * r + c] = v[3 + 3 * c + r, l]
+                            out[s, p, 4 * r + 3] = v[r, l]
+                            out[s, p, 12 + r] = 0.0
+                        out[s, p, 15] = 1.0
+                    else:
+                        for r in range(3):
+                            out[s, p, r] = v[r, l]
 
 
 class LinearisedKernel:
