@@ -271,9 +271,9 @@ class ComplianceModel:
         if hit is not None:
             return hit
         out = self._deflect(q_motor)
-        for a in dataclasses.astuple(out):
-            if isinstance(a, np.ndarray):
-                a.setflags(write=False)         # shared with later calls
+        # Shared with later calls (which do not modify them) and left
+        # writeable: a read-only array is another type to the compiled
+        # kernels it goes into, one more compile.
         if len(self._memo) >= _MEMO_SIZE:
             self._memo.pop(next(iter(self._memo)))
         self._memo[key] = out
