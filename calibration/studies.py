@@ -380,7 +380,7 @@ class Simulator:
         """The tool positions (R, m, 3) of `_mounted`, without building the
         4×4 poses: the bearing tilt Rx(t_x)·Ry(t_y) applied to the positions
         component by component (the validation needs no rotations)."""
-        p = tool_poses(model, q_link, deltas)[1]
+        p = model.tool_position(q_link, deltas[:, None, :])
         if tilt is None:
             return p
         x, y, z = p[..., 0], p[..., 1], p[..., 2]
@@ -494,7 +494,7 @@ class Simulator:
         if pop.compliance is not None:
             tau = self._torques(validation)                                      # (V, k)
             q_val[..., self.drive_joints] -= pop.compliance[:, None, :] * tau[None]
-        return before, truth - tool_poses(model, q_val, pop.delta)[1]
+        return before, truth - model.tool_position(q_val, pop.delta[:, None, :])
 
     def _first_order(self, case, validation, change, dc):
         """The change of the residuals at the validation poses (R, V, 3) that

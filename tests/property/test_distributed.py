@@ -105,3 +105,27 @@ def test_calibrated_robots_on_worker_processes_are_the_local_ones_bit_for_bit(mo
     np.testing.assert_array_equal(ra.residual_after, rb.residual_after)
     np.testing.assert_array_equal(ra.deltas_hat, rb.deltas_hat)
     assert np.median(a.error_after) < 0.2 * np.median(a.error_before)
+
+
+@pytest.mark.slow
+def test_calibrate_on_a_scheduler_matches_the_local_run(tmp_path):
+    """`tolerance calibrate --scheduler`: the simulated robots, the inverse
+    mode's checks and its recommendations as a local run's."""
+    import json
+    from pathlib import Path
+    from typer.testing import CliRunner
+    from tolerance.cli import app
+    ex = Path(__file__).resolve().parents[2] / "examples" / "puma560.yaml"
+    args = ["calibrate", str(ex), "--robots", "24", "--studies", "none", "--quiet"]
+    with distributed.LocalCluster(processes=False, n_workers=2, threads_per_worker=1,
+                                  dashboard_address=None) as cluster:
+        r = CliRunner().invoke(app, args + ["--scheduler", cluster.scheduler_address,
+                                            "--json", str(tmp_path / "a.json")])
+    assert r.exit_code in (0, 1), r.output
+    r = CliRunner().invoke(app, args + ["--json", str(tmp_path / "b.json")])
+    assert r.exit_code in (0, 1), r.output
+    a, b = (json.loads((tmp_path / f).read_text()) for f in ("a.json", "b.json"))
+    assert a["calibration"]["after"] == b["calibration"]["after"]
+    assert a["calibration"]["before"] == b["calibration"]["before"]
+    assert a["recommendations"] == b["recommendations"]
+    assert a["inverse"]["loosen_check"] == b["inverse"]["loosen_check"]
