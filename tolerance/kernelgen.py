@@ -21,9 +21,8 @@ _VERSION = "6"
 
 
 def _cache_dir() -> Path:
-    base = os.environ.get("TOLERANCE_CACHE_DIR") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.join(Path.home(), ".cache"), "tolerance")
-    return Path(base) / "kernels"
+    from .cachedir import cache_root
+    return cache_root() / "kernels"
 
 
 def kernel_source(types: str, tile: int, group: int, tilt: bool = False,

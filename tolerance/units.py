@@ -31,8 +31,19 @@ import pint
 __all__ = ["ureg", "DIMENSIONS", "parse_quantity", "parse_length", "parse_angle",
            "parse_tolerance", "tolerance_kind", "check_unit", "is_bare_number"]
 
+def _registry() -> pint.UnitRegistry:
+    """pint's default registry, its parsed definitions kept in the program's
+    cache folder (parsing them is ~0.9 s of every start, reading them back
+    ~0.08 s); the same definitions without a usable folder."""
+    from .cachedir import cache_root
+    try:
+        return pint.UnitRegistry(cache_folder=str(cache_root() / "pint"))
+    except Exception:       # an unwritable or damaged cache only costs the parse
+        return pint.UnitRegistry()
+
+
 # One registry for the whole program: quantities from two registries cannot mix.
-ureg = pint.UnitRegistry()
+ureg = _registry()
 
 _UNSIGNED = r"(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?"
 _NUMBER = rf"[+-]?{_UNSIGNED}"

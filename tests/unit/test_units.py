@@ -202,3 +202,23 @@ def test_is_bare_number():
 def test_symmetric_tolerance_round_trip(t):
     lo, hi = parse_tolerance(f"±{t!r} mm", "length")
     assert hi == pytest.approx(t * 1e-3, rel=1e-12) and lo == -hi
+
+
+def test_the_kept_unit_definitions_are_pints_own(tmp_path, monkeypatch):
+    """pint's parsed definitions are kept in the cache folder: read back they
+    convert as a fresh parse does, and an unusable folder (a file in its
+    place) still gives pint's registry."""
+    import pint
+    from tolerance.units import _registry
+    fresh = pint.UnitRegistry()
+    monkeypatch.setenv("TOLERANCE_CACHE_DIR", str(tmp_path / "c"))
+    first, again = _registry(), _registry()
+    assert any((tmp_path / "c" / "pint").iterdir())
+    (tmp_path / "f").write_text("not a folder")
+    monkeypatch.setenv("TOLERANCE_CACHE_DIR", str(tmp_path / "f"))
+    broken = _registry()
+    for text, to in (("1 arcsec", "rad"), ("1 thou", "m"), ("1 N*m/deg", "N*m/rad"),
+                     ("1 inch", "m"), ("1 turn", "rad"), ("1 lbf*ft", "N*m")):
+        ref = fresh(text).to(to).magnitude
+        for reg in (first, again, broken):
+            assert reg(text).to(to).magnitude == ref, (text, reg)
