@@ -82,9 +82,13 @@ def estimate(design, *, samples: Optional[int] = None, sensitivity: Optional[boo
     work = robots * P
     cal = design.calibration
     if calibration and cal is not None:
-        memory += 8 * 4 * cal.robots * (cal.validation_poses + cal.measurements)
+        # the population grows up to max_robots; each keeps its residual
+        # vectors (3), errors before and after (2) at the validation poses, and
+        # the loosening check holds a second set of residuals (3)
+        R = max(cal.robots, getattr(cal, "max_robots", None) or cal.robots)
+        memory += 8 * 8 * R * cal.validation_poses + 8 * 4 * R * cal.measurements
         memory += 8 * cal.candidates * n * 6 * (n + 1)
-        work += cal.robots * (cal.validation_poses + 200 * cal.measurements)
+        work += R * (cal.validation_poses + 200 * cal.measurements)
     return Estimate(float(memory), work / ROBOT_POSES_PER_SECOND, robots, P)
 
 
