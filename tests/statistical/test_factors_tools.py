@@ -167,3 +167,21 @@ def test_flange_targets_leave_at_the_tool_what_their_stack_cannot_see(side, K):
     assert row["not_simulated"].startswith("first order only")
     assert row["per_tool"]["side"]["after_rms_mm"] < \
         res.settings["base"]["per_tool"]["side"]["after_rms_mm"]
+
+
+@pytest.mark.parametrize("factor,change", [("link_side_encoders", "encoders on the link side"),
+                                           ("base_bearing_stiffness",
+                                            "base-bearing stiffness ×0.5")])
+def test_bearing_and_link_side_encoders_are_confirmed_by_simulation(side, factor, change):
+    # first order (each drive's deflection, the bearing's tilt, recombined)
+    # against the same robots simulated with those drives (calibrated again)
+    _, d, p, _, st, _ = side
+    var = next(v for v in st.variants() if v.factor == factor and v.change.startswith(change))
+    assert st.simulable(var) is None
+    pred, sim = st.predict_all(var), st.simulate_all(var)
+    for k in (None, "side"):
+        a, b = np.sqrt(np.mean(pred[k] ** 2)), np.sqrt(np.mean(sim[k] ** 2))
+        assert a == pytest.approx(b, rel=0.02), (k, a, b)
+    base = np.sqrt(np.mean(np.sum(st.sim_after ** 2, axis=-1)))
+    moved = np.sqrt(np.mean(sim[None] ** 2))
+    assert abs(moved / base - 1) > 0.01          # the change matters here

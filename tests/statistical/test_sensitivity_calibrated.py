@@ -118,3 +118,106 @@ def test_grouped_indices_against_brute_force(calibrated):
     # what brute force says matters does matter here
     assert bf["ST"][order.index(NON_TOLERANCE)] > 0.1
     assert max(bf["ST"][order.index("length")], bf["ST"][order.index("angle")]) > 0.1
+
+
+# -- at a used tool -----------------------------------------------------------------------
+SIDE_DESIGN = """\
+schema_version: 1
+name: PUMA-class arm, geometry only, measured on J6, used with a side tool
+robot:
+  kinematics:
+    convention: dh
+    units: {length: mm, angle: deg}
+    joints:
+      - {name: J1, d: 671.8,  a: 0,     alpha: 90,  limits: [-160, 160]}
+      - {name: J2, d: 0,      a: 431.8, alpha: 0,   limits: [-45, 225]}
+      - {name: J3, d: 150.05, a: 20.3,  alpha: -90, limits: [-225, 45]}
+      - {name: J4, d: 431.8,  a: 0,     alpha: 90,  limits: [-110, 170]}
+      - {name: J5, d: 0,      a: 0,     alpha: -90, limits: [-100, 100]}
+      - {name: J6, d: 0,      a: 0,     alpha: 0,   limits: [-266, 266]}
+  tool: {xyz: [0, 0, 100], units: {length: mm}}
+  tools:
+    side:
+      xyz: [100, 0, 100]
+      units: {length: mm}
+      mount: {da: ±0.03 mm, db: ±0.03 mm}
+tolerances:
+  default: {length: ±0.05 mm, angle: ±0.01 deg, distribution: normal, k: 3}
+  transforms:
+    link5: {dgamma: ±0.05 deg}
+workspace:
+  poses: 64
+spec:
+  accuracy: 50 mm
+  metric: max
+  yield: 0.95
+analysis:
+  samples: 100
+  seed: 4
+calibration:
+  measurements: 30
+  measure: position
+  noise: {position: 0.03 mm}
+  instrument: {known: true, xyz: [2000, 0, 0], rpy: [0, 0, 180], units: {length: mm, angle: deg}}
+  poses: {select: random}
+  validation_poses: 40
+  robots: 48
+"""
+
+
+def test_grouped_indices_at_a_used_tool_against_brute_force(tmp_path):
+    from tolerance.sensitivity_calibrated import design_transfer, tool_mount_set
+    from tolerance.transforms import error_transform
+    path = tmp_path / "side.yaml"
+    path.write_text(SIDE_DESIGN)
+    d = tolerance.load_design(path)
+    p = prepare_calibration(d)
+    tol, cal, model = d.tolerances, d.calibration, d.model
+    mounts = tool_mount_set(d, "side")
+    mine = after_calibration_sensitivity(d, p, design_transfer(d, p), n=1024, output="rms",
+                                         groupings=("kind",), seed=5, tool="side")
+    g = mine.groups["kind"]
+    assert list(mine.names[-3:]) == ["tools.side.da", "tools.side.db", NON_TOLERANCE]
+    names = list(tol.names) + list(mounts.names) + [NON_TOLERANCE]
+    labels = group_labels(tol, "kind") + ["length", "length", NON_TOLERANCE]
+    problem = {"num_vars": len(names), "names": names, "bounds": [[0.0, 1.0]] * len(names),
+               "groups": labels}
+    U = sobol_sample.sample(problem, 256, calc_second_order=False, seed=11)
+    D = tol.n_inputs
+    deltas = tol.to_deltas(tol.inputs_from_unit(U[:, :D]))
+    mount = mounts.to_deltas(mounts.inputs_from_unit(U[:, D:-1]))        # (rows, 6)
+    r = np.minimum((U[:, -1] * p.robots).astype(int), p.robots - 1)
+    meas = np.stack([simulate_measurements(
+        model, delta, p.q, noise_position=cal.noise_position,
+        T_instrument_base=cal.T_instrument_base,
+        rng=block_rng(p.sim.seed, Stream.NOISE, int(rr))).positions
+        for delta, rr in zip(deltas, r)])
+    pop = identify_population(model, p.q, meas, noise_position=cal.noise_position,
+                              tolerance_cov=tol.delta_cov,
+                              T_instrument_base=cal.T_instrument_base)
+    # the estimate completed by the Σ-weighted representative: finite-difference stack
+    h, n = 1e-7, model.n_params
+    A = np.array([((model.tool_position(p.q, e) - model.tool_position(p.q, -e)) / (2 * h)).ravel()
+                  for e in np.eye(n) * h]).T
+    S, mu = tol.delta_cov, tol.delta_mean
+    Pi = S @ A.T @ np.linalg.pinv(A @ S @ A.T, rcond=1e-10) @ A
+    hat = mu + (pop.delta - mu) @ Pi.T
+    T_rel = np.eye(4)
+    T_rel[0, 3] = 0.1                                      # the side tool in the measured frame
+    truth = np.stack([(model.tool_pose(p.validation, delta) @ T_rel @ error_transform(m))[:, :3, 3]
+                      for delta, m in zip(deltas, mount)])
+    pred = np.stack([(model.tool_pose(p.validation, x) @ T_rel)[:, :3, 3] for x in hat])
+    y = np.sqrt(np.mean(np.sum((truth - pred) ** 2, axis=-1), axis=1))
+    bf = sobol_analyze.analyze(problem, y, calc_second_order=False, seed=13)
+    order = list(dict.fromkeys(labels))
+    for k, name in enumerate(order):
+        j = g.names.index(name)
+        for key in ("S1", "ST"):
+            diff = abs(bf[key][k] - getattr(g, key)[j])
+            bound = 1.53 * np.hypot(bf[f"{key}_conf"][k], getattr(g, f"{key}_conf")[j])
+            assert diff <= bound, (name, key, bf[key][k], getattr(g, key)[j], bound)
+    # at the tool the angles (the J6 zero) matter, at the measured point they do not
+    assert bf["ST"][order.index("angle")] > 0.2
+    here = after_calibration_sensitivity(d, p, design_transfer(d, p), n=256, output="rms",
+                                         groupings=("kind",), seed=5).groups["kind"]
+    assert here.ST[here.names.index("angle")] < 0.5 * bf["ST"][order.index("angle")]

@@ -150,9 +150,13 @@ def print_sensitivity_after_calibration(result: dict, top: int = 10) -> None:
     """Sobol after calibration, in the forward table's form."""
     out.print("Sensitivity after calibration (which tolerances still matter once the robots "
               "are calibrated):", markup=False)
+    details = result["sensitivity_after_calibration_details"]
     print_sensitivity({"sensitivity": result["sensitivity_after_calibration"],
-                       "sensitivity_details": result["sensitivity_after_calibration_details"]},
-                      top)
+                       "sensitivity_details": details}, top)
+    for u, recs in (result.get("sensitivity_after_calibration_per_tool") or {}).items():
+        out.print(f"… at tool {u} (its own mount among the inputs):", markup=False)
+        print_sensitivity({"sensitivity": recs, "sensitivity_details": details["per_tool"][u]},
+                          top)
 
 
 def print_calibration(result: dict) -> None:
@@ -225,6 +229,7 @@ def print_inverse(result: dict) -> None:
                   markup=False, soft_wrap=True)
     if inv.get("factors"):
         print_factors(inv)
+        print_measurement_alternatives(inv)
     after = result.get("accuracy_after_calibration") or {}
     _print_tools(after, "after calibration")
     if after.get("verdict") is not None:
@@ -239,10 +244,40 @@ def factor_sentence(row: dict) -> str:
     pct = lambda x: f"{'−' if x < 0 else '+'}{abs(x):.0f} %"
     text = (f"{row['change']}: {pct(row['change_rms_pct'])} RMS after calibration "
             f"({fmt_mm_sig(row['after_rms_mm'])} mm), figure {fmt_mm_sig(row['figure_mm'])} mm")
+    tools = row.get("per_tool") or {}
+    if tools:
+        text += " judged on every used tool (" + ", ".join(
+            f"tool {u} {fmt_mm_sig(b['figure_mm'])} mm" for u, b in tools.items()) + ")"
     sim = row.get("simulated")
     if sim is not None:
         text += f"; simulated {fmt_mm_sig(sim['after_rms_mm'])} mm RMS, {pct(sim['change_rms_pct'])}"
+        if sim.get("per_tool"):
+            text += ", " + ", ".join(f"tool {u} {fmt_mm_sig(b['figure_mm'])} mm"
+                                     for u, b in sim["per_tool"].items())
     return text
+
+
+def print_measurement_alternatives(inv: dict) -> None:
+    """What measuring the flange's orientation would change, per used tool."""
+    rows = inv.get("measurement_alternatives") or []
+    if not rows:
+        return
+    tools = list(rows[0].get("per_tool") or {})
+    where = ("at " + ", ".join(f"tool {u}" for u in tools)) if tools else "at the measured point"
+    out.print(f"Measuring the orientation too (figure after calibration {where}, at the "
+              f"required yield, with its interval):", markup=False)
+    for r in rows:
+        blocks = [(f"tool {u}", b) for u, b in r["per_tool"].items()] if tools else \
+            [("", r)]
+        parts = []
+        for label, b in blocks:
+            lo, hi = b["figure_ci_mm"]
+            ci = "" if lo is None else (f" (≥ {fmt_mm_sig(lo)})" if hi is None else
+                                        f" ({fmt_mm_sig(lo)} … {fmt_mm_sig(hi)})")
+            parts.append(f"{label + ' ' if label else ''}{fmt_mm_sig(b['figure_mm'])} mm{ci}")
+        how = " (first order)" if r.get("not_simulated") else \
+            (" (simulated)" if r.get("simulated") else "")
+        out.print(f"  {r['change']}: " + "; ".join(parts) + how, markup=False, soft_wrap=True)
 
 
 def print_factors(inv: dict) -> None:
