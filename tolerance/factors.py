@@ -38,6 +38,9 @@ from .sampling import Stream
 from .stats import quantile_estimate, verdict
 
 CONFIRM_TOP = 3          # variants confirmed by a full simulation
+CONFIRM_ROBOTS = 64      # robots 0 … 63 simulated to confirm a variant, against its first
+#                          order on the same robots (a paired check: the figures' intervals say
+#                          what 64 robots can show)
 TARGET_SPACING = 0.1     # m: targets on the flange this far from the measured point
 # Ranking needs the design's population (`calibration.robots`), not the one
 # grown until the verdict is decided: robots 0 … R−1 of it, the same robots.
@@ -399,7 +402,8 @@ class FactorStudy:
         P, const = self._prediction(key, estimator)
         if const is not None and only in (None, "tolerances"):
             v = v - const
-        return pt.teach(v - np.einsum("vin,rn->rvi", P, theta))
+        V = P.shape[0]
+        return pt.teach(v - (theta @ P.reshape(V * 3, -1).T).reshape(v.shape))
 
     def _after(self, estimator, side, scales, *, only=None, noise=None, point=None):
         """After-calibration error vectors (R, V, 3) of the first-order robots
@@ -498,8 +502,10 @@ class FactorStudy:
         out.append(Variant("instrument_noise", "instrument noise ×0.5", False, {"noise": 0.5}))
         out.append(Variant("instrument_noise", "instrument noise ×2", True, {"noise": 2.0}))
         out += self.measurement_variants()
+        more = " (the design's and as many more chosen for " + c.index + ")" \
+            if c.select == "optimised" else ""
         out.append(Variant("measurements", f"{2 * c.measurements} measurements instead of "
-                           f"{c.measurements}", False, measurements=2 * c.measurements))
+                           f"{c.measurements}{more}", False, measurements=2 * c.measurements))
         other = "random" if c.select == "optimised" else "optimised"
         out.append(Variant("pose_selection", f"{other} instead of {c.select} poses",
                            other == "random", select=other))
@@ -626,6 +632,24 @@ class FactorStudy:
         return out
 
     # -- one variant ----------------------------------------------------------------------
+    def poses(self, var: Variant, sim=None) -> np.ndarray:
+        """The measurement configurations of a variant: the design's, or new
+        ones (random, another region, another selection). More optimised
+        measurements keep the design's and add the rest greedily for the
+        same index (O1 …): what a manufacturer extends a program with, and a
+        fraction of a fresh selection's cost."""
+        sim = sim or self.sim
+        case = self._case(var)
+        if not var.new_poses:
+            return self.q
+        grows = var.measurements is not None and var.select is None and var.region is None
+        if not (grows and case.select == "optimised"):
+            return sim.measurement_poses(case)
+        key = ("augmented", case.measurements)
+        if key not in self._sides:
+            self._sides[key] = _augmented_poses(sim, case, self.q)
+        return self._sides[key]
+
     def predict_all(self, var: Variant) -> dict:
         """|after| (R, V) at every point of the first-order robots under a variant [m]."""
         case = self._case(var)
@@ -633,7 +657,7 @@ class FactorStudy:
             est, side = self._target_estimator(var.targets), self._target_side(var.targets)
             noise = (case.noise_position, 0.0)
         else:
-            q = self.sim.measurement_poses(case) if var.new_poses else self.q
+            q = self.poses(var)
             ident = bool(case.identify_compliance and self.sim.drive_joints)
             so = case.noise_orientation if case.measure == "pose" else None
             est = self._estimator((case.measure, case.noise_position, so, ident, q.tobytes()))
@@ -653,27 +677,47 @@ class FactorStudy:
                     "(several targets on the flange are not simulated)")
         return None
 
-    def simulate_all(self, var: Variant) -> dict:
-        """|after| (R, V) at every point of a full simulation of the same
-        robots under a variant [m] (the used tools as `calibration.tools`
-        judges them)."""
+    def simulate_all(self, var: Variant, robots: Optional[int] = None) -> dict:
+        """|after| (robots, V) at every point of a full simulation of the same
+        robots (0 … robots−1, default all R) under a variant [m] (the used
+        tools as `calibration.tools` judges them)."""
         case = self._case(var)
         sim = self.sim
         if any(k in var.scales for k in ("encoder", "bearing")) or \
                 any(k.startswith("drive:") for k in var.scales):
             sim = _variant_simulator(self.sim, var.scales)
-        q = sim.measurement_poses(case) if var.new_poses else self.q
-        res = sim.run(case, self.R, self.val, q_measured=q)
+        q = self.poses(var, sim)
+        robots = self.R if robots is None else min(int(robots), self.R)
+        res = sim.run(case, robots, self.val, q_measured=q)
         out = {None: res.error_after}
         if self.tools:
             from calibration.tools import tool_errors_after
-            prep = dataclasses.replace(self.p, sim=sim, case=case, q=q, robots=self.R, main=res)
+            prep = dataclasses.replace(self.p, sim=sim, case=case, q=q, robots=robots, main=res)
             out.update(tool_errors_after(self.design, prep))
         return out
 
     def simulate(self, var: Variant) -> np.ndarray:
         """|after| (R, V) at the measured point of a full simulation [m]."""
         return self.simulate_all(var)[None]
+
+
+def _augmented_poses(sim, case, q):
+    """The design's optimised poses q and case.measurements − len(q) more
+    from the same candidates, chosen greedily for the same index (no
+    exchange: the design's stay)."""
+    from calibration.poses import select_poses
+    from .sampling import workspace_poses
+    # the candidates `Simulator.measurement_poses` selects from
+    cands = workspace_poses(case.region, case.candidates, "random", seed=sim.seed,
+                            stream=Stream.CANDIDATE_POSES)
+    idx = [int(np.argmin(np.sum((cands - x) ** 2, axis=1))) for x in q]
+    if not np.allclose(cands[idx], q, rtol=0, atol=1e-12):
+        return sim.measurement_poses(case)        # not from these candidates: select afresh
+    sel = select_poses(sim.model, cands, case.measurements, index=case.index,
+                       measure=case.measure, noise_position=case.noise_position,
+                       noise_orientation=case.noise_orientation, start=idx, max_sweeps=0,
+                       **sim.compliance_arguments(case, cands))
+    return cands[sel.indices]
 
 
 def _variant_simulator(sim, scales):
@@ -797,9 +841,15 @@ def what_to_buy(design, prepared, transfer, *, confirm: int = CONFIRM_TOP,
     # the top upgrades a simulation can run, whatever their kind (drives, bearing,
     # link-side encoders, instrument, poses …)
     confirmed = [vr for vr in ups if st.simulable(vr[0]) is None][:confirm]
+    n = min(CONFIRM_ROBOTS, st.R)
+    base_n = _judged({k: np.linalg.norm(pt.sim[:n], axis=-1) for k, pt in st.points.items()},
+                     spec, promise, looks)
     for var, row in confirmed:
-        say(f"what to buy: simulating {var.change}")
-        row["simulated"] = _judged(st.simulate_all(var), spec, promise, looks, base)
+        say(f"what to buy: simulating {var.change} on {n} robots")
+        sim = _judged(st.simulate_all(var, robots=n), spec, promise, looks, base_n)
+        same = _judged({k: e[:n] for k, e in st.predict_all(var).items()}, spec, promise, looks,
+                       base_n)
+        row["simulated"] = {**sim, "robots": n, "first_order_same_robots": same}
     alternatives = []
     for var in st.measurement_variants():
         row = next(r for v, r in rows if (v.factor, v.change) == (var.factor, var.change))
@@ -812,6 +862,9 @@ def what_to_buy(design, prepared, transfer, *, confirm: int = CONFIRM_TOP,
                                 "change": f"as designed ({st.case.measure} of the measured "
                                           f"point)", **base, "change_rms_pct": 0.0})
     settings = {"robots": st.R, "base": base, "confirmed": len(confirmed),
+                "confirmation": f"robots 0 … {n - 1} simulated with the change (Simulator.run); "
+                                f"change_rms_pct against the same robots as designed, "
+                                f"first_order_same_robots the first order on them",
                 "figure": f"{spec.metric} over the validation poses at the "
                           f"{spec.yield_required:.4g} quantile of {st.R} robots",
                 "method": "first-order recombination of each robot's sources "

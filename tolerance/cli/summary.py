@@ -250,7 +250,12 @@ def factor_sentence(row: dict) -> str:
             f"tool {u} {fmt_mm_sig(b['figure_mm'])} mm" for u, b in tools.items()) + ")"
     sim = row.get("simulated")
     if sim is not None:
-        text += f"; simulated {fmt_mm_sig(sim['after_rms_mm'])} mm RMS, {pct(sim['change_rms_pct'])}"
+        on = f" on {sim['robots']} robots" if sim.get("robots") else ""
+        text += (f"; simulated{on} {fmt_mm_sig(sim['after_rms_mm'])} mm RMS, "
+                 f"{pct(sim['change_rms_pct'])}")
+        same = sim.get("first_order_same_robots")
+        if same is not None:
+            text += f" (first order {pct(same['change_rms_pct'])})"
         if sim.get("per_tool"):
             text += ", " + ", ".join(f"tool {u} {fmt_mm_sig(b['figure_mm'])} mm"
                                      for u, b in sim["per_tool"].items())
