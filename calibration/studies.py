@@ -15,6 +15,7 @@ whatever else is simulated. Lengths in m inside; `to_dict` speaks mm.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 from dataclasses import dataclass
 from typing import Optional
@@ -29,7 +30,7 @@ from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
 from tolerance.stats import quantile_estimate, wilson_interval, yield_judgement
 from tolerance.transforms import homogeneous, rot_x, rot_y
 
-from .identify import identify, identify_population, tool_poses
+from .identify import _chain, identify, identify_population, tool_poses
 from .physical import compliance_model, encoder_resolutions, gravity_model
 from .poses import select_poses
 from .simulate import simulate_measurements
@@ -71,6 +72,7 @@ class CaseResult:
     deltas_true: np.ndarray            # (R, n_params)
     deltas_hat: np.ndarray             # (R, n_params)
     compliance_hat: Optional[np.ndarray]
+    residual_after: Optional[np.ndarray] = None   # (R, V, 3) true − calibrated model [m]
 
     def summary(self, metric="max"):
         return {"before": accuracy_block(self.error_before, metric),
@@ -138,6 +140,10 @@ class Simulator:
         self._pop = None
         self._deflections = {}
         self._kept_draws = {}
+        self._jac_key = self._jac = None
+        self._rows = None
+        self._tau = {}
+        self.client = None          # a dask.distributed.Client: blocks of robots run there
 
     # -- robots ------------------------------------------------------------------
     def robot(self, r: int):
@@ -186,7 +192,14 @@ class Simulator:
     def _torques(self, q):
         if not self.drive_joints:
             return None
-        return self.gravity.torques(q)[:, self.drive_joints]
+        # a what-if copy shares the dict: the torques are kept with whose they are
+        key = (q.shape, q.tobytes(), tuple(self.drive_joints))
+        hit = self._tau.get(key)
+        if hit is None or hit[0] is not self.gravity:
+            if len(self._tau) > 8:
+                self._tau.clear()
+            hit = self._tau[key] = (self.gravity, self.gravity.torques(q)[:, self.drive_joints])
+        return hit[1]
 
     # -- measurement configurations ------------------------------------------------
     def measurement_poses(self, case: Case, *, variant: int = 0) -> np.ndarray:
@@ -236,18 +249,7 @@ class Simulator:
         counter-based inputs, masses from its own block of Stream.MASSES."""
         have = 0 if self._pop is None else self._pop[0].shape[0]
         if stop > have:
-            x = draw_inputs(self.tolerances, seed=self.seed, start=have, stop=stop)
-            d = self.tolerances.to_deltas(x)
-            lm = pm = None
-            if self.compliance is not None:
-                g = self.compliance.gravity
-                n = self.model.n_joints
-                tol = np.r_[np.full(n, MASS_TOLERANCE), PAYLOAD_TOLERANCE]
-                # perturb_masses, robot by robot (one generator each), in arrays
-                eps = np.array([block_rng(self.seed, Stream.MASSES, r).uniform(-1.0, 1.0, n + 1)
-                                for r in range(have, stop)]).reshape(-1, n + 1) * tol
-                lm = np.maximum(g.masses * (1.0 + eps[:, :n]), 0.0)
-                pm = np.maximum(g.payload_mass * (1.0 + eps[:, n]), 0.0)
+            x, d, lm, pm = self._draw(have, stop)
             if self._pop is not None:
                 x, d = np.concatenate([self._pop[0], x]), np.concatenate([self._pop[1], d])
                 if lm is not None:
@@ -257,15 +259,46 @@ class Simulator:
         return x[:stop], d[:stop], None if lm is None else lm[:stop], \
             None if pm is None else pm[:stop]
 
+    def rows(self, a: int, b: int):
+        """`population`'s rows a … b−1, drawn alone when they are not kept
+        (a worker simulating one block draws only its own robots)."""
+        have = 0 if self._pop is None else self._pop[0].shape[0]
+        if b <= have:
+            return tuple(None if v is None else v[a:b] for v in self._pop)
+        if a <= have:
+            return tuple(None if v is None else v[a:b] for v in self.population(b))
+        if self._rows is None or self._rows[0] != (a, b):
+            self._rows = ((a, b), self._draw(a, b))
+        return self._rows[1]
+
+    def _draw(self, a, b):
+        x = draw_inputs(self.tolerances, seed=self.seed, start=a, stop=b)
+        d = self.tolerances.to_deltas(x)
+        lm = pm = None
+        if self.compliance is not None:
+            g = self.compliance.gravity
+            n = self.model.n_joints
+            tol = np.r_[np.full(n, MASS_TOLERANCE), PAYLOAD_TOLERANCE]
+            # perturb_masses, robot by robot (one generator each), in arrays
+            eps = np.array([block_rng(self.seed, Stream.MASSES, r).uniform(-1.0, 1.0, n + 1)
+                            for r in range(a, b)]).reshape(-1, n + 1) * tol
+            lm = np.maximum(g.masses * (1.0 + eps[:, :n]), 0.0)
+            pm = np.maximum(g.payload_mass * (1.0 + eps[:, n]), 0.0)
+        return x, d, lm, pm
+
     def _draws(self, stream, a, b, shape_of, key=None):
         """Per-robot draws of robots a … b−1 from their own blocks of a stream:
         shape_of(rng) draws one robot's arrays (a tuple); kept under key."""
         k = (self.seed, stream, key, a, b)
         if key is not None and k in self._kept_draws:
             return self._kept_draws[k]
-        parts = [shape_of(block_rng(self.seed, stream, r)) for r in range(a, b)]
-        out = tuple(np.stack([p[i] for p in parts]) if parts[0][i] is not None else None
-                    for i in range(len(parts[0])))
+        first = shape_of(block_rng(self.seed, stream, a))
+        out = tuple(None if x is None else np.empty((b - a,) + x.shape) for x in first)
+        for r in range(a, b):
+            part = first if r == a else shape_of(block_rng(self.seed, stream, r))
+            for o, x in zip(out, part):
+                if o is not None:
+                    o[r - a] = x
         if key is not None:
             if len(self._kept_draws) >= KEPT_DEFLECTIONS:
                 self._kept_draws.pop(next(iter(self._kept_draws)))
@@ -299,7 +332,7 @@ class Simulator:
         "validation" (`true_positions`' encoder draws from Stream.ENCODER)."""
         m, n = q.shape
         pose = case.measure == "pose"
-        _, _, lm, pm = self.population(b)
+        _, _, lm, pm = self.rows(a, b)
         cm_on = case.compliance and self.compliance is not None and not self.compliance.is_rigid
         res = self.resolution if case.encoder else None
         n_pos = n_rot = None
@@ -315,8 +348,8 @@ class Simulator:
             e, res_key = (u - 0.5) * res, res
         else:
             e = res_key = None
-        ql, tilt = self._links(role, q, e, res_key, a, b, lm[a:b] if cm_on else None,
-                               pm[a:b] if cm_on else None, cm_on)
+        ql, tilt = self._links(role, q, e, res_key, a, b, lm if cm_on else None,
+                               pm if cm_on else None, cm_on)
         return TrueState(np.zeros((b - a,) + q.shape) if e is None else e, ql, tilt, n_pos, n_rot)
 
     def true_state(self, case: Case, q, robots: int, *, role: str = "validation") -> "TrueState":
@@ -342,6 +375,22 @@ class Simulator:
             T = homogeneous(rot_x(tilt[..., 0]) @ rot_y(tilt[..., 1]), np.zeros(3)) @ T
         return T
 
+    @staticmethod
+    def _mounted_positions(model, q_link, tilt, deltas):
+        """The tool positions (R, m, 3) of `_mounted`, without building the
+        4×4 poses: the bearing tilt Rx(t_x)·Ry(t_y) applied to the positions
+        component by component (the validation needs no rotations)."""
+        p = model.tool_position(q_link, deltas[:, None, :])
+        if tilt is None:
+            return p
+        x, y, z = p[..., 0], p[..., 1], p[..., 2]
+        ca, sa = np.cos(tilt[..., 0]), np.sin(tilt[..., 0])
+        cb, sb = np.cos(tilt[..., 1]), np.sin(tilt[..., 1])
+        x1, z1 = cb * x + sb * z, cb * z - sb * x          # Ry(t_y)
+        out = np.empty_like(p)
+        out[..., 0], out[..., 1], out[..., 2] = x1, ca * y - sa * z1, sa * y + ca * z1
+        return out
+
     # -- one case --------------------------------------------------------------------
     def run(self, case: Case, robots: int, validation: np.ndarray, *, q_measured=None,
             scale=None, tolerance_cov=None, start: int = 0,
@@ -356,78 +405,206 @@ class Simulator:
             masses, noise and encoder errors: common random numbers).
         tolerance_cov : Σ_δ the identification assumes (weak directions);
             default the design's.
-        block : robots simulated at once (memory; robot r's figures are the
-            same whatever the block: its draws come from its own blocks of the
-            streams and every step is row by row).
+        block : robots simulated at once, and one task each on a Dask cluster
+            (`client`); robot r's figures are the same, bit for bit, whatever
+            the block or the worker: its draws come from its own blocks of the
+            streams and every step is row by row.
         """
-        model = self.model
-        if scale is not None:
-            scale = np.asarray(scale, dtype=float)
-            if scale.shape != (self.tolerances.n_inputs,) or np.any(~(scale > 0)):
-                raise ValueError(f"scale must hold {self.tolerances.n_inputs} positive factors")
-        q = self.measurement_poses(case) if q_measured is None else q_measured
-        q = np.asarray(q, dtype=float)
+        q = np.asarray(self.measurement_poses(case) if q_measured is None else q_measured,
+                       dtype=float)
         validation = np.asarray(validation, dtype=float)
-        T_ib = self.cal.T_instrument_base
+        self._check_scale(scale)
+        parts = self._blocks(_run_block, start, robots, block,
+                             (case, q, validation, scale, tolerance_cov))
+        cat = lambda k: None if parts[0][k] is None else np.concatenate([p[k] for p in parts])
+        return CaseResult(case, q, self.observability(case, q), cat("before"), cat("after"),
+                          cat("converged"), cat("deltas"), cat("delta_hat"), cat("compliance"),
+                          cat("residual"))
+
+    def rerun(self, base: CaseResult, validation, *, scale, tolerance_cov=None,
+              block: int = ROBOT_BLOCK) -> CaseResult:
+        """`run` of base's robots (0 … R−1) with bands ×scale, the same draws:
+        measured and identified exactly; validated to first order in the
+        change — residual' = residual + J_v·((δ'−δ) − (δ̂'−δ̂)) + J_q·(ĉ'−ĉ)·τ,
+        J_v, J_q the nominal chain's error and joint Jacobians at the
+        validation poses. The term left out is of second order: the tool's
+        movement times the robot's distance from the nominal chain (its errors,
+        deflections and instrument frame, ~1e-3 rad) — under a micrometre for
+        the PUMA's bands ×3 to ×10. Each validation FK is replaced by a
+        product with one (V·3, n_params) matrix, so a re-simulation costs the
+        measurements and identifications. `error_before` stays base's (the
+        uncalibrated robots are the forward Monte Carlo's business)."""
+        if base.residual_after is None:
+            raise ValueError("rerun needs the base run's residual vectors")
+        validation = np.asarray(validation, dtype=float)
+        self._check_scale(scale)
+        R = base.deltas_true.shape[0]
+        parts = self._blocks(_rerun_block, 0, R, block,
+                             (base.case, base.q_measured, validation, scale, tolerance_cov),
+                             per_block=lambda a, b: (
+                                 base.deltas_true[a:b], base.deltas_hat[a:b],
+                                 None if base.compliance_hat is None else base.compliance_hat[a:b],
+                                 base.residual_after[a:b]))
+        cat = lambda k: None if parts[0][k] is None else np.concatenate([p[k] for p in parts])
+        residual = cat("residual")
+        return CaseResult(base.case, base.q_measured, base.observability, base.error_before,
+                          np.linalg.norm(residual, axis=-1), cat("converged"), cat("deltas"),
+                          cat("delta_hat"), cat("compliance"), residual)
+
+    def _blocks(self, fn, start, stop, block, shared, per_block=None):
+        """fn(sim, *shared, a, b, *per_block(a, b)) for the blocks of robots
+        start … stop−1, in order: here, or one task per block on `client`
+        (the simulator shipped once, without its kept draws and deflections)."""
+        spans = [(a, min(stop, a + block)) for a in range(start, stop, block)]
+        extra = (lambda a, b: ()) if per_block is None else per_block
+        if self.client is None:
+            return [fn(self, *shared, a, b, *extra(a, b)) for a, b in spans]
+        client = self.client
+        remote = client.scatter(self.for_worker(), broadcast=True)
+        futures = [client.submit(_on_worker, fn, remote, shared, a, b, extra(a, b), pure=False)
+                   for a, b in spans]
+        return [f.result() for f in futures]
+
+    def for_worker(self) -> "Simulator":
+        """A copy to ship: no client, nothing kept (each task starts afresh)."""
+        out = copy.copy(self)
+        out.client = None
+        out._deflections, out._kept_draws, out._robots = {}, {}, {}
+        out._pop = out._rows = None
+        out._poses, out._tau = dict(self._poses), dict(self._tau)
+        return out
+
+    def _check_scale(self, scale):
+        if scale is None:
+            return
+        scale = np.asarray(scale, dtype=float)
+        if scale.shape != (self.tolerances.n_inputs,) or np.any(~(scale > 0)):
+            raise ValueError(f"scale must hold {self.tolerances.n_inputs} positive factors")
+
+    def _validate(self, case, validation, truth, pop):
+        """(before, residual) of robots whose true tool positions at the
+        validation poses are `truth`, identified as `pop`."""
+        model = self.model
+        if not case.instrument_known:
+            # both sides in the instrument frame, then back through the nominal pose
+            D = np.linalg.solve(self.cal.T_instrument_base, self._instrument(case))
+            truth = truth @ D[:3, :3].T + D[:3, 3]
+        before = np.linalg.norm(truth - model.tool_position(validation), axis=-1)
+        q_val = np.broadcast_to(validation, (truth.shape[0],) + validation.shape).copy()
+        if pop.compliance is not None:
+            tau = self._torques(validation)                                      # (V, k)
+            q_val[..., self.drive_joints] -= pop.compliance[:, None, :] * tau[None]
+        return before, truth - model.tool_position(q_val, pop.delta[:, None, :])
+
+    def _first_order(self, case, validation, change, dc):
+        """The change of the residuals at the validation poses (R, V, 3) that
+        an error change `change` (R, n_params) left after the identification
+        and a compliance change dc (R, k) or None bring, to first order."""
+        J_v, J_q = self._validation_jacobians(validation)
+        V = validation.shape[0]
+        d = (change @ J_v.reshape(V * 3, -1).T).reshape(change.shape[0], V, 3)
+        if dc is not None:
+            # pred(q − ĉ·τ): ∂pred/∂ĉ_k = −J_q[:, k]·τ_k, so −Δpred = +J_q·(Δĉ·τ)
+            tau = self._torques(validation)                               # (V, k)
+            d += np.einsum("vik,rk->rvi", J_q[..., self.drive_joints] * tau[:, None, :], dc)
+        if not case.instrument_known:
+            D = np.linalg.solve(self.cal.T_instrument_base, self._instrument(case))
+            d = d @ D[:3, :3].T
+        return d
+
+    def _validation_jacobians(self, validation):
+        """(J_v (V, 3, n_params), J_q (V, 3, n)) of the nominal chain (kept)."""
+        key = validation.tobytes()
+        if self._jac_key != key:
+            _, _, Jd, Jq = _chain(self.model, validation, np.zeros((1, self.model.n_params)),
+                                  pose=False, joint=True)
+            self._jac = (np.ascontiguousarray(Jd[0, :, :3]), np.ascontiguousarray(Jq[0, :, :3]))
+            self._jac_key = key
+        return self._jac
+
+    def _deltas(self, start, robots, scale):
+        """δ of robots start … robots−1, with bands ×scale when given."""
+        X, deltas = self.rows(start, robots)[:2]
+        if scale is None:
+            return deltas
+        return self.tolerances.to_deltas(np.asarray(scale, dtype=float) * X)
+
+    def _instrument(self, case):
         # An unknown instrument pose: the robot really stands at T_true; the
         # identification uses the nominal one and the base errors absorb the
         # difference (As_0·E(δ_0) spans any left-hand error). Accuracy is then
         # judged in the instrument's frame, where the calibrated model is right.
-        T_true = T_ib if case.instrument_known else self.instrument_true()
-        pose = case.measure == "pose"
-        m, n = q.shape
-        V = validation.shape[0]
-        X, deltas = (a[start:] for a in self.population(robots)[:2])
-        R = robots - start
-        if scale is not None:
-            deltas = self.tolerances.to_deltas(scale * X)
+        return self.cal.T_instrument_base if case.instrument_known else self.instrument_true()
+
+    def _measure(self, case, q, deltas, a, b, *, validation):
+        """What the instrument records of robots a … b−1 (errors `deltas`) at
+        q (positions (R, m, 3), rotations (R, m, 3, 3) or None), and with
+        validation poses the true tool positions there (R, V, 3), base frame."""
+        model, pose = self.model, case.measure == "pose"
+        T_true = self._instrument(case)
         sp = np.broadcast_to(np.asarray(case.noise_position, dtype=float), (3,))
         so = np.broadcast_to(np.asarray(case.noise_orientation if pose and
                                         case.noise_orientation is not None else 0.0,
                                         dtype=float), (3,))
-        meas_p = np.empty((R, m, 3))
-        meas_R = np.empty((R, m, 3, 3)) if pose else None
-        truth = np.empty((R, V, 3))
-        for a in range(start, robots, block):
-            b = min(robots, a + block)
-            i, j = a - start, b - start                # rows of robots a … b−1 here
-            st = self._state(case, "measured", q, a, b)
-            T_inst = T_true @ self._mounted(model, st.q_link, st.tilt, deltas[i:j])
-            p_true = T_inst[..., :3, 3]
-            meas_p[i:j] = p_true + st.noise_position * sp if np.any(sp > 0.0) else p_true
-            if pose:
-                true_R = T_inst[..., :3, :3]
-                if np.any(so > 0.0):
-                    noise = Rotation.from_rotvec((st.noise_orientation * so).reshape(-1, 3))
-                    meas_R[i:j] = noise.as_matrix().reshape(true_R.shape) @ true_R
-                else:
-                    meas_R[i:j] = true_R
+        st = self._state(case, "measured", q, a, b)
+        meas_R = None
+        if pose:
+            T_inst = T_true @ self._mounted(model, st.q_link, st.tilt, deltas)
+            p_true, true_R = T_inst[..., :3, 3], T_inst[..., :3, :3]
+            if np.any(so > 0.0):
+                noise = Rotation.from_rotvec((st.noise_orientation * so).reshape(-1, 3))
+                meas_R = noise.as_matrix().reshape(true_R.shape) @ true_R
+            else:
+                meas_R = true_R
+        else:
+            p_true = self._mounted_positions(model, st.q_link, st.tilt, deltas) \
+                @ T_true[:3, :3].T + T_true[:3, 3]
+        meas_p = p_true + st.noise_position * sp if np.any(sp > 0.0) else p_true
+        truth = None
+        if validation is not None:
             st = self._state(case, "validation", validation, a, b)
-            truth[i:j] = self._mounted(model, st.q_link, st.tilt, deltas[i:j])[..., :3, 3]
-        kw = self.compliance_arguments(case, q)
-        pop = identify_population(model, q, meas_p, measured_rotations=meas_R,
-                                  noise_position=case.noise_position,
-                                  noise_orientation=case.noise_orientation if pose else None,
-                                  tolerance_cov=self.tolerances.delta_cov
-                                  if tolerance_cov is None else tolerance_cov,
-                                  T_instrument_base=T_ib, **kw)
-        if not case.instrument_known:
-            # both sides in the instrument frame, then back through the nominal pose
-            D = np.linalg.solve(T_ib, T_true)
-            truth = truth @ D[:3, :3].T + D[:3, 3]
-        nominal = model.tool_position(validation)
-        before = np.linalg.norm(truth - nominal, axis=-1)
-        after = np.empty((robots - start, V))
-        tau = self._torques(validation) if pop.compliance is not None else None   # (V, k)
-        for a in range(0, robots - start, block):
-            b = min(robots - start, a + block)
-            q_val = np.broadcast_to(validation, (b - a,) + validation.shape).copy()
-            if tau is not None:
-                q_val[..., self.drive_joints] -= pop.compliance[a:b, None, :] * tau[None]
-            pred = tool_poses(model, q_val, pop.delta[a:b])[1]
-            after[a:b] = np.linalg.norm(truth[a:b] - pred, axis=-1)
-        return CaseResult(case, q, self.observability(case, q), before, after, pop.converged,
-                          deltas.copy(), pop.delta, pop.compliance)
+            truth = self._mounted_positions(model, st.q_link, st.tilt, deltas)
+        return meas_p, meas_R, truth
+
+    def _identify(self, case, q, meas_p, meas_R, tolerance_cov):
+        pose = case.measure == "pose"
+        return identify_population(self.model, q, meas_p, measured_rotations=meas_R,
+                                   noise_position=case.noise_position,
+                                   noise_orientation=case.noise_orientation if pose else None,
+                                   tolerance_cov=self.tolerances.delta_cov
+                                   if tolerance_cov is None else tolerance_cov,
+                                   T_instrument_base=self.cal.T_instrument_base,
+                                   **self.compliance_arguments(case, q))
+
+
+def _run_block(sim, case, q, validation, scale, tolerance_cov, a, b) -> dict:
+    """Robots a … b−1 of `Simulator.run`: measured, identified, validated."""
+    deltas = sim._deltas(a, b, scale)
+    meas_p, meas_R, truth = sim._measure(case, q, deltas, a, b, validation=validation)
+    pop = sim._identify(case, q, meas_p, meas_R, tolerance_cov)
+    before, residual = sim._validate(case, validation, truth, pop)
+    return {"before": before, "after": np.linalg.norm(residual, axis=-1),
+            "converged": pop.converged, "deltas": deltas, "delta_hat": pop.delta,
+            "compliance": pop.compliance, "residual": residual}
+
+
+def _rerun_block(sim, case, q, validation, scale, tolerance_cov, a, b, deltas0, hat0,
+                 compliance0, residual0) -> dict:
+    """Robots a … b−1 of `Simulator.rerun` (their base rows given)."""
+    deltas = sim._deltas(a, b, scale)
+    meas_p, meas_R, _ = sim._measure(case, q, deltas, a, b, validation=None)
+    pop = sim._identify(case, q, meas_p, meas_R, tolerance_cov)
+    dc = None if pop.compliance is None else pop.compliance - compliance0
+    residual = residual0 + sim._first_order(case, validation, (deltas - deltas0)
+                                            - (pop.delta - hat0), dc)
+    return {"converged": pop.converged, "deltas": deltas, "delta_hat": pop.delta,
+            "compliance": pop.compliance, "residual": residual}
+
+
+def _on_worker(fn, sim, shared, a, b, extra):
+    """One block on a Dask worker, on a copy of the shipped simulator (tasks
+    running side by side on one worker share nothing)."""
+    return fn(sim.for_worker(), *shared, a, b, *extra)
 
 
 # -- the report's numbers ---------------------------------------------------------------
@@ -522,20 +699,37 @@ def study_compliance(sim, validation, robots=STUDY_ROBOTS):
     return rows
 
 
-def study_region(sim, validation, robots=STUDY_ROBOTS):
-    """Calibrate in the measured region (or the middle half of every joint
-    range when the design names none) and validate over the whole workspace."""
+REGION_SHARES = (0.25, 0.5, 0.75)    # boxes of the region study: a share of each joint's range
+
+
+def study_region(sim, validation, robots=STUDY_ROBOTS, shares=REGION_SHARES):
+    """Calibrate in boxes of growing size and validate over the whole
+    workspace: boxes of each joint's range × share about the measured
+    region's centre (kept within the limits), the measured region itself (or
+    the middle half of every joint range when the design names none), and the
+    whole workspace. Each row says the box's share of the joint ranges (mean
+    over the joints), so the study is a curve."""
     base = sim.base_case()
     full = sim.design.workspace.limits
+    span = full[:, 1] - full[:, 0]
     region = base.region
     if np.allclose(region, full):
-        mid, half = full.mean(axis=1), 0.25 * (full[:, 1] - full[:, 0])
+        mid, half = full.mean(axis=1), 0.25 * span
         region = np.stack([mid - half, mid + half], axis=1)
+    centre = region.mean(axis=1)
+    boxes = []
+    for s in shares:
+        lo = np.clip(centre - 0.5 * s * span, full[:, 0], full[:, 1] - s * span)
+        boxes.append((f"{100 * s:g} % of each joint range", np.stack([lo, lo + s * span], axis=1)))
+    boxes = [(label, box) for label, box in boxes
+             if not np.allclose(box, region) and not np.allclose(box, full)]
+    boxes += [("limited region", region), ("whole workspace", full)]
+    share = lambda box: float(np.mean((box[:, 1] - box[:, 0]) / np.where(span > 0, span, 1.0)))
     rows = []
-    for label, box in (("whole workspace", full), ("limited region", region)):
+    for label, box in sorted(boxes, key=lambda b: share(b[1])):
         case = dataclasses.replace(base, region=box)
         r = sim.run(case, robots, validation)
-        rows.append({"calibrated_in": label, **_after_figures(r)})
+        rows.append({"calibrated_in": label, "range_share": share(box), **_after_figures(r)})
     return rows
 
 
@@ -607,8 +801,11 @@ class Prepared:
     growth: Optional[dict] = None      # how it grew (`tolerance.decisions.grow`)
 
 
-def prepare_calibration(design, *, seed=None, robots=None) -> Prepared:
+def prepare_calibration(design, *, seed=None, robots=None, client=None) -> Prepared:
+    """The design's calibration case on its robots (`client`: a Dask client
+    the blocks of robots run on)."""
     sim = Simulator(design, seed=seed)
+    sim.client = client
     base = sim.base_case()
     robots = sim.cal.robots if robots is None else int(robots)
     q = sim.measurement_poses(base)

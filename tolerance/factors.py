@@ -182,7 +182,7 @@ class FactorStudy:
     # -- the two sides -----------------------------------------------------------
     def _validation(self):
         """Validation displacements per source and point, and the linearisation's residual."""
-        from calibration.identify import tool_poses
+        from .chain import tool_poses
         model, val, R, sim = self.model, self.val, self.R, self.sim
         J6 = _joint_jacobian6(model, val)                             # (V, 6, n)
         T0 = model.tool_pose(val)
@@ -724,7 +724,7 @@ def _variant_simulator(sim, scales):
     """The same robots (masses, draws) with drives, bearing or encoders changed:
     a fresh simulator (none of the design's cached deflections) sharing only
     the selected measurement poses."""
-    from calibration.compliance import ComplianceModel, HarmonicDriveStiffness, LinearStiffness
+    from tolerance.compliance import ComplianceModel, HarmonicDriveStiffness, LinearStiffness
     from calibration.studies import Simulator
     out = Simulator(sim.design, seed=sim.seed)
     out._poses = sim._poses

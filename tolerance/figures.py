@@ -141,9 +141,9 @@ def distribution(series, fid: str, spec_mm=None, xlabel="robot metric [mm]") -> 
 
 
 # -- workspace -----------------------------------------------------------------------------
-def workspace_map(tool_mm, rms_mm, fid: str) -> str:
-    """RMS error over the robots at each pose, placed at the pose's reach
-    (distance from the first joint's axis, the mounting z axis) and height."""
+def workspace_map(tool_mm, rms_mm, fid: str, label="RMS position error [mm]") -> str:
+    """A value at each pose (by default the RMS error over the robots), placed
+    at the pose's reach (distance from the mounting z axis) and height."""
     T = np.asarray(tool_mm, dtype=float)
     v = np.asarray(rms_mm, dtype=float)
     reach = np.hypot(T[:, 0], T[:, 1])
@@ -151,7 +151,7 @@ def workspace_map(tool_mm, rms_mm, fid: str) -> str:
     order = np.argsort(v)                      # the worst poses drawn last, on top
     sc = ax.scatter(reach[order], T[order, 2], c=v[order], cmap="viridis", s=14)
     cb = fig.colorbar(sc, ax=ax)
-    cb.set_label("RMS position error [mm]")
+    cb.set_label(label)
     ax.set_xlabel("reach: distance from the mounting z axis [mm]")
     ax.set_ylabel("height z [mm]")
     ax.set_aspect("equal", adjustable="datalim")
@@ -170,6 +170,26 @@ def per_pose(mc_rms, an_rms, mx, fid: str) -> str:
     ax.plot(x, an[order], "--", color=ORANGE, label="RMS, first order")
     ax.set_xlabel("workspace pose (sorted by Monte-Carlo RMS)")
     ax.set_ylabel("position error [mm]")
+    ax.legend(loc="upper left")
+    fig.tight_layout()
+    return to_svg(fig, fid)
+
+
+def error_with_band(values_mm, std_mm, fid: str, spec_mm=None, k: float = 1.96,
+                    ylabel="position error [mm]") -> str:
+    """One robot's error at each pose, sorted, with its ±k·std band (the
+    uncertainty of the model that predicts it) and the spec line."""
+    v, s = np.asarray(values_mm, dtype=float), np.asarray(std_mm, dtype=float)
+    order = np.argsort(v, kind="stable")
+    x = np.arange(v.size)
+    fig, ax = _fig(2.6)
+    ax.fill_between(x, (v - k * s)[order], (v + k * s)[order], color=BLUE, alpha=0.25, lw=0,
+                    label=f"± {k:g} × prediction std")
+    ax.plot(x, v[order], "-", color=BLUE, label="deviation from the nominal model")
+    if spec_mm is not None:
+        ax.axhline(spec_mm, color=RED, ls="--", lw=1, label=f"spec {spec_mm:g} mm")
+    ax.set_xlabel("workspace pose (sorted by deviation)")
+    ax.set_ylabel(ylabel)
     ax.legend(loc="upper left")
     fig.tight_layout()
     return to_svg(fig, fid)
@@ -251,18 +271,49 @@ def hbars(labels, values, fid: str, xlabel: str, low=None, high=None, ref=None,
     return to_svg(fig, fid)
 
 
-def curves(series, fid: str, xlabel: str, ylabel: str, logx=False, ref=None) -> str:
-    """Lines (label, xs, ys) on one axis."""
+def curves(series, fid: str, xlabel: str, ylabel: str, logx=False, ref=None,
+           categories=None) -> str:
+    """Lines (label, xs, ys[, dashed[, colour]]) on one axis; with
+    `categories` the xs are their positions 0 … k−1, labelled by them."""
     fig, ax = _fig(2.6, w=5.0)
-    for k, (label, xs, ys) in enumerate(series):
-        ax.plot(xs, ys, "-o", ms=3, label=label, color=(BLUE, ORANGE, GREEN, GREY)[k % 4])
+    for k, (label, xs, ys, *style) in enumerate(series):
+        dashed = bool(style and style[0])
+        colour = style[1] if len(style) > 1 else (BLUE, ORANGE, GREEN, GREY)[k % 4]
+        ax.plot(xs, ys, "--o" if dashed else "-o", ms=3, label=label, color=colour,
+                alpha=0.6 if dashed else 1.0)
     if ref is not None:
         ax.axhline(ref, color=RED, ls="--", lw=1, label=f"promise {ref:g} mm")
-    if logx:
+    if logx and categories is None:
         ax.set_xscale("log")
+        xs = sorted({float(x) for _, x_, *_ in series for x in x_})
+        ax.set_xticks(xs, [f"{x:g}" for x in xs], minor=False)      # the studied values
+        ax.minorticks_off()
+    if categories is not None:
+        ax.set_xticks(range(len(categories)), list(categories), fontsize=6.5,
+                      rotation=15 if max(map(len, categories)) > 14 else 0)
+        ax.set_xlim(-0.4, len(categories) - 0.6)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.legend(loc="best")
+    ax.legend(loc="best", fontsize=6.5)
+    fig.tight_layout()
+    return to_svg(fig, fid)
+
+
+def index_panels(rows, indices, fid: str, ylabel: str, titles=None) -> str:
+    """One small panel per index: each row's value of it (x, log when it spans
+    a decade) against its `after_rms_mm` (y)."""
+    fig, axes = _fig(2.3, ncols=len(indices), sharey=True)
+    axes = np.atleast_1d(axes)
+    y = np.array([r["after_rms_mm"] for r in rows], dtype=float)
+    for ax, name in zip(axes, indices):
+        x = np.array([r[name] for r in rows], dtype=float)
+        ax.plot(x, y, "o", ms=3, color=BLUE)
+        if np.all(x > 0) and x.max() > 10 * x.min():
+            ax.set_xscale("log")
+        ax.set_xlabel(f"{name} [–]")
+        ax.set_title((titles or {}).get(name, name), fontsize=7)
+        ax.tick_params(axis="x", labelsize=6)
+    axes[0].set_ylabel(ylabel)
     fig.tight_layout()
     return to_svg(fig, fid)
 
