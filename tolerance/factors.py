@@ -190,12 +190,16 @@ class FactorStudy:
         # the simulation's own robots at the validation poses, all at once
         # (the same draws and deflections as its run)
         st = sim.true_state(self.case, val, R, role="validation")
-        T_true = sim._mounted(model, st.q_link, None if not np.any(st.tilt) else st.tilt,
-                              self.deltas)                            # (R, V, 4, 4)
+        main = self.p.main
+        # the run's own error vectors when it kept them; the tools need the true frames
+        kept = getattr(main, "residual_after", None)
+        T_true = None
+        if self.tools or kept is None:
+            T_true = sim._mounted(model, st.q_link, None if not np.any(st.tilt) else st.tilt,
+                                  self.deltas)                        # (R, V, 4, 4)
         e_enc = st.encoder_errors
         dq = st.q_link - (val + e_enc)
         D = self.D_instr
-        main = self.p.main
         q_val = np.broadcast_to(val, (R,) + val.shape).copy()
         tau_v = sim._torques(val) if sim.drive_joints else None       # (V, k_c)
         if main.compliance_hat is not None:
@@ -209,17 +213,19 @@ class FactorStudy:
             drives = Jq[None][..., self.drives] * dq[:, :, None, self.drives] if k else \
                 np.zeros((R, val.shape[0], 3, 0))
             Pc = None if tau_v is None else -Jq[..., sim.drive_joints] * tau_v[:, None, :]
-            truth = truth @ D[:3, :3].T + D[:3, 3]
+            err = pred if truth is None else truth @ D[:3, :3].T + D[:3, 3] - pred
             return _Point(drives, np.einsum("vin,rvn->rvi", Jq, e_enc),
                           _tilt_effect(st.tilt, pu)[..., :3],
                           (pu @ D[:3, :3].T + D[:3, 3] - pu)[None].repeat(R, 0),
-                          tol_v, P_geo, Pc, truth - pred, taught)
+                          tol_v, P_geo, Pc, err, taught)
 
-        pred = tool_poses(model, q_val, main.deltas_hat[:R])[1]
         P0 = self.transfer.before
-        self.points = {None: point(np.zeros_like(p0), P0,
-                                   np.einsum("vip,rp->rvi", P0, self.deltas),
-                                   T_true[..., :3, 3], pred)}
+        tol0 = np.einsum("vip,rp->rvi", P0, self.deltas)
+        if kept is not None:
+            self.points = {None: point(np.zeros_like(p0), P0, tol0, None, kept[:R])}
+        else:
+            pred = tool_poses(model, q_val, main.deltas_hat[:R])[1]
+            self.points = {None: point(np.zeros_like(p0), P0, tol0, T_true[..., :3, 3], pred)}
         if self.tools:
             self._tool_points(point, T0, T_true, q_val)
         # the linear sum of the design's own estimator; what it misses is n_r
