@@ -45,7 +45,7 @@ def _calibrate_and_decide(d, *, seed, robots=None, studies=(), physical=True, qu
 
 
 INVERSE_KEYS = ("settings", "after", "contributors_rms_mm", "contributors_share", "loosen_check",
-                "factors", "after_split")
+                "factors", "after_split", "measurement_alternatives")
 
 
 def add_calibration(data: dict, cal: dict, inv: dict) -> None:
@@ -56,7 +56,8 @@ def add_calibration(data: dict, cal: dict, inv: dict) -> None:
     data["allocation"] = inv["allocation"]
     data["inverse"] = {k: inv[k] for k in INVERSE_KEYS if k in inv}
     data["inverse"]["notes"] = inv.get("notes", [])    # the engine's warnings, kept beside them
-    for key in ("sensitivity_after_calibration", "sensitivity_after_calibration_details"):
+    for key in ("sensitivity_after_calibration", "sensitivity_after_calibration_details",
+                "sensitivity_after_calibration_per_tool"):
         if key in inv:
             data[key] = inv[key]
 
