@@ -32,7 +32,6 @@ from tolerance.tools import mount_deltas, mount_of
 from tolerance.transforms import error_transform
 
 from .identify import tool_poses
-from .simulate import draw_encoder_errors, true_poses
 
 INVISIBLE_RTOL = 1e-10    # an effect at the measured point below this × the largest: exactly zero
 
@@ -82,13 +81,17 @@ def teach_noise(seed, tools, start, stop) -> np.ndarray:
                      for r in range(start, stop)]).reshape(stop - start, len(tools), 3)
 
 
+BLOCK = 256               # robots evaluated at once (memory only: each robot's rows are its own)
+
+
 def tool_errors_after(design, prepared, main=None, *, scale_mounts=None) -> dict:
     """Each used tool's position error after calibration at the validation
     poses, {name: (R, V) [m]}: the calibrated robots of `prepared` (or `main`,
     a CaseResult on the same robots), each true robot's tool frame (its
     compliance, encoder errors from its own ENCODER block, instrument frame
-    as the measured point's) carrying its mount, against the calibrated
-    model completed by the Σ-weighted representative with the nominal mount."""
+    as the measured point's — the simulation's own robots, `Simulator._state`)
+    carrying its mount, against the calibrated model completed by the
+    Σ-weighted representative with the nominal mount; robots in blocks."""
     sim, case, val = prepared.sim, prepared.case, prepared.validation
     main = prepared.main if main is None else main
     model, tools = design.model, design.tools
@@ -96,11 +99,6 @@ def tool_errors_after(design, prepared, main=None, *, scale_mounts=None) -> dict
     tol = design.tolerances
     A = measurement_stack(model, prepared.q, case.measure)
     hat = complete(main.deltas_hat, A, tol.delta_cov, tol.delta_mean)
-    q_val = np.broadcast_to(val, (R,) + val.shape).copy()
-    if main.compliance_hat is not None:
-        tau = sim._torques(val)
-        q_val[..., sim.drive_joints] -= main.compliance_hat[:, None, :] * tau[None]
-    R_hat, p_hat = tool_poses(model, q_val, hat)                   # (R, V, 3, 3), (R, V, 3)
     mounts = mount_deltas(design.tool_mounts, seed=sim.seed, start=0, stop=R)
     if scale_mounts is not None:
         mounts = mounts * scale_mounts
@@ -108,27 +106,29 @@ def tool_errors_after(design, prepared, main=None, *, scale_mounts=None) -> dict
     D = None
     if not case.instrument_known:
         D = np.linalg.solve(T_ib, sim.instrument_true())
+    tau = sim._torques(val) if main.compliance_hat is not None else None
+    taught = [t for t in tools if t.tcp_calibration == "position" and t.tcp_noise > 0]
     out = {t.name: np.empty((R, val.shape[0])) for t in tools}
-    res = sim.resolution if case.encoder else None
-    for r in range(R):
-        cm = sim.robot(r)[1] if case.compliance else None
-        enc = None
-        if res is not None and np.any(np.asarray(res) > 0):
-            enc = draw_encoder_errors(res, val.shape, rng=block_rng(sim.seed, Stream.ENCODER, r))
-        T, _, _ = true_poses(model, main.deltas_true[r], val, compliance=cm, encoder_errors=enc)
+    for a in range(0, R, BLOCK):
+        b = min(R, a + BLOCK)
+        st = sim._state(case, "validation", val, a, b)
+        tilt = st.tilt if st.tilt is not None and np.any(st.tilt) else None
+        T = sim._mounted(model, st.q_link, tilt, main.deltas_true[a:b])     # (B, V, 4, 4)
         if D is not None:
             T = D @ T
+        q_val = np.broadcast_to(val, (b - a,) + val.shape).copy()
+        if tau is not None:
+            q_val[..., sim.drive_joints] -= main.compliance_hat[a:b, None, :] * tau[None]
+        R_hat, p_hat = tool_poses(model, q_val, hat[a:b])                # (B, V, 3, 3), (B, V, 3)
+        noise = teach_noise(sim.seed, tools, a, b) if taught else None
         for t in tools:
-            Tu = T @ t.T_rel @ error_transform(mount_of(mounts[r:r + 1], t)[0])
-            R_u_hat = R_hat[r] @ t.T_rel[:3, :3]
-            pred = p_hat[r] + R_hat[r] @ t.offset
-            e = Tu[:, :3, 3] - pred
+            Tu = T @ t.T_rel @ error_transform(mount_of(mounts[a:b], t))[:, None]
+            e = Tu[..., :3, 3] - (p_hat + np.einsum("rvij,j->rvi", R_hat, t.offset))
             if t.tcp_calibration == "position":
-                noise = None
-                if t.tcp_noise > 0:
-                    noise = teach_noise(sim.seed, tools, r, r + 1)[0, t.index] * t.tcp_noise
-                e = teach(e, R_u_hat, noise)
-            out[t.name][r] = np.linalg.norm(e, axis=-1)
+                n = None if noise is None or t.tcp_noise <= 0 else \
+                    noise[:, t.index] * t.tcp_noise
+                e = teach(e, R_hat @ t.T_rel[:3, :3], n)
+            out[t.name][a:b] = np.linalg.norm(e, axis=-1)
     return out
 
 

@@ -65,10 +65,40 @@ def _row(res, factor, change_starts=""):
                 and r["change"].startswith(change_starts))
 
 
+def _per_robot_tool_errors(d, p):
+    """The side tool's errors robot by robot through `simulate.true_poses`
+    (each robot's perturbed compliance model and its own encoder block)."""
+    from calibration.simulate import draw_encoder_errors, true_poses
+    from calibration.tools import complete, measurement_stack
+    from tolerance.sampling import Stream, block_rng
+    from tolerance.tools import mount_deltas
+    from tolerance.transforms import error_transform
+    sim, val, main, tol, model = p.sim, p.validation, p.main, d.tolerances, d.model
+    hat = complete(main.deltas_hat, measurement_stack(model, p.q, "position"), tol.delta_cov,
+                   tol.delta_mean)
+    tau = sim._torques(val)
+    t = d.tools[0]
+    mounts = mount_deltas(d.tool_mounts, seed=sim.seed, start=0, stop=p.robots)
+    out = np.empty((p.robots, val.shape[0]))
+    for r in range(p.robots):
+        enc = draw_encoder_errors(sim.resolution, val.shape,
+                                  rng=block_rng(sim.seed, Stream.ENCODER, r))
+        T, _, _ = true_poses(model, main.deltas_true[r], val, compliance=sim.robot(r)[1],
+                             encoder_errors=enc)
+        q_val = val.copy()
+        q_val[:, sim.drive_joints] -= main.compliance_hat[r] * tau
+        pred = model.tool_pose(q_val, hat[r]) @ t.T_rel
+        true = T @ t.T_rel @ error_transform(mounts[r, :6])
+        out[r] = np.linalg.norm(true[:, :3, 3] - pred[:, :3, 3], axis=1)
+    return out
+
+
 def test_each_tools_robots_are_the_calibrated_ones(side):
     _, d, p, _, st, res = side
+    mine = _per_robot_tool_errors(d, p)
+    np.testing.assert_allclose(tool_errors_after(d, p)["side"], mine, rtol=0, atol=1e-12)
     got = np.linalg.norm(st.points["side"].sim, axis=-1)
-    np.testing.assert_allclose(got, tool_errors_after(d, p)["side"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got, mine, rtol=0, atol=1e-12)
     # the sources add up at the tool too: what the linearisation misses is small
     s = st.splits["side"]
     assert s["non_linearity"] < 1e-3 * s["total"]
