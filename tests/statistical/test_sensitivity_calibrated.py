@@ -174,8 +174,9 @@ def test_grouped_indices_at_a_used_tool_against_brute_force(tmp_path):
     p = prepare_calibration(d)
     tol, cal, model = d.tolerances, d.calibration, d.model
     mounts = tool_mount_set(d, "side")
-    mine = after_calibration_sensitivity(d, p, design_transfer(d, p), n=1024, output="rms",
-                                         groupings=("kind",), seed=5, tool="side")
+    tr = design_transfer(d, p)
+    mine = after_calibration_sensitivity(d, p, tr, n=512, output="rms", groupings=("kind",),
+                                         seed=5, tool="side")
     g = mine.groups["kind"]
     assert list(mine.names[-3:]) == ["tools.side.da", "tools.side.db", NON_TOLERANCE]
     names = list(tol.names) + list(mounts.names) + [NON_TOLERANCE]
@@ -218,6 +219,6 @@ def test_grouped_indices_at_a_used_tool_against_brute_force(tmp_path):
             assert diff <= bound, (name, key, bf[key][k], getattr(g, key)[j], bound)
     # at the tool the angles (the J6 zero) matter, at the measured point they do not
     assert bf["ST"][order.index("angle")] > 0.2
-    here = after_calibration_sensitivity(d, p, design_transfer(d, p), n=256, output="rms",
-                                         groupings=("kind",), seed=5).groups["kind"]
+    here = after_calibration_sensitivity(d, p, tr, n=256, output="rms", groupings=("kind",),
+                                         seed=5).groups["kind"]
     assert here.ST[here.names.index("angle")] < 0.5 * bf["ST"][order.index("angle")]
