@@ -635,7 +635,7 @@ class CalibrationBlock(_Model):
     validation_poses: Count = 1000
     robots: Count = 1000
     max_robots: Count = 4096       # cap of the growing calibrated population
-    tool: Literal["tool"] = "tool"  # the measured point: robot.tool
+    tool: Name = "tool"             # the measured point: robot.tool (checked in _build)
 
     @model_validator(mode="after")
     def _orientation_noise_for_pose(self):
@@ -1378,6 +1378,22 @@ def _build_masses(robot: Robot, model) -> tuple:
                  for name, block in robot.masses.items() if name in index)
 
 
+def _check_measured_tool(name, robot: Robot, err) -> None:
+    """calibration.tool: the measured point is robot.tool ('tool'). A used
+    tool's name is understood but not simulated (the calibration measures
+    robot.tool): said so, as is an unknown name."""
+    if name == "tool":
+        return
+    where = ("calibration", "tool")
+    if name in robot.tools:
+        err.add(where, f"measuring at a used tool ({name!r}) is not simulated yet: the "
+                       f"calibration measures robot.tool; give the measured point as "
+                       f"robot.tool and {name!r} under robot.tools, or leave calibration.tool "
+                       f"at 'tool'")
+    else:
+        err.add(where, _unknown("measured point", name, ["tool"]))
+
+
 def _build_calibration(cal: CalibrationBlock, model, err) -> Calibration:
     inst = cal.instrument
     return Calibration(
@@ -1459,6 +1475,7 @@ def _build(data: dict, sections: dict, design_dir: Path, err: _Errors) -> dict:
     if bearing is not None:
         out["base_bearing"] = BaseBearing(_si(bearing.moment_stiffness, "torsional_stiffness"))
     if sections.get("calibration") is not None:
+        _check_measured_tool(sections["calibration"].tool, robot, err)
         out["calibration"] = _build_calibration(sections["calibration"], model, err)
     return out
 

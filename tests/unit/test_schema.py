@@ -498,3 +498,16 @@ def test_limits_reaching_past_the_joint_limits_are_cut_to_them(tmp_path):
     i = d.model.joint_names.index("J1")
     assert d.workspace.limits[i, 0] == pytest.approx(d.model.limits[i, 0])
     assert d.workspace.limits[i, 1] == pytest.approx(0.0, abs=1e-15)
+
+
+@pytest.mark.parametrize("name,says", [
+    ("side", "measuring at a used tool ('side') is not simulated yet"),
+    ("tol", "unknown measured point 'tol'; did you mean 'tool'?")])
+def test_calibration_tool_names_the_measured_point_or_says_why_not(tmp_path, name, says):
+    text = MINIMAL.replace(
+        "robot:\n", "robot:\n  tools:\n    side: {xyz: [100, 0, 0], units: {length: mm}}\n") + (
+        "calibration:\n  noise: {position: 0.01 mm}\n  tool: " + name + "\n")
+    ln, msg = by_path(errors_of(write(tmp_path, text)))["calibration.tool"]
+    assert ln == line(text, "  tool: " + name) and says in msg
+    ok = load_design(write(tmp_path, text.replace("  tool: " + name, "  tool: tool"), "ok.yaml"))
+    assert ok.calibration is not None and [t.name for t in ok.tools] == ["side"]
