@@ -247,7 +247,7 @@ def test_analyse_calibration_runs_the_inverse_mode(inverse_run):
         assert key in data
     assert set(data["inverse"]) == {"settings", "after", "contributors_rms_mm",
                                     "contributors_share", "loosen_check", "notes", "factors",
-                                    "after_split"}
+                                    "after_split", "measurement_alternatives"}
     assert data["inverse"]["factors"][0]["verdict"] in ("met", "not_met", "not_shown")
     assert data["accuracy_after_calibration"] == data["calibration"]["after"]
     assert data["allocation"] is None                     # the example gives no costs
