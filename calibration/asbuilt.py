@@ -32,7 +32,37 @@ from .transfer import linear_estimator
 
 ROBOT_ALPHA = 0.0027        # a robot out of family: beyond the 3σ-equivalent χ² quantile
 POPULATION_ALPHA = 0.001    # population tests: p below this says "not holding"
+BAND_LEVEL = 0.95           # confidence of the band factors' intervals
 _RANK_RTOL = 1e-10
+BAND_INTERVAL_METHOD = (
+    "chi-square interval of the robots' variance along the input's footprint u_j (R − 1 "
+    "degrees of freedom: s²(R−1)/χ²_(1∓level)/2), mapped through the expected variance "
+    "there, e + (f² − 1)·|a_j|², to the band factor f = √(1 + (s² − e)/|a_j|²) (0 where that "
+    "is negative); e = 1 for an input judged alone (the design's spread with the "
+    "identification's own noise E_g·E_gᵀ, so that noise is accounted for), e with the bands "
+    "attributed before it for the attribution; normal robots assumed (a uniform band's "
+    "lighter tails make it conservative)")
+
+
+def band_factor_interval(var, na, robots, *, expected=1.0, level=BAND_LEVEL) -> tuple:
+    """The `level` confidence interval of an input's band factor f (built
+    band ÷ design band) from the robots' variance `var` along its footprint.
+
+    var : sample variance (R − 1 divisor) of the R robots' whitened
+        identified errors along the input's footprint u_j;
+    na : |a_j|², the share of that variance one σ of input j makes;
+    expected : the variance there without input j's excess (1: the design).
+    If input j is built f times wider, var·(R−1)/σ² ~ χ²_(R−1) with σ² =
+    expected + (f² − 1)·na; the chi-square interval of σ² maps monotonically
+    to f.
+
+    >>> lo, hi = band_factor_interval(1.0, 1.0, 31)
+    >>> round(lo, 3), round(hi, 3)
+    (0.799, 1.337)
+    """
+    dof = robots - 1
+    s2 = (var * dof / chi2.ppf(0.5 + level / 2, dof), var * dof / chi2.ppf(0.5 - level / 2, dof))
+    return tuple(float(np.sqrt(max(1.0 + (v - expected) / na, 0.0))) for v in s2)
 
 
 @dataclass(frozen=True)
@@ -264,6 +294,7 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
                 "noise_position_mm": cal.noise_position * 1e3,
                 "identify_compliance": bool(identify_c and drives is not None and drives.drives), "robot_alpha": ROBOT_ALPHA,
                 "population_alpha": POPULATION_ALPHA, "identifiable": est.rank,
+                "band_factor_interval": {"level": BAND_LEVEL, "method": BAND_INTERVAL_METHOD},
                 "fitted": est.fitted}
     if identical:
         ref = identify(model, qs[0], meas[0], **common, **_compliance(drives, qs[0], identify_c))
@@ -424,8 +455,10 @@ def _per_input(tol, a, na, z, zbar, R, P_centre):
         # the band factor is resolvable only where the input is a fair part
         # of the spread along its own footprint
         f = float(np.sqrt(max(1.0 + (var - 1.0) / na[j], 0.0))) if na[j] >= 0.1 else None
+        ci = list(band_factor_interval(var, na[j], R)) if f is not None else None
         rows.append({"input": inp.name, "tolerance": inp.text, "footprint": float(np.sqrt(na[j])),
-                     "variance_ratio": var, "band_factor": f, "p_spread": p_var,
+                     "variance_ratio": var, "band_factor": f, "band_factor_ci": ci,
+                     "p_spread": p_var,
                      "offset": float((u @ zbar) / np.sqrt(na[j]) * inp.sigma * conv),
                      "offset_unit": unit, "p_centre": p_mean,
                      "off": bool(p_var < alpha or p_mean < alpha)})
@@ -482,7 +515,8 @@ def _attribute(tol, a, na, z, zbar, R, groups, max_inputs=5):
         chosen.add(j)
         group = next((g for g in groups if g[0] == tol.inputs[j].name), [tol.inputs[j].name])
         out.append({"input": tol.inputs[j].name, "tolerance": tol.inputs[j].text,
-                    "band_factor": float(np.sqrt(f2)), "p": p,
+                    "band_factor": float(np.sqrt(f2)),
+                    "band_factor_ci": list(band_factor_interval(v, na[j], R, expected=e)), "p": p,
                     "indistinguishable_from": group[1:]})
     return out
 

@@ -17,6 +17,16 @@ def _p(v):
     return f"{v:.2g}"
 
 
+def _ci(ci) -> str:
+    """A band factor's interval, three decimals (an end just above 1 must not
+    read as 1).
+
+    >>> _ci([0.7991, 1.00149])
+    '×0.799 … ×1.001'
+    """
+    return f"×{ci[0]:.3f} … ×{ci[1]:.3f}"
+
+
 # -- as built -----------------------------------------------------------------------------------
 def as_built_section(data: dict) -> Optional[Section]:
     a = data.get("as_built")
@@ -24,6 +34,8 @@ def as_built_section(data: dict) -> Optional[Section]:
         return None
     m, sp = a["mean_test"], a["spread_test"]
     explained = "; ".join(f"{x['input']} ({x['tolerance']}) built {fmt_factor(x['band_factor'])}"
+                          + (f" (95 % interval {_ci(x['band_factor_ci'])})"
+                             if x.get("band_factor_ci") else "")
                           for x in a.get("attribution", ())) or "nothing is off"
     blocks = [Facts((("measurements", str(data.get("measurements", ""))), ("robots", str(a["robots"])),
                      ("the spread is explained by", explained),
@@ -45,20 +57,28 @@ def as_built_section(data: dict) -> Optional[Section]:
             alt="Bar chart of each input's band as built divided by its design band.",
             caption="Each tolerance input's band as built ÷ its design band (where the input is "
                     "a fair part of the spread along its footprint"
-                    + ("; bars: 95 % interval" if have_ci else "")
+                    + ("; bars: 95 % interval of each on its own, not simultaneous over "
+                       "the inputs" if have_ci else "")
                     + "); dashed: 1, the design; red: off."))
     rows = []
+    have_ci = any(r.get("band_factor_ci") for r in a["inputs"])
     for r in sorted(a["inputs"], key=lambda r: min(r["p_spread"], r["p_centre"])):
+        ci = r.get("band_factor_ci")
         rows.append(Row((r["input"], r["tolerance"], "off" if r["off"] else "holding",
-                         _c(r["band_factor"], lambda v: "" if v is None else fmt_factor(v)),
-                         _c(r["p_spread"], _p), Cell(f"{r['offset']:+.3g} {r['offset_unit']}", r["offset"]),
-                         _c(r["p_centre"], _p)), kind="tighten" if r["off"] else ""))
+                         _c(r["band_factor"], lambda v: "" if v is None else fmt_factor(v)))
+                        + ((_ci(ci) if ci else "",) if have_ci else ())
+                        + (_c(r["p_spread"], _p), Cell(f"{r['offset']:+.3g} {r['offset_unit']}", r["offset"]),
+                           _c(r["p_centre"], _p)), kind="tighten" if r["off"] else ""))
+    method = (a.get("settings") or {}).get("band_factor_interval") or {}
     blocks.append(Table("Each tolerance input along its own footprint",
-                        ("input", "tolerance", "verdict", "band built", "p (spread)", "centre offset",
-                         "p (centre)"), tuple(rows), left=3, sortable=True,
+                        ("input", "tolerance", "verdict", "band built")
+                        + (("95 % interval",) if have_ci else ())
+                        + ("p (spread)", "centre offset", "p (centre)"), tuple(rows), left=3,
+                        sortable=True,
                         note="band built: the band the robots' spread along the input's footprint "
                              "implies, relative to the design's; an input is off when a p-value is "
-                             "below 0.001 divided by the number of distinct footprints."))
+                             "below 0.001 divided by the number of distinct footprints."
+                             + (f" Interval: {method['method']}." if method.get("method") else "")))
     if a.get("widest_directions"):
         blocks.append(Table("Widest directions of the spread", (
             "variance ratio", "by chance up to", "combination (angles × L, as lengths)", "most like"),

@@ -482,3 +482,31 @@ def test_every_calibration_study_is_a_curve_with_its_axis_units(cases):
     texts = _svg_texts(html, "fig-study-observability")
     for k, v in corr.items():
         assert (f"{k}: ρ = {v:+.2f}" if v is not None else f"{k}: ρ —") in texts
+
+
+# -- the as-built band factors with their intervals --------------------------------------------
+def test_as_built_band_factor_intervals_shown_are_the_jsons(cases):
+    from scipy.stats import chi2
+    case = cases["fleet"]
+    a, html = case["data"]["as_built"], case["html"].read_text()
+    R = a["robots"]
+    start = html.index("Each tolerance input along its own footprint")
+    table = html[start:html.index("</table>", start)]
+    rows = {m.group(1): m.group(0) for m in re.finditer(r"<tr[^>]*><td>([^<]+)</td>.*?</tr>", table)}
+    shown = 0
+    for r in a["inputs"]:
+        if r["band_factor"] is None:
+            assert r["band_factor_ci"] is None
+            continue
+        # the chi-square interval of the variance along the footprint, written out here
+        var, na = r["variance_ratio"], r["footprint"] ** 2
+        s2 = [var * (R - 1) / chi2.ppf(p, R - 1) for p in (0.975, 0.025)]
+        ref = [np.sqrt(max(1 + (v - 1) / na, 0.0)) for v in s2]
+        assert r["band_factor_ci"] == pytest.approx(ref, rel=1e-9, abs=1e-12)
+        assert ref[0] <= r["band_factor"] <= ref[1]
+        lo, hi = r["band_factor_ci"]
+        assert re.search(rf"<td[^>]*>×{lo:.3f} … ×{hi:.3f}</td>", rows[r["input"]])
+        shown += 1
+    assert shown >= 10
+    assert "bars: 95 % interval of each on its own" in html
+    assert a["settings"]["band_factor_interval"]["method"] in html.replace("&#39;", "'")
