@@ -8,10 +8,10 @@ from itertools import groupby
 from typing import Optional
 
 from . import figures
-from .report import (Cell, Details, Facts, Figure, Para, Row, Section, Table, allocation_sentences,
-                     changed_tolerances, contributor_label, fmt_factor, fmt_interval, fmt_mm,
-                     fmt_mm_sig, fmt_pct, fmt_share, loosen_check_sentence,
-                     ordered_recommendations)
+from .report_blocks import (Cell, Details, Facts, Figure, Para, Row, Section, Table, allocation_sentences,
+                            changed_tolerances, contributor_label, fmt_factor, fmt_interval, fmt_mm,
+                            fmt_mm_sig, fmt_pct, fmt_share, loosen_check_sentence,
+                            ordered_recommendations)
 
 # a study's x axis: (its key, the axis label with its unit, scale to that unit, log)
 STUDY_AXES = {"measurements": ("measurements", "measurements per robot [count]", 1.0, True),
