@@ -9,7 +9,7 @@ from typing import Optional
 import numpy as np
 
 from . import figures
-from .report import Cell, Facts, Figure, Para, Row, Section, Table, Verdict, fmt_mm
+from .report_blocks import Cell, Facts, Figure, Para, Row, Section, Table, Verdict, fmt_mm
 
 K95 = 1.96           # a normal 95 % interval: ± K95 × std
 
