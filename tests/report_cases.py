@@ -1,6 +1,6 @@
 """Every kind of report built once per test session from the shipped examples
 (small populations): the forward mode with Sobol indices, the simulated
-calibration with every study and the inverse mode, the as-built check of the
+calibration with every study and the inverse mode (with a used probe), the as-built check of the
 example fleet, one robot calibrated from its measurement file and that robot
 over the workspace from its identified parameters (`analyse --identified`), and a batch
 check against a baseline that one design regresses from."""
@@ -33,10 +33,17 @@ def report_cases(tmp_path_factory) -> dict:
     small.write_text((EX / "puma560.yaml").read_text().replace("validation_poses: 1000",
                                                                  "validation_poses: 200")
                      .replace("candidates: 2000", "candidates: 300"))
+    # the same with a probe used beside the measured tool point (the inverse mode per tool)
+    tools = d / "puma560_probe.yaml"
+    tools.write_text(small.read_text().replace(
+        "  tool: {xyz: [0, 0, 100], units: {length: mm}}",
+        "  tool: {xyz: [0, 0, 100], units: {length: mm}}\n  tools:\n"
+        "    probe: {xyz: [100, 0, 50], units: {length: mm}, mount: {da: ±0.05 mm}}", 1))
+    assert "probe" in tools.read_text()
     runs = {
         "forward": ["analyse", EX / "puma560.yaml", "--samples", "256", "--sobol-n", "64",
                     "--json-robots", "--no-calibration"],
-        "calibration": ["calibrate", small, "--robots", "20"],      # every study
+        "calibration": ["calibrate", tools, "--robots", "20"],      # every study
         "fleet": ["asbuilt", EX / "puma560.yaml", EX / "puma560_end_of_line.csv"],
     }
     for kind, args in runs.items():

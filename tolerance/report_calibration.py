@@ -9,7 +9,7 @@ from typing import Optional
 
 from . import figures
 from .report_blocks import (Cell, Details, Facts, Figure, Para, Row, Section, Table, allocation_sentences,
-                            changed_tolerances, contributor_label, fmt_factor, fmt_interval, fmt_mm,
+                            changed_tolerances, contributor_label, fmt_factor, fmt_mm,
                             fmt_mm_sig, fmt_pct, fmt_share, loosen_check_sentence,
                             ordered_recommendations)
 
@@ -215,6 +215,23 @@ def _contributors(inv) -> list:
                                                          "share of the mean square"), tuple(rows),
                      note="RMS position error over the robots and the validation poses after "
                           "calibration; the shares add up to 100 %."))
+    for tool, t in sorted((split.get("per_tool") or {}).items()):
+        parts = [k for k in t.get("share", {}) if k != "total"]
+        if not parts:
+            continue
+        fid = f"fig-left-{_slug(tool)}"
+        out.append(Figure(fid, figures.hbars(
+            [contributor_label(k) for k in parts], [100.0 * t["share"][k] for k in parts], fid,
+            "share of the after-calibration mean square [%]"),
+            alt=f"Bar chart of what is left after calibration at tool {tool}, per source.",
+            caption=f"After calibration, at tool {tool}: each source's share of the robots' "
+                    f"mean-square error there (total {fmt_mm_sig(t['rms_mm'].get('total'))} mm "
+                    f"RMS)."))
+        out.append(Details(f"What is left at tool {tool}, source by source", (Table(
+            f"After calibration at tool {tool}, source by source",
+            ("source", "RMS (mm)", "share of the mean square"),
+            tuple(Row((contributor_label(k), _c(t["rms_mm"].get(k), fmt_mm_sig),
+                       _c(t["share"][k], fmt_share))) for k in parts)),)))
     for tool, t in sorted((inv.get("per_tool") or {}).items()):
         tr = t.get("contributors_rms_mm") or {}
         tk = [k for k in tr if k != "total"]
@@ -252,19 +269,90 @@ def _factors(factors, settings=None, promise=None) -> list:
                           + (f"({settings['figure']}) " if settings and settings.get("figure") else "")
                           + "with each change, on the same robots; bars: 95 % interval; dotted: "
                             "today's design; dashed: the promise; grey: savings.")]
+    tools = _tools_of(factors)
+
+    def at_tool(f, u):
+        b = (f.get("per_tool") or {}).get(u) or {}
+        return (_c(b.get("figure_mm"), fmt_mm_sig), _ci_text(b.get("figure_ci_mm")))
     rows = tuple(Row((f.get("change") or f.get("factor"),
                       _c(f.get("change_rms_pct"), _pct), _c(f.get("after_rms_mm"), fmt_mm_sig),
                       _c(f.get("after_p95_mm"), fmt_mm_sig), _c(f.get("figure_mm"), fmt_mm_sig),
-                      fmt_interval(*ci_), _c((f.get("simulated") or {}).get("change_rms_pct"), _pct),
-                      f.get("verdict", "").replace("_", " ")))
+                      _ci_text(ci_))
+                     + tuple(c for u in tools for c in at_tool(f, u))
+                     + (_c((f.get("simulated") or {}).get("change_rms_pct"), _pct),
+                        (f.get("verdict") or "").replace("_", " ")))
                  for f, ci_ in zip(factors, ci))
+    judged = "judged on every used tool" if tools else "at the measured point"
     out.append(Table("What to buy, ranked (largest gain first, then the savings)",
                      ("change", "RMS change (%)", "RMS after (mm)", "P95 after (mm)",
-                      "spec figure (mm)", "95 % interval", "simulated RMS change (%)", "verdict"),
+                      f"spec figure, {judged} (mm)", "95 % interval")
+                     + tuple(h for u in tools for h in (f"figure at {u} (mm)",
+                                                        f"95 % interval at {u}"))
+                     + ("simulated RMS change (%)", "verdict"),
                      rows, left=1, trailing=1, sortable=True,
                      note="Recombined to first order from each robot's sources; the top ones "
-                          "confirmed by a simulation (simulated RMS change)."))
+                          "confirmed by a simulation (simulated RMS change)."
+                          + (" RMS and P95 are the measured point's; the spec figure and verdict "
+                             "judge every used tool (a robot passes only if every one passes)."
+                             if tools else "")))
     return out
+
+
+def _tools_of(rows) -> list:
+    """The used tools that rows carry figures for (`per_tool`), in order."""
+    out = []
+    for r in rows:
+        out += [u for u in (r.get("per_tool") or {}) if u not in out]
+    return out
+
+
+def _ci_text(ci) -> str:
+    """A figure's 95 % interval in mm; an open upper end (too few robots to
+    bound the quantile) as ≥ its lower end.
+
+    >>> _ci_text([0.0937, None]), _ci_text([0.1, 0.125]), _ci_text(None)
+    ('≥ 0.0937', '0.100 … 0.125', '—')
+    """
+    if not ci:
+        return "—"
+    lo, hi = ci
+    if lo is None and hi is None:
+        return "—"
+    if hi is None:
+        return f"≥ {fmt_mm_sig(lo)}"
+    return f"{fmt_mm_sig(lo)} … {fmt_mm_sig(hi)}"
+
+
+def _slug(name) -> str:
+    return re.sub(r"[^\w-]", "-", str(name))
+
+
+def _alternatives(rows) -> list:
+    """`inverse.measurement_alternatives`: what measuring more (orientation,
+    flange targets) would give, at the measured point or at each used tool."""
+    if not rows:
+        return []
+    tools = _tools_of(rows)
+    where = [(u, f"at {u}") for u in tools] or [(None, "")]
+
+    def figs(r, u):
+        b = r if u is None else ((r.get("per_tool") or {}).get(u) or {})
+        return (_c(b.get("figure_mm"), fmt_mm_sig), _ci_text(b.get("figure_ci_mm")))
+
+    def how(r):
+        if r.get("not_simulated"):
+            return f"first order ({r['not_simulated']})" if isinstance(r["not_simulated"], str) \
+                else "first order"
+        return "simulated" if r.get("simulated") else "first order"
+    head = ("measurement", "RMS change (%)") + tuple(
+        h for _, w in where for h in (f"figure {w} (mm)".replace("  ", " "),
+                                      f"95 % interval {w}".strip()))
+    return [Table("Measuring more: the instrument and the targets on the flange", head + ("how",),
+                  tuple(Row((r.get("change") or r.get("factor"), _c(r.get("change_rms_pct"), _pct))
+                            + tuple(c for u, _ in where for c in figs(r, u)) + (how(r),))
+                        for r in rows), left=1, trailing=1,
+                  note="The after-calibration figure at the required yield with each way of "
+                       "measuring, on the same robots.")]
 
 
 def _effect_range(recs, key) -> Cell:
@@ -395,6 +483,7 @@ def inverse_section(data: dict) -> Optional[Section]:
                     "robot is used with (what the measurements cannot see moves the others)."))
     blocks = tool_blocks + _contributors(inv) + _factors(inv.get("factors"), (inv.get("after_split") or {})
                                            .get("settings"), promise)
+    blocks += _alternatives(inv.get("measurement_alternatives"))
     blocks += _recommendations(data["recommendations"], settings)
     blocks += [Para(f"note: {n}", "note") for n in inv.get("notes", ())]
     blocks.append(Para(loosen_check_sentence(inv.get("loosen_check"), settings, inv.get("after")),

@@ -2,6 +2,7 @@
 capability, the design, the distribution, the workspace and the contributors."""
 from __future__ import annotations
 
+import re
 from typing import Optional
 
 from . import figures
@@ -315,12 +316,18 @@ def contributors_section(data: dict) -> Optional[Section]:
         else:
             blocks.append(top)
     det = data.get("sensitivity_details", {})
-    for key, label, fid in (("sensitivity", "uncalibrated", "fig-sobol"),
-                            ("sensitivity_after_calibration", "after calibration", "fig-sobol-after")):
-        rows = data.get(key)
+    after_det = data.get("sensitivity_after_calibration_details", det)
+    runs = [("uncalibrated", "fig-sobol", data.get("sensitivity"), det),
+            ("after calibration", "fig-sobol-after", data.get("sensitivity_after_calibration"),
+             after_det)]
+    for tool, rows in sorted((data.get("sensitivity_after_calibration_per_tool") or {}).items()):
+        runs.append((f"after calibration, at tool {tool}",
+                     "fig-sobol-after-" + re.sub(r"[^\w-]", "-", str(tool)), rows,
+                     ((after_det or {}).get("per_tool") or {}).get(tool, after_det)))
+    for label, fid, rows, d in runs:
         if not rows:
             continue
-        d = det if key == "sensitivity" else data.get(f"{key}_details", det)
+        d = d or {}
         head = (f"Sensitivity, {label}: {d.get('output', '')} — {d.get('method', '')}, "
                 f"N = {d.get('n', '')}")
         blocks.append(Figure(fid, figures.sobol(rows, fid),

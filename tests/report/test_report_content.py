@@ -510,3 +510,61 @@ def test_as_built_band_factor_intervals_shown_are_the_jsons(cases):
     assert shown >= 10
     assert "bars: 95 % interval of each on its own" in html
     assert a["settings"]["band_factor_interval"]["method"] in html.replace("&#39;", "'")
+
+
+# -- the inverse mode per used tool --------------------------------------------------------------
+def test_what_to_buy_and_what_is_left_per_tool(cases):
+    case = cases["calibration"]
+    data, html = case["data"], case["html"].read_text()
+    inv = data["inverse"]
+    p = parse(html)
+    assert "fig-left-probe" in p.figures
+    assert "figure at probe (mm)" in html and "95 % interval at probe" in html
+    start = html.index("What to buy, ranked")
+    table = html[start:html.index("</table>", start)]
+    rows = re.findall(r"<tr[^>]*>(.*?)</tr>", table)[1:]
+    assert len(rows) == len(inv["factors"])
+    for row, f in zip(rows, inv["factors"]):
+        cells = re.findall(r"<td[^>]*?(?: data-value=\"([^\"]*)\")?>([^<]*)</td>", row)
+        b = f["per_tool"]["probe"]
+        assert cells[6][0] == json.dumps(b["figure_mm"]) and _shown_matches(cells[6][1],
+                                                                           b["figure_mm"])
+        lo, hi = b["figure_ci_mm"]
+        ends = cells[7][1].removeprefix("≥ ").split(" … ")
+        assert len(ends) == (1 if hi is None else 2)
+        assert all(_shown_matches(t, v) for t, v in zip(ends, (lo, hi)))
+    split = inv["after_split"]["per_tool"]["probe"]
+    shares = {json.loads(v) for t, v in p.cells if v not in (None, "null")}
+    assert {v for k, v in split["share"].items() if k != "total"} <= shares
+
+
+def test_measurement_alternatives_and_sobol_per_tool(cases):
+    """Keys the inverse mode writes with used tools, shaped as tolerance/factors.py and
+    tolerance/sensitivity_calibrated.py write them."""
+    cal = cases["calibration"]["data"]
+    data = {k: copy.deepcopy(cal[k]) for k in ("schema_version", "tool_version", "kind", "design",
+                                               "recommendations", "inverse")}
+    six = next(f for f in data["inverse"]["factors"] if "6-DoF" in f["change"])
+    alt = {k: six[k] for k in ("factor", "change", "after_rms_mm", "figure_mm", "figure_ci_mm",
+                               "verdict", "change_rms_pct", "per_tool") if k in six}
+    alt["not_simulated"] = "the simulated identification measures one point"
+    data["inverse"]["measurement_alternatives"] = [alt]
+    data["sensitivity_after_calibration"] = [{"name": "tool.dc", "S1": 0.1, "S1_conf": 0.02,
+                                              "ST": 0.12, "ST_conf": 0.02, "linear_share": 0.1}]
+    data["sensitivity_after_calibration_details"] = {
+        "output": "max after calibration", "method": "sobol", "n": 256,
+        "per_tool": {"probe": {"output": "max after calibration at probe", "method": "sobol",
+                               "n": 256}}}
+    data["sensitivity_after_calibration_per_tool"] = {"probe": [
+        {"name": "probe.mount.da", "S1": 0.61, "S1_conf": 0.05, "ST": 0.66, "ST_conf": 0.04,
+         "linear_share": 0.6}]}
+    html = render_report(data, "x")
+    p = parse(html)
+    assert {"fig-sobol-after", "fig-sobol-after-probe"} <= set(p.figures)
+    assert ("0.610 ± 0.050", "0.61") in p.cells and "max after calibration at probe" in html
+    start = html.index("Measuring more")
+    table = html[start:html.index("</table>", start)]
+    b = alt["per_tool"]["probe"]
+    assert f'data-value="{json.dumps(b["figure_mm"])}"' in table
+    assert "first order (the simulated identification measures one point)" in table
+    assert "figure at probe (mm)" in table
