@@ -44,6 +44,21 @@ BAND_INTERVAL_METHOD = (
     "lighter tails make it conservative)")
 
 
+def offset_interval(mean, var, na, robots, *, level=BAND_LEVEL) -> tuple:
+    """The `level` confidence interval of an input's centre offset, in σ of
+    the input, from the robots' mean `mean` and variance `var` (R − 1
+    divisor) of their whitened identified errors along its footprint: the
+    Student-t interval of the mean, (mean ± t·√(var/R)) / |a_j|.
+
+    >>> lo, hi = offset_interval(0.0, 1.0, 1.0, 31)
+    >>> round(lo, 3), round(hi, 3)
+    (-0.367, 0.367)
+    """
+    from scipy.stats import t as t_dist
+    half = float(t_dist.ppf(0.5 + level / 2, robots - 1) * np.sqrt(var / robots))
+    return float((mean - half) / np.sqrt(na)), float((mean + half) / np.sqrt(na))
+
+
 def band_factor_interval(var, na, robots, *, expected=1.0, level=BAND_LEVEL) -> tuple:
     """The `level` confidence interval of an input's band factor f (built
     band ÷ design band) from the robots' variance `var` along its footprint.
@@ -295,6 +310,11 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
                 "identify_compliance": bool(identify_c and drives is not None and drives.drives), "robot_alpha": ROBOT_ALPHA,
                 "population_alpha": POPULATION_ALPHA, "identifiable": est.rank,
                 "band_factor_interval": {"level": BAND_LEVEL, "method": BAND_INTERVAL_METHOD},
+                "offset_interval": {"level": BAND_LEVEL, "method": (
+                    "Student-t interval of the robots' mean along the input's footprint, "
+                    "(mean ± t_(R−1)·s/√R) / |a_j|, in σ of the input (offset_sigma_ci) and in "
+                    "its unit (offset_ci); judged without the instrument-pose projection of the "
+                    "centre test")},
                 "fitted": est.fitted}
     if identical:
         ref = identify(model, qs[0], meas[0], **common, **_compliance(drives, qs[0], identify_c))
@@ -456,10 +476,15 @@ def _per_input(tol, a, na, z, zbar, R, P_centre):
         # of the spread along its own footprint
         f = float(np.sqrt(max(1.0 + (var - 1.0) / na[j], 0.0))) if na[j] >= 0.1 else None
         ci = list(band_factor_interval(var, na[j], R)) if f is not None else None
+        # the centre along the footprint in σ of the input, with its interval
+        m = float(u @ zbar)
+        off_sigma_ci = [float(v) for v in offset_interval(m, var, na[j], R)]
         rows.append({"input": inp.name, "tolerance": inp.text, "footprint": float(np.sqrt(na[j])),
                      "variance_ratio": var, "band_factor": f, "band_factor_ci": ci,
                      "p_spread": p_var,
                      "offset": float((u @ zbar) / np.sqrt(na[j]) * inp.sigma * conv),
+                     "offset_ci": [v * inp.sigma * conv for v in off_sigma_ci],
+                     "offset_sigma": float(m / np.sqrt(na[j])), "offset_sigma_ci": off_sigma_ci,
                      "offset_unit": unit, "p_centre": p_mean,
                      "off": bool(p_var < alpha or p_mean < alpha)})
     return rows, groups

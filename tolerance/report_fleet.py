@@ -17,6 +17,16 @@ def _p(v):
     return f"{v:.2g}"
 
 
+def _off_ci(r) -> str:
+    """A centre offset's interval in its unit, as the offset is shown.
+
+    >>> _off_ci({"offset_ci": [-0.01234, 0.0051], "offset_unit": "mm"})
+    '-0.0123 … +0.0051 mm'
+    """
+    ci = r.get("offset_ci")
+    return "" if not ci else f"{ci[0]:+.3g} … {ci[1]:+.3g} {r['offset_unit']}"
+
+
 def _ci(ci) -> str:
     """A band factor's interval, three decimals (an end just above 1 must not
     read as 1).
@@ -60,25 +70,45 @@ def as_built_section(data: dict) -> Optional[Section]:
                     + ("; bars: 95 % interval of each on its own, not simultaneous over "
                        "the inputs" if have_ci else "")
                     + "); dashed: 1, the design; red: off."))
+    centred = [r for r in shown if r.get("offset_sigma_ci")]
+    if centred:
+        centred = sorted(centred, key=lambda r: -abs(r["offset_sigma"]))
+        blocks.append(Figure("fig-asbuilt-centre", figures.hbars(
+            [r["input"] for r in centred], [r["offset_sigma"] for r in centred],
+            "fig-asbuilt-centre", "centre offset as built ÷ the input's σ",
+            low=[r["offset_sigma_ci"][0] for r in centred],
+            high=[r["offset_sigma_ci"][1] for r in centred], ref=0.0,
+            colours=[figures.RED if r["off"] else figures.BLUE for r in centred]),
+            alt="Bar chart of each input's centre offset as built, in σ of the input, with its "
+                "interval.",
+            caption="Each tolerance input's centre as built, the offset along its footprint in σ "
+                    "of the input (the same inputs as above; bars: 95 % interval of each on its "
+                    "own); dashed: 0, the design's centre; red: off."))
     rows = []
     have_ci = any(r.get("band_factor_ci") for r in a["inputs"])
+    have_off = any(r.get("offset_ci") for r in a["inputs"])
     for r in sorted(a["inputs"], key=lambda r: min(r["p_spread"], r["p_centre"])):
         ci = r.get("band_factor_ci")
         rows.append(Row((r["input"], r["tolerance"], "off" if r["off"] else "holding",
                          _c(r["band_factor"], lambda v: "" if v is None else fmt_factor(v)))
                         + ((_ci(ci) if ci else "",) if have_ci else ())
-                        + (_c(r["p_spread"], _p), Cell(f"{r['offset']:+.3g} {r['offset_unit']}", r["offset"]),
-                           _c(r["p_centre"], _p)), kind="tighten" if r["off"] else ""))
+                        + (_c(r["p_spread"], _p), Cell(f"{r['offset']:+.3g} {r['offset_unit']}", r["offset"]))
+                        + ((_off_ci(r),) if have_off else ())
+                        + (_c(r["p_centre"], _p),), kind="tighten" if r["off"] else ""))
     method = (a.get("settings") or {}).get("band_factor_interval") or {}
+    off_method = (a.get("settings") or {}).get("offset_interval") or {}
     blocks.append(Table("Each tolerance input along its own footprint",
                         ("input", "tolerance", "verdict", "band built")
-                        + (("95 % interval",) if have_ci else ())
-                        + ("p (spread)", "centre offset", "p (centre)"), tuple(rows), left=3,
+                        + (("band built, 95 % interval",) if have_ci else ())
+                        + ("p (spread)", "centre offset") + (("centre, 95 % interval",) if have_off else ())
+                        + ("p (centre)",), tuple(rows), left=3,
                         sortable=True,
                         note="band built: the band the robots' spread along the input's footprint "
                              "implies, relative to the design's; an input is off when a p-value is "
                              "below 0.001 divided by the number of distinct footprints."
-                             + (f" Interval: {method['method']}." if method.get("method") else "")))
+                             + (f" Interval: {method['method']}." if method.get("method") else "")
+                             + (f" Centre's interval: {off_method['method']}."
+                                if off_method.get("method") else "")))
     if a.get("widest_directions"):
         blocks.append(Table("Widest directions of the spread", (
             "variance ratio", "by chance up to", "combination (angles × L, as lengths)", "most like"),

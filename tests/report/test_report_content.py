@@ -506,10 +506,19 @@ def test_as_built_band_factor_intervals_shown_are_the_jsons(cases):
         assert ref[0] <= r["band_factor"] <= ref[1]
         lo, hi = r["band_factor_ci"]
         assert re.search(rf"<td[^>]*>×{lo:.3f} … ×{hi:.3f}</td>", rows[r["input"]])
+        # the centre's interval: Student's t on the robots' mean along the footprint, from
+        # the offset and the variance there (the offset is that mean ÷ |a_j|, in σ)
+        from scipy.stats import t as t_dist
+        half = t_dist.ppf(0.975, R - 1) * np.sqrt(var / R) / np.sqrt(na)
+        assert r["offset_sigma_ci"] == pytest.approx([r["offset_sigma"] - half,
+                                                      r["offset_sigma"] + half], rel=1e-9)
+        olo, ohi = r["offset_ci"]
+        assert f"{olo:+.3g} … {ohi:+.3g} {r['offset_unit']}" in rows[r["input"]]
         shown += 1
     assert shown >= 10
     assert "bars: 95 % interval of each on its own" in html
     assert a["settings"]["band_factor_interval"]["method"] in html.replace("&#39;", "'")
+    assert {"fig-asbuilt", "fig-asbuilt-centre"} <= set(parse(html).figures)
 
 
 # -- the inverse mode per used tool --------------------------------------------------------------

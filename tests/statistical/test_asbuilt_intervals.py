@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import tolerance
-from calibration.asbuilt import band_factor_interval, production_check
+from calibration.asbuilt import band_factor_interval, offset_interval, production_check
 from calibration.physical import compliance_model, gravity_model
 from calibration.simulate import simulate_measurements
 from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
@@ -41,6 +41,13 @@ def test_band_factor_interval_covers_the_true_factor(input_dist):
         if input_dist == "normal":
             below, above = np.mean(ci[:, 1] < f), np.mean(ci[:, 0] > f)
             assert abs(below - above) < 0.02
+        # the centre: input j built off by mu of its σ moves the mean along the footprint
+        mu = 0.7
+        xs = x + np.sqrt(na) * mu
+        oc = np.array([offset_interval(m, v, na, robots)
+                       for m, v in zip(xs.mean(axis=1), xs.var(axis=1, ddof=1))])
+        cover = np.mean((oc[:, 0] <= mu) & (mu <= oc[:, 1]))
+        assert 0.935 <= cover <= 0.965, (robots, na, f, cover)
 
 
 def test_band_factor_intervals_on_a_simulated_fleet():
@@ -71,5 +78,11 @@ def test_band_factor_intervals_on_a_simulated_fleet():
     held = [r["band_factor_ci"][0] <= 1.0 <= r["band_factor_ci"][1] for r in others]
     assert len(others) >= 15 and np.mean(held) >= 0.85
     assert all(r["band_factor_ci"] is None for r in rows.values() if r["band_factor"] is None)
+    # every centre as designed: nearly every interval holds 0, in σ and in the input's unit
+    resolved = [r for r in rows.values() if r["band_factor"] is not None]
+    held = [r["offset_sigma_ci"][0] <= 0.0 <= r["offset_sigma_ci"][1] for r in resolved]
+    assert np.mean(held) >= 0.85
+    for r in resolved:
+        assert r["offset_ci"][0] <= r["offset"] <= r["offset_ci"][1]
     assert res["settings"]["band_factor_interval"]["level"] == 0.95
     assert "chi-square" in res["settings"]["band_factor_interval"]["method"]
