@@ -1,5 +1,6 @@
 // Sort a table on its column's data-value (the JSON's number) or its text;
-// open every <details> before printing so that paper shows the reasons too.
+// open every <details> before printing so that paper shows the reasons too
+// (not those marked screen-only: long per-robot listings the JSON holds).
 (function () {
   function key(td) {
     if (!td) return "";
@@ -30,6 +31,6 @@
     });
   });
   window.addEventListener("beforeprint", function () {
-    document.querySelectorAll("details").forEach(function (d) { d.open = true; });
+    document.querySelectorAll("details:not(.screen-only)").forEach(function (d) { d.open = true; });
   });
 })();

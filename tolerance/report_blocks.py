@@ -173,6 +173,7 @@ class Facts:
 class Details:
     summary: str
     blocks: tuple
+    printed: bool = True     # opened on paper; False: its summary only (long, and in the JSON)
     block: ClassVar[str] = "details"
 
 

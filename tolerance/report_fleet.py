@@ -250,5 +250,6 @@ def _robots_identified(robots: list, data: dict) -> list:
                 if r.get("residual_rms_mm") is not None else "")
         tables.append(Table(f"Robot {r['robot']}", ("parameter", "value", "unit", "std", "status"),
                             rows, trailing=1, sortable=True, note=note))
-    out.append(Details(f"The {len(robots)} robots' identified parameters, one by one", tuple(tables)))
+    out.append(Details(f"The {len(robots)} robots' identified parameters, one by one (on screen; "
+                       f"in the JSON's as_built.robots_identified)", tuple(tables), printed=False))
     return out

@@ -181,9 +181,18 @@ def test_report_printed_to_pdf(browser, cases, kind, paper):
     page = browser.new_page()
     page.goto(case["html"].as_uri())
     page.wait_for_load_state("load")
+    # long listings folded for the screen only: their summary is printed, not their tables
+    screen_only = page.eval_on_selector_all(
+        "details.screen-only", "ds => ds.map(d => [d.querySelector('summary').textContent, "
+                               "[...d.querySelectorAll('caption')].map(c => c.firstChild.textContent)])")
     too_wide, pages, missing = _print(page, paper)
     page.close()
     assert too_wide == [] and missing == []
+    squeezed = "".join("".join(t.split()) for _, _, t, _ in pages)
+    assert bool(screen_only) == (kind == "fleet")       # the robots' identified parameters
+    for summary, captions in screen_only:
+        assert "".join(summary.split()) in squeezed.replace("ﬁ", "fi")
+        assert captions and not any("".join(c.split()) in squeezed for c in captions)
     w_mm, h_mm = PAPERS[paper]
     assert len(pages) >= 1
     for w, h, _, _ in pages:          # Chromium rounds the paper to 1/100 in: within 1 mm
