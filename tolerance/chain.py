@@ -258,6 +258,20 @@ if HAVE_NUMBA:
                 _chain_pose_nb(s, p, q, shapes, axes, prismatic, offsets, ER, Et, AL, rows,
                                joint, Rout, pout, Jd, Jq, RF, pF, z, o)
 
+    @njit(cache=True, nogil=True)
+    def _chain_nb_rows(a, b, q, shapes, axes, prismatic, offsets, ER, Et, AL, rows, joint,
+                       Rout, pout, Jd, Jq):
+        """`_chain_nb_serial` for robots a … b−1 (a thread pool spreads them)."""
+        n = axes.shape[0]
+        RF = np.empty((n + 1, 3, 3))
+        pF = np.empty((n + 1, 3))
+        z = np.empty((n, 3))
+        o = np.empty((n, 3))
+        for s in range(a, b):
+            for p in range(pout.shape[1]):
+                _chain_pose_nb(s, p, q, shapes, axes, prismatic, offsets, ER, Et, AL, rows,
+                               joint, Rout, pout, Jd, Jq, RF, pF, z, o)
+
     @njit(cache=True, parallel=True)
     def _chain_nb_parallel(q, shapes, axes, prismatic, offsets, ER, Et, AL, rows, joint,
                            Rout, pout, Jd, Jq):
@@ -387,10 +401,12 @@ def _chain_fast(model, q, deltas, *, pose, joint=False):
     pout = np.empty((S, P, 3))
     Jd = np.empty((S, P, rows, 6 * K))
     Jq = np.empty((S, P, 6, n)) if joint else np.empty((1, 1, 6, n))
-    kern = _chain_nb_parallel if S > 1 else _chain_nb_serial
-    kern(q3, np.ascontiguousarray(model.shapes), np.ascontiguousarray(model.axes),
-         model.prismatic, np.asarray(model.offsets, dtype=float), ER, Et, AL, rows,
-         bool(joint), Rout, pout, Jd, Jq)
+    # robots spread over the thread pool (serial nogil kernel): the same
+    # per-pose code as the serial kernel, so the same bits
+    over_rows(_chain_nb_rows, S, q3, np.ascontiguousarray(model.shapes),
+              np.ascontiguousarray(model.axes), model.prismatic,
+              np.asarray(model.offsets, dtype=float), ER, Et, AL, rows, bool(joint),
+              Rout, pout, Jd, Jq, min_rows=max(1, 2048 // max(P, 1)))
     return Rout, pout, Jd, (Jq if joint else None)
 
 
