@@ -24,7 +24,7 @@ from tolerance.sampling import draw_inputs, workspace_poses
 
 from .pinocchio_loop import pinocchio_loop
 
-BEFORE = "67580da"    # main when issue #10 was started (--before main,67580da: both)
+BEFORE = "f2c45d3"    # main when the chain-engine work of issue #10 began (--before main,f2c45d3: both)
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 from helpers import puma, uniform_tolerances  # noqa: E402
@@ -76,13 +76,16 @@ def main(argv=None):
     ap.add_argument("--cold", action="store_true", help="also the first runs after install (minutes)")
     ap.add_argument("--no-cli", action="store_true", help="leave out the command-line runs (minutes each)")
     ap.add_argument("--before", default=BEFORE, help="commits measured as 'before', comma-separated (default: main when #10 began)")
+    ap.add_argument("--rows", default="", help="only these targets.py rows, comma-separated (e.g. api,mc; implies --targets-only --no-cli)")
     args = ap.parse_args(argv)
     rep = 3 if args.quick else 5
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"python {platform.python_version()}, numba {'yes' if HAVE_NUMBA else 'no'}")
     from .compare import targets_table
-    targets_table(args.before, quick=args.quick, cold=args.cold, cli=not args.no_cli)
-    if args.targets_only:
+    only = tuple(r for r in args.rows.split(",") if r) or None
+    targets_table(args.before, quick=args.quick, cold=args.cold and not only,
+                  cli=not (args.no_cli or only), only=only)
+    if args.targets_only or only:
         return
     m = puma()
     tol = uniform_tolerances(m)
@@ -96,6 +99,14 @@ def main(argv=None):
     S = 2000
     d = tol.to_deltas(draw_inputs(tol, seed=1, start=0, stop=S))
     row("numpy stacked (model.positions)", S * P, lambda: m.positions(q, d), rep, ref)
+    SA = 20_000
+    da = tol.to_deltas(draw_inputs(tol, seed=1, start=0, stop=SA))
+    for name in ("tool_position", "tool_pose"):
+        f = getattr(m, name)
+        f(q[None], da[:64, None])
+        row(f"public {name} ({SA:,} × {P})", SA * P, lambda: f(q[None], da[:, None]), rep, ref)
+    row(f"public error_jacobian (2,000 × {P})", 2000 * P,
+        lambda: m.error_jacobian(q[None], da[:2000, None]), rep, ref)
     for backend in (["numpy"] + (["numba"] if HAVE_NUMBA else [])):
         k = ChainKernel(m, backend=backend)
         k.evaluate(q, d[:300], "max")     # compile / warm up

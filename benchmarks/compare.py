@@ -99,8 +99,9 @@ def cli_ratios(ck, design, repeats, studies=False):
     return min(fwd), min(inv), (min(cal) if cal else None)
 
 
-def targets_table(befores, *, quick=False, cold=False, cli=True):
-    """befores: commits to compare with this checkout, comma-separated."""
+def targets_table(befores, *, quick=False, cold=False, cli=True, only=None):
+    """befores: commits to compare with this checkout, comma-separated;
+    only: names of targets.py rows to run (all when None), without the CLI runs."""
     work = Path(tempfile.mkdtemp(prefix="tolerance-bench-"))
     try:
         shutil.copy(ROOT / "tests" / "data" / "urdf" / "arm7.urdf", work / "arm7.urdf")
@@ -131,8 +132,11 @@ def targets_table(befores, *, quick=False, cold=False, cli=True):
             rows.append(("calibrate with all studies / analyse forward only — PUMA (goal ≤ 3)",
                          *(f"{r[2] / r[0]:.2f} ({r[2]:.1f} s)"
                            for r in (res[lab]["PUMA example"] for lab in labels))))
-        t = {ck.label: {k: ck.target(k, 1 if quick else 3) for k in
-                        ("calibrated_robot", "sobol", "identify", "api", "mc")} for ck in cks}
+        names = only or ("calibrated_robot", "sobol", "identify", "api", "mc")
+        t = {ck.label: {} for ck in cks}
+        for k in names:            # alternating checkouts row by row: load hits both
+            for ck in cks:
+                t[ck.label][k] = ck.target(k, 1 if quick else 3)
         get = lambda lab, k, f: t[lab][k].get(f)
         spec = [("one calibrated robot, first run [ms] (PUMA, 256 robots, 1,000 validation poses)",
                  "calibrated_robot", "first_ms_per_robot"),
@@ -140,14 +144,26 @@ def targets_table(befores, *, quick=False, cold=False, cli=True):
                  "again_ms_per_robot"),
                 ("pose selection, 80 of 2,000, O1 [s]", "calibrated_robot", "pose_selection_s"),
                 ("Sobol D=42 N=1024 / forward MC of as many runs (goal ≤ 3)", "sobol", "ratio"),
+                ("Pinocchio loop, PUMA [sample-poses/s] (api run)", "api", "pinocchio_per_s"),
+                ("tool_position 20,000 × 100 [sample-poses/s]", "api", "tool_position_per_s"),
                 ("tool_position 20,000 × 100, × Pinocchio loop (goal ≥ 100)", "api",
                  "tool_position_x_pinocchio"),
+                ("tool_pose 20,000 × 100 [sample-poses/s]", "api", "tool_pose_per_s"),
+                ("tool_pose 20,000 × 100, × Pinocchio loop (goal ≥ 100)", "api",
+                 "tool_pose_x_pinocchio"),
+                ("error_jacobian 2,000 × 100 [sample-poses/s]", "api", "error_jacobian_per_s"),
+                ("error_jacobian 2,000 × 100, × Pinocchio loop (goal ≥ 100)", "api",
+                 "error_jacobian_x_pinocchio"),
+                ("error_jacobian, × Pinocchio's frame-Jacobian loop", "api",
+                 "error_jacobian_x_pinocchio_jacobian"),
                 ("one identification [ms] (goal: half of before)", "identify", "one_ms"),
                 ("1,000 identifications [s] (goal: half of before)", "identify", "thousand_s"),
+                ("Monte Carlo 1e5 × 100 end to end [sample-poses/s]", "mc", "per_s"),
                 ("Monte Carlo 1e5 × 100 end to end, × Pinocchio loop (goal ≥ 800)", "mc",
                  "x_pinocchio")]
         for label, k, f in spec:
-            rows.append((label, *(_fmt(get(lab, k, f)) for lab in labels)))
+            if k in names:
+                rows.append((label, *(_fmt(get(lab, k, f)) for lab in labels)))
         for ck in cks:
             for k, v in t[ck.label].items():
                 if "error" in v:

@@ -45,3 +45,25 @@ def pinocchio_loop(model, q, deltas):
             pin.updateFramePlacement(pm, data, fid)
             out[s, p] = data.oMf[fid].translation
     return out
+
+
+def pinocchio_jacobian_loop(model, q, deltas):
+    """Pinocchio's frame Jacobian (6 × n, LOCAL_WORLD_ALIGNED) of the tool at
+    every robot and pose, by the same plain loop: the nearest Pinocchio
+    counterpart of the error Jacobian (which has 6·(n+1) columns)."""
+    pm, fid = pinocchio_chain(model)
+    data = pm.createData()
+    nominal = [pm.jointPlacements[j + 1].copy() for j in range(model.n_joints)]
+    tool_nominal = pm.frames[fid].placement.copy()
+    n = model.n_joints
+    out = np.empty((deltas.shape[0], q.shape[0], 6, n))
+    qq = q + model.offsets
+    for s, d in enumerate(deltas):
+        E = error_transform(d.reshape(n + 1, 6))
+        for j in range(n):
+            pm.jointPlacements[j + 1] = nominal[j] * pin.SE3(E[j][:3, :3], E[j][:3, 3])
+        pm.frames[fid].placement = tool_nominal * pin.SE3(E[n][:3, :3], E[n][:3, 3])
+        for p in range(q.shape[0]):
+            out[s, p] = pin.computeFrameJacobian(pm, data, qq[p], fid,
+                                                 pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    return out

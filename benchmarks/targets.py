@@ -51,20 +51,29 @@ def target_sobol(rep):
 
 
 def target_api(rep):
-    """Batched public API (tool_position, error_jacobian) against the Pinocchio loop."""
+    """Batched public API (tool_position, tool_pose, error_jacobian) against
+    the Pinocchio loop: sample-poses per second and the ratios."""
+    from pinocchio_loop import pinocchio_jacobian_loop
     from tolerance.sampling import draw_inputs
     m, tol, q = _puma()
     ref = pinocchio_rate(m, tol, q)
     S = 20_000
     d = tol.to_deltas(draw_inputs(tol, seed=1, start=0, stop=S))
-    m.tool_position(q[None], d[:64, None])
-    tp = best(lambda: m.tool_position(q[None], d[:, None]), rep)[0]
+    out = {"pinocchio_per_s": ref}
+    for name in ("tool_position", "tool_pose"):
+        f = getattr(m, name)
+        f(q[None], d[:64, None])
+        rate = S * q.shape[0] / best(lambda: f(q[None], d[:, None]), rep)[0]
+        out[f"{name}_per_s"], out[f"{name}_x_pinocchio"] = rate, rate / ref
     dj = d[:2000]
-    m.error_jacobian(q[None], dj[:8, None])
+    m.error_jacobian(q[None], dj[:64, None])
     ej = best(lambda: m.error_jacobian(q[None], dj[:, None]), rep)[0]
-    return {"tool_position_x_pinocchio": S * q.shape[0] / tp / ref,
-            "error_jacobian_per_pose_us": ej / (dj.shape[0] * q.shape[0]) * 1e6,
-            "pinocchio_per_s": ref}
+    out["error_jacobian_per_s"] = dj.shape[0] * q.shape[0] / ej
+    out["error_jacobian_x_pinocchio"] = out["error_jacobian_per_s"] / ref
+    out["error_jacobian_per_pose_us"] = ej / (dj.shape[0] * q.shape[0]) * 1e6
+    jref = 10 * q.shape[0] / best(lambda: pinocchio_jacobian_loop(m, q, dj[:10]), 3)[0]
+    out["error_jacobian_x_pinocchio_jacobian"] = out["error_jacobian_per_s"] / jref
+    return out
 
 
 def target_identify(rep):
@@ -94,7 +103,7 @@ def target_mc(rep):
     ref = pinocchio_rate(m, tol, q)
     propagate(m, tol, q, samples=5000, seed=1, accuracy=1e-3)
     b = best(lambda: propagate(m, tol, q, samples=100_000, seed=1, accuracy=1e-3), rep)[0]
-    return {"seconds": b, "x_pinocchio": 1e7 / b / ref}
+    return {"seconds": b, "per_s": 1e7 / b, "x_pinocchio": 1e7 / b / ref, "pinocchio_per_s": ref}
 
 
 def target_calibrated_robot(rep):
