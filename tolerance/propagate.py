@@ -156,7 +156,8 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
     else:
         chunks = _local_chunks(lambda start: evaluate_chunk(
             model, tolerances, poses, seed, start, min(samples, start + chunk), metric, effects,
-            kernel=kernel), starts, pooled=isinstance(kernel, ChainKernel))
+            kernel=kernel), starts,
+            pooled=isinstance(kernel, ChainKernel) and kernel.backend == "numba")
     for start, st in zip(starts, chunks):
         stop = min(samples, start + chunk)
         metric_all[start:stop] = st.metric
