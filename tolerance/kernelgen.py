@@ -139,82 +139,19 @@ def kernel_source(types: str, tile: int, group: int, tilt: bool = False,
     return "\n".join(L) + "\n"
 
 
-
-def grid_source(types: str, tile: int) -> str:
-    """Source of `grid_positions` and `grid_poses` for joint types like
-    'RRPRRR': the tool positions (S, P, 3), or poses (S, P, 16), of the robots
-    of tiles a … b−1 at shared poses, the whole chain of one robot in
-    registers, vectorised across the robots of a tile (serial, `nogil`: a
-    thread pool spreads the tiles)."""
-    n = len(types)
-    L = []
-    w = L.append
-    w("import numpy as np")
-    w("from numba import njit")
-    for name, rot in (("grid_positions", False), ("grid_poses", True)):
-        w("")
-        w("@njit(cache=True, nogil=True, fastmath={'contract'})")
-        w(f"def {name}(a, b, C, cs, sn, lin, S, out):")
-        w(f"    TILE = {tile}")
-        w("    P = cs.shape[1]")
-        w("    buf = np.empty((16, TILE))")
-        w("    for t in range(a, b):")
-        w("        valid = min(TILE, S - t * TILE)")
-        w("        Ct = C[t]")
-        w("        for p in range(P):")
-        for j in range(n):
-            if types[j] == "R":
-                w(f"            cq{j} = cs[0, p, {j}]; sq{j} = sn[0, p, {j}]")
-            else:
-                w(f"            zq{j} = lin[0, p, {j}]")
-        w("            for l in range(TILE):")
-        w(f"                x = Ct[{n}, 9, l]; y = Ct[{n}, 10, l]; z = Ct[{n}, 11, l]")
-        cols = ("a", "b", "c") if rot else ()
-        for c_i, c in enumerate(cols):      # column c of R: (cx, cy, cz)
-            w(f"                {c}x = Ct[{n}, {c_i}, l]; {c}y = Ct[{n}, {3 + c_i}, l]; "
-              f"{c}z = Ct[{n}, {6 + c_i}, l]")
-        for i in range(n - 1, -1, -1):
-            vecs = [("x", "y", "z", True)] + [(f"{c}x", f"{c}y", f"{c}z", False) for c in cols]
-            for vx, vy, vz, point in vecs:
-                if types[i] == "R":
-                    w(f"                {vx}, {vy} = cq{i} * {vx} - sq{i} * {vy}, "
-                      f"sq{i} * {vx} + cq{i} * {vy}")
-                elif point:
-                    w(f"                z = z + zq{i}")
-                t0, t1, t2 = ((f" + Ct[{i}, 9, l]", f" + Ct[{i}, 10, l]", f" + Ct[{i}, 11, l]")
-                              if point else ("", "", ""))
-                w(f"                {vx}, {vy}, {vz} = (Ct[{i}, 0, l] * {vx} + Ct[{i}, 1, l] * {vy} "
-                  f"+ Ct[{i}, 2, l] * {vz}{t0},")
-                w(f"                    Ct[{i}, 3, l] * {vx} + Ct[{i}, 4, l] * {vy} "
-                  f"+ Ct[{i}, 5, l] * {vz}{t1},")
-                w(f"                    Ct[{i}, 6, l] * {vx} + Ct[{i}, 7, l] * {vy} "
-                  f"+ Ct[{i}, 8, l] * {vz}{t2})")
-        if rot:
-            w("                buf[0, l] = ax; buf[1, l] = bx; buf[2, l] = cx; buf[3, l] = x")
-            w("                buf[4, l] = ay; buf[5, l] = by; buf[6, l] = cy; buf[7, l] = y")
-            w("                buf[8, l] = az; buf[9, l] = bz; buf[10, l] = cz; buf[11, l] = z")
-        else:
-            w("                buf[0, l] = x; buf[1, l] = y; buf[2, l] = z")
-        w("            for l in range(valid):")
-        w("                s = t * TILE + l")
-        if rot:
-            w("                for k in range(12):")
-            w("                    out[s, p, k] = buf[k, l]")
-            w("                out[s, p, 12] = 0.0; out[s, p, 13] = 0.0; out[s, p, 14] = 0.0")
-            w("                out[s, p, 15] = 1.0")
-        else:
-            w("                out[s, p, 0] = buf[0, l]; out[s, p, 1] = buf[1, l]; "
-              "out[s, p, 2] = buf[2, l]")
-    return "\n".join(L) + "\n"
-
-
 _LOADED = {}
 
 
-def _load(name, src):
-    """Import generated source from the cache folder (None if it cannot be written)."""
+def specialised_kernel(types: str, tile: int, group: int, tilt: bool = False,
+                       quant: tuple = ()):
+    """The compiled `chain_stats` for this joint-type sequence and effects (or
+    None if the cache folder cannot be written: the caller then falls back)."""
+    key = (types, tile, group, bool(tilt), tuple(quant))
+    if key in _LOADED:
+        return _LOADED[key]
+    src = kernel_source(types, tile, group, tilt, tuple(quant))
     digest = hashlib.sha256((_VERSION + src).encode()).hexdigest()[:12]
-    name = f"{name}_{digest}"
+    name = f"tolerance_chain_{types}_{digest}"
     try:
         folder = _cache_dir()
         folder.mkdir(parents=True, exist_ok=True)
@@ -228,30 +165,10 @@ def _load(name, src):
         sys.modules[name] = mod
         spec.loader.exec_module(mod)
     except OSError:
+        _LOADED[key] = None
         return None
-    return mod
-
-
-def specialised_kernel(types: str, tile: int, group: int, tilt: bool = False,
-                       quant: tuple = ()):
-    """The compiled `chain_stats` for this joint-type sequence and effects (or
-    None if the cache folder cannot be written: the caller then falls back)."""
-    key = (types, tile, group, bool(tilt), tuple(quant))
-    if key not in _LOADED:
-        mod = _load(f"tolerance_chain_{types}",
-                    kernel_source(types, tile, group, tilt, tuple(quant)))
-        _LOADED[key] = None if mod is None else mod.chain_stats
-    return _LOADED[key]
-
-
-def grid_kernel(types: str, tile: int, poses: bool):
-    """The compiled `grid_poses` (or `grid_positions`) for this joint-type
-    sequence, or None if the cache folder cannot be written."""
-    key = ("grid", types, tile)
-    if key not in _LOADED:
-        _LOADED[key] = _load(f"tolerance_grid_{types}", grid_source(types, tile))
-    mod = _LOADED[key]
-    return None if mod is None else (mod.grid_poses if poses else mod.grid_positions)
+    _LOADED[key] = mod.chain_stats
+    return mod.chain_stats
 
 
 _M1, _M2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)

@@ -22,7 +22,7 @@ import numpy as np
 
 from .jit import HAVE_NUMBA, njit, over_rows, prange, resolve_backend
 
-from .kernelgen import grid_kernel, quantisation_errors, specialised_kernel
+from .kernelgen import quantisation_errors, specialised_kernel
 from .transforms import rot_x
 
 GROUP = 256          # robots per partial sum; equals propagate.SUM_BLOCK
@@ -213,14 +213,10 @@ class ChainKernel:
         P = cs.shape[1]
         C = self.coefficients(deltas, reuse=False)
         out = np.empty((S, P, 16 if poses else 3))
-        rows = max(1, 16384 // (TILE * P))
-        fn = grid_kernel(self.types, TILE, poses) if self.specialise and cs.shape[0] == 1 \
-            else None
-        if fn is not None:
-            over_rows(fn, C.shape[0], C, cs, sn, lin, S, out, min_rows=rows)
-        else:
-            over_rows(_grid_poses_rows_nb, C.shape[0], C, cs, sn, lin, self.prismatic, S,
-                      bool(poses), out, min_rows=rows)
+        # one kernel for every chain (a kernel generated per joint sequence
+        # measured no faster here, and would compile for each new chain)
+        over_rows(_grid_poses_rows_nb, C.shape[0], C, cs, sn, lin, self.prismatic, S,
+                  bool(poses), out, min_rows=max(1, 16384 // (TILE * P)))
         return out.reshape(S, P, 4, 4) if poses else out
 
     def positions(self, q, deltas):
