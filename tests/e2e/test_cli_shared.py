@@ -175,9 +175,24 @@ def test_outputs_are_renamed_with_signals_blocked(tmp_path, monkeypatch):
 
 
 # ---------------------------------------------------------------- interrupts
-def _interrupt(args, sig, tmp_path, after=3.0):
+def _cpu_seconds(pid) -> float:
+    """CPU time a process has used (Linux /proc; +inf elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("inf")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _interrupt(args, sig, tmp_path, after=3.0, computing=6.0):
+    """Signal the run once it computes: `after` seconds and `computing` s of
+    CPU (importing the numerics takes ~3 s of CPU; on a loaded machine a
+    fixed delay would land in the imports, before the handlers exist)."""
     p = cli(*args)
     time.sleep(after)
+    deadline = time.monotonic() + 180
+    while p.poll() is None and _cpu_seconds(p.pid) < computing and time.monotonic() < deadline:
+        time.sleep(0.2)
     assert p.poll() is None, p.communicate()
     p.send_signal(sig)
     _, stderr = p.communicate(timeout=60)
