@@ -927,7 +927,7 @@ class ComplianceModel:
                              f"{masses.shape[0]}")
         if not HAVE_NUMBA or self.is_rigid or R_rob * P == 0:
             return self._deflect_each(q_motor, masses, coms)
-        from tolerance.jit import over_rows
+        from tolerance.jit import DEFLECT_CALL_WORK, over_rows, rows_per_call
         shapes, axes, prismatic = self.gravity._chain_arrays[:3]
         kind = np.zeros(n, dtype=np.int64)
         hd = np.zeros((n, 7))
@@ -948,7 +948,8 @@ class ComplianceModel:
         over_rows(_deflect_robots_nb, R_rob, qm, shapes, axes, prismatic, masses,
                   np.ascontiguousarray(coms), np.asarray(self.gravity.gravity),
                   np.asarray(self.gravity.model.offsets, dtype=float), kind, hd, kb,
-                  q_link, tilt, gen, iters, resid, min_rows=max(1, 2048 // max(P, 1)))
+                  q_link, tilt, gen, iters, resid, min_rows=max(1, 2048 // max(P, 1)),
+                  max_rows=rows_per_call(DEFLECT_CALL_WORK, P))
         return Deflection(q_link, tilt, gen[..., 2:], gen[..., :2], iters, resid)
 
     def _deflect_each(self, q_motor, masses, coms):

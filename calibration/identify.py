@@ -570,7 +570,7 @@ def tool_poses(model, q, deltas):
     if not HAVE_NUMBA:
         T = model.tool_pose(q if q.ndim == 3 else q[None], deltas[:, None, :])
         return T[..., :3, :3], T[..., :3, 3]
-    from tolerance.jit import over_rows
+    from tolerance.jit import POSES_CALL_WORK, over_rows, rows_per_call
     K = model.n_joints + 1
     S = deltas.shape[0]
     q3 = np.ascontiguousarray(q if q.ndim == 3 else q[None], dtype=float)
@@ -582,7 +582,7 @@ def tool_poses(model, q, deltas):
     over_rows(_poses_rows_nb, S, q3, np.ascontiguousarray(model.shapes),
               np.ascontiguousarray(model.axes), model.prismatic,
               np.asarray(model.offsets, dtype=float), ER, Et, Rout, pout,
-              min_rows=max(1, 4096 // max(P, 1)))
+              min_rows=max(1, 4096 // max(P, 1)), max_rows=rows_per_call(POSES_CALL_WORK, P))
     return Rout, pout
 
 

@@ -41,25 +41,54 @@ def threads() -> int:
     return max(1, os.cpu_count() or 1)
 
 
-def over_rows(kernel, n_rows: int, *args, min_rows: int = 256) -> None:
+# Robot-poses per compiled call of a row kernel (one range of `over_rows`):
+# about 0.1 s on a loaded core (measured on 2 cores at load 7, PUMA: the
+# drives' fixed point 21–25 µs, the tool-pose chain 3–3.7 µs per robot-pose),
+# so that an interrupt is acted on within 0.5 s: the ranges running finish,
+# the pending ones are cancelled.
+DEFLECT_CALL_WORK = 4096
+POSES_CALL_WORK = 32768
+
+
+def rows_per_call(work: int, row_cost: int) -> int:
+    """Rows of `row_cost` robot-poses each that make one call of `work`."""
+    return max(1, int(work) // max(1, int(row_cost)))
+
+
+def over_rows(kernel, n_rows: int, *args, min_rows: int = 256, max_rows: int | None = None) -> None:
     """Call ``kernel(a, b, *args)`` on consecutive row ranges covering
     0 … n_rows−1, spread over a thread pool (the kernels are serial and
     release the GIL). Each row is computed by the same code whatever the
-    ranges, so results do not depend on the number of threads."""
+    ranges, so results do not depend on the number of threads.
+
+    max_rows : rows per call at most, so that one compiled call stays short
+        (see DEFLECT_CALL_WORK). On an interrupt (KeyboardInterrupt or any
+        BaseException raised in the waiting thread) the ranges not yet
+        started are cancelled, so the process can stop without running them.
+    """
     global _POOL
+    cap = max(1, n_rows) if max_rows is None else max(1, int(max_rows))
     k = min(threads(), max(1, n_rows // min_rows))
-    if k <= 1:
-        kernel(0, n_rows, *args)
+    # a few ranges per thread: a loaded core then does less of the work
+    n_ranges = max(4 * k if k > 1 else 1, -(-n_rows // cap))
+    bounds = np.linspace(0, n_rows, n_ranges + 1).astype(int)
+    if k <= 1:              # in this thread: a signal is handled between two ranges
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            if b > a:
+                kernel(int(a), int(b), *args)
         return
     if _POOL is None or _POOL._max_workers < k:
         from concurrent.futures import ThreadPoolExecutor
         _POOL = ThreadPoolExecutor(max_workers=k, thread_name_prefix="tolerance-rows")
-    # a few ranges per thread: a loaded core then does less of the work
-    bounds = np.linspace(0, n_rows, 4 * k + 1).astype(int)
     futures = [_POOL.submit(kernel, int(a), int(b), *args)
                for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-    for f in futures:
-        f.result()
+    try:
+        for f in futures:
+            f.result()
+    except BaseException:
+        for f in futures:
+            f.cancel()
+        raise
 
 
 COMPILE_MESSAGE = ("compiling the numerical kernels for this machine and chain (once: later "

@@ -1,5 +1,6 @@
 """The compile notice: said once when numba really compiles, not when a
 kernel is already compiled (nor loaded from the cache)."""
+import os
 import time
 
 import numpy as np
@@ -64,3 +65,54 @@ def test_over_rows_covers_every_row_once():
 
     over_rows(kernel, 1000, seen, min_rows=10)
     assert np.all(seen == 1)
+
+
+def test_over_rows_keeps_every_call_within_max_rows():
+    seen = np.zeros(1000, dtype=int)
+    sizes = []
+
+    def kernel(a, b, out):
+        sizes.append(b - a)
+        out[a:b] += 1
+
+    for min_rows in (10, 5000):                  # spread over threads, and in this thread
+        seen[:] = 0
+        sizes.clear()
+        over_rows(kernel, 1000, seen, min_rows=min_rows, max_rows=7)
+        assert np.all(seen == 1) and max(sizes) <= 7 and len(sizes) == -(-1000 // 7)
+
+
+def test_an_interrupt_cancels_the_ranges_not_yet_started():
+    """Range 10 of 64 (20 ms each; by then all are queued) raises a signal
+    whose handler raises in the waiting thread: the ranges not yet started
+    are cancelled rather than run (at exit); only those already running (one
+    per thread) and the few a thread takes before the waiting thread wakes go on."""
+    import signal
+    import threading
+
+    import tolerance.jit as jit
+
+    class Stop(BaseException):
+        pass
+    started = []
+    lock = threading.Lock()
+
+    def kernel(a, b):
+        with lock:
+            started.append(a)
+        if a == 10:
+            os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.02)
+
+    def stop(signum, frame):
+        raise Stop
+    old = signal.signal(signal.SIGINT, stop)
+    try:
+        with pytest.raises(Stop):
+            over_rows(kernel, 64, min_rows=1, max_rows=1)
+            time.sleep(5)                        # where the signal lands when the pool is serial
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if jit._POOL is not None:                    # whatever was still queued has run by now
+        jit._POOL.submit(lambda: None).result()
+    assert 11 <= len(started) < 24, sorted(started)

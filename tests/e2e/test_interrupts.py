@@ -1,0 +1,165 @@
+"""Interrupts are seen within a short compiled call: the row kernels of the
+simulated calibration run in calls of a bounded number of robot-poses
+(`tolerance.jit.DEFLECT_CALL_WORK`, `POSES_CALL_WORK`), the forward Monte
+Carlo in chunks of about 2^19 robot-poses, and an interrupt cancels what has
+not started. Checked by counting (rows per call against the budget of the
+problem, calls started after the signal), not by timing."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import tolerance
+from tolerance.jit import DEFLECT_CALL_WORK, HAVE_NUMBA, threads
+
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLES = ROOT / "examples"
+needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="the row kernels are numba's")
+
+
+@needs_numba
+def test_calibration_kernels_run_in_calls_within_the_row_budget(monkeypatch):
+    """The PUMA example's simulated calibration (its 80 measurement and 1,000
+    validation poses) on 40 robots: every call of the drives' fixed point and
+    of the tool-pose chain covers at most budget // poses robots, every robot
+    once per dispatch; and the figures are bit-identical to one call per
+    dispatch (the budget unbounded)."""
+    import calibration.compliance as cc
+    import calibration.identify as ci
+    import tolerance.jit as jit
+    from calibration.studies import Simulator
+
+    d = tolerance.load_design(EXAMPLES / "puma560.yaml")
+    calls = []
+
+    def counted(name, kernel):
+        def k(a, b, q, *args):
+            calls.append((name, a, b, q.shape[-2]))
+            kernel(a, b, q, *args)
+        return k
+    monkeypatch.setattr(cc, "_deflect_robots_nb", counted("deflect", cc._deflect_robots_nb))
+    monkeypatch.setattr(ci, "_poses_rows_nb", counted("poses", ci._poses_rows_nb))
+
+    def simulate():
+        sim = Simulator(d)
+        val = sim.validation_poses(d.calibration.validation_poses)
+        return sim.run(sim.base_case(), 40, val).error_after
+
+    chunked = simulate()
+    budget = {"deflect": jit.DEFLECT_CALL_WORK, "poses": jit.POSES_CALL_WORK}
+    for name, a, b, P in calls:
+        assert b - a <= max(1, budget[name] // P), (name, a, b, P)
+    for name in budget:                         # both were split at the validation poses
+        assert any(P == 1000 for n, *_, P in calls if n == name)
+        assert sum(1 for n, a, b, P in calls if n == name and P == 1000 and b - a < 40) > 1
+    n_chunked = len(calls)
+
+    calls.clear()
+    monkeypatch.setattr(jit, "DEFLECT_CALL_WORK", 1 << 40)
+    monkeypatch.setattr(jit, "POSES_CALL_WORK", 1 << 40)
+    whole = simulate()
+    assert len(calls) < n_chunked
+    np.testing.assert_array_equal(chunked, whole)
+
+
+# A console-script run whose kernels log each call and that sends itself
+# SIGINT at a chosen call: the interrupt then lands at a known phase.
+_HOOK = """
+import os, signal, sys, threading, time
+log = open(sys.argv[1], "a", buffering=1)
+when, args = sys.argv[2], sys.argv[3:]
+sys.argv = ["tolerance"] + args
+state = {"runs": 0, "calls": 0}
+
+def send():
+    log.write(f"signal {time.monotonic()}\\n")
+    os.kill(os.getpid(), signal.SIGINT)
+
+def logged(kernel, armed, work):
+    def k(*a, **kw):
+        log.write(f"start {time.monotonic()} {work(a)}\\n")
+        if armed(a):
+            state["calls"] += 1
+            if state["calls"] == 2:             # from another thread, as a terminal's is
+                threading.Timer(0.01, send).start()
+        out = kernel(*a, **kw)
+        log.write(f"end {time.monotonic()}\\n")
+        return out
+    return k
+
+if when == "calibration":
+    # the inverse mode's calibrated population, past the design's own robots
+    import calibration.compliance as cc, calibration.studies as st
+    run = st.Simulator.run
+    def counted_run(self, *a, **k):
+        state["runs"] += 1
+        return run(self, *a, **k)
+    st.Simulator.run = counted_run
+    cc._deflect_robots_nb = logged(cc._deflect_robots_nb, 
+                                lambda a: state["runs"] >= 2 and a[2].shape[1] >= 1000,
+                                # robot-poses: rows a[0] … a[1]−1 of q_motor (R, P, n)
+                                lambda a: (a[1] - a[0]) * a[2].shape[1])
+else:
+    import tolerance.propagate as tp
+    tp.evaluate_chunk = logged(tp.evaluate_chunk, lambda a: True, lambda a: a[5] - a[4])
+from tolerance.cli.common import main
+main(args)
+"""
+
+
+def _interrupted_run(tmp_path, when, args):
+    log = tmp_path / "calls.log"
+    p = subprocess.run([sys.executable, "-c", _HOOK, str(log), when, *map(str, args)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=600)
+    t_exit = time.monotonic()
+    events = [line.split() for line in log.read_text().splitlines()]
+    kinds = [e[0] for e in events]
+    assert "signal" in kinds, p.stderr
+    at = kinds.index("signal")
+    t_signal = float(events[at][1])
+    after = [int(e[2]) for e in events[at + 1:] if e[0] == "start"]
+    left = sorted(x.name for x in tmp_path.iterdir() if x.name not in ("calls.log", "d.yaml"))
+    return p, after, t_exit - t_signal, kinds.count("start"), left
+
+
+@needs_numba
+def test_sigint_in_the_inverse_modes_calibration_is_130_at_once(tmp_path):
+    """SIGINT during the drives' fixed point of the inverse mode's calibrated
+    population (256 robots × 1,000 validation poses a dispatch): exit 130,
+    nothing written, and what starts after the signal is at most what the
+    threads take before the waiting thread wakes, one budget each
+    (DEFLECT_CALL_WORK robot-poses a call): the rest is cancelled."""
+    d = tmp_path / "d.yaml"
+    text = (EXAMPLES / "puma560.yaml").read_text()
+    for old, new in {"candidates: 2000": "candidates: 200", "  robots: 200": "  robots: 16"}.items():
+        assert old in text
+        text = text.replace(old, new)
+    d.write_text(text)
+    p, after, latency, total, left = _interrupted_run(
+        tmp_path, "calibration", ["analyse", d, "--samples", 256, "--json", tmp_path / "r.json",
+                                  "--html", tmp_path / "r.html", "--quiet"])
+    assert p.returncode == 130, p.stderr
+    assert "interrupted" in p.stderr and "Traceback" not in p.stderr and "Aborted" not in p.stderr
+    assert left == []
+    assert sum(after) <= 2 * threads() * DEFLECT_CALL_WORK, (after, total)
+    print(f"exit {latency:.2f} s after the signal, {len(after)} calls "
+          f"({sum(after)} robot-poses) started after it")
+
+
+def test_sigint_in_a_large_forward_run_stops_after_the_chunk_it_is_in(tmp_path):
+    """--samples 1e6: the chunk running when SIGINT arrives is the last one
+    started (the signal is handled in the main thread when the compiled call
+    returns)."""
+    p, after, latency, total, left = _interrupted_run(
+        tmp_path, "forward", ["analyse", EXAMPLES / "puma560.yaml", "--samples", 1_000_000,
+                              "--no-calibration", "--json", tmp_path / "r.json", "--quiet"])
+    assert p.returncode == 130, p.stderr
+    assert "Traceback" not in p.stderr and left == []
+    assert after == [] and total == 2
+    print(f"exit {latency:.2f} s after the signal")
