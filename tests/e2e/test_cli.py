@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+import tolerance
 from tolerance.cli import app
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -189,10 +190,29 @@ def test_analyse_with_calibration_in_one_json_and_report(tmp_path):
             "--quiet")
     assert r.exit_code in (0, 1), r.output
     data = json.loads(out.read_text())
-    assert data["accuracy_after_calibration"] == data["calibration"]["after"]
+    _after_calibration_against_scipy_and_before(data)
     assert data["calibration"]["studies"] == {}
     assert "Simulated calibration" in html.read_text()
     assert run("analyse", EXAMPLES / "ur5.yaml", "--calibration").exit_code == 2
+
+
+def _after_calibration_against_scipy_and_before(data):
+    """The after-calibration figures of the calibrated robots: the yield's
+    interval is scipy's Wilson interval of their count (not a copy of another
+    block of the same JSON), calibration lowers every figure, the quantiles
+    of the robots' metric end at the largest error."""
+    from scipy.stats import binomtest
+    after, before = data["accuracy_after_calibration"], data["calibration"]["before"]
+    n = data["calibration"]["settings"]["robots"]
+    k = round(after["yield"] * n)
+    assert after["yield"] == pytest.approx(k / n, abs=1e-12)
+    ci = binomtest(k, n).proportion_ci(0.95, method="wilson")
+    assert after["yield_ci"] == pytest.approx([ci.low, ci.high], abs=1e-9)
+    for key in ("mean_mm", "rms_mm", "max_mm"):
+        assert 0 < after[key] < before[key], key
+    dist = after["distribution"]
+    assert dist["n"] == n and after["metric"] == "max"    # the PUMA example's metric
+    assert dist["quantiles_mm"][-1] == pytest.approx(after["max_mm"], abs=1e-6)
 
 
 def test_no_progress_bar_when_not_a_terminal(tmp_path):
@@ -249,7 +269,7 @@ def test_analyse_calibration_runs_the_inverse_mode(inverse_run):
                                     "contributors_share", "loosen_check", "notes", "factors",
                                     "after_split"}
     assert data["inverse"]["factors"][0]["verdict"] in ("met", "not_met", "not_shown")
-    assert data["accuracy_after_calibration"] == data["calibration"]["after"]
+    _after_calibration_against_scipy_and_before(data)
     assert data["allocation"] is None                     # the example gives no costs
     recs = data["recommendations"]
     names = [i["name"] for i in data["accuracy"]["analytic"]["contributions"]]
@@ -261,19 +281,35 @@ def test_analyse_calibration_runs_the_inverse_mode(inverse_run):
         assert rec["reason"]
 
 
-def test_inverse_contributors_add_up(inverse_run):
+def test_inverse_contributors_noise_part_against_the_real_identification(inverse_run, tmp_path):
+    """The instrument's part of what calibration leaves (first order, the
+    transfer's trace formula) against the real, iterated identification of
+    rigid robots with exact encoders measured with the design's noise and
+    with none: the difference of their mean squares, robot by robot. (The
+    parts' sum is 1 by construction, the total a copy of calibration.after:
+    neither is checked here.)"""
+    import dataclasses
+
+    from calibration.studies import Simulator
     _, data, _ = inverse_run
     inv = data["inverse"]
     shares = inv["contributors_share"]
     assert set(shares) == {"tolerances_first_order", "instrument_noise", "drives",
                            "non_linearity_and_rest"}
     assert all(v >= 0 for v in shares.values())
-    # The parts are estimated separately (tolerances and noise to first order, the drives
-    # by re-running rigid robots) and the last one is the remainder clipped at 0, so the sum
-    # is 1 unless a clip bites, and then above 1: 1.000 on these 40 robots, 1.011 on the
-    # example's 200. 5 % leaves room for other seeds while catching a lost or double term.
-    assert 1 - 1e-9 <= sum(shares.values()) <= 1.05
-    assert inv["contributors_rms_mm"]["total"] == pytest.approx(data["calibration"]["after"]["rms_mm"])
+    noise_mm = inv["contributors_rms_mm"]["instrument_noise"]
+    d = tolerance.load_design(small_calibration_design(tmp_path))
+    sim = Simulator(d, seed=99)                          # other robots
+    case = dataclasses.replace(sim.base_case(), compliance=False, encoder=False)
+    q = sim.measurement_poses(case)
+    val = sim.validation_poses(d.calibration.validation_poses)
+    R = 40
+    noisy = sim.run(case, R, val, q_measured=q)
+    exact = sim.run(dataclasses.replace(case, noise_position=1e-9), R, val, q_measured=q)
+    diff = np.mean(noisy.error_after ** 2, axis=1) - np.mean(exact.error_after ** 2, axis=1)
+    z = (diff.mean() - (noise_mm * 1e-3) ** 2) / (diff.std(ddof=1) / np.sqrt(R))
+    assert abs(z) < 4, (np.sqrt(diff.mean()) * 1e3, noise_mm, z)
+    assert noise_mm > 0.2 * inv["contributors_rms_mm"]["total"]     # a part that matters
 
 
 def test_inverse_section_in_the_report(inverse_run):

@@ -61,8 +61,21 @@ def test_worst_case_bounds_every_robot_at_every_pose():
     assert np.all(np.abs(dp) <= an.worst_case_axis * (1 + 1e-6))
 
 
-def test_contribution_shares_sum_to_one_and_match_closed_form_for_one_input():
+def test_contribution_shares_against_central_differences_of_the_exact_model():
+    """‖J c_k‖² σ_k² from central differences of the exact forward kinematics
+    (`MODEL.positions`, not the error Jacobian the shares are built from),
+    one input at a time: per pose and pooled over the poses."""
     tol = _tolerances()
     an = linear_propagation(MODEL, tol, POSES)
-    np.testing.assert_allclose(an.variance_share.sum(1), 1.0)
-    assert abs(an.linear_share.sum() - 1.0) < 1e-12
+    h = 1e-7
+    D = len(tol.inputs)
+    var = np.empty((POSES.shape[0], D))
+    for k in range(D):
+        x = np.zeros((2, D))
+        x[0, k], x[1, k] = h, -h
+        p = MODEL.positions(POSES, tol.to_deltas(x))
+        var[:, k] = np.sum(((p[0] - p[1]) / (2 * h)) ** 2, -1) * tol.input_sigma[k] ** 2
+    np.testing.assert_allclose(an.variance_share, var / var.sum(1, keepdims=True),
+                               rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(an.linear_share, var.sum(0) / var.sum(), rtol=1e-6, atol=1e-12)
+    assert an.linear_share.max() < 0.5           # several inputs share the error: not trivial
