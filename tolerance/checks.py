@@ -11,8 +11,11 @@ or of the tool, not noise.
 """
 from __future__ import annotations
 
+import bisect
+import contextlib
 import json
 import math
+import re
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -151,40 +154,110 @@ def _is_number(v) -> bool:
 
 
 def _baseline_errors(data) -> list:
-    """What is wrong with a baseline's structure: ['designs[1].figures.mean_mm: …']."""
+    """What is wrong with a baseline's structure, as (path, message) with the
+    path of the value at fault: [(("designs", 1, "figures", "mean_mm"), "…")]."""
     if not isinstance(data, dict):
-        return [f"expected the JSON object of `tolerance check`, got a {type(data).__name__}"]
+        return [((), f"expected the JSON object of `tolerance check`, got a {type(data).__name__}")]
     if data.get("kind") not in ("check", "tolerance-check"):    # the latter: before 0.3
-        return ['not the JSON of `tolerance check` (no "kind": "check")']
+        return [(("kind",), 'not the JSON of `tolerance check` (no "kind": "check")')]
     errors = []
     version = data.get("schema_version")
     if version != CHECK_SCHEMA or isinstance(version, bool):
-        errors.append(f"schema_version: this tool reads {CHECK_SCHEMA}, got {version!r}")
+        errors.append((("schema_version",), f"this tool reads {CHECK_SCHEMA}, got {version!r}"))
     designs = data.get("designs")
     if not isinstance(designs, list):
-        return errors + [f"designs: expected a list of designs, got {designs!r}"]
+        return errors + [(("designs",), f"expected a list of designs, got {designs!r}")]
     for i, e in enumerate(designs):
-        where = f"designs[{i}]"
+        where = ("designs", i)
         if not isinstance(e, dict):
-            errors.append(f"{where}: expected an object with name and figures, got {e!r}")
+            errors.append((where, f"expected an object with name and figures, got {e!r}"))
             continue
         if e.get("name") is not None and not isinstance(e["name"], str):
-            errors.append(f"{where}.name: expected a string, got {e['name']!r}")
+            errors.append((where + ("name",), f"expected a string, got {e['name']!r}"))
         figures = e.get("figures", {})
         if not isinstance(figures, dict):
-            errors.append(f"{where}.figures: expected an object of figures, got {figures!r}")
+            errors.append((where + ("figures",), f"expected an object of figures, got {figures!r}"))
             continue
         for key, v in figures.items():
             if key in FIGURES and not _is_number(v):
                 shown = str(v) if isinstance(v, _NonFinite) else repr(v)
-                errors.append(f"{where}.figures.{key}: expected a finite number, got {shown}")
+                errors.append((where + ("figures", key), f"expected a finite number, got {shown}"))
     return errors
+
+
+def _path_text(path) -> str:
+    out = ""
+    for p in path:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else p)
+    return out
+
+
+_JSON_SPACE = re.compile(r"[ \t\n\r]*")
+
+
+class _JsonLocator:
+    """Where values start in a JSON text: offset(path) of the value at path
+    (the last of duplicate keys, as json.loads keeps it), or of the deepest
+    part of the path that is there. Each object's members and each array's
+    elements are scanned once and kept."""
+
+    def __init__(self, text: str):
+        self.text = text
+        self.decoder = json.JSONDecoder(parse_constant=_NonFinite)
+        self.members = {}
+        self.newlines = None
+
+    def _ws(self, i):
+        return _JSON_SPACE.match(self.text, i).end()
+
+    def _scan(self, pos):
+        """{key or index: offset of its value} of the object or array at pos."""
+        got = self.members.get(pos)
+        if got is not None:
+            return got
+        text, got = self.text, {}
+        if text[pos] == "{":
+            i = self._ws(pos + 1)
+            while i < len(text) and text[i] == '"':
+                key, i = json.decoder.scanstring(text, i + 1)
+                i = self._ws(self._ws(i) + 1)            # past the colon
+                got[key] = i
+                _, i = self.decoder.raw_decode(text, i)
+                i = self._ws(i)
+                if i < len(text) and text[i] == ",":
+                    i = self._ws(i + 1)
+        elif text[pos] == "[":
+            i, k = self._ws(pos + 1), 0
+            while i < len(text) and text[i] != "]":
+                got[k] = i
+                _, i = self.decoder.raw_decode(text, i)
+                i, k = self._ws(i), k + 1
+                if i < len(text) and text[i] == ",":
+                    i = self._ws(i + 1)
+        self.members[pos] = got
+        return got
+
+    def offset(self, path) -> int:
+        pos = self._ws(0)
+        for part in path:
+            if pos >= len(self.text) or self.text[pos] not in "{[":
+                break
+            nxt = self._scan(pos).get(part)
+            if nxt is None:
+                break
+            pos = nxt
+        return pos
+
+    def line(self, path) -> int:
+        if self.newlines is None:
+            self.newlines = [m.start() for m in re.finditer("\n", self.text)]
+        return bisect.bisect_left(self.newlines, self.offset(path)) + 1
 
 
 def load_baseline(path) -> dict:
     """Entries of a previous check's JSON, by design name, validated as a
     design is (kind, schema version, shape, finite figures; every error at
-    once). ValueError names the file, the field and, for syntax, the line."""
+    once). ValueError names the line and the field of every error."""
     from .limits import DATA, FileTooLarge, read_limited
     try:
         raw = read_limited(path, DATA, "a result or baseline JSON file")
@@ -195,7 +268,8 @@ def load_baseline(path) -> dict:
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
-        raise ValueError(f"not UTF-8 text (byte {e.start})") from None
+        line = raw[:e.start].count(b"\n") + 1
+        raise ValueError(f"line {line}: not UTF-8 text (byte {e.start})") from None
     try:
         data = json.loads(text, parse_constant=_NonFinite)
     except json.JSONDecodeError as e:
@@ -204,7 +278,14 @@ def load_baseline(path) -> dict:
         raise ValueError("not valid JSON: nested too deeply") from None
     errors = _baseline_errors(data)
     if errors:
-        raise ValueError("\n".join(errors))
+        lines, locate = [], _JsonLocator(text)
+        for where, msg in errors:
+            line = None
+            with contextlib.suppress(ValueError, RecursionError):   # a help, not a must
+                line = locate.line(where)
+            field = _path_text(where)
+            lines.append((f"line {line}: " if line else "") + (f"{field}: " if field else "") + msg)
+        raise ValueError("\n".join(lines))
     return {e["name"]: e for e in data["designs"] if e.get("name")}
 
 

@@ -177,8 +177,9 @@ def _sparse(path, size):
         f.truncate(size)
 
 
-BASE_GOOD = '{"kind": "tolerance-check", "schema_version": 1, "designs": %s}'
-FIG = '{"name": "PUMA", "figures": {"mean_mm": %s}}'
+BASE_GOOD = '{"kind": "tolerance-check",\n "schema_version": 1,\n "designs": %s}'
+# designs on line 3; a figure of the first design on line 6
+FIG = '[\n {"name": "PUMA",\n  "figures": {"p95_mm": 1.5,\n               "mean_mm": %s}}]'
 
 
 def baseline_case(id, text, where, setup=None):
@@ -189,22 +190,28 @@ def baseline_case(id, text, where, setup=None):
 
 
 CASES += [
-    baseline_case("baseline-a-list", "[]", [r"expected the JSON object of `tolerance check`"]),
-    baseline_case("baseline-designs-5", BASE_GOOD % "5", [r"designs: expected a list"]),
-    baseline_case("baseline-designs-mixed", BASE_GOOD % '[1, "x"]',
-                  [r"designs\[0\]: expected an object", r"designs\[1\]: expected an object"]),
-    baseline_case("baseline-figure-string", BASE_GOOD % f"[{FIG % repr('1.0').replace(chr(39), chr(34))}]",
-                  [r"designs\[0\]\.figures\.mean_mm: expected a finite number, got '1\.0'"]),
-    baseline_case("baseline-figure-nan", BASE_GOOD % f"[{FIG % 'NaN'}]",
-                  [r"designs\[0\]\.figures\.mean_mm: expected a finite number, got NaN"]),
-    baseline_case("baseline-figure-null", BASE_GOOD % f"[{FIG % 'null'}]",
-                  [r"designs\[0\]\.figures\.mean_mm: expected a finite number, got None"]),
+    baseline_case("baseline-a-list", "[]", [r"line 1: expected the JSON object of `tolerance check`"]),
+    baseline_case("baseline-not-a-check", '{"designs": []}', [r"line 1: kind: not the JSON"]),
+    baseline_case("baseline-designs-5", BASE_GOOD % "5", [r"line 3: designs: expected a list"]),
+    baseline_case("baseline-designs-mixed", BASE_GOOD % '[\n  1,\n  "x"]',
+                  [r"line 4: designs\[0\]: expected an object",
+                   r"line 5: designs\[1\]: expected an object"]),
+    baseline_case("baseline-figure-string", BASE_GOOD % (FIG % '"1.0"'),
+                  [r"line 6: designs\[0\]\.figures\.mean_mm: expected a finite number, got '1\.0'"]),
+    baseline_case("baseline-figure-nan", BASE_GOOD % (FIG % "NaN"),
+                  [r"line 6: designs\[0\]\.figures\.mean_mm: expected a finite number, got NaN"]),
+    baseline_case("baseline-figure-null", BASE_GOOD % (FIG % "null"),
+                  [r"line 6: designs\[0\]\.figures\.mean_mm: expected a finite number, got None"]),
+    baseline_case("baseline-figures-a-list", BASE_GOOD % '[{"name": "PUMA",\n  "figures": [1]}]',
+                  [r"line 4: designs\[0\]\.figures: expected an object of figures"]),
+    baseline_case("baseline-name-a-number", BASE_GOOD % '[\n {"name": 5, "figures": {}}]',
+                  [r"line 4: designs\[0\]\.name: expected a string"]),
     baseline_case("baseline-other-schema-version",
                   BASE_GOOD.replace('"schema_version": 1', '"schema_version": 2') % "[]",
-                  [r"schema_version: this tool reads 1, got 2"]),
+                  [r"line 2: schema_version: this tool reads 1, got 2"]),
     baseline_case("baseline-syntax", '{"kind": "tolerance-check",\n "designs": [,]}',
                   [r"line 2 column 14: not valid JSON"]),
-    baseline_case("baseline-not-utf8", b'{"kind": "\xff"}', [r"not UTF-8 text"]),
+    baseline_case("baseline-not-utf8", b'{"kind": "check",\n "x": "\xff"}', [r"line 2: not UTF-8 text"]),
     baseline_case("baseline-over-256-MiB", None, [r"larger than the 256 MiB limit"],
                   setup=lambda tmp: _sparse(tmp / "base.json", 257 * 2 ** 20)),
     baseline_case("baseline-missing", None, [r"cannot read: No such file"]),
@@ -230,6 +237,9 @@ CASES += [
     Case("out-json-is-a-folder", ["analyse", EXAMPLES / "puma560.yaml", "--json",
                                   "{tmp}/out.json"], [r"cannot write .*out\.json: is a folder"],
          setup=lambda tmp: (tmp / "out.json").mkdir()),
+    Case("out-html-is-a-folder", ["analyse", EXAMPLES / "puma560.yaml", "--json", "{tmp}/out.json",
+                                  "--html", "{tmp}/out.html"], [r"cannot write .*out\.html: is a folder"],
+         setup=lambda tmp: (tmp / "out.html").mkdir()),
     Case("out-junit-is-a-folder", ["check", EXAMPLES / "ur5.yaml", "--json", "{tmp}/c.json",
                                    "--junit", "{tmp}/c.xml"], [r"cannot write .*c\.xml: is a folder"],
          setup=lambda tmp: (tmp / "c.xml").mkdir()),
