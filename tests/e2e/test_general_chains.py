@@ -69,8 +69,13 @@ def design(request, tmp_path_factory):
     return tolerance.load_design(path)
 
 
-def test_inverse_mode_is_complete_on_any_chain(design):
-    cal, inv = calibration_and_decisions(design)
+@pytest.fixture(scope="module")
+def decided(design):
+    return calibration_and_decisions(design)
+
+
+def test_inverse_mode_is_complete_on_any_chain(design, decided):
+    cal, inv = decided
     out = inv.to_dict()
     recs = out["recommendations"]
     assert [r["name"] for r in recs] == design.tolerances.names
@@ -82,6 +87,32 @@ def test_inverse_mode_is_complete_on_any_chain(design):
     if design.costs:
         al = out["allocation"]
         assert al["feasible"] and al["cost_allocated"] <= al["cost_design"] + 1e-9
+
+
+def test_pose_measurement_noise_left_against_the_real_identification(design, decided):
+    """The 7-joint arm measured in full pose from an unknown instrument: what
+    the instrument's position and orientation noise leave after calibration
+    (the inverse mode's first-order figure) against the real, iterated
+    identification of other rigid robots measured with that noise and with
+    none, the difference of their mean squares robot by robot."""
+    import dataclasses
+    if design.calibration.measure != "pose":
+        pytest.skip("the gantry is measured in position")
+    out = decided[1].to_dict()
+    noise_mm = out["contributors_rms_mm"]["instrument_noise"]
+    assert noise_mm > 0.5 * out["contributors_rms_mm"]["total"]       # what is left here
+    sim = Simulator(design, seed=99)
+    case = dataclasses.replace(sim.base_case(), compliance=False, encoder=False)
+    assert case.measure == "pose" and not case.instrument_known
+    q = sim.measurement_poses(case)
+    val = sim.validation_poses(design.calibration.validation_poses)
+    R = 30
+    noisy = sim.run(case, R, val, q_measured=q)
+    exact = sim.run(dataclasses.replace(case, noise_position=1e-9, noise_orientation=1e-12),
+                    R, val, q_measured=q)
+    diff = np.mean(noisy.error_after ** 2, axis=1) - np.mean(exact.error_after ** 2, axis=1)
+    z = (diff.mean() - (noise_mm * 1e-3) ** 2) / (diff.std(ddof=1) / np.sqrt(R))
+    assert abs(z) < 4, (np.sqrt(diff.mean()) * 1e3, noise_mm, z)
 
 
 def test_as_built_holds_for_production_to_the_design(design):
