@@ -167,7 +167,7 @@ def test_calibrate_json_and_exit_code(tmp_path):
     assert set(c["observability"]) == {"O1", "O2", "O3", "O4", "O5"}
     assert c["after"]["rms_mm"] < c["before"]["rms_mm"]
     assert (r.exit_code == 0) == (c["after"].get("verdict") in (None, "met"))
-    assert data["accuracy_after_calibration"] == c["after"]
+    _after_calibration_against_scipy_and_before(data)
     # the inverse mode runs on the same robots and lands under the same keys as in `analyse`
     assert data["inverse"]["settings"]["robots"] == c["settings"]["robots"] == 6
     assert data["recommendations"] and all(rec["action"] in ("tighten", "keep", "loosen")

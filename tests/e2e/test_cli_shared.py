@@ -185,12 +185,12 @@ def _interrupt(args, sig, tmp_path, after=3.0):
     return p.returncode, stderr, leftovers
 
 
-@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_long_analyse_interrupted(tmp_path, sig, code):
+def test_long_analyse_terminated(tmp_path):
+    """(SIGINT in a long forward run, at a known chunk: tests/e2e/test_interrupts.py)"""
     rc, stderr, left = _interrupt(
         ["analyse", EXAMPLES / "puma560.yaml", "--samples", 3_000_000, "--json",
-         tmp_path / "r.json", "--html", tmp_path / "r.html", "--quiet"], sig, tmp_path)
-    assert rc == code, stderr
+         tmp_path / "r.json", "--html", tmp_path / "r.html", "--quiet"], signal.SIGTERM, tmp_path)
+    assert rc == 143, stderr
     assert "Aborted" not in stderr and "Traceback" not in stderr
     assert left == []
 

@@ -4,9 +4,7 @@ simulated calibration run in calls of a bounded number of robot-poses
 Carlo in chunks of about 2^19 robot-poses, and an interrupt cancels what has
 not started. Checked by counting (rows per call against the budget of the
 problem, calls started after the signal), not by timing."""
-import json
-import os
-import signal
+import dataclasses
 import subprocess
 import sys
 import time
@@ -46,10 +44,14 @@ def test_calibration_kernels_run_in_calls_within_the_row_budget(monkeypatch):
     monkeypatch.setattr(cc, "_deflect_robots_nb", counted("deflect", cc._deflect_robots_nb))
     monkeypatch.setattr(ci, "_poses_rows_nb", counted("poses", ci._poses_rows_nb))
 
+    sim = Simulator(d)
+    case = dataclasses.replace(sim.base_case(), select="random")   # no pose optimisation
+    q = sim.measurement_poses(case)
+    val = sim.validation_poses(d.calibration.validation_poses)
+
     def simulate():
-        sim = Simulator(d)
-        val = sim.validation_poses(d.calibration.validation_poses)
-        return sim.run(sim.base_case(), 40, val).error_after
+        # a fresh simulator: the drives' deflections it keeps are computed again
+        return Simulator(d).run(case, 40, val, q_measured=q).error_after
 
     chunked = simulate()
     budget = {"deflect": jit.DEFLECT_CALL_WORK, "poses": jit.POSES_CALL_WORK}
@@ -116,7 +118,7 @@ main(args)
 def _interrupted_run(tmp_path, when, args):
     log = tmp_path / "calls.log"
     p = subprocess.run([sys.executable, "-c", _HOOK, str(log), when, *map(str, args)],
-                       cwd=ROOT, capture_output=True, text=True, timeout=600)
+                       cwd=ROOT, capture_output=True, text=True, timeout=600, check=False)
     t_exit = time.monotonic()
     events = [line.split() for line in log.read_text().splitlines()]
     kinds = [e[0] for e in events]
@@ -158,8 +160,10 @@ def test_sigint_in_a_large_forward_run_stops_after_the_chunk_it_is_in(tmp_path):
     returns)."""
     p, after, latency, total, left = _interrupted_run(
         tmp_path, "forward", ["analyse", EXAMPLES / "puma560.yaml", "--samples", 1_000_000,
-                              "--no-calibration", "--json", tmp_path / "r.json", "--quiet"])
+                              "--no-calibration", "--json", tmp_path / "r.json",
+                              "--html", tmp_path / "r.html", "--quiet"])
     assert p.returncode == 130, p.stderr
-    assert "Traceback" not in p.stderr and left == []
+    assert "interrupted" in p.stderr and "Traceback" not in p.stderr and "Aborted" not in p.stderr
+    assert left == []
     assert after == [] and total == 2
     print(f"exit {latency:.2f} s after the signal")
