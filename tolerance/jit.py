@@ -55,6 +55,32 @@ def rows_per_call(work: int, row_cost: int) -> int:
     return max(1, int(work) // max(1, int(row_cost)))
 
 
+_WORKER = None
+
+
+def _mark_worker():
+    _WORKER.flag = True
+
+
+def pool():
+    """The shared thread pool (`threads()` workers) of the serial kernels."""
+    global _POOL, _WORKER
+    k = threads()
+    if _POOL is None or _POOL._max_workers < k:
+        import threading
+        from concurrent.futures import ThreadPoolExecutor
+        _WORKER = _WORKER or threading.local()
+        _POOL = ThreadPoolExecutor(max_workers=k, thread_name_prefix="tolerance-rows",
+                                   initializer=_mark_worker)
+    return _POOL
+
+
+def in_pool() -> bool:
+    """True in a worker of `pool()` (which then runs nested work inline:
+    waiting there for queued tasks could block every worker)."""
+    return _WORKER is not None and getattr(_WORKER, "flag", False)
+
+
 def over_rows(kernel, n_rows: int, *args, min_rows: int = 256, max_rows: int | None = None) -> None:
     """Call ``kernel(a, b, *args)`` on consecutive row ranges covering
     0 … n_rows−1, spread over a thread pool (the kernels are serial and
@@ -66,21 +92,18 @@ def over_rows(kernel, n_rows: int, *args, min_rows: int = 256, max_rows: int | N
         BaseException raised in the waiting thread) the ranges not yet
         started are cancelled, so the process can stop without running them.
     """
-    global _POOL
     cap = max(1, n_rows) if max_rows is None else max(1, int(max_rows))
     k = min(threads(), max(1, n_rows // min_rows))
+    inline = k <= 1 or in_pool()
     # a few ranges per thread: a loaded core then does less of the work
-    n_ranges = max(4 * k if k > 1 else 1, -(-n_rows // cap))
+    n_ranges = max(1 if inline else 4 * k, -(-n_rows // cap))
     bounds = np.linspace(0, n_rows, n_ranges + 1).astype(int)
-    if k <= 1:              # in this thread: a signal is handled between two ranges
+    if inline:              # in this thread: a signal is handled between two ranges
         for a, b in zip(bounds[:-1], bounds[1:]):
             if b > a:
                 kernel(int(a), int(b), *args)
         return
-    if _POOL is None or _POOL._max_workers < k:
-        from concurrent.futures import ThreadPoolExecutor
-        _POOL = ThreadPoolExecutor(max_workers=k, thread_name_prefix="tolerance-rows")
-    futures = [_POOL.submit(kernel, int(a), int(b), *args)
+    futures = [pool().submit(kernel, int(a), int(b), *args)
                for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
     try:
         for f in futures:

@@ -28,8 +28,8 @@ def test_calibration_kernels_run_in_calls_within_the_row_budget(monkeypatch):
     of the tool-pose chain covers at most budget // poses robots, every robot
     once per dispatch; and the figures are bit-identical to one call per
     dispatch (the budget unbounded)."""
-    import calibration.compliance as cc
-    import calibration.identify as ci
+    import tolerance.chain as ci
+    import tolerance.compliance as cc
     import tolerance.jit as jit
     from calibration.studies import Simulator
 
@@ -97,7 +97,7 @@ def logged(kernel, armed, work):
 
 if when == "calibration":
     # the inverse mode's calibrated population, past the design's own robots
-    import calibration.compliance as cc, calibration.studies as st
+    import tolerance.compliance as cc, calibration.studies as st
     run = st.Simulator.run
     def counted_run(self, *a, **k):
         state["runs"] += 1
@@ -155,9 +155,8 @@ def test_sigint_in_the_inverse_modes_calibration_is_130_at_once(tmp_path):
 
 
 def test_sigint_in_a_large_forward_run_stops_after_the_chunk_it_is_in(tmp_path):
-    """--samples 1e6: the chunk running when SIGINT arrives is the last one
-    started (the signal is handled in the main thread when the compiled call
-    returns)."""
+    """--samples 1e6 (about 490 chunks of 2^19 robot-poses): SIGINT at the
+    second chunk; the chunks queued are cancelled, exit 130, nothing written."""
     p, after, latency, total, left = _interrupted_run(
         tmp_path, "forward", ["analyse", EXAMPLES / "puma560.yaml", "--samples", 1_000_000,
                               "--no-calibration", "--json", tmp_path / "r.json",
@@ -165,5 +164,7 @@ def test_sigint_in_a_large_forward_run_stops_after_the_chunk_it_is_in(tmp_path):
     assert p.returncode == 130, p.stderr
     assert "interrupted" in p.stderr and "Traceback" not in p.stderr and "Aborted" not in p.stderr
     assert left == []
-    assert after == [] and total == 2
+    # chunks run on the pool a few ahead (propagate._local_chunks): those a
+    # thread takes before the waiting thread wakes, not the ~490 of the run
+    assert len(after) <= 2 * threads() + 1 and total < 4 * threads() + 4, (after, total)
     print(f"exit {latency:.2f} s after the signal")
