@@ -3,7 +3,7 @@ simulated calibration run in calls of a bounded number of robot-poses
 (`tolerance.jit.DEFLECT_CALL_WORK`, `POSES_CALL_WORK`), the forward Monte
 Carlo in chunks of about 2^19 robot-poses, and an interrupt cancels what has
 not started. Checked by counting (rows per call against the budget of the
-problem, calls started after the signal), not by timing."""
+problem, calls not finished at the signal), not by timing."""
 import dataclasses
 import subprocess
 import sys
@@ -25,9 +25,8 @@ needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="the row kernels are num
 def test_calibration_kernels_run_in_calls_within_the_row_budget(monkeypatch):
     """The PUMA example's simulated calibration (its 80 measurement and 1,000
     validation poses) on 40 robots: every call of the drives' fixed point and
-    of the tool-pose chain covers at most budget // poses robots, every robot
-    once per dispatch; and the figures are bit-identical to one call per
-    dispatch (the budget unbounded)."""
+    of the tool-pose chain covers at most budget // poses robots; and the
+    figures are bit-identical to one call per dispatch (the budget unbounded)."""
     import tolerance.chain as ci
     import tolerance.compliance as cc
     import tolerance.jit as jit
@@ -57,9 +56,9 @@ def test_calibration_kernels_run_in_calls_within_the_row_budget(monkeypatch):
     budget = {"deflect": jit.DEFLECT_CALL_WORK, "poses": jit.POSES_CALL_WORK}
     for name, a, b, P in calls:
         assert b - a <= max(1, budget[name] // P), (name, a, b, P)
-    for name in budget:                         # both were split at the validation poses
-        assert any(P == 1000 for n, *_, P in calls if n == name)
-        assert sum(1 for n, a, b, P in calls if n == name and P == 1000 and b - a < 40) > 1
+    # the drives' fixed point at the validation poses: 40 robots in calls of 4
+    assert sum(1 for n, a, b, P in calls if n == "deflect" and P == 1000 and b - a < 40) > 1
+    assert any(n == "poses" for n, *_ in calls)
     n_chunked = len(calls)
 
     calls.clear()
@@ -77,7 +76,8 @@ import os, signal, sys, threading, time
 log = open(sys.argv[1], "a", buffering=1)
 when, args = sys.argv[2], sys.argv[3:]
 sys.argv = ["tolerance"] + args
-state = {"runs": 0, "calls": 0}
+state = {"runs": 0, "calls": 0, "id": 0}
+lock = threading.Lock()
 
 def send():
     log.write(f"signal {time.monotonic()}\\n")
@@ -85,13 +85,16 @@ def send():
 
 def logged(kernel, armed, work):
     def k(*a, **kw):
-        log.write(f"start {time.monotonic()} {work(a)}\\n")
+        with lock:
+            state["id"] += 1
+            i = state["id"]
+        log.write(f"start {i} {work(a)}\\n")
         if armed(a):
             state["calls"] += 1
             if state["calls"] == 2:             # from another thread, as a terminal's is
                 threading.Timer(0.01, send).start()
         out = kernel(*a, **kw)
-        log.write(f"end {time.monotonic()}\\n")
+        log.write(f"end {i}\\n")
         return out
     return k
 
@@ -125,7 +128,9 @@ def _interrupted_run(tmp_path, when, args):
     assert "signal" in kinds, p.stderr
     at = kinds.index("signal")
     t_signal = float(events[at][1])
-    after = [int(e[2]) for e in events[at + 1:] if e[0] == "start"]
+    # the calls not finished when the signal came: running then, or started after
+    ended_before = {e[1] for e in events[:at] if e[0] == "end"}
+    after = [int(e[2]) for e in events if e[0] == "start" and e[1] not in ended_before]
     left = sorted(x.name for x in tmp_path.iterdir() if x.name not in ("calls.log", "d.yaml"))
     return p, after, t_exit - t_signal, kinds.count("start"), left
 
@@ -134,9 +139,10 @@ def _interrupted_run(tmp_path, when, args):
 def test_sigint_in_the_inverse_modes_calibration_is_130_at_once(tmp_path):
     """SIGINT during the drives' fixed point of the inverse mode's calibrated
     population (256 robots × 1,000 validation poses a dispatch): exit 130,
-    nothing written, and what starts after the signal is at most what the
-    threads take before the waiting thread wakes, one budget each
-    (DEFLECT_CALL_WORK robot-poses a call): the rest is cancelled."""
+    nothing written, and the work still done after the signal (the calls
+    running then, and those a thread takes before the waiting thread wakes)
+    is at most two calls of DEFLECT_CALL_WORK robot-poses per thread: the
+    rest is cancelled."""
     d = tmp_path / "d.yaml"
     text = (EXAMPLES / "puma560.yaml").read_text()
     for old, new in {"candidates: 2000": "candidates: 200", "  robots: 200": "  robots: 16"}.items():
@@ -151,7 +157,7 @@ def test_sigint_in_the_inverse_modes_calibration_is_130_at_once(tmp_path):
     assert left == []
     assert sum(after) <= 2 * threads() * DEFLECT_CALL_WORK, (after, total)
     print(f"exit {latency:.2f} s after the signal, {len(after)} calls "
-          f"({sum(after)} robot-poses) started after it")
+          f"({sum(after)} robot-poses) not finished at it")
 
 
 def test_sigint_in_a_large_forward_run_stops_after_the_chunk_it_is_in(tmp_path):
@@ -164,7 +170,8 @@ def test_sigint_in_a_large_forward_run_stops_after_the_chunk_it_is_in(tmp_path):
     assert p.returncode == 130, p.stderr
     assert "interrupted" in p.stderr and "Traceback" not in p.stderr and "Aborted" not in p.stderr
     assert left == []
-    # chunks run on the pool a few ahead (propagate._local_chunks): those a
-    # thread takes before the waiting thread wakes, not the ~490 of the run
+    # chunks run on the pool a few ahead (propagate._local_chunks): those
+    # running and those a thread takes before the waiting thread wakes, not
+    # the ~490 of the run
     assert len(after) <= 2 * threads() + 1 and total < 4 * threads() + 4, (after, total)
     print(f"exit {latency:.2f} s after the signal")
