@@ -215,6 +215,8 @@ CASES += [
     baseline_case("baseline-over-256-MiB", None, [r"larger than the 256 MiB limit"],
                   setup=lambda tmp: _sparse(tmp / "base.json", 257 * 2 ** 20)),
     baseline_case("baseline-missing", None, [r"cannot read: No such file"]),
+    baseline_case("baseline-a-folder", None, [r"cannot read: Is a directory"],
+                  setup=lambda tmp: (tmp / "base.json").mkdir()),
     # ---- command-line values
     Case("cli-samples-1e12", ["analyse", EXAMPLES / "puma560.yaml", "--samples", 10 ** 12,
                               "--json", "{tmp}/out.json"],
