@@ -388,6 +388,7 @@ def _chain_fast(model, q, deltas, *, pose, joint=False):
     """:func:`_chain` by the numba kernel when numba is importable."""
     if not HAVE_NUMBA:
         return _chain_numpy(model, q, deltas, pose=pose, joint=joint)
+    from .jit import POSES_CALL_WORK, rows_per_call
     n, K = model.n_joints, model.n_joints + 1
     S = deltas.shape[0]
     q3 = np.ascontiguousarray(q if q.ndim == 3 else q[None], dtype=float)
@@ -406,7 +407,8 @@ def _chain_fast(model, q, deltas, *, pose, joint=False):
     over_rows(_chain_nb_rows, S, q3, np.ascontiguousarray(model.shapes),
               np.ascontiguousarray(model.axes), model.prismatic,
               np.asarray(model.offsets, dtype=float), ER, Et, AL, rows, bool(joint),
-              Rout, pout, Jd, Jq, min_rows=max(1, 2048 // max(P, 1)))
+              Rout, pout, Jd, Jq, min_rows=max(1, 2048 // max(P, 1)),
+              max_rows=rows_per_call(POSES_CALL_WORK, P))
     return Rout, pout, Jd, (Jq if joint else None)
 
 

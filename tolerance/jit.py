@@ -43,7 +43,8 @@ def threads() -> int:
 
 # Robot-poses per compiled call of a row kernel (one range of `over_rows`):
 # about 0.1 s on a loaded core (measured on 2 cores at load 7, PUMA: the
-# drives' fixed point 21–25 µs, the tool-pose chain 3–3.7 µs per robot-pose),
+# drives' fixed point 21–25 µs, the tool-pose chain 3–3.7 µs, the chain with
+# its Jacobians 1.2–2 µs per robot-pose),
 # so that an interrupt is acted on within 0.5 s: the ranges running finish,
 # the pending ones are cancelled.
 DEFLECT_CALL_WORK = 4096

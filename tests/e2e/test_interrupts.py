@@ -24,8 +24,9 @@ needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="the row kernels are num
 @needs_numba
 def test_calibration_kernels_run_in_calls_within_the_row_budget(monkeypatch):
     """The PUMA example's simulated calibration (its 80 measurement and 1,000
-    validation poses) on 40 robots: every call of the drives' fixed point and
-    of the tool-pose chain covers at most budget // poses robots; and the
+    validation poses) on 40 robots: every call of the drives' fixed point, of
+    the tool-pose chain and of the chain with its Jacobians covers at most
+    budget // poses robots; and the
     figures are bit-identical to one call per dispatch (the budget unbounded)."""
     import tolerance.chain as ci
     import tolerance.compliance as cc
@@ -42,6 +43,7 @@ def test_calibration_kernels_run_in_calls_within_the_row_budget(monkeypatch):
         return k
     monkeypatch.setattr(cc, "_deflect_robots_nb", counted("deflect", cc._deflect_robots_nb))
     monkeypatch.setattr(ci, "_poses_rows_nb", counted("poses", ci._poses_rows_nb))
+    monkeypatch.setattr(ci, "_chain_nb_rows", counted("jacobians", ci._chain_nb_rows))
 
     sim = Simulator(d)
     case = dataclasses.replace(sim.base_case(), select="random")   # no pose optimisation
@@ -53,12 +55,13 @@ def test_calibration_kernels_run_in_calls_within_the_row_budget(monkeypatch):
         return Simulator(d).run(case, 40, val, q_measured=q).error_after
 
     chunked = simulate()
-    budget = {"deflect": jit.DEFLECT_CALL_WORK, "poses": jit.POSES_CALL_WORK}
+    budget = {"deflect": jit.DEFLECT_CALL_WORK, "poses": jit.POSES_CALL_WORK,
+              "jacobians": jit.POSES_CALL_WORK}
     for name, a, b, P in calls:
         assert b - a <= max(1, budget[name] // P), (name, a, b, P)
     # the drives' fixed point at the validation poses: 40 robots in calls of 4
     assert sum(1 for n, a, b, P in calls if n == "deflect" and P == 1000 and b - a < 40) > 1
-    assert any(n == "poses" for n, *_ in calls)
+    assert any(n == "poses" for n, *_ in calls) and any(n == "jacobians" for n, *_ in calls)
     n_chunked = len(calls)
 
     calls.clear()
