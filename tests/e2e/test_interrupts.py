@@ -178,3 +178,35 @@ def test_sigint_in_a_large_forward_run_stops_after_the_chunk_it_is_in(tmp_path):
     # the ~490 of the run
     assert len(after) <= 2 * threads() + 1 and total < 4 * threads() + 4, (after, total)
     print(f"exit {latency:.2f} s after the signal")
+
+
+def test_an_interrupt_on_a_dask_cluster_releases_its_tasks(monkeypatch, tmp_path):
+    """Ctrl-C (KeyboardInterrupt, as in a library caller's process) after two
+    chunks of a run on a cluster: exit 130, nothing written, and the client
+    closed, so the scheduler forgets every task of the run."""
+    distributed = pytest.importorskip("distributed")
+    from typer.testing import CliRunner
+
+    import tolerance.propagate as tp
+    from tolerance.cli import app
+    real = tp._distributed_chunks
+
+    def interrupted(*a, **k):
+        for i, st in enumerate(real(*a, **k)):
+            if i == 2:
+                raise KeyboardInterrupt
+            yield st
+    monkeypatch.setattr(tp, "_distributed_chunks", interrupted)
+    with distributed.LocalCluster(processes=False, n_workers=1, threads_per_worker=1,
+                                  dashboard_address=None) as cluster:
+        r = CliRunner().invoke(app, ["analyse", str(EXAMPLES / "puma560.yaml"), "--samples",
+                                     200_000, "--no-calibration", "--scheduler",
+                                     cluster.scheduler_address, "--json",
+                                     str(tmp_path / "r.json"), "--quiet"])
+        assert r.exit_code == 130, r.output
+        assert "interrupted" in r.output and list(tmp_path.iterdir()) == []
+        deadline = time.monotonic() + 30
+        while cluster.scheduler.tasks and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not cluster.scheduler.tasks, list(cluster.scheduler.tasks)[:5]
+        assert not cluster.scheduler.clients.keys() - {"fire-and-forget"}
