@@ -30,8 +30,8 @@ def test_calibration_kernels_run_in_calls_within_the_row_budget(monkeypatch):
     figures are bit-identical to one call per dispatch (the budget unbounded)."""
     import tolerance.chain as ci
     import tolerance.compliance as cc
-    import tolerance.jit as jit
     from calibration.studies import Simulator
+    from tolerance import jit
 
     d = tolerance.load_design(EXAMPLES / "puma560.yaml")
     calls = []

@@ -90,7 +90,7 @@ def test_an_interrupt_cancels_the_ranges_not_yet_started():
     import signal
     import threading
 
-    import tolerance.jit as jit
+    from tolerance import jit
 
     class Stop(BaseException):
         pass
