@@ -8,8 +8,12 @@ at that paper's text width no element is wider than the page, and the PDF
 the browser prints (read back with pypdf) has that paper's MediaBox, a page
 for the verdict and one more at least for each major section, every section
 title, every word the page shows (what falls beyond the page is not
-printed), and no text placed beyond the page's margins. With CI set, a missing
+printed), and no text placed beyond the page's margins; from the same PDFs,
+no figure split across pages, a long table's header row on every page it is
+on and each major section's title at the top of a page (each check shown to
+fail with the stylesheet's rule undone). With CI set, a missing
 Chromium or Playwright fails these tests instead of skipping them."""
+import bisect
 import io
 import os
 import shutil
@@ -172,21 +176,57 @@ def _sections(html):
     return re.findall(r'<section id="[\w-]+"( class="major")?>\s*<h2>([^<]+)</h2>', html)
 
 
+# what each printed page is made of, read from the DOM under print media: every
+# printed figure (its caption and every text its SVG draws), every printed
+# table (caption, header cells, each row's first cell) and each major section's title
+_LAYOUT = """() => {
+    const text = e => e.textContent;
+    return {
+      figures: [...document.querySelectorAll('figure.fig')].filter(f => f.checkVisibility())
+        .map(f => ({caption: text(f.querySelector('figcaption')),
+                    texts: [...f.querySelectorAll('svg text')].map(text)})),
+      tables: [...document.querySelectorAll('table')].filter(t => t.checkVisibility())
+        .map(t => ({caption: t.caption ? t.caption.firstChild.textContent : '',
+                    header: [...t.tHead.rows[0].cells].map(text),
+                    rows: [...t.tBodies[0].rows].map(r => text(r.cells[0]))})),
+      majors: [...document.querySelectorAll('section.major > h2')].map(text),
+    };
+}"""
+
+
+@pytest.fixture(scope="module")
+def printed(browser, cases):
+    """(kind, paper) → the report printed once for the module: the elements too
+    wide, the PDF's pages, the words missing from it, the screen-only listings
+    and the layout read from the DOM (`_LAYOUT`)."""
+    done = {}
+
+    def get(kind, paper):
+        if (kind, paper) not in done:
+            page = browser.new_page()
+            page.goto(cases[kind]["html"].as_uri())
+            page.wait_for_load_state("load")
+            # long listings folded for the screen only: their summary is printed, not their tables
+            screen_only = page.eval_on_selector_all(
+                "details.screen-only", "ds => ds.map(d => [d.querySelector('summary').textContent, "
+                "[...d.querySelectorAll('caption')].map(c => c.firstChild.textContent)])")
+            too_wide, pages, missing = _print(page, paper)
+            done[kind, paper] = {"too_wide": too_wide, "pages": pages, "missing": missing,
+                                 "screen_only": screen_only, "layout": page.evaluate(_LAYOUT)}
+            page.close()
+        return done[kind, paper]
+    return get
+
+
 @pytest.mark.parametrize("paper", PAPERS)
 @pytest.mark.parametrize("kind", KINDS)
-def test_report_printed_to_pdf(browser, cases, kind, paper):
+def test_report_printed_to_pdf(printed, cases, kind, paper):
     import html as htmllib
     case = cases[kind]
     html = case["html"].read_text()
-    page = browser.new_page()
-    page.goto(case["html"].as_uri())
-    page.wait_for_load_state("load")
-    # long listings folded for the screen only: their summary is printed, not their tables
-    screen_only = page.eval_on_selector_all(
-        "details.screen-only", "ds => ds.map(d => [d.querySelector('summary').textContent, "
-                               "[...d.querySelectorAll('caption')].map(c => c.firstChild.textContent)])")
-    too_wide, pages, missing = _print(page, paper)
-    page.close()
+    out = printed(kind, paper)
+    too_wide, pages, missing, screen_only = (out[k] for k in ("too_wide", "pages", "missing",
+                                                              "screen_only"))
     assert too_wide == [] and missing == []
     squeezed = "".join("".join(t.split()) for _, _, t, _ in pages)
     assert bool(screen_only) == (kind == "fleet")       # the robots' identified parameters
@@ -206,6 +246,141 @@ def test_report_printed_to_pdf(browser, cases, kind, paper):
         assert all(x in page_text for x in words), title
     assert sum(len(pts) for *_, pts in pages) > 50
     assert _outside(pages, paper) == []
+
+
+def _squeeze(text: str) -> str:
+    """Text as compared with the PDF's: ligatures and µ unfolded (NFKC), no
+    white space (a line broken anywhere joins again), no case (the badges')."""
+    import unicodedata
+    return "".join(unicodedata.normalize("NFKC", text).split()).casefold()
+
+
+def _page_of(pages, needle, start=0):
+    """The first page from `start` on whose text holds `needle` (squeezed), or None."""
+    return next((k for k in range(start, len(pages)) if needle in _squeeze(pages[k][2])), None)
+
+
+def _split_figures(pages, layout) -> list:
+    """The figures not printed whole: each figure's page is the one that holds
+    the start of its caption (searched in the document's order); every text its
+    SVG draws must be on that page too. [(caption, texts not on it)]"""
+    out, at = [], 0
+    for f in layout["figures"]:
+        k = _page_of(pages, _squeeze(f["caption"])[:40], at)
+        assert k is not None, f["caption"]
+        page = _squeeze(pages[k][2])
+        lost = [t for t in f["texts"] if _squeeze(t) and _squeeze(t) not in page]
+        if lost:
+            out.append((f["caption"][:50], lost))
+        at = k
+    return out
+
+
+def _table_pages(pages, layout) -> list:
+    """Each printed table's header (squeezed) and the pages its rows are on:
+    the rows' first cells searched one after the other, in the document's
+    order, from its caption on. [(header, [page, ...])]"""
+    stream, starts = "", []
+    for _, _, t, _ in pages:
+        starts.append(len(stream))
+        stream += _squeeze(t)
+    out, at = [], 0
+    for t in layout["tables"]:
+        at = stream.index(_squeeze(t["caption"])[:40], at) if _squeeze(t["caption"]) else at
+        rows = []
+        for cell in filter(None, map(_squeeze, t["rows"])):
+            at = stream.index(cell, at) + len(cell)
+            rows.append(bisect.bisect_right(starts, at - 1) - 1)
+        out.append(("".join(map(_squeeze, t["header"])), sorted(set(rows))))
+    return out
+
+
+def _unrepeated(pages, tables) -> list:
+    """The tables on more than one page that lack their header row on one of
+    them: [(header, pages without it)]."""
+    return [(header, lacking) for header, on in tables if len(on) > 1
+            for lacking in [[k for k in on if header not in _squeeze(pages[k][2])]] if lacking]
+
+
+def _major_starts(pages, layout) -> list:
+    """For each major section, the page its title starts (the page's text
+    begins with it), or None."""
+    return [next((k for k, (_, _, t, _) in enumerate(pages)
+                  if _squeeze(t).startswith(_squeeze(title))), None) for title in layout["majors"]]
+
+
+@pytest.mark.parametrize("paper", PAPERS)
+@pytest.mark.parametrize("kind", KINDS)
+def test_printed_layout(printed, kind, paper):
+    """Figures are not split (every text a figure's SVG draws is on its
+    caption's page), a table longer than a page repeats its header row on every
+    page it is on, and each major section's title starts a page."""
+    out = printed(kind, paper)
+    pages, layout = out["pages"], out["layout"]
+    assert layout["figures"] and _split_figures(pages, layout) == []
+    tables = _table_pages(pages, layout)
+    assert len(tables) == len(layout["tables"])
+    long = [on for _, on in tables if len(on) > 1]
+    assert bool(long) == (kind in ("forward", "calibration", "fleet", "measured-robot"))
+    assert all(on == list(range(on[0], on[-1] + 1)) for on in long)
+    assert _unrepeated(pages, tables) == []
+    starts = _major_starts(pages, layout)
+    assert None not in starts and starts == sorted(set(starts)), (layout["majors"], starts)
+
+
+@pytest.mark.parametrize("rule", ["thead { display: table-row-group !important; }",
+                                  "section.major { break-before: auto !important; }"])
+def test_the_layout_checks_see_a_rule_removed(browser, cases, rule):
+    """The one robot's report printed with the stylesheet's rule undone: the
+    identified parameters' table (two pages) is then printed without its
+    header on the second page, or the major section's title no longer starts
+    a page; the checks see each."""
+    page = browser.new_page()
+    page.goto(cases["measured-robot"]["html"].as_uri())
+    page.wait_for_load_state("load")
+    page.add_style_tag(content="@media print { " + rule + " }")
+    _, pages, _ = _print(page, "A4")
+    layout = page.evaluate(_LAYOUT)
+    page.close()
+    if rule.startswith("thead"):
+        assert [len(lacking) for _, lacking in _unrepeated(pages, _table_pages(pages, layout))] == [1]
+    else:
+        assert _major_starts(pages, layout) == [None]
+
+
+@pytest.mark.parametrize("rule", ["as it is", "removed"])
+def test_the_figure_check_sees_a_split_figure(browser, cases, rule):
+    """A report's figure placed so that its drawing fits on the first page but
+    its caption does not (a spacer before it ends the page just below the
+    caption's top): the stylesheet's `break-inside: avoid` moves the figure
+    whole to the next page; with that rule removed the browser splits it, the
+    drawing on one page and its caption on the next, and the check sees it."""
+    page = browser.new_page()
+    page.goto(cases["forward"]["html"].as_uri())
+    page.wait_for_load_state("load")
+    style, figure = page.evaluate("() => [document.querySelector('style').textContent, "
+                                  "document.querySelector('figure.fig').outerHTML]")
+    override = ("<style>@media print { figure.fig { break-inside: auto !important; } }</style>"
+                if rule == "removed" else "")
+    page.set_content(f"<!DOCTYPE html><html><head><style>{style}</style>{override}</head><body>"
+                     f"<div id='spacer'></div>{figure}</body></html>")
+    w_mm, h_mm = PAPERS["A4"]
+    page.emulate_media(media="print")
+    page.set_viewport_size({"width": int((w_mm - 2 * MARGIN_MM) * MM), "height": 1000})
+    page_px = (h_mm - 2 * 14) * MM              # the stylesheet's @page margin: 14 mm top and bottom
+    page.evaluate(f"""() => {{
+        const cap = document.querySelector('figcaption').getBoundingClientRect();
+        document.getElementById('spacer').style.height = ({page_px} - cap.top - 3) + 'px';
+    }}""")
+    _, pages, _ = _print(page, "A4")
+    layout = page.evaluate(_LAYOUT)
+    split = _split_figures(pages, layout)
+    page.close()
+    assert len(pages) == 2 and _page_of(pages, _squeeze(layout["figures"][0]["caption"])[:40]) == 1
+    if rule == "removed":      # the drawing's texts are on the page before its caption's
+        assert split and len(split[0][1]) > 10
+    else:
+        assert split == []
 
 
 def test_the_pdf_check_sees_text_beyond_the_margin(browser, tmp_path):
