@@ -98,8 +98,8 @@ from tolerance.transforms import PARAM_KINDS, rotation_log
 from .observability import observability_indices
 
 if HAVE_NUMBA:      # the old names of the compiled chain, for callers that still use them
-    from tolerance.chain import (LANES, _chain_nb_parallel, _chain_nb_serial,  # noqa: F401
-                                 _chain_pose_nb, _error_rotations_nb, _poses_rows_nb)
+    from tolerance.chain import (LANES, _chain_pose_nb, _error_rotations_nb,  # noqa: F401
+                                 _poses_rows_nb)
 
 __all__ = ["IdentificationResult", "PopulationIdentification", "WeakDirection",
            "ScaledStack", "identify", "identify_population", "joint_jacobian",

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .jit import HAVE_NUMBA, njit, over_rows, prange
+from .jit import HAVE_NUMBA, njit, over_rows
 from .transforms import rot_x, rot_y, rot_z
 
 __all__ = ["chain_with_jacobians", "joint_jacobian", "tool_poses"]
@@ -245,23 +245,11 @@ if HAVE_NUMBA:
                 AL[s, k, 0, 1], AL[s, k, 1, 1], AL[s, k, 2, 1] = 0.0, ca, sa
                 AL[s, k, 0, 2], AL[s, k, 1, 2], AL[s, k, 2, 2] = sb, -sa * cb, ca * cb
 
-    @njit(cache=True)
-    def _chain_nb_serial(q, shapes, axes, prismatic, offsets, ER, Et, AL, rows, joint,
-                         Rout, pout, Jd, Jq):
-        n = axes.shape[0]
-        RF = np.empty((n + 1, 3, 3))
-        pF = np.empty((n + 1, 3))
-        z = np.empty((n, 3))
-        o = np.empty((n, 3))
-        for s in range(ER.shape[0]):
-            for p in range(pout.shape[1]):
-                _chain_pose_nb(s, p, q, shapes, axes, prismatic, offsets, ER, Et, AL, rows,
-                               joint, Rout, pout, Jd, Jq, RF, pF, z, o)
-
     @njit(cache=True, nogil=True)
     def _chain_nb_rows(a, b, q, shapes, axes, prismatic, offsets, ER, Et, AL, rows, joint,
                        Rout, pout, Jd, Jq):
-        """`_chain_nb_serial` for robots a … b−1 (a thread pool spreads them)."""
+        """The chain with its Jacobians (`_chain_pose_nb`) for robots a … b−1,
+        every pose of each (a thread pool spreads the robots)."""
         n = axes.shape[0]
         RF = np.empty((n + 1, 3, 3))
         pF = np.empty((n + 1, 3))
@@ -271,20 +259,6 @@ if HAVE_NUMBA:
             for p in range(pout.shape[1]):
                 _chain_pose_nb(s, p, q, shapes, axes, prismatic, offsets, ER, Et, AL, rows,
                                joint, Rout, pout, Jd, Jq, RF, pF, z, o)
-
-    @njit(cache=True, parallel=True)
-    def _chain_nb_parallel(q, shapes, axes, prismatic, offsets, ER, Et, AL, rows, joint,
-                           Rout, pout, Jd, Jq):
-        n = axes.shape[0]
-        for s in prange(ER.shape[0]):
-            RF = np.empty((n + 1, 3, 3))
-            pF = np.empty((n + 1, 3))
-            z = np.empty((n, 3))
-            o = np.empty((n, 3))
-            for p in range(pout.shape[1]):
-                _chain_pose_nb(s, p, q, shapes, axes, prismatic, offsets, ER, Et, AL, rows,
-                               joint, Rout, pout, Jd, Jq, RF, pF, z, o)
-
 
     LANES = 8     # poses of one robot carried side by side (one AVX-512 register)
 
