@@ -454,14 +454,18 @@ class Simulator:
     def _blocks(self, fn, start, stop, block, shared, per_block=None):
         """fn(sim, *shared, a, b, *per_block(a, b)) for the blocks of robots
         start … stop−1, in order: here, or one task per block on `client`
-        (the simulator shipped once, without its kept draws and deflections)."""
+        (the simulator shipped with each, without its kept draws and
+        deflections)."""
         spans = [(a, min(stop, a + block)) for a in range(start, stop, block)]
         extra = (lambda a, b: ()) if per_block is None else per_block
         if self.client is None:
             return [fn(self, *shared, a, b, *extra(a, b)) for a, b in spans]
-        client = self.client
-        remote = client.scatter(self.for_worker(), broadcast=True)
-        futures = [client.submit(_on_worker, fn, remote, shared, a, b, extra(a, b), pure=False)
+        # the simulator (~0.2 MB) goes with every task, not scattered: a task
+        # then carries all it needs, and the scheduler can run it again on
+        # another worker when one is lost (scattered data has no recipe, so a
+        # worker stalled in a first compile took its tasks' input with it)
+        client, light = self.client, self.for_worker()
+        futures = [client.submit(_on_worker, fn, light, shared, a, b, extra(a, b), pure=False)
                    for a, b in spans]
         return [f.result() for f in futures]
 
