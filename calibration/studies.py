@@ -491,7 +491,7 @@ class Simulator:
         model = self.model
         if not case.instrument_known:
             # both sides in the instrument frame, then back through the nominal pose
-            D = np.linalg.solve(self.cal.T_instrument_base, self._instrument(case))
+            D = self._instrument_offset(case)
             truth = truth @ D[:3, :3].T + D[:3, 3]
         before = np.linalg.norm(truth - model.tool_position(validation), axis=-1)
         q_val = np.broadcast_to(validation, (truth.shape[0],) + validation.shape).copy()
@@ -512,8 +512,7 @@ class Simulator:
             tau = self._torques(validation)                               # (V, k)
             d += np.einsum("vik,rk->rvi", J_q[..., self.drive_joints] * tau[:, None, :], dc)
         if not case.instrument_known:
-            D = np.linalg.solve(self.cal.T_instrument_base, self._instrument(case))
-            d = d @ D[:3, :3].T
+            d = d @ self._instrument_offset(case)[:3, :3].T
         return d
 
     def _validation_jacobians(self, validation):
@@ -539,6 +538,11 @@ class Simulator:
         # difference (As_0·E(δ_0) spans any left-hand error). Accuracy is then
         # judged in the instrument's frame, where the calibrated model is right.
         return self.cal.T_instrument_base if case.instrument_known else self.instrument_true()
+
+    def _instrument_offset(self, case):
+        """Where the instrument really is, in the frame of the nominal pose the
+        identification assumes (identity when the pose is known)."""
+        return np.linalg.solve(self.cal.T_instrument_base, self._instrument(case))
 
     def _measure(self, case, q, deltas, a, b, *, validation):
         """What the instrument records of robots a … b−1 (errors `deltas`) at
