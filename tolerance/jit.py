@@ -18,6 +18,26 @@ except ImportError:  # pragma: no cover - exercised where numba is missing
 
 BACKENDS = ("numba", "numpy")
 
+if HAVE_NUMBA:
+    from llvmlite import ir as _ir
+    from numba import types as _types
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def fma(typingctx, a, b, c):
+        """a·b + c with one rounding (LLVM's llvm.fma.f64) in compiled code:
+        a kernel that writes its multiply-adds out gets the same bits
+        whatever shape LLVM gives the code (contraction under fastmath is
+        LLVM's choice, and changes with the code around it)."""
+        sig = _types.float64(_types.float64, _types.float64, _types.float64)
+
+        def codegen(context, builder, signature, args):
+            d = _ir.DoubleType()
+            f = builder.module.declare_intrinsic("llvm.fma", [d], _ir.FunctionType(d, [d, d, d]))
+            return builder.call(f, [context.cast(builder, v, t, _types.float64)
+                                    for v, t in zip(args, signature.args)])
+        return sig, codegen
+
 
 def resolve_backend(backend: str | None) -> str:
     """The backend asked for, or numba where it is importable."""

@@ -17,12 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
-_VERSION = "6"
+_VERSION = "7"
 
 
 def _cache_dir() -> Path:
     from .cachedir import cache_root
     return cache_root() / "kernels"
+
+
+POSES = 4            # poses carried side by side through the chain (the lanes are robots)
 
 
 def kernel_source(types: str, tile: int, group: int, tilt: bool = False,
@@ -31,11 +34,131 @@ def kernel_source(types: str, tile: int, group: int, tilt: bool = False,
 
     tilt : apply a per-pose rotation RT (P, 9) about the mounting origin last
         (the base bearing's tilt).
-    quant : joints with encoder quantisation: each (robot, pose, joint) gets an
-        error uniform in ±res/2 from a counter-based hash (splitmix64) of
-        (robot, pose, joint) and `key`, so it is the same whatever the chunk,
-        tile or thread that evaluates it.
+    quant : joints with encoder quantisation (`_one_pose_source`).
+
+    Every multiply-add is an explicit `fma` (one rounding) where the first
+    generated kernel let LLVM contract one, and a plain product and sum
+    where it did not, so the figures are those of that kernel bit for bit
+    while the code takes any shape: POSES poses go through the chain
+    together, each robot's coefficients loaded once for all of them (the
+    loads, not the arithmetic, bounded the one-pose kernel: 1.5–1.7× faster).
     """
+    if quant:
+        return _one_pose_source(types, tile, group, tilt, tuple(quant))
+    n = len(types)
+    K = POSES
+    sfx = [chr(97 + j) for j in range(K)]
+    L = []
+    w = L.append
+    w("import numpy as np")
+    w("from numba import njit")
+    w("from tolerance.jit import fma")
+    w("")
+    # Serial over groups g0 … g1−1 and `nogil`: a thread pool spreads the
+    # groups (a loaded core takes fewer), instead of a parallel region whose
+    # barrier waits for the slowest thread at every call. No fastmath: the
+    # roundings are the ones written.
+    w("@njit(cache=True, nogil=True)")
+    w("def chain_stats(g0, g1, C, cs, sn, lin, p0, code, S, store, metric, norms, s1, s2, s4,")
+    w("                mx, RT, res, key, robot0):")
+    w(f"    TILE = {tile}")
+    w(f"    tpg = {group // tile}")
+    w("    n_tiles = C.shape[0]")
+    w("    P = cs.shape[0]")
+    w("    for g in range(g0, g1):")
+    # One buffer for the results of a tile: with a single output array LLVM
+    # needs one runtime alias check against C and vectorises the chain loop.
+    w(f"        buf = np.empty(({4 * K}, TILE)); acc = np.empty(TILE); wl = np.empty(TILE)")
+    w("        ps = np.zeros((P, 6, TILE))")
+    w("        for t in range(g * tpg, min(n_tiles, (g + 1) * tpg)):")
+    w("            valid = min(TILE, S - t * TILE)")
+    w("            acc[:] = 0.0")
+    w("            for l in range(TILE):")
+    w("                wl[l] = 1.0 if l < valid else 0.0")
+    w("            Ct = C[t]")
+    w(f"            for pk in range(0, P, {K}):")
+    # the last block repeats the last pose; its copies are not counted
+    for j, s in enumerate(sfx):
+        w(f"                p{s} = min(pk + {j}, P - 1)")
+        for i in range(n):
+            if types[i] == "R":
+                w(f"                cq{i}{s} = cs[p{s}, {i}]; sq{i}{s} = sn[p{s}, {i}]")
+            else:
+                w(f"                zq{i}{s} = lin[p{s}, {i}]")
+        w(f"                px{s} = p0[p{s}, 0]; py{s} = p0[p{s}, 1]; pz{s} = p0[p{s}, 2]")
+        if tilt:
+            w("                " + "; ".join(f"rt{k}{s} = RT[p{s}, {k}]" for k in range(9)))
+    w("                for l in range(TILE):")
+    I = "                    "
+    for s in sfx:
+        w(f"{I}x{s} = Ct[{n}, 9, l]; y{s} = Ct[{n}, 10, l]; z{s} = Ct[{n}, 11, l]")
+    for i in range(n - 1, -1, -1):
+        for s in sfx:
+            if types[i] == "R":
+                w(f"{I}x{s}, y{s} = (fma(cq{i}{s}, x{s}, -(sq{i}{s} * y{s})), "
+                  f"fma(sq{i}{s}, x{s}, cq{i}{s} * y{s}))")
+            else:
+                w(f"{I}z{s} = z{s} + zq{i}{s}")
+        w(f"{I}" + "; ".join(f"c{k} = Ct[{i}, {k}, l]" for k in range(12)))
+        for s in sfx:
+            w(f"{I}x{s}, y{s}, z{s} = (fma(c2, z{s}, fma(c0, x{s}, c1 * y{s})) + c9,")
+            w(f"{I}    fma(c5, z{s}, fma(c3, x{s}, c4 * y{s})) + c10,")
+            w(f"{I}    fma(c8, z{s}, fma(c6, x{s}, c7 * y{s})) + c11)")
+    for j, s in enumerate(sfx):
+        if tilt:
+            w(f"{I}x{s}, y{s}, z{s} = (fma(rt2{s}, z{s}, fma(rt0{s}, x{s}, rt1{s} * y{s})),")
+            w(f"{I}    fma(rt5{s}, z{s}, fma(rt3{s}, x{s}, rt4{s} * y{s})),")
+            w(f"{I}    fma(rt8{s}, z{s}, fma(rt6{s}, x{s}, rt7{s} * y{s})))")
+        w(f"{I}x{s} -= px{s}; y{s} -= py{s}; z{s} -= pz{s}")
+        w(f"{I}buf[{4 * j}, l] = x{s}; buf[{4 * j + 1}, l] = y{s}; buf[{4 * j + 2}, l] = z{s}")
+        w(f"{I}buf[{4 * j + 3}, l] = fma(z{s}, z{s}, fma(x{s}, x{s}, y{s} * y{s}))")
+    for j, s in enumerate(sfx):
+        b = 4 * j
+        w(f"                p = pk + {j}")
+        w("                if p < P:")
+        # Branch-free chain above; the metric update in its own loop.
+        w("                    if code == 0:")
+        w("                        for l in range(TILE):")
+        w(f"                            acc[l] = max(acc[l], buf[{b + 3}, l])")
+        w("                    elif code == 1:")
+        w("                        for l in range(TILE):")
+        w(f"                            acc[l] += buf[{b + 3}, l]")
+        # Per-pose sums over robots: one accumulator per (pose, lane), added
+        # element-wise (vectorised, no dependency chain); the lanes are
+        # summed in a fixed order once per group, so the result does not
+        # depend on chunks.
+        w("                    for l in range(TILE):")
+        w(f"                        w2 = buf[{b + 3}, l] * wl[l]")
+        w(f"                        ps[p, 0, l] = fma(buf[{b}, l], wl[l], ps[p, 0, l])")
+        w(f"                        ps[p, 1, l] = fma(buf[{b + 1}, l], wl[l], ps[p, 1, l])")
+        w(f"                        ps[p, 2, l] = fma(buf[{b + 2}, l], wl[l], ps[p, 2, l])")
+        w("                        ps[p, 3, l] += w2; ps[p, 4, l] = fma(w2, w2, ps[p, 4, l])")
+        w("                        ps[p, 5, l] = max(ps[p, 5, l], w2)")
+        w("                    if store:")
+        w("                        for l in range(valid):")
+        w(f"                            norms[t * TILE + l, p] = np.sqrt(buf[{b + 3}, l])")
+    w("            for l in range(valid):")
+    w("                if code == 0:")
+    w("                    metric[t * TILE + l] = np.sqrt(acc[l])")
+    w("                elif code == 1:")
+    w("                    metric[t * TILE + l] = np.sqrt(acc[l] / P)")
+    w("        for p in range(P):")
+    w("            a0 = 0.0; a1 = 0.0; a2 = 0.0; b2 = 0.0; b4 = 0.0; m = 0.0")
+    w("            for l in range(TILE):")
+    w("                a0 += ps[p, 0, l]; a1 += ps[p, 1, l]; a2 += ps[p, 2, l]")
+    w("                b2 += ps[p, 3, l]; b4 += ps[p, 4, l]; m = max(m, ps[p, 5, l])")
+    w("            s1[g, p, 0] = a0; s1[g, p, 1] = a1; s1[g, p, 2] = a2")
+    w("            s2[g, p] = b2; s4[g, p] = b4; mx[g, p] = np.sqrt(m)")
+    return "\n".join(L) + "\n"
+
+
+def _one_pose_source(types: str, tile: int, group: int, tilt: bool = False,
+                  quant: tuple = ()) -> str:
+    """`kernel_source` one pose at a time, multiply-adds contracted by LLVM
+    (fastmath 'contract'): the kernel of encoder quantisation. Its roundings
+    are LLVM's choice per joint, which the explicit form cannot reproduce
+    (written out, its figures moved by up to 2e-11 relative), so it stays
+    as it was: the same source, the same bits as before."""
     n = len(types)
     L = []
     w = L.append

@@ -175,3 +175,46 @@ def test_error_angle_sines_and_cosines_within_an_ulp_of_libm():
     ulp_s = np.abs(s - np.sin(x)) / np.spacing(np.maximum(np.abs(np.sin(x)), 1e-300))
     ulp_c = np.abs(c - np.cos(x)) / np.spacing(np.abs(np.cos(x)))
     assert ulp_s.max() <= 1.0 and ulp_c.max() <= 1.0
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("make", [puma, odd_model])
+@pytest.mark.parametrize("with_effects", [False, True])
+def test_a_poses_errors_do_not_depend_on_the_poses_beside_it(make, with_effects):
+    """The generated kernel carries POSES poses through the chain together
+    (the last block padded with copies of the last pose): every pose must
+    give the bits it gives alone, and the metric and pose sums those of the
+    poses evaluated one at a time (the padding counted nowhere)."""
+    from tolerance.kernelgen import POSES, quantisation_key
+    from tolerance.kernels import GROUP, JointEffects
+    from tolerance.transforms import rot_x
+    m = make()
+    tol = uniform_tolerances(m, length=2e-4, angle=2e-3)
+    P = 2 * POSES + 3                       # two full blocks and a padded one
+    q = workspace_poses(m.limits, P, "random", seed=9)
+    d = tol.to_deltas(draw_inputs(tol, seed=2, start=0, stop=GROUP + 40))
+    kern = ChainKernel(m, backend="numba")
+
+    def effects(rows):
+        if not with_effects:
+            return None
+        res = np.where(m.prismatic, 1e-5, 2 * np.pi / 250000)
+        tilt = rot_x(np.linspace(-1e-4, 1e-4, P))[rows]
+        return JointEffects(q[rows] - 1e-4, tilt, res, int(quantisation_key(5, 3)))
+
+    whole = kern.evaluate(q, d, "rms", want_norms=True, effects=effects(slice(None)))
+    if with_effects:
+        # quantisation is keyed by the pose's index in the call: against the
+        # numpy backend (the same keys, arithmetic of its own) at rounding
+        ref = ChainKernel(m, backend="numpy").evaluate(q, d, "rms", want_norms=True,
+                                                       effects=effects(slice(None)))
+        np.testing.assert_allclose(whole.norms, ref.norms, rtol=0, atol=3e-15)
+        np.testing.assert_allclose(whole.metric, ref.metric, rtol=0, atol=3e-15)
+        return
+    alone = [kern.evaluate(q[p:p + 1], d, "max", want_norms=True) for p in range(P)]
+    norms = np.concatenate([a.norms for a in alone], axis=1)
+    assert np.array_equal(whole.norms, norms)
+    assert np.array_equal(whole.mx, np.concatenate([a.mx for a in alone], axis=1))
+    assert np.array_equal(whole.s2, np.concatenate([a.s2 for a in alone], axis=1))
+    ref = np.sqrt(np.mean(norms ** 2, axis=1))
+    np.testing.assert_allclose(whole.metric, ref, rtol=1e-14, atol=0)
