@@ -158,7 +158,12 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
             model, tolerances, poses, seed, start, min(samples, start + chunk), metric, effects,
             kernel=kernel), starts,
             pooled=isinstance(kernel, ChainKernel) and kernel.backend == "numba")
+    analytic = None
     for start, st in zip(starts, chunks):
+        if analytic is None:
+            # the first-order model in this thread while the pool runs the
+            # chunks queued after the first (it was a serial 5 % at the end)
+            analytic = linear_propagation(model, tolerances, poses, effects=effects)
         stop = min(samples, start + chunk)
         metric_all[start:stop] = st.metric
         s1.append(st.s1)
@@ -180,7 +185,7 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
         accuracy_spec=float(accuracy), yield_required=float(yield_required),
         yield_fraction=wilson_interval(k, samples),
         pose_map=PoseMap(poses, mean_err, ms, se, mx),
-        analytic=linear_propagation(model, tolerances, poses, effects=effects),
+        analytic=analytic,
         seed=int(seed), n_samples=int(samples), chunk=chunk, extras=checked)
 
 
