@@ -410,16 +410,30 @@ class Simulator:
             the block or the worker: its draws come from its own blocks of the
             streams and every step is row by row.
         """
+        return self.start_run(case, robots, validation, q_measured=q_measured, scale=scale,
+                              tolerance_cov=tolerance_cov, start=start, block=block)()
+
+    def start_run(self, case: Case, robots: int, validation: np.ndarray, *, q_measured=None,
+                  scale=None, tolerance_cov=None, start: int = 0, block: int = ROBOT_BLOCK):
+        """`run` begun: a callable that waits for its CaseResult. On a cluster
+        the blocks are submitted now, so runs started one after another before
+        the first is waited for keep every worker busy (a study's points);
+        here they run now."""
         q = np.asarray(self.measurement_poses(case) if q_measured is None else q_measured,
                        dtype=float)
         validation = np.asarray(validation, dtype=float)
         self._check_scale(scale)
-        parts = self._blocks(_run_block, start, robots, block,
-                             (case, q, validation, scale, tolerance_cov))
-        cat = lambda k: None if parts[0][k] is None else np.concatenate([p[k] for p in parts])
-        return CaseResult(case, q, self.observability(case, q), cat("before"), cat("after"),
-                          cat("converged"), cat("deltas"), cat("delta_hat"), cat("compliance"),
-                          cat("residual"))
+        wait = self._blocks(_run_block, start, robots, block,
+                            (case, q, validation, scale, tolerance_cov), wait=False)
+        observability = self.observability(case, q)
+
+        def result() -> CaseResult:
+            parts = wait()
+            cat = lambda k: None if parts[0][k] is None else np.concatenate([p[k] for p in parts])
+            return CaseResult(case, q, observability, cat("before"), cat("after"),
+                              cat("converged"), cat("deltas"), cat("delta_hat"),
+                              cat("compliance"), cat("residual"))
+        return result
 
     def rerun(self, base: CaseResult, validation, *, scale, tolerance_cov=None,
               block: int = ROBOT_BLOCK) -> CaseResult:
@@ -451,15 +465,17 @@ class Simulator:
                           np.linalg.norm(residual, axis=-1), cat("converged"), cat("deltas"),
                           cat("delta_hat"), cat("compliance"), residual)
 
-    def _blocks(self, fn, start, stop, block, shared, per_block=None):
+    def _blocks(self, fn, start, stop, block, shared, per_block=None, *, wait=True):
         """fn(sim, *shared, a, b, *per_block(a, b)) for the blocks of robots
         start … stop−1, in order: here, or one task per block on `client`
         (the simulator shipped with each, without its kept draws and
-        deflections)."""
+        deflections). wait=False: a callable that returns them (the tasks
+        submitted, not waited for)."""
         spans = [(a, min(stop, a + block)) for a in range(start, stop, block)]
         extra = (lambda a, b: ()) if per_block is None else per_block
         if self.client is None:
-            return [fn(self, *shared, a, b, *extra(a, b)) for a, b in spans]
+            parts = [fn(self, *shared, a, b, *extra(a, b)) for a, b in spans]
+            return parts if wait else (lambda: parts)
         # the simulator (~0.2 MB) goes with every task, not scattered: a task
         # then carries all it needs, and the scheduler can run it again on
         # another worker when one is lost (scattered data has no recipe, so a
@@ -467,7 +483,8 @@ class Simulator:
         client, light = self.client, self.for_worker()
         futures = [client.submit(_on_worker, fn, light, shared, a, b, extra(a, b), pure=False)
                    for a, b in spans]
-        return [f.result() for f in futures]
+        gather = lambda: [f.result() for f in futures]
+        return gather() if wait else gather
 
     def for_worker(self) -> "Simulator":
         """A copy to ship: no client, nothing kept (each task starts afresh)."""
@@ -669,42 +686,58 @@ def _true_of(sim, delta, frame):
             for name, unit in zip(frame.index, frame["unit"])]
 
 
+def _run_points(sim, points, robots, validation):
+    """CaseResults of a study's points [(case, q or None)]: every point's
+    blocks submitted before the first is waited for (on a cluster the
+    points run side by side; here one after another, the same numbers)."""
+    pending = [sim.start_run(case, robots, validation, q_measured=q) for case, q in points]
+    return [wait() for wait in pending]
+
+
+def _poses_of(sim, cases):
+    """The measurement configurations of several cases: on a cluster the
+    selections run as tasks side by side (each the selection `run` would
+    make here, bit for bit), else here and kept."""
+    if sim.client is None:
+        return [sim.measurement_poses(c) for c in cases]
+    light = sim.for_worker()
+    futures = [sim.client.submit(_poses_on_worker, light, c, pure=False) for c in cases]
+    return [f.result() for f in futures]
+
+
+def _poses_on_worker(sim, case):
+    return sim.for_worker().measurement_poses(case)
+
+
 def study_measurements(sim, validation, counts=(10, 20, 40, 80, 160), robots=STUDY_ROBOTS):
-    rows = []
-    for m in counts:
-        case = dataclasses.replace(sim.base_case(), measurements=int(m), select="random")
-        r = sim.run(case, robots, validation)
-        rows.append({"measurements": int(m), **_after_figures(r)})
-    return rows
+    cases = [dataclasses.replace(sim.base_case(), measurements=int(m), select="random")
+             for m in counts]
+    results = _run_points(sim, [(c, None) for c in cases], robots, validation)
+    return [{"measurements": int(m), **_after_figures(r)} for m, r in zip(counts, results)]
 
 
 def study_noise(sim, validation, levels=(0.005e-3, 0.01e-3, 0.02e-3, 0.05e-3, 0.1e-3, 0.2e-3),
                 robots=STUDY_ROBOTS):
-    rows = []
     base = sim.base_case()
     q = sim.measurement_poses(base)
-    for s in levels:
-        case = dataclasses.replace(base, noise_position=float(s))
-        r = sim.run(case, robots, validation, q_measured=q)
-        rows.append({"noise_mm": s * 1e3, **_after_figures(r)})
-    return rows
+    results = _run_points(sim, [(dataclasses.replace(base, noise_position=float(s)), q)
+                                for s in levels], robots, validation)
+    return [{"noise_mm": s * 1e3, **_after_figures(r)} for s, r in zip(levels, results)]
 
 
 def study_compliance(sim, validation, robots=STUDY_ROBOTS):
     """The seed's Table 1: compliance off / on / on and identified."""
     base = sim.base_case()
     q = sim.measurement_poses(base)
-    rows = []
     variants = [("no compliance", dict(compliance=False, identify_compliance=False)),
                 ("compliance, geometric calibration", dict(compliance=True, identify_compliance=False))]
     if sim.drive_joints:
         variants.append(("compliance, compliances identified",
                          dict(compliance=True, identify_compliance=True)))
-    for label, kw in variants:
-        case = dataclasses.replace(base, **kw)
-        r = sim.run(case, robots, validation, q_measured=q)
-        rows.append({"case": label, **_after_figures(r), **_before_figures(r)})
-    return rows
+    results = _run_points(sim, [(dataclasses.replace(base, **kw), q) for _, kw in variants],
+                          robots, validation)
+    return [{"case": label, **_after_figures(r), **_before_figures(r)}
+            for (label, _), r in zip(variants, results)]
 
 
 REGION_SHARES = (0.25, 0.5, 0.75)    # boxes of the region study: a share of each joint's range
@@ -733,23 +766,20 @@ def study_region(sim, validation, robots=STUDY_ROBOTS, shares=REGION_SHARES):
              if not np.allclose(box, region) and not np.allclose(box, full)]
     boxes += [("limited region", region), ("whole workspace", full)]
     share = lambda box: float(np.mean((box[:, 1] - box[:, 0]) / np.where(span > 0, span, 1.0)))
-    rows = []
-    for label, box in sorted(boxes, key=lambda b: share(b[1])):
-        case = dataclasses.replace(base, region=box)
-        r = sim.run(case, robots, validation)
-        rows.append({"calibrated_in": label, "range_share": share(box), **_after_figures(r)})
-    return rows
+    boxes.sort(key=lambda b: share(b[1]))
+    cases = [dataclasses.replace(base, region=box) for _, box in boxes]
+    results = _run_points(sim, list(zip(cases, _poses_of(sim, cases))), robots, validation)
+    return [{"calibrated_in": label, "range_share": share(box), **_after_figures(r)}
+            for (label, box), r in zip(boxes, results)]
 
 
 def study_observability(sim, validation, sets=12, robots=10):
     """Index of random pose sets (same size, same region) vs achieved accuracy."""
     base = dataclasses.replace(sim.base_case(), select="random")
-    rows = []
-    for k in range(1, sets + 1):
-        q = sim.measurement_poses(base, variant=k)
-        r = sim.run(base, robots, validation, q_measured=q)
-        rows.append({"set": k, **{i: float(r.observability[i]) for i in ("O1", "O2", "O3", "O4", "O5")},
-                     "after_rms_mm": float(np.sqrt(np.mean(r.error_after**2)) * 1e3)})
+    points = [(base, sim.measurement_poses(base, variant=k)) for k in range(1, sets + 1)]
+    rows = [{"set": k, **{i: float(r.observability[i]) for i in ("O1", "O2", "O3", "O4", "O5")},
+             "after_rms_mm": float(np.sqrt(np.mean(r.error_after**2)) * 1e3)}
+            for k, r in enumerate(_run_points(sim, points, robots, validation), start=1)]
     corr = {}
     acc = np.array([row["after_rms_mm"] for row in rows])
     for i in ("O1", "O2", "O3", "O4", "O5"):
@@ -776,13 +806,12 @@ def _before_figures(r: CaseResult):
 def study_selection(sim, validation, robots=STUDY_ROBOTS):
     """Optimised pose selection against random sets of the same size and region."""
     base = sim.base_case()
-    rows = []
-    for label, case in (("optimised (" + base.index + ")", dataclasses.replace(base, select="optimised")),
-                        ("random", dataclasses.replace(base, select="random"))):
-        r = sim.run(case, robots, validation)
-        rows.append({"selection": label, base.index: float(r.observability[base.index]),
-                     **_after_figures(r)})
-    return rows
+    labelled = (("optimised (" + base.index + ")", dataclasses.replace(base, select="optimised")),
+                ("random", dataclasses.replace(base, select="random")))
+    cases = [c for _, c in labelled]
+    results = _run_points(sim, list(zip(cases, _poses_of(sim, cases))), robots, validation)
+    return [{"selection": label, base.index: float(r.observability[base.index]),
+             **_after_figures(r)} for (label, _), r in zip(labelled, results)]
 
 
 STUDIES = {
