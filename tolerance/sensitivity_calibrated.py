@@ -22,6 +22,7 @@ extra input a group of its own. Indices, intervals and convergence are
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Optional
 
 import numpy as np
@@ -81,44 +82,75 @@ def after_function(design, T, N, *, output="metric", pose=None, coordinate=None,
     """callable(x (rows, D [+ D_m] + 1)) → output per row, and its
     description; with M and mounts, the D_m inputs after the design's are
     the tool's mount inputs."""
-    tol = design.tolerances
-    R, V = N.shape[0], N.shape[1]
-    D = tol.n_inputs
-    Dm = 0 if mounts is None else mounts.n_inputs
+    V = N.shape[1]
     if output in ("coordinate", "norm"):
         if pose is None or not 0 <= int(pose) < V:
             raise ValueError(f"pose must be a validation pose index in 0 … {V - 1}, got {pose!r}")
         pose = int(pose)
     if output == "coordinate" and coordinate not in COORDINATES:
         raise ValueError(f"coordinate must be one of {COORDINATES}, got {coordinate!r}")
-    Tf = T.reshape(V * 3, -1)
-    Mf = None if M is None else M.reshape(V * 3, -1)
-
-    def func(x):
-        r = np.minimum((x[:, D + Dm] * R).astype(int), R - 1)
-        delta = tol.to_deltas(x[:, :D])
-        mount = mounts.to_deltas(x[:, D:D + Dm]) if Dm else None
-        if output == "coordinate":
-            i = COORDINATES.index(coordinate)
-            out = delta @ T[pose, i] + N[r, pose, i]
-            return out + mount @ M[pose, i] if Dm else out
-        if output == "norm":
-            e = delta @ T[pose].T + N[r, pose]
-            return np.linalg.norm(e + mount @ M[pose].T if Dm else e, axis=-1)
-        e = (delta @ Tf.T).reshape(-1, V, 3) + N[r]
-        if Dm:
-            e = e + (mount @ Mf.T).reshape(-1, V, 3)
-        norms = np.linalg.norm(e, axis=-1)
-        if output == "mean_square":
-            return np.mean(norms ** 2, axis=1)
-        return robot_metric(norms, "rms" if output == "rms" else design.spec.metric)
-
+    how = dict(output=output, pose=pose, coordinate=coordinate, metric=design.spec.metric)
+    func = functools.partial(_after_values, parts=(design.tolerances, T, N, M, mounts), **how)
     what = {"metric": f"{design.spec.metric} position error over the {V} validation poses",
             "rms": f"RMS position error over the {V} validation poses",
             "mean_square": f"mean square position error over the {V} validation poses",
             "coordinate": f"{coordinate} error at validation pose {pose}",
             "norm": f"position error at validation pose {pose}"}[output]
     return func, f"after calibration: {what} [m]"
+
+
+def _after_values(x, *, parts, output, pose, coordinate, metric):
+    """`after_function`'s output of rows x; parts (tolerances, T, N, M, mounts)."""
+    tol, T, N, M, mounts = parts
+    R, V = N.shape[0], N.shape[1]
+    D = tol.n_inputs
+    Dm = 0 if mounts is None else mounts.n_inputs
+    r = np.minimum((x[:, D + Dm] * R).astype(int), R - 1)
+    delta = tol.to_deltas(x[:, :D])
+    mount = mounts.to_deltas(x[:, D:D + Dm]) if Dm else None
+    if output == "coordinate":
+        i = COORDINATES.index(coordinate)
+        out = delta @ T[pose, i] + N[r, pose, i]
+        return out + mount @ M[pose, i] if Dm else out
+    if output == "norm":
+        e = delta @ T[pose].T + N[r, pose]
+        return np.linalg.norm(e + mount @ M[pose].T if Dm else e, axis=-1)
+    e = (delta @ T.reshape(V * 3, -1).T).reshape(-1, V, 3) + N[r]
+    if Dm:
+        e = e + (mount @ M.reshape(V * 3, -1).T).reshape(-1, V, 3)
+    norms = np.linalg.norm(e, axis=-1)
+    if output == "mean_square":
+        return np.mean(norms ** 2, axis=1)
+    return robot_metric(norms, "rms" if output == "rms" else metric)
+
+
+PIECES_PER_TASK = 8      # the evaluator's pieces of rows in one task on a cluster
+PIECES_PER_CALL = 1024   # and in one call of the cluster's function (a Saltelli batch or so)
+
+
+class _OnCluster:
+    """`after_function`'s func with its rows evaluated on a Dask cluster:
+    the parts (the robots' N is R·V·3 numbers) scattered to every worker once,
+    like the forward Monte Carlo's model; a call cut into the local
+    evaluator's pieces of `piece` rows, PIECES_PER_TASK to a task, so each
+    row's output is the one a local run computes, bit for bit."""
+
+    def __init__(self, client, func, piece):
+        self.client, self.piece = client, int(piece)
+        self.how = {k: v for k, v in func.keywords.items() if k != "parts"}
+        self.parts = client.scatter(list(func.keywords["parts"]), broadcast=True)
+
+    def __call__(self, x):
+        step = self.piece * PIECES_PER_TASK
+        futures = [self.client.submit(_pieces_on_worker, x[a:a + step], self.piece,
+                                      self.parts, self.how, pure=False)
+                   for a in range(0, x.shape[0], step)]
+        return np.concatenate([f.result() for f in futures]) if futures else np.zeros(0)
+
+
+def _pieces_on_worker(x, piece, parts, how):
+    return np.concatenate([_after_values(x[a:a + piece], parts=tuple(parts), **how)
+                           for a in range(0, x.shape[0], piece)])
 
 
 def _settings(design, n, converge):
@@ -143,12 +175,14 @@ def after_calibration_sensitivity(design, prepared, transfer, *, n: Optional[int
                                   converge=None, seed: Optional[int] = None,
                                   output: Optional[str] = None, pose=None, coordinate=None,
                                   groupings=None, progress=None, tool: Optional[str] = None,
-                                  study=None):
+                                  study=None, client=None):
     """Sobol S1/ST of the after-calibration output (module docstring): a
     `SensitivityResult` over the design's inputs (with `tool`, a used tool:
     its own mount inputs too, judged at that tool) and the non-tolerance
     input; its linear_share is each input's first-order share of the
-    after-calibration mean square (the non-tolerance input: the rest)."""
+    after-calibration mean square (the non-tolerance input: the rest).
+    client: a `dask.distributed.Client` the Saltelli rows are evaluated on
+    (the same numbers as here)."""
     out0, pose0, coord0, n, converge, groups0 = _settings(design, n, converge)
     output = output or out0
     pose = pose0 if pose is None else pose
@@ -172,9 +206,11 @@ def after_calibration_sensitivity(design, prepared, transfer, *, n: Optional[int
                                   else []) + [NON_TOLERANCE]) for g in groupings]
     _groupings(pairs, ts)
     seed = design.analysis.seed if seed is None else int(seed)
+    chunk = max(1, (1 << 18) // max(N.shape[1], 1))
+    if client is not None:
+        func, chunk = _OnCluster(client, func, chunk), chunk * PIECES_PER_CALL
     res = sobol_for_function(func, ts, n=n, seed=seed, groupings=pairs, converge=converge,
-                             chunk=max(1, (1 << 18) // max(N.shape[1], 1)), description=desc,
-                             progress=progress)
+                             chunk=chunk, description=desc, progress=progress)
     m2 = tol.input_mean ** 2 + tol.input_sigma ** 2
     if tool is None:
         C = tol.coefficient_matrix
@@ -224,16 +260,19 @@ def _details(design, res, tool=None):
 
 
 def sensitivity_after_calibration_json(design, prepared, *, n: Optional[int] = None,
-                                       progress=None) -> dict:
+                                       progress=None, client=None) -> dict:
     """{'sensitivity_after_calibration': records (the forward entries' keys),
     'sensitivity_after_calibration_details': how they were made}; with used
     tools also 'sensitivity_after_calibration_per_tool': {tool: records}
-    (its mount inputs among them) and the details' `per_tool`."""
+    (its mount inputs among them) and the details' `per_tool`. client: the
+    Dask client the rows are evaluated on; by default the one the prepared
+    robots ran on (`prepared.sim.client`), none for a local run."""
     from .factors import FactorStudy
+    client = prepared.sim.client if client is None else client
     transfer = design_transfer(design, prepared)
     study = FactorStudy(design, prepared, transfer)
     res = after_calibration_sensitivity(design, prepared, transfer, n=n, progress=progress,
-                                        study=study)
+                                        study=study, client=client)
     out = {"sensitivity_after_calibration": res.to_records(),
            "sensitivity_after_calibration_details": _details(design, res)}
     tools = [t.name for t in getattr(design, "tools", ())]
@@ -241,7 +280,8 @@ def sensitivity_after_calibration_json(design, prepared, *, n: Optional[int] = N
         per, det = {}, {}
         for u in tools:
             r = after_calibration_sensitivity(design, prepared, transfer, n=n,
-                                              progress=progress, tool=u, study=study)
+                                              progress=progress, tool=u, study=study,
+                                              client=client)
             per[u], det[u] = r.to_records(), _details(design, r, u)
         out["sensitivity_after_calibration_per_tool"] = per
         out["sensitivity_after_calibration_details"]["per_tool"] = det
