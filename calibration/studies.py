@@ -205,12 +205,16 @@ class Simulator:
     def measurement_poses(self, case: Case, *, variant: int = 0) -> np.ndarray:
         """The case's measurement configurations (selections are cached: the
         studies ask for the same ones many times)."""
-        key = (case.measurements, case.measure, case.noise_position, case.noise_orientation,
-               case.region.tobytes(), case.select, case.index, case.candidates,
-               case.identify_compliance, variant)
+        key = self._poses_key(case, variant)
         if key not in self._poses:
             self._poses[key] = self._measurement_poses(case, variant)
         return self._poses[key]
+
+    @staticmethod
+    def _poses_key(case: Case, variant: int = 0):
+        return (case.measurements, case.measure, case.noise_position, case.noise_orientation,
+                case.region.tobytes(), case.select, case.index, case.candidates,
+                case.identify_compliance, variant)
 
     def _measurement_poses(self, case: Case, variant: int) -> np.ndarray:
         if case.select == "random":
@@ -410,30 +414,16 @@ class Simulator:
             the block or the worker: its draws come from its own blocks of the
             streams and every step is row by row.
         """
-        return self.start_run(case, robots, validation, q_measured=q_measured, scale=scale,
-                              tolerance_cov=tolerance_cov, start=start, block=block)()
-
-    def start_run(self, case: Case, robots: int, validation: np.ndarray, *, q_measured=None,
-                  scale=None, tolerance_cov=None, start: int = 0, block: int = ROBOT_BLOCK):
-        """`run` begun: a callable that waits for its CaseResult. On a cluster
-        the blocks are submitted now, so runs started one after another before
-        the first is waited for keep every worker busy (a study's points);
-        here they run now."""
         q = np.asarray(self.measurement_poses(case) if q_measured is None else q_measured,
                        dtype=float)
         validation = np.asarray(validation, dtype=float)
         self._check_scale(scale)
-        wait = self._blocks(_run_block, start, robots, block,
-                            (case, q, validation, scale, tolerance_cov), wait=False)
-        observability = self.observability(case, q)
-
-        def result() -> CaseResult:
-            parts = wait()
-            cat = lambda k: None if parts[0][k] is None else np.concatenate([p[k] for p in parts])
-            return CaseResult(case, q, observability, cat("before"), cat("after"),
-                              cat("converged"), cat("deltas"), cat("delta_hat"),
-                              cat("compliance"), cat("residual"))
-        return result
+        parts = self._blocks(_run_block, start, robots, block,
+                             (case, q, validation, scale, tolerance_cov))
+        cat = lambda k: None if parts[0][k] is None else np.concatenate([p[k] for p in parts])
+        return CaseResult(case, q, self.observability(case, q), cat("before"), cat("after"),
+                          cat("converged"), cat("deltas"), cat("delta_hat"), cat("compliance"),
+                          cat("residual"))
 
     def rerun(self, base: CaseResult, validation, *, scale, tolerance_cov=None,
               block: int = ROBOT_BLOCK) -> CaseResult:
@@ -465,17 +455,15 @@ class Simulator:
                           np.linalg.norm(residual, axis=-1), cat("converged"), cat("deltas"),
                           cat("delta_hat"), cat("compliance"), residual)
 
-    def _blocks(self, fn, start, stop, block, shared, per_block=None, *, wait=True):
+    def _blocks(self, fn, start, stop, block, shared, per_block=None):
         """fn(sim, *shared, a, b, *per_block(a, b)) for the blocks of robots
         start … stop−1, in order: here, or one task per block on `client`
         (the simulator shipped with each, without its kept draws and
-        deflections). wait=False: a callable that returns them (the tasks
-        submitted, not waited for)."""
+        deflections)."""
         spans = [(a, min(stop, a + block)) for a in range(start, stop, block)]
         extra = (lambda a, b: ()) if per_block is None else per_block
         if self.client is None:
-            parts = [fn(self, *shared, a, b, *extra(a, b)) for a, b in spans]
-            return parts if wait else (lambda: parts)
+            return [fn(self, *shared, a, b, *extra(a, b)) for a, b in spans]
         # the simulator (~0.2 MB) goes with every task, not scattered: a task
         # then carries all it needs, and the scheduler can run it again on
         # another worker when one is lost (scattered data has no recipe, so a
@@ -483,8 +471,7 @@ class Simulator:
         client, light = self.client, self.for_worker()
         futures = [client.submit(_on_worker, fn, light, shared, a, b, extra(a, b), pure=False)
                    for a, b in spans]
-        gather = lambda: [f.result() for f in futures]
-        return gather() if wait else gather
+        return [f.result() for f in futures]
 
     def for_worker(self) -> "Simulator":
         """A copy to ship: no client, nothing kept (each task starts afresh)."""
@@ -687,22 +674,40 @@ def _true_of(sim, delta, frame):
 
 
 def _run_points(sim, points, robots, validation):
-    """CaseResults of a study's points [(case, q or None)]: every point's
-    blocks submitted before the first is waited for (on a cluster the
-    points run side by side; here one after another, the same numbers)."""
-    pending = [sim.start_run(case, robots, validation, q_measured=q) for case, q in points]
-    return [wait() for wait in pending]
+    """CaseResults of a study's points [(case, q or None)]. On a cluster the
+    points go out together in as many tasks as the cluster has threads, each
+    a run of consecutive points on one copy of the simulator (points at the
+    same measured poses share its deflections and draws, as here); a point's
+    numbers are those of `Simulator.run` here, bit for bit."""
+    if sim.client is None:
+        return [sim.run(case, robots, validation, q_measured=q) for case, q in points]
+    slots = max(1, min(len(points), sum(sim.client.nthreads().values())))
+    cut = np.linspace(0, len(points), slots + 1).round().astype(int)
+    light = sim.for_worker()
+    futures = [sim.client.submit(_points_on_worker, light, points[a:b], robots, validation,
+                                 pure=False) for a, b in zip(cut[:-1], cut[1:])]
+    return [r for f in futures for r in f.result()]
+
+
+def _points_on_worker(sim, points, robots, validation):
+    sim = sim.for_worker()
+    return [sim.run(case, robots, validation, q_measured=q) for case, q in points]
 
 
 def _poses_of(sim, cases):
-    """The measurement configurations of several cases: on a cluster the
-    selections run as tasks side by side (each the selection `run` would
-    make here, bit for bit), else here and kept."""
+    """The measurement configurations of several cases, kept: on a cluster
+    the selections not yet kept run as tasks side by side (each the one
+    `measurement_poses` makes here, bit for bit)."""
     if sim.client is None:
         return [sim.measurement_poses(c) for c in cases]
+    keys = [sim._poses_key(c) for c in cases]
+    todo = {k: c for k, c in zip(keys, cases) if k not in sim._poses}
     light = sim.for_worker()
-    futures = [sim.client.submit(_poses_on_worker, light, c, pure=False) for c in cases]
-    return [f.result() for f in futures]
+    futures = {k: sim.client.submit(_poses_on_worker, light, c, pure=False)
+               for k, c in todo.items()}
+    for k, f in futures.items():
+        sim._poses[k] = f.result()
+    return [sim._poses[k] for k in keys]
 
 
 def _poses_on_worker(sim, case):

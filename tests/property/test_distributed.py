@@ -142,8 +142,8 @@ class _Recording:
     def __init__(self, client):
         self.client, self.log = client, []
 
-    def scatter(self, *args, **kwargs):
-        return self.client.scatter(*args, **kwargs)
+    def __getattr__(self, name):
+        return getattr(self.client, name)
 
     def submit(self, *args, **kwargs):
         self.log.append("submit")
@@ -169,10 +169,10 @@ def _small_puma():
 
 
 def test_studies_on_worker_processes_are_the_local_ones_bit_for_bit(client):
-    """Every calibration study on worker processes — each point's blocks, and
-    the region and selection studies' pose selections, as tasks — gives the
-    local run's rows, and a study submits all its points before it waits
-    for the first."""
+    """Every calibration study on worker processes — its points in one task
+    per worker, the region and selection studies' pose selections one task
+    each — gives the local run's rows, and a study submits all its points
+    before it waits for the first."""
     from calibration.studies import STUDIES, Simulator
     design = _small_puma()
     local, remote = Simulator(design), Simulator(design)
@@ -184,9 +184,8 @@ def test_studies_on_worker_processes_are_the_local_ones_bit_for_bit(client):
         rec.log.clear()
         rows[name], there = study(local, val, **kw), study(remote, val, **kw)
         assert there == rows[name], name
-        points = len(there["sets"] if name == "observability" else there)
-        assert points >= 2 and rec.log[-2 * points:] == ["submit"] * points + ["wait"] * points, \
-            (name, rec.log)
+        tasks = 2                       # the points split between the two workers
+        assert rec.log[-2 * tasks:] == ["submit"] * tasks + ["wait"] * tasks, (name, rec.log)
     assert all(r["after_rms_mm"] < r["before_rms_mm"] for r in rows["compliance"])
     _worker_pids(client)
 

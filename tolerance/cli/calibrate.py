@@ -52,7 +52,9 @@ def calibrate(design: Path = typer.Argument(..., help="design.yaml with a calibr
                   None, "--export-urdf", help="calibrated.urdf (with --measurements)"),
               scheduler: Optional[str] = typer.Option(
                   None, "--scheduler", help="address of a Dask scheduler (tcp://host:8786) to "
-                                            "run the simulated robots on, block by block"),
+                                            "run the simulated robots on, block by block, and "
+                                            "the studies' points and pose selections side by "
+                                            "side (the same numbers as a local run)"),
               quiet: bool = typer.Option(False, "--quiet", help="no summary, no progress"),
               debug: bool = typer.Option(False, "--debug", help="show tracebacks of internal errors")):
     """Simulated calibration, its studies and which tolerances to tighten; or one real robot.
