@@ -117,13 +117,13 @@ def test_calibrated_robots_on_worker_processes_are_the_local_ones_bit_for_bit(cl
 
 @pytest.mark.slow
 def test_calibrate_on_a_scheduler_matches_the_local_run(tmp_path, cluster):
-    """`tolerance calibrate --scheduler`: the simulated robots, the inverse
-    mode's checks and its recommendations as a local run's."""
+    """`tolerance calibrate --scheduler`: the simulated robots, a study, the
+    inverse mode's checks and its recommendations as a local run's."""
     import json
     from typer.testing import CliRunner
     from tolerance.cli import app
     ex = ROOT / "examples" / "puma560.yaml"
-    args = ["calibrate", str(ex), "--robots", "24", "--studies", "none", "--quiet"]
+    args = ["calibrate", str(ex), "--robots", "24", "--studies", "noise", "--quiet"]
     r = CliRunner().invoke(app, args + ["--scheduler", cluster.scheduler_address,
                                         "--json", str(tmp_path / "a.json")])
     assert r.exit_code in (0, 1), r.output
@@ -132,6 +132,8 @@ def test_calibrate_on_a_scheduler_matches_the_local_run(tmp_path, cluster):
     a, b = (json.loads((tmp_path / f).read_text()) for f in ("a.json", "b.json"))
     assert a["calibration"]["after"] == b["calibration"]["after"]
     assert a["calibration"]["before"] == b["calibration"]["before"]
+    assert a["calibration"]["studies"] == b["calibration"]["studies"]
+    assert len(a["calibration"]["studies"]["noise"]) == 6
     assert a["recommendations"] == b["recommendations"]
     assert a["inverse"]["loosen_check"] == b["inverse"]["loosen_check"]
 
