@@ -30,6 +30,9 @@ from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
 from tolerance.stats import quantile_estimate, wilson_interval, yield_judgement
 from tolerance.transforms import homogeneous, rot_x, rot_y
 
+from tolerance.tools import (from_tool_deltas, measured_prior, measured_tool, mount_deltas,
+                             mount_of, tool_deltas, tool_model)
+
 from .identify import _chain, identify, identify_population, tool_poses
 from .physical import compliance_model, encoder_resolutions, gravity_model
 from .poses import select_poses
@@ -144,6 +147,11 @@ class Simulator:
         self._rows = None
         self._tau = {}
         self.client = None          # a dask.distributed.Client: blocks of robots run there
+        # the measured point: robot.tool, or the used tool `calibration.tool` names —
+        # then robots are measured, identified and validated on the chain whose
+        # tool is u (its errors δ' = tool_deltas(δ, u, δ_u)); results in δ
+        self.measured = measured_tool(design)
+        self.chain = self.model if self.measured is None else tool_model(self.model, self.measured)
 
     # -- robots ------------------------------------------------------------------
     def robot(self, r: int):
@@ -161,6 +169,28 @@ class Simulator:
         """Robot r's random inputs x (n_inputs,) [m, rad]."""
         self.robot(r)
         return self._robots[r][0]
+
+    def measured_deltas(self, deltas, a: int, b: int) -> np.ndarray:
+        """The measured chain's errors δ' of robots a … b−1 with chain errors
+        `deltas`: u's mount errors from their own stream (the forward mode's
+        draws) folded into the last six; δ itself when robot.tool is measured."""
+        u = self.measured
+        if u is None:
+            return deltas
+        mounts = mount_deltas(self.design.tool_mounts, seed=self.seed, start=a, stop=b)
+        return tool_deltas(deltas, u, mount_of(mounts, u))
+
+    def chain_deltas(self, deltas_u) -> np.ndarray:
+        """An estimate on the measured chain mapped back to the chain's own
+        errors (E(δ̂_n) = T_rel·E(δ̂'_n)·T_rel⁻¹: u's mount error included, as a
+        real calibration at u identifies it)."""
+        return deltas_u if self.measured is None else from_tool_deltas(deltas_u, self.measured)
+
+    def identify_cov(self, tolerance_cov=None):
+        """Σ of the measured chain's errors the identification assumes."""
+        if self.measured is None:
+            return self.tolerances.delta_cov if tolerance_cov is None else tolerance_cov
+        return measured_prior(self.design, tolerance_cov)
 
     def base_case(self) -> Case:
         c = self.cal
@@ -222,7 +252,7 @@ class Simulator:
         kw = self.compliance_arguments(case, cands)
         # O1 has a determinant-lemma update; the others need a spectrum per
         # candidate and swap, so their exchange phase gets fewer sweeps.
-        sel = select_poses(self.model, cands, case.measurements, index=case.index,
+        sel = select_poses(self.chain, cands, case.measurements, index=case.index,
                            measure=case.measure, noise_position=case.noise_position,
                            noise_orientation=case.noise_orientation,
                            max_sweeps=10 if case.index == "O1" else 2,
@@ -235,9 +265,9 @@ class Simulator:
         return lo + rng.random((case.measurements, lo.size)) * (hi - lo)
 
     def observability(self, case: Case, q) -> dict:
-        res = identify(self.model, q, self.model.tool_position(q), noise_position=case.noise_position,
+        res = identify(self.chain, q, self.chain.tool_position(q), noise_position=case.noise_position,
                        noise_orientation=case.noise_orientation,
-                       measured_rotations=self.model.tool_pose(q)[..., :3, :3]
+                       measured_rotations=self.chain.tool_pose(q)[..., :3, :3]
                        if case.measure == "pose" else None, max_iter=1)
         return res.observability()
 
@@ -488,7 +518,7 @@ class Simulator:
     def _validate(self, case, validation, truth, pop):
         """(before, residual) of robots whose true tool positions at the
         validation poses are `truth`, identified as `pop`."""
-        model = self.model
+        model = self.chain
         if not case.instrument_known:
             # both sides in the instrument frame, then back through the nominal pose
             D = self._instrument_offset(case)
@@ -519,7 +549,7 @@ class Simulator:
         """(J_v (V, 3, n_params), J_q (V, 3, n)) of the nominal chain (kept)."""
         key = validation.tobytes()
         if self._jac_key != key:
-            _, _, Jd, Jq = _chain(self.model, validation, np.zeros((1, self.model.n_params)),
+            _, _, Jd, Jq = _chain(self.chain, validation, np.zeros((1, self.model.n_params)),
                                   pose=False, joint=True)
             self._jac = (np.ascontiguousarray(Jd[0, :, :3]), np.ascontiguousarray(Jq[0, :, :3]))
             self._jac_key = key
@@ -547,8 +577,9 @@ class Simulator:
     def _measure(self, case, q, deltas, a, b, *, validation):
         """What the instrument records of robots a … b−1 (errors `deltas`) at
         q (positions (R, m, 3), rotations (R, m, 3, 3) or None), and with
-        validation poses the true tool positions there (R, V, 3), base frame."""
-        model, pose = self.model, case.measure == "pose"
+        validation poses the true tool positions there (R, V, 3), base frame;
+        `deltas` the measured chain's (`measured_deltas`)."""
+        model, pose = self.chain, case.measure == "pose"
         T_true = self._instrument(case)
         sp = np.broadcast_to(np.asarray(case.noise_position, dtype=float), (3,))
         so = np.broadcast_to(np.asarray(case.noise_orientation if pose and
@@ -576,11 +607,10 @@ class Simulator:
 
     def _identify(self, case, q, meas_p, meas_R, tolerance_cov):
         pose = case.measure == "pose"
-        return identify_population(self.model, q, meas_p, measured_rotations=meas_R,
+        return identify_population(self.chain, q, meas_p, measured_rotations=meas_R,
                                    noise_position=case.noise_position,
                                    noise_orientation=case.noise_orientation if pose else None,
-                                   tolerance_cov=self.tolerances.delta_cov
-                                   if tolerance_cov is None else tolerance_cov,
+                                   tolerance_cov=self.identify_cov(tolerance_cov),
                                    T_instrument_base=self.cal.T_instrument_base,
                                    **self.compliance_arguments(case, q))
 
@@ -588,11 +618,12 @@ class Simulator:
 def _run_block(sim, case, q, validation, scale, tolerance_cov, a, b) -> dict:
     """Robots a … b−1 of `Simulator.run`: measured, identified, validated."""
     deltas = sim._deltas(a, b, scale)
-    meas_p, meas_R, truth = sim._measure(case, q, deltas, a, b, validation=validation)
+    meas_p, meas_R, truth = sim._measure(case, q, sim.measured_deltas(deltas, a, b), a, b,
+                                         validation=validation)
     pop = sim._identify(case, q, meas_p, meas_R, tolerance_cov)
     before, residual = sim._validate(case, validation, truth, pop)
     return {"before": before, "after": np.linalg.norm(residual, axis=-1),
-            "converged": pop.converged, "deltas": deltas, "delta_hat": pop.delta,
+            "converged": pop.converged, "deltas": deltas, "delta_hat": sim.chain_deltas(pop.delta),
             "compliance": pop.compliance, "residual": residual}
 
 
@@ -600,12 +631,15 @@ def _rerun_block(sim, case, q, validation, scale, tolerance_cov, a, b, deltas0, 
                  compliance0, residual0) -> dict:
     """Robots a … b−1 of `Simulator.rerun` (their base rows given)."""
     deltas = sim._deltas(a, b, scale)
-    meas_p, meas_R, _ = sim._measure(case, q, deltas, a, b, validation=None)
+    d_u = sim.measured_deltas(deltas, a, b)
+    meas_p, meas_R, _ = sim._measure(case, q, d_u, a, b, validation=None)
     pop = sim._identify(case, q, meas_p, meas_R, tolerance_cov)
     dc = None if pop.compliance is None else pop.compliance - compliance0
-    residual = residual0 + sim._first_order(case, validation, (deltas - deltas0)
+    if sim.measured is not None:     # the change on the measured chain, where J_v is
+        deltas0, hat0 = sim.measured_deltas(deltas0, a, b), tool_deltas(hat0, sim.measured)
+    residual = residual0 + sim._first_order(case, validation, (d_u - deltas0)
                                             - (pop.delta - hat0), dc)
-    return {"converged": pop.converged, "deltas": deltas, "delta_hat": pop.delta,
+    return {"converged": pop.converged, "deltas": deltas, "delta_hat": sim.chain_deltas(pop.delta),
             "compliance": pop.compliance, "residual": residual}
 
 
@@ -619,18 +653,19 @@ def _on_worker(fn, sim, shared, a, b, extra):
 def identification_report(sim: Simulator, case: Case, q) -> dict:
     """Identifiability of the measured set on robot 0 (counts, words, indices)."""
     delta, cm = sim.robot(0)
+    delta = sim.measured_deltas(delta[None], 0, 1)[0]      # the measured chain's
     pose = case.measure == "pose"
-    m = simulate_measurements(sim.model, delta, q, encoder_resolution=sim.resolution,
+    m = simulate_measurements(sim.chain, delta, q, encoder_resolution=sim.resolution,
                               compliance=cm, measure=case.measure,
                               noise_position=case.noise_position,
                               noise_orientation=case.noise_orientation if pose else 0.0,
                               T_instrument_base=sim.cal.T_instrument_base,
                               rng=block_rng(sim.seed, Stream.NOISE, 0))
     kw = sim.compliance_arguments(case, q)
-    res = identify(sim.model, q, m.positions, measured_rotations=m.rotations if pose else None,
+    res = identify(sim.chain, q, m.positions, measured_rotations=m.rotations if pose else None,
                    noise_position=case.noise_position,
                    noise_orientation=case.noise_orientation if pose else None,
-                   tolerance_cov=sim.tolerances.delta_cov,
+                   tolerance_cov=sim.identify_cov(),
                    T_instrument_base=sim.cal.T_instrument_base, **kw)
     obs = res.observability()
     frame = res.to_frame()
@@ -851,6 +886,7 @@ def calibrate_design(design, *, seed=None, robots=None, studies=tuple(STUDIES),
                       "unknown: identified, absorbed by the base errors",
         "true_mass_tolerance": MASS_TOLERANCE, "true_payload_tolerance": PAYLOAD_TOLERANCE,
         "seed": sim.seed,
+        "measured_point": "robot.tool" if sim.measured is None else f"tools.{sim.measured.name}",
     }
     out["before"] = accuracy_block(main.error_before, metric, spec.accuracy, spec.yield_required)
     out["after"] = accuracy_block(main.error_after, metric, spec.after_calibration,

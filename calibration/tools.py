@@ -1,5 +1,6 @@
 """What calibration leaves at the tools the robot is used with (`robot.tools`),
-measured at one point (`robot.tool`) and used with others:
+measured at one point (`robot.tool`, or the used tool u `calibration.tool`
+names) and used with others:
 
     T_base_u = T_base_tool(q, δ) · T_tool⁻¹ · T_u · E(δ_u)   (`tolerance.tools`)
 
@@ -19,7 +20,13 @@ position Jacobian); a mount input is never identified: J_mount c.
 `tcp_calibration: position` — the integrator teaches tool u's point — removes
 the part of its remaining error that is constant in tool u's frame (least
 squares over the validation poses; an ideal teach, plus `tcp_noise`), not
-its orientation. Lengths in m.
+its orientation.
+
+Measured at a used tool u, the measurements see the chain whose tool is u
+(`tolerance.tools.tool_model`) with errors δ' = δ'(δ, δ_u): A is that chain's
+stack, Σ' = M·Σ·Mᵀ + Σ_u its prior (M = ∂δ'/∂δ), the completion is made
+there and mapped back to δ; u's own mount is seen (identified into the
+chain's tool transform), the other tools' are not. Lengths in m.
 """
 from __future__ import annotations
 
@@ -28,7 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from tolerance.sampling import Stream, block_rng
-from tolerance.tools import mount_deltas, mount_of
+from tolerance.tools import (from_tool_deltas, measured_map, measured_prior, measured_tool,
+                             mount_deltas, mount_of, tool_deltas, tool_model)
 from tolerance.transforms import error_transform
 
 from .identify import tool_poses
@@ -64,6 +72,50 @@ def complete(deltas_hat, A, cov, mean) -> np.ndarray:
     return mean + (np.atleast_2d(deltas_hat) - mean) @ P.T
 
 
+def measured_chain(design):
+    """(chain, u): the model the robot is measured on — the design's, or
+    the chain whose tool is the measured used tool u (then u, else None)."""
+    u = measured_tool(design)
+    return (design.model if u is None else tool_model(design.model, u)), u
+
+
+def measured_stack(design, q, measure: str = "position") -> np.ndarray:
+    """`measurement_stack` at the measured point in the chain's own errors δ
+    (the measured chain's stack times M = ∂δ'/∂δ)."""
+    chain, u = measured_chain(design)
+    A = measurement_stack(chain, q, measure)
+    return A if u is None else A @ measured_map(A.shape[1], u)
+
+
+def completed_estimate(design, deltas_hat, q, measure: str = "position") -> np.ndarray:
+    """δ̂* of each robot (R, n_params) from its estimate δ̂ (chain errors):
+    completed on the measured chain, with its stack and prior (Σ', μ'), and
+    mapped back — so that it is the same whichever frame describes the
+    measured point."""
+    chain, u = measured_chain(design)
+    A = measurement_stack(chain, q, measure)
+    cov, mean = measured_prior(design, mean=True)
+    if u is None:
+        return complete(deltas_hat, A, cov, mean)
+    return from_tool_deltas(complete(tool_deltas(deltas_hat, u), A, cov, mean), u)
+
+
+def measured_transfer(design, q_measured, q_validation, **kw):
+    """`calibration.transfer.calibration_transfer` at the measured point, per
+    unit chain error δ (its before/after columns times M at a measured used
+    tool; the identification's prior the measured chain's)."""
+    import dataclasses
+    from .transfer import calibration_transfer
+    chain, u = measured_chain(design)
+    kw.setdefault("tolerance_cov", design.tolerances.delta_cov)
+    if u is None:
+        return calibration_transfer(chain, q_measured, q_validation, **kw)
+    kw["tolerance_cov"] = measured_prior(design, kw["tolerance_cov"])
+    tr = calibration_transfer(chain, q_measured, q_validation, **kw)
+    M = measured_map(chain.n_params, u)
+    return dataclasses.replace(tr, before=tr.before @ M, after=tr.after @ M)
+
+
 def teach(e, R_u, noise=None):
     """Remove from e (…, V, 3) the part constant in the tool frame R_u
     (…, V, 3, 3): c = mean_v R_vᵀ e_v (least squares, R_v orthonormal),
@@ -96,9 +148,7 @@ def tool_errors_after(design, prepared, main=None, *, scale_mounts=None) -> dict
     main = prepared.main if main is None else main
     model, tools = design.model, design.tools
     R = main.deltas_true.shape[0]
-    tol = design.tolerances
-    A = measurement_stack(model, prepared.q, case.measure)
-    hat = complete(main.deltas_hat, A, tol.delta_cov, tol.delta_mean)
+    hat = completed_estimate(design, main.deltas_hat, prepared.q, case.measure)
     mounts = mount_deltas(design.tool_mounts, seed=sim.seed, start=0, stop=R)
     if scale_mounts is not None:
         mounts = mounts * scale_mounts
@@ -158,38 +208,52 @@ class ToolTransfer:
 
 
 def tool_transfer(design, q_measured, q_validation, measure: str = "position") -> ToolTransfer:
-    """`ToolTransfer` of the design's used tools (module docstring)."""
+    """`ToolTransfer` of the design's used tools (module docstring). Measured
+    at a used tool u, the stack is u's chain's (δ' = M·δ + δ_u), the
+    completion Π' is made there; tool v's prediction columns per unit δ' are
+    J_v·M⁻¹, and u's own mount is seen: its rows A'·S (S puts δ_u on the
+    last six) are estimated as any error is."""
     model, tol, tools = design.model, design.tolerances, design.tools
     mounts = design.tool_mounts
+    chain, u = measured_chain(design)
+    n = model.n_params
     C = tol.coefficient_matrix                                         # (K, n_params)
     K = tol.n_inputs
     Km = 0 if mounts is None else mounts.n_inputs
-    A = measurement_stack(model, q_measured, measure)
-    P = completion(A, tol.delta_cov)
-    Jm = model.error_jacobian(np.asarray(q_measured, dtype=float), pose=True)
-    eff_meas = np.abs(A @ C.T).max(axis=0) if K else np.zeros(0)
-    scale = max(float(eff_meas.max()) if K else 0.0, 1e-300)
-    invisible = np.r_[eff_meas <= INVISIBLE_RTOL * scale, np.ones(Km, bool)]
-    rot = np.abs(Jm[:, 3:].reshape(-1, model.n_params) @ C.T).max(axis=0) if K else np.zeros(0)
-    rot_scale = max(float(rot.max()) if K else 0.0, 1e-300)
-    orient = np.r_[rot > INVISIBLE_RTOL * rot_scale, np.zeros(Km, bool)]
+    M = measured_map(n, u)
+    Mi = np.linalg.inv(M)
+    # every input's direction in δ' (K + Km, n_params): the chain's through M,
+    # the measured tool's mount straight onto the last six, the others' nowhere
+    Cq = C @ M.T
+    Cm_u = np.zeros((Km, n))
+    if Km and u is not None:
+        Cm_u[:, -6:] = mounts.coefficient_matrix[:, 6 * u.index:6 * u.index + 6]
+    D = np.concatenate([Cq, Cm_u]) if K + Km else np.zeros((0, n))
+    A = measurement_stack(chain, q_measured, measure)
+    P = completion(A, measured_prior(design))
+    Jm = chain.error_jacobian(np.asarray(q_measured, dtype=float), pose=True)
+    eff_meas = np.abs(A @ D.T).max(axis=0) if K + Km else np.zeros(0)
+    scale = max(float(eff_meas[:K].max()) if K else 0.0, 1e-300)
+    invisible = eff_meas <= INVISIBLE_RTOL * scale
+    rot = np.abs(Jm[:, 3:].reshape(-1, n) @ D.T).max(axis=0) if K + Km else np.zeros(0)
+    rot_scale = max(float(rot[:K].max()) if K else 0.0, 1e-300)
+    orient = rot > INVISIBLE_RTOL * rot_scale
     qv = np.asarray(q_validation, dtype=float)
     J = model.error_jacobian(qv, pose=True)                           # (V, 6, n_params)
     T0 = model.tool_pose(qv)                                          # (V, 4, 4)
     before, after = {}, {}
     for t in tools:
-        r = T0[:, :3, :3] @ t.offset                                  # measured point → tool u
+        r = T0[:, :3, :3] @ t.offset                                  # robot.tool frame → tool t
         Ju = J[:, :3] - np.cross(r[:, :, None], J[:, 3:], axisa=1, axisb=1, axisc=1)
-        Ru = T0[:, :3, :3] @ t.T_rel[:3, :3]                          # tool u's frame
+        Ru = T0[:, :3, :3] @ t.T_rel[:3, :3]                          # tool t's frame
         Mu = np.zeros((qv.shape[0], 3, Km))
         if Km:
             Cm = mounts.coefficient_matrix[:, 6 * t.index:6 * t.index + 6]   # (Km, 6)
-            Mu = np.einsum("vij,kj->vik", Ru, Cm[:, 3:])              # translations in tool u's frame
+            Mu = np.einsum("vij,kj->vik", Ru, Cm[:, 3:])              # translations in tool t's frame
         b = np.concatenate([np.einsum("vip,kp->vik", Ju, C), Mu], axis=2)
-        a = np.concatenate([np.einsum("vip,kp->vik", Ju @ (np.eye(model.n_params) - P), C), Mu],
-                           axis=2)
+        a = b - np.einsum("vip,kp->vik", Ju @ Mi @ P, D)              # less the prediction
         if t.tcp_calibration == "position":
-            c = np.einsum("vji,vjk->ik", Ru, a) / qv.shape[0]          # constant in tool u's frame
+            c = np.einsum("vji,vjk->ik", Ru, a) / qv.shape[0]          # constant in tool t's frame
             a = a - np.einsum("vij,jk->vik", Ru, c)
         before[t.name], after[t.name] = b, a
     m2 = np.r_[tol.input_mean ** 2 + tol.input_sigma ** 2,

@@ -167,7 +167,7 @@ class AnalysisResult:
         block.update({"yield": y.value, "yield_ci": [y.low, y.high],
                       **yield_judgement(k, worst.size, acc.yield_required),
                       "judged_on": "every used tool: " + ", ".join(self.tool_metrics),
-                      "figures_of": "the measured point (robot.tool)"})
+                      "figures_of": "robot.tool"})
 
 
 def population_block(per_robot, metric, accuracy, yield_required) -> dict:

@@ -651,8 +651,7 @@ def judged_on_tools(block: dict, per_robot, limit, required, looks, names) -> di
     y = wilson_interval(k, n)
     block.update({"yield": y.value, "yield_ci": [y.low, y.high],
                   **yield_judgement(k, n, required, looks=looks),
-                  "judged_on": "every used tool: " + ", ".join(names),
-                  "figures_of": "the measured point (robot.tool)"})
+                  "judged_on": "every used tool: " + ", ".join(names)})
     return block
 
 
@@ -664,6 +663,10 @@ def after_block(design, prepared, errors) -> dict:
     req = spec.yield_required if promise else None
     looks = getattr(prepared, "looks", 1)
     out = accuracy_block(prepared.main.error_after, spec.metric, promise, req, looks=looks)
+    u = getattr(prepared.sim, "measured", None)
+    out["measured_point"] = "robot.tool" if u is None else f"tools.{u.name}"
+    if isinstance(errors, Judged):
+        out["figures_of"] = f"the measured point ({out['measured_point']})"
     if isinstance(errors, Judged):
         out["per_tool"] = {u: accuracy_block(e, spec.metric, promise, req, looks=looks)
                            for u, e in errors.per_tool.items()}
@@ -759,7 +762,7 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
         calibrated (shared with the calibration block).
     """
     from calibration.studies import prepare_calibration
-    from calibration.transfer import calibration_transfer
+    from calibration.tools import measured_transfer
     from .allocation import allocate
 
     say = progress or (lambda _: None)
@@ -771,8 +774,8 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
     kw = sim.compliance_arguments(case, q)
     if kw:
         kw["compliance_torques_validation"] = sim._torques(val)
-    transfer = calibration_transfer(
-        design.model, q, val, measure=case.measure, noise_position=case.noise_position,
+    transfer = measured_transfer(                 # at the measured point, per unit δ
+        design, q, val, measure=case.measure, noise_position=case.noise_position,
         noise_orientation=case.noise_orientation if case.measure == "pose" else None,
         tolerance_cov=tol.delta_cov, **kw)
     study = _Study(design, prepared, input_effects(tol, transfer), transfer, forward, say)
@@ -814,6 +817,7 @@ def inverse_mode(design, *, seed: Optional[int] = None, robots: Optional[int] = 
                 "loosen_factor": LOOSEN_FACTOR,
                 "first_order": "calibration.transfer (linearised identification)",
                 "spec_applies_to": study.applies_to,
+                "measured_point": after["measured_point"],
                 "growth": getattr(prepared, "growth", None),
                 "identifiable": transfer.n_identifiable, "fitted": transfer.n_fitted}
     bought = None

@@ -165,6 +165,15 @@ class FactorStudy:
             np.linalg.solve(T_ib, sim.instrument_true())
         self.R_ib = T_ib[:3, :3]
         self.deltas = prepared.main.deltas_true[:self.R]             # (R, n_params)
+        # the measured point: robot.tool, or the used tool u it is measured at; the
+        # estimator lives on the measured chain (errors δ' = δ'(δ, δ_u), M = ∂δ'/∂δ)
+        from calibration.tools import measured_chain
+        from .tools import measured_map, measured_prior
+        self.chain, self.u = measured_chain(design)
+        self.M = measured_map(design.model.n_params, self.u)
+        self.Mi = np.linalg.inv(self.M)
+        self.cov_u, self.mean_u = measured_prior(design, mean=True)
+        self.deltas_u = sim.measured_deltas(self.deltas, 0, self.R)   # what is measured
         self.tools = tuple(getattr(design, "tools", ()) or ())
         self.keys = [None] + [t.name for t in self.tools]
         self._sides, self._est = {}, {}
@@ -219,13 +228,20 @@ class FactorStudy:
                           (pu @ D[:3, :3].T + D[:3, 3] - pu)[None].repeat(R, 0),
                           tol_v, P_geo, Pc, err, taught)
 
-        P0 = self.transfer.before
-        tol0 = np.einsum("vip,rp->rvi", P0, self.deltas)
+        # the measured point's prediction columns per unit δ' (the estimator's unknowns)
+        P0 = self.transfer.before if self.u is None else self.transfer.before @ self.Mi
+        tol0 = np.einsum("vip,rp->rvi", P0, self.deltas_u)
+        r0 = np.zeros_like(p0) if self.u is None else T0[:, :3, :3] @ self.u.offset
         if kept is not None:
-            self.points = {None: point(np.zeros_like(p0), P0, tol0, None, kept[:R])}
+            self.points = {None: point(r0, P0, tol0, None, kept[:R])}
         else:
-            pred = tool_poses(model, q_val, main.deltas_hat[:R])[1]
-            self.points = {None: point(np.zeros_like(p0), P0, tol0, T_true[..., :3, 3], pred)}
+            from .tools import tool_deltas
+            hat = main.deltas_hat[:R] if self.u is None else tool_deltas(main.deltas_hat[:R], self.u)
+            pred = tool_poses(self.chain, q_val, hat)[1]
+            truth = T_true[..., :3, 3] if self.u is None else sim._mounted(
+                self.chain, st.q_link, None if not np.any(st.tilt) else st.tilt,
+                self.deltas_u)[..., :3, 3]
+            self.points = {None: point(r0, P0, tol0, truth, pred)}
         if self.tools:
             self._tool_points(point, T0, T_true, q_val)
         # the linear sum of the design's own estimator; what it misses is n_r
@@ -239,12 +255,11 @@ class FactorStudy:
         with its own mount, predicted by the calibrated model completed with
         the Σ-weighted representative (`calibration.tools`), taught or not."""
         from calibration.identify import tool_poses
-        from calibration.tools import completion, measurement_stack, teach, teach_noise
+        from calibration.tools import completed_estimate, teach, teach_noise
         from .tools import mount_deltas, mount_of
         from .transforms import error_transform
-        model, tol, R, sim = self.model, self.design.tolerances, self.R, self.sim
-        Pi = completion(measurement_stack(model, self.q, self.case.measure), tol.delta_cov)
-        hat = tol.delta_mean + (self.p.main.deltas_hat[:R] - tol.delta_mean) @ Pi.T
+        model, R, sim = self.model, self.R, self.sim
+        hat = completed_estimate(self.design, self.p.main.deltas_hat[:R], self.q, self.case.measure)
         R_hat, p_hat = tool_poses(model, q_val, hat)
         J = model.error_jacobian(self.val, pose=True)                  # (V, 6, n_params)
         mounts = mount_deltas(self.design.tool_mounts, seed=sim.seed, start=0, stop=R)
@@ -253,6 +268,7 @@ class FactorStudy:
         for t in self.tools:
             r = T0[:, :3, :3] @ t.offset
             Ju = _offset_jacobian(J, r)
+            Pu = Ju if self.u is None else Ju @ self.Mi                # per unit δ'
             Ru = T0[:, :3, :3] @ t.T_rel[:3, :3]
             m = mount_of(mounts, t)                                    # (R, 6)
             tol_v = (np.einsum("vip,rp->rvi", Ju, self.deltas)
@@ -264,11 +280,11 @@ class FactorStudy:
                 taught = Ru
                 n = None if noise is None or t.tcp_noise <= 0 else \
                     noise[:, t.index] * t.tcp_noise
-                pt = point(r, Ju, tol_v, truth, pred, taught)
+                pt = point(r, Pu, tol_v, truth, pred, taught)
                 e = teach(pt.sim, R_hat @ t.T_rel[:3, :3], n)
                 self.points[t.name] = dataclasses.replace(pt, sim=e, completed=True)
             else:
-                self.points[t.name] = dataclasses.replace(point(r, Ju, tol_v, truth, pred),
+                self.points[t.name] = dataclasses.replace(point(r, Pu, tol_v, truth, pred),
                                                           completed=True)
 
     def _side(self, q):
@@ -276,7 +292,7 @@ class FactorStudy:
         key = q.tobytes()
         if key in self._sides:
             return self._sides[key]
-        model, R, m = self.model, self.R, q.shape[0]
+        model, R, m = self.chain, self.R, q.shape[0]       # at the measured point
         J6 = _joint_jacobian6(model, q)
         p0 = model.tool_position(q)
         k = len(self.drives)
@@ -327,12 +343,11 @@ class FactorStudy:
         if ident:
             kw = dict(compliance_torques=self.sim._torques(q),
                       compliance_joints=self.sim.drive_joints)
-        est = linear_estimator(self.model, q, measure=measure, noise_position=sp,
-                               noise_orientation=so,
-                               tolerance_cov=self.design.tolerances.delta_cov, **kw)
+        est = linear_estimator(self.chain, q, measure=measure, noise_position=sp,
+                               noise_orientation=so, tolerance_cov=self.cov_u, **kw)
         k = est.n_params
         out = (est.E, est.A[:, :k] * est.D[:k], est.problem.w, ident,
-               self._completion(measurement_stack(self.model, q, measure)))
+               self._completion(measurement_stack(self.chain, q, measure)))
         self._est[settings] = out
         return out
 
@@ -341,7 +356,7 @@ class FactorStudy:
         if not self.tools:
             return None
         from calibration.tools import completion
-        return completion(A, self.design.tolerances.delta_cov)
+        return completion(A, self.cov_u)
 
     def _theta(self, estimator, side, scales, *, only=None, noise=None):
         """Each robot's first-order estimate (R, n_unknowns) from its sources
@@ -360,7 +375,7 @@ class FactorStudy:
             y[...] += a * meas[..., :rows] * w
 
         if only in (None, "tolerances"):
-            y += (self.deltas @ Ad.T).reshape(R, -1, rows)
+            y += (self.deltas_u @ Ad.T).reshape(R, -1, rows)
         for i, j in enumerate(self.drives):
             add(f"drive:{j}", side.drives[..., i], scales.get(f"drive:{j}", 1.0))
         add("encoder", side.encoder, scales.get("encoder", 1.0))
@@ -380,7 +395,7 @@ class FactorStudy:
         ident, Pi = estimator[3], estimator[4]
         P, const = pt.P_geo, None
         if pt.completed:
-            mu = self.design.tolerances.delta_mean
+            mu = self.mean_u
             P = pt.P_geo @ Pi
             const = pt.P_geo @ (mu - Pi @ mu)
         if ident:
@@ -431,12 +446,18 @@ class FactorStudy:
         E, Ad = est[:2]
         pt = self.points[key]
         P, _ = self._prediction(key, est)
-        T = pt.P_geo - np.einsum("vin,np->vip", P, E @ Ad)         # J − P·(θ̂ per unit δ)
+        T = pt.P_geo - np.einsum("vin,np->vip", P, E @ Ad)         # J − P·(θ̂ per unit δ')
+        Tu = T
+        if self.u is not None:
+            T = T @ self.M                                          # per unit δ
         if key is None:
             return T, None
         t = next(t for t in self.tools if t.name == key)
         M = np.zeros(T.shape[:2] + (6,))
-        M[..., 3:] = self.model.tool_pose(self.val)[:, :3, :3] @ t.T_rel[:3, :3]
+        if self.u is not None and t.name == self.u.name:
+            M = Tu[..., -6:].copy()          # the measured tool's mount: seen, as δ'_n is
+        else:
+            M[..., 3:] = self.model.tool_pose(self.val)[:, :3, :3] @ t.T_rel[:3, :3]
         if pt.taught is not None:
             T = np.moveaxis(pt.teach(np.moveaxis(T, -1, 0)), 0, -1)
             M = np.moveaxis(pt.teach(np.moveaxis(M, -1, 0)), 0, -1)
@@ -575,7 +596,7 @@ class FactorStudy:
         if key in self._sides:
             return self._sides[key]
         side, q, R = self._side(self.q), self.q, self.R
-        Rt = self.model.tool_pose(q)[:, :3, :3]
+        Rt = self.chain.tool_pose(q)[:, :3, :3]                   # about the measured point
         r = np.einsum("mij,kj->mki", Rt, self._targets(K))          # (m, K, 3)
 
         def at(x):                                                   # (…, m, 6[, k]) → (…, m, 3K[, k])
@@ -605,12 +626,12 @@ class FactorStudy:
             return self._est[key]
         from calibration.identify import _subspace
         from calibration.transfer import linear_estimator
-        c, q, model, sim = self.case, self.q, self.model, self.sim
+        c, q, model, sim = self.case, self.q, self.chain, self.sim
         ident = bool(c.identify_compliance and sim.drive_joints)
         kw = dict(compliance_torques=sim._torques(q), compliance_joints=sim.drive_joints) \
             if ident else {}
         base = linear_estimator(model, q, measure="position", noise_position=c.noise_position,
-                                tolerance_cov=self.design.tolerances.delta_cov, **kw)
+                                tolerance_cov=self.cov_u, **kw)
         pm = base.problem
         Rt = model.tool_pose(q)[:, :3, :3]
         r = np.einsum("mij,kj->mki", Rt, self._targets(K))
@@ -624,7 +645,7 @@ class FactorStudy:
                 for k in range(K)]
         A_si = np.stack(rows, axis=1).reshape(-1, J.shape[-1]) / c.noise_position
         A = A_si / pm.D                                                  # scaled: x = D·θ
-        sub = _subspace(pm, A, self.design.tolerances.delta_cov, 1e-8)
+        sub = _subspace(pm, A, self.cov_u, 1e-8)
         Vf = sub.fit
         if Vf.shape[1]:
             Q, Rb = np.linalg.qr(A @ Vf)
@@ -867,6 +888,7 @@ def what_to_buy(design, prepared, transfer, *, confirm: int = CONFIRM_TOP,
         alternatives.insert(0, {"factor": "as_designed",
                                 "change": f"as designed ({st.case.measure} of the measured "
                                           f"point)", **base, "change_rms_pct": 0.0})
+    mp = "robot.tool" if st.u is None else f"tools.{st.u.name}"
     settings = {"robots": st.R, "base": base, "confirmed": len(confirmed),
                 "confirmation": f"robots 0 … {n - 1} simulated with the change (Simulator.run); "
                                 f"change_rms_pct against the same robots as designed, "
@@ -875,11 +897,12 @@ def what_to_buy(design, prepared, transfer, *, confirm: int = CONFIRM_TOP,
                           f"{spec.yield_required:.4g} quantile of {st.R} robots",
                 "method": "first-order recombination of each robot's sources "
                           "(calibration.transfer.linear_estimator), same robots",
-                "judged_at": "the measured point (robot.tool)" if not st.tools else
+                "judged_at": f"the measured point ({mp})" if not st.tools else
                              "every used tool (a robot passes only if every one passes): "
                              + ", ".join(t.name for t in st.tools) + "; after_rms_mm, "
-                             "after_p95_mm and change_rms_pct are the measured point's, "
-                             "per_tool each tool's"}
+                             f"after_p95_mm and change_rms_pct are the measured point's ({mp}), "
+                             "per_tool each tool's",
+                "measured_point": mp}
     if any(v.targets for v in st.variants()):
         settings["flange_targets"] = (f"targets {TARGET_SPACING * 1e3:g} mm apart on the "
                                       f"measured frame, each measured in position with the "

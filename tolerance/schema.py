@@ -635,7 +635,7 @@ class CalibrationBlock(_Model):
     validation_poses: Count = 1000
     robots: Count = 1000
     max_robots: Count = 4096       # cap of the growing calibrated population
-    tool: Name = "tool"             # the measured point: robot.tool (checked in _build)
+    tool: Name = "tool"             # the measured point: robot.tool or a used tool (checked in _build)
 
     @model_validator(mode="after")
     def _orientation_noise_for_pose(self):
@@ -789,6 +789,7 @@ class Calibration:
     validation_poses: int
     robots: int
     max_robots: int = 4096                 # the population grows up to it (decisions.grow)
+    tool: str = "tool"                     # the measured point: robot.tool, or a robot.tools name
 
 
 def _standard_gravity():
@@ -1379,19 +1380,13 @@ def _build_masses(robot: Robot, model) -> tuple:
 
 
 def _check_measured_tool(name, robot: Robot, err) -> None:
-    """calibration.tool: the measured point is robot.tool ('tool'). A used
-    tool's name is understood but not simulated (the calibration measures
-    robot.tool): said so, as is an unknown name."""
-    if name == "tool":
+    """calibration.tool: the measured point is robot.tool ('tool') or one of
+    robot.tools (a tracker target or probe the robot is measured at); any
+    other name is an error."""
+    if name == "tool" or name in robot.tools:
         return
-    where = ("calibration", "tool")
-    if name in robot.tools:
-        err.add(where, f"measuring at a used tool ({name!r}) is not simulated yet: the "
-                       f"calibration measures robot.tool; give the measured point as "
-                       f"robot.tool and {name!r} under robot.tools, or leave calibration.tool "
-                       f"at 'tool'")
-    else:
-        err.add(where, _unknown("measured point", name, ["tool"]))
+    err.add(("calibration", "tool"), _unknown("measured point", name,
+                                              ["tool"] + list(robot.tools)))
 
 
 def _build_calibration(cal: CalibrationBlock, model, err) -> Calibration:
@@ -1406,7 +1401,8 @@ def _build_calibration(cal: CalibrationBlock, model, err) -> Calibration:
         candidates=cal.poses.candidates,
         limits=_narrowed_limits(model, cal.limits, ("calibration", "limits"), err),
         identify_compliance=cal.identify_compliance,
-        validation_poses=cal.validation_poses, robots=cal.robots, max_robots=cal.max_robots)
+        validation_poses=cal.validation_poses, robots=cal.robots, max_robots=cal.max_robots,
+        tool=cal.tool)
 
 
 def _build_analysis(an: AnalysisBlock, workspace: Optional[WorkspaceBlock], err) -> Analysis:

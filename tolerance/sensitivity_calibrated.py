@@ -197,13 +197,13 @@ def after_calibration_sensitivity(design, prepared, transfer, *, n: Optional[int
 
 def design_transfer(design, prepared):
     """`calibration.transfer` of the design's calibration case (as the inverse mode builds it)."""
-    from calibration.transfer import calibration_transfer
+    from calibration.tools import measured_transfer
     sim, case, q, val = prepared.sim, prepared.case, prepared.q, prepared.validation
     kw = sim.compliance_arguments(case, q)
     if kw:
         kw["compliance_torques_validation"] = sim._torques(val)
-    return calibration_transfer(
-        design.model, q, val, measure=case.measure, noise_position=case.noise_position,
+    return measured_transfer(
+        design, q, val, measure=case.measure, noise_position=case.noise_position,
         noise_orientation=case.noise_orientation if case.measure == "pose" else None,
         tolerance_cov=design.tolerances.delta_cov, **kw)
 

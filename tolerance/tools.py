@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -75,6 +76,63 @@ def tool_deltas(deltas, tool: UsedTool, mount=None) -> np.ndarray:
         M = M @ error_transform(np.atleast_2d(mount))
     d[:, -6:] = error_parameters(M)
     return d
+
+
+def from_tool_deltas(deltas_u, tool: UsedTool) -> np.ndarray:
+    """The inverse of `tool_deltas` without a mount: the chain's own errors δ
+    of a `tool_model` estimate δ' (S, n_params), the last six replaced by
+    E⁻¹(T_rel·E(δ'_n)·T_rel⁻¹) — what an identification at tool u says of
+    the chain's tool transform (its mount error included)."""
+    d = np.array(np.atleast_2d(deltas_u), dtype=float, copy=True)
+    d[:, -6:] = error_parameters(tool.T_rel @ error_transform(d[:, -6:]) @ inverse(tool.T_rel))
+    return d
+
+
+def measured_map(n_params: int, tool: Optional[UsedTool]) -> np.ndarray:
+    """M = ∂δ'/∂δ at δ = 0 (n_params, n_params): identity but for the last
+    six, the adjoint of T_rel⁻¹ — for X⁻¹·E(δ)·X with X = (R, p): ω' = Rᵀω,
+    t' = Rᵀ(t − p × ω). Identity without a measured used tool."""
+    M = np.eye(n_params)
+    if tool is None:
+        return M
+    R, p = tool.T_rel[:3, :3], tool.T_rel[:3, 3]
+    px = np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+    M[-6:-3, -6:-3] = R.T
+    M[-3:, -6:-3] = -R.T @ px
+    M[-3:, -3:] = R.T
+    return M
+
+
+def measured_tool(design) -> Optional[UsedTool]:
+    """The used tool the robot is measured at (`calibration.tool` naming one
+    of `robot.tools`), or None: the measured point is robot.tool."""
+    cal = getattr(design, "calibration", None)
+    name = getattr(cal, "tool", "tool") if cal is not None else "tool"
+    return next((t for t in getattr(design, "tools", ()) or () if t.name == name), None)
+
+
+def measured_prior(design, cov=None, *, mean: bool = False):
+    """The prior of the measured chain's errors δ' (`tool_model` at the
+    measured tool u): Σ' = M·Σ·Mᵀ + Σ_u on the last six (u's own mount, which
+    the measurement sees), μ' = δ'(μ, μ_u). cov: Σ_δ (default the design's).
+    Returns Σ', or (Σ', μ') with mean=True; the design's own without u."""
+    tol = design.tolerances
+    cov = tol.delta_cov if cov is None else np.asarray(cov, dtype=float)
+    u = measured_tool(design)
+    if u is None:
+        return (cov, tol.delta_mean) if mean else cov
+    M = measured_map(cov.shape[0], u)
+    out = M @ cov @ M.T
+    out = 0.5 * (out + out.T)                  # symmetric to the bit, as Σ is
+    mounts = design.tool_mounts
+    mu_m = None
+    if mounts is not None and mounts.n_inputs:
+        k = slice(6 * u.index, 6 * u.index + 6)
+        out[-6:, -6:] += mounts.delta_cov[k, k]
+        mu_m = mounts.delta_mean[k][None]
+    if not mean:
+        return out
+    return out, tool_deltas(tol.delta_mean[None], u, mu_m)[0]
 
 
 def mount_deltas(tool_mounts, *, seed: int, start: int, stop: int) -> np.ndarray:

@@ -501,7 +501,7 @@ def test_limits_reaching_past_the_joint_limits_are_cut_to_them(tmp_path):
 
 
 @pytest.mark.parametrize("name,says", [
-    ("side", "measuring at a used tool ('side') is not simulated yet"),
+    ("sid", "unknown measured point 'sid'; did you mean 'side'?"),
     ("tol", "unknown measured point 'tol'; did you mean 'tool'?")])
 def test_calibration_tool_names_the_measured_point_or_says_why_not(tmp_path, name, says):
     text = MINIMAL.replace(
@@ -509,5 +509,7 @@ def test_calibration_tool_names_the_measured_point_or_says_why_not(tmp_path, nam
         "calibration:\n  noise: {position: 0.01 mm}\n  tool: " + name + "\n")
     ln, msg = by_path(errors_of(write(tmp_path, text)))["calibration.tool"]
     assert ln == line(text, "  tool: " + name) and says in msg
-    ok = load_design(write(tmp_path, text.replace("  tool: " + name, "  tool: tool"), "ok.yaml"))
-    assert ok.calibration is not None and [t.name for t in ok.tools] == ["side"]
+    for measured in ("tool", "side"):        # robot.tool, or a used tool
+        ok = load_design(write(tmp_path, text.replace("  tool: " + name, "  tool: " + measured),
+                               "ok.yaml"))
+        assert ok.calibration.tool == measured and [t.name for t in ok.tools] == ["side"]

@@ -164,7 +164,8 @@ def print_calibration(result: dict) -> None:
     s = c["settings"]
     out.print(f"[bold]{result['design']['name']}[/bold] — simulated calibration: {s['robots']} robots, "
               f"{s['measurements']} {s['measure']} measurements ({s['pose_selection']}, {s['index']}), "
-              f"noise σ {s['noise_position_mm']:g} mm, validated on {s['validation_poses']} "
+              f"noise σ {s['noise_position_mm']:g} mm, measured at "
+              f"{s.get('measured_point', 'robot.tool')}, validated on {s['validation_poses']} "
               f"configurations over the workspace")
     out.print(f"identifiable parameters: {c['parameters_identifiable']} of {c['parameters_total']} "
               f"(literature count {c['literature_count']}); condition number "
