@@ -269,13 +269,17 @@ class _Problem:
     """Measurements in the base frame, weights and scaling of one identification."""
 
     def __init__(self, model, q, *, measure, noise_position, noise_orientation, scale_length,
-                 tau, joints, extra_columns=None, extra_scale=None):
+                 tau, joints, extra_columns=None, extra_scale=None, targets=None):
         self.model = model
         self.q = q
         self.m = q.shape[0]
         self.measure = measure
         self.pose = measure == "pose"
-        self.rows = 6 if self.pose else 3
+        # K targets on the tool frame (K, 3) [m], each measured in position: 3K rows a pose
+        self.targets = None if targets is None else np.asarray(targets, dtype=float).reshape(-1, 3)
+        if self.targets is not None and (self.pose or extra_columns is not None):
+            raise ValueError("targets are measured in position, without extra columns")
+        self.rows = 6 if self.pose else 3 if self.targets is None else 3 * len(self.targets)
         self.L = float(scale_length) if scale_length is not None else model.characteristic_length()
         self.noise_position = noise_position
         self.noise_orientation = (noise_orientation if noise_orientation is not None
@@ -299,6 +303,8 @@ class _Problem:
         self.n = model.n_params + self.k_c + self.k_e
         self.D = _column_scale(model, self.L, tau, joints, extra_scale if self.k_e else None)
         self.w = _row_weight(measure, self.noise_position, self.noise_orientation)
+        if self.targets is not None:
+            self.w = np.tile(self.w, len(self.targets))
         self.names = _names(model, joints, self.k_e)
 
     # -- pieces of θ ---------------------------------------------------------
@@ -331,6 +337,8 @@ class _Problem:
         delta, c, e = self.split(theta)
         S = theta.shape[0]
         qe = self.q_eff(c)
+        if self.targets is not None:
+            return self._evaluate_targets(delta, qe, meas_p, jacobian)
         if not jacobian and not self.pose and not self.k_c:
             p = self.model.positions(self.q, delta)                          # (S, m, 3)
             r = (meas_p - p) * self.w[:3]
@@ -363,8 +371,34 @@ class _Problem:
         A = (J * self.w[:, None]) / self.D
         return r, A.reshape(S, self.m * self.rows, self.n)
 
+    def _evaluate_targets(self, delta, qe, meas_p, jacobian):
+        """`evaluate` with K targets t_k on the tool frame: p_k = p + R·t_k,
+        ∂p_k/∂θ = J_p − (R·t_k) × J_ω; meas_p (S, m, K, 3)."""
+        S, K = delta.shape[0], len(self.targets)
+        Rt, pt, Jd, Jq = _chain(self.model, qe, delta, pose=True, joint=self.k_c > 0)
+        r_k = np.einsum("smij,kj->smki", Rt, self.targets)                  # (S, m, K, 3)
+        res = (meas_p - (pt[:, :, None] + r_k)).reshape(S, self.m, self.rows) * self.w
+        r = res.reshape(S, -1)
+        if not jacobian:
+            return r, None
+
+        def at(J):                                   # (S, m, 6, k) → (S, m, 3K, k)
+            out = J[:, :, None, :3] - np.cross(r_k[..., None], J[:, :, None, 3:],
+                                                axisa=-2, axisb=-2, axisc=-2)
+            return out.reshape(S, self.m, self.rows, J.shape[-1])
+
+        parts = [at(Jd)]
+        if self.k_c:
+            parts.append(at(Jq[..., self.joints] * -self.tau[None, :, None, :]))
+        J = np.concatenate(parts, -1) if len(parts) > 1 else parts[0]
+        A = (J * self.w[:, None]) / self.D
+        return r, A.reshape(S, self.m * self.rows, self.n)
+
     def rms(self, r):
         """RMS position [m] (and orientation [rad]) error per robot from whitened r."""
+        if self.targets is not None:
+            res = r.reshape(r.shape[0], -1, 3) / self.w[:3]
+            return {"position": np.sqrt(np.mean(np.sum(res ** 2, -1), -1))}
         res = r.reshape(r.shape[0], self.m, self.rows) / self.w
         out = {"position": np.sqrt(np.mean(np.sum(res[..., :3] ** 2, -1), -1))}
         if self.pose:
@@ -999,7 +1033,7 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
                         compliance_torques=None, compliance_joints=None,
                         T_instrument_base=None, scale_length=None, max_iter=30, tol=1e-12,
                         rank_rtol=1e-8, gn_steps=2,
-                        chunk=128) -> PopulationIdentification:
+                        chunk=128, targets=None) -> PopulationIdentification:
     """Identify R robots measured at the same configurations.
 
     One factorisation of the nominal scaled stack restricted to the
@@ -1019,6 +1053,8 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
     Parameters as :func:`identify`; measured_positions (R, m, 3) [m],
     measured_rotations (R, m, 3, 3); compliance torques are the model's,
     shared by the robots (m, k). ``chunk`` robots are evaluated at once.
+    ``targets`` (K, 3) [m]: K points on the tool frame measured in position
+    at every configuration, measured_positions then (R, m, K, 3).
 
     Returns
     -------
@@ -1029,12 +1065,24 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
     if int(gn_steps) < 0 or int(max_iter) < 1 or int(chunk) < 1:
         raise ValueError(f"need gn_steps ≥ 0, max_iter ≥ 1 and chunk ≥ 1, got "
                          f"{gn_steps}, {max_iter}, {chunk}")
-    q, meas_p, meas_R = _prepare(model, q, measured_positions, measured_rotations,
-                                 T_instrument_base, batch=True)
+    if targets is None:
+        q, meas_p, meas_R = _prepare(model, q, measured_positions, measured_rotations,
+                                     T_instrument_base, batch=True)
+    else:                            # every target's rows checked and moved as one pose's
+        K = np.asarray(targets).reshape(-1, 3).shape[0]
+        p = np.asarray(measured_positions, dtype=float)
+        if p.ndim != 4 or p.shape[2:] != (K, 3) or measured_rotations is not None:
+            raise ValueError(f"with {K} targets measured_positions must have shape "
+                             f"(R, m, {K}, 3) and no rotations, got {p.shape}")
+        q0 = check_configurations(model, q, "q", "m")
+        _, meas_p, meas_R = _prepare(model, np.repeat(q0, K, axis=0),
+                                     p.reshape(p.shape[0], -1, 3), None, T_instrument_base,
+                                     batch=True)
+        q, meas_p = q0, meas_p.reshape(p.shape)
     tau, joints = _compliance_spec(model, compliance_torques, compliance_joints, q.shape[0])
     prob = _Problem(model, q, measure=measure, noise_position=noise_position,
                     noise_orientation=noise_orientation, scale_length=scale_length,
-                    tau=tau, joints=joints)
+                    tau=tau, joints=joints, targets=targets)
     cov = _check_cov(tolerance_cov, prob)
     R_rob = meas_p.shape[0]
     chunk = int(chunk)

@@ -62,6 +62,8 @@ class Case:
     encoder: bool = True               # quantisation in the true robot
     identify_compliance: bool = False
     instrument_known: bool = True
+    targets: Optional[np.ndarray] = None   # (K, 3) points on the measured frame, each measured
+    #                                        in position (measure: position) [m]
 
 
 @dataclass(frozen=True)
@@ -361,7 +363,7 @@ class Simulator:
         Stream.NOISE: encoder, position noise, orientation noise) or
         "validation" (`true_positions`' encoder draws from Stream.ENCODER)."""
         m, n = q.shape
-        pose = case.measure == "pose"
+        pose = case.measure == "pose" or case.targets is not None   # targets: a second draw
         _, _, lm, pm = self.rows(a, b)
         cm_on = case.compliance and self.compliance is not None and not self.compliance.is_rigid
         res = self.resolution if case.encoder else None
@@ -587,6 +589,9 @@ class Simulator:
                                         dtype=float), (3,))
         st = self._state(case, "measured", q, a, b)
         meas_R = None
+        if case.targets is not None:
+            return self._measure_targets(case, q, deltas, a, b, st, T_true, sp), None, \
+                self._validation_truth(case, deltas, a, b, validation)
         if pose:
             T_inst = T_true @ self._mounted(model, st.q_link, st.tilt, deltas)
             p_true, true_R = T_inst[..., :3, 3], T_inst[..., :3, :3]
@@ -599,20 +604,40 @@ class Simulator:
             p_true = self._mounted_positions(model, st.q_link, st.tilt, deltas) \
                 @ T_true[:3, :3].T + T_true[:3, 3]
         meas_p = p_true + st.noise_position * sp if np.any(sp > 0.0) else p_true
-        truth = None
-        if validation is not None:
-            st = self._state(case, "validation", validation, a, b)
-            truth = self._mounted_positions(model, st.q_link, st.tilt, deltas)
-        return meas_p, meas_R, truth
+        return meas_p, meas_R, self._validation_truth(case, deltas, a, b, validation)
+
+    def _validation_truth(self, case, deltas, a, b, validation):
+        if validation is None:
+            return None
+        st = self._state(case, "validation", validation, a, b)
+        return self._mounted_positions(self.chain, st.q_link, st.tilt, deltas)
+
+    def _measure_targets(self, case, q, deltas, a, b, st, T_true, sp):
+        """The K targets' recorded positions (R, m, K, 3), instrument frame:
+        target 0 with the position-noise draw, 1 with the orientation-noise
+        draw, the others with `target_noise`."""
+        T = T_true @ self._mounted(self.chain, st.q_link, st.tilt, deltas)
+        p = T[..., None, :3, 3] + np.einsum("rmij,kj->rmki", T[..., :3, :3], case.targets)
+        K = len(case.targets)
+        draws = [st.noise_position, st.noise_orientation][:K] + \
+            [target_noise(self.seed, a, b, k, q.shape[0]) for k in range(2, K)]
+        return p + np.stack(draws, axis=2) * sp
 
     def _identify(self, case, q, meas_p, meas_R, tolerance_cov):
         pose = case.measure == "pose"
         return identify_population(self.chain, q, meas_p, measured_rotations=meas_R,
-                                   noise_position=case.noise_position,
+                                   targets=case.targets, noise_position=case.noise_position,
                                    noise_orientation=case.noise_orientation if pose else None,
                                    tolerance_cov=self.identify_cov(tolerance_cov),
                                    T_instrument_base=self.cal.T_instrument_base,
                                    **self.compliance_arguments(case, q))
+
+
+def target_noise(seed, a, b, k, m) -> np.ndarray:
+    """Unit normal draws (b − a, m, 3) of target k ≥ 2's noise for robots
+    a … b−1 (one generator per robot and target)."""
+    return np.array([np.random.Generator(np.random.SFC64(np.random.SeedSequence(
+        [r, int(Stream.NOISE), seed, k]))).standard_normal((m, 3)) for r in range(a, b)])
 
 
 def _run_block(sim, case, q, validation, scale, tolerance_cov, a, b) -> dict:

@@ -49,10 +49,18 @@ def _sqrt_psd(S):
     return (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T
 
 
-def measurement_stack(model, q, measure: str = "position") -> np.ndarray:
+def measurement_stack(model, q, measure: str = "position", targets=None) -> np.ndarray:
     """The nominal error-effect stack at the measurement poses, (m·rows, n_params):
-    position rows (and rotation rows when orientation is measured)."""
-    J = model.error_jacobian(np.asarray(q, dtype=float), pose=measure == "pose")
+    position rows (and rotation rows when orientation is measured); with
+    targets (K, 3) on the tool frame, each target's position rows."""
+    q = np.asarray(q, dtype=float)
+    if targets is not None:
+        J = model.error_jacobian(q, pose=True)                        # (m, 6, n_params)
+        r = np.einsum("mij,kj->mki", model.tool_pose(q)[:, :3, :3], np.asarray(targets))
+        rows = J[:, None, :3] - np.cross(r[..., None], J[:, None, 3:], axisa=-2, axisb=-2,
+                                         axisc=-2)
+        return rows.reshape(-1, model.n_params)
+    J = model.error_jacobian(q, pose=measure == "pose")
     return J.reshape(-1, model.n_params)
 
 
@@ -87,13 +95,14 @@ def measured_stack(design, q, measure: str = "position") -> np.ndarray:
     return A if u is None else A @ measured_map(A.shape[1], u)
 
 
-def completed_estimate(design, deltas_hat, q, measure: str = "position") -> np.ndarray:
+def completed_estimate(design, deltas_hat, q, measure: str = "position",
+                       targets=None) -> np.ndarray:
     """δ̂* of each robot (R, n_params) from its estimate δ̂ (chain errors):
     completed on the measured chain, with its stack and prior (Σ', μ'), and
     mapped back — so that it is the same whichever frame describes the
     measured point."""
     chain, u = measured_chain(design)
-    A = measurement_stack(chain, q, measure)
+    A = measurement_stack(chain, q, measure, targets)
     cov, mean = measured_prior(design, mean=True)
     if u is None:
         return complete(deltas_hat, A, cov, mean)
@@ -148,7 +157,8 @@ def tool_errors_after(design, prepared, main=None, *, scale_mounts=None) -> dict
     main = prepared.main if main is None else main
     model, tools = design.model, design.tools
     R = main.deltas_true.shape[0]
-    hat = completed_estimate(design, main.deltas_hat, prepared.q, case.measure)
+    hat = completed_estimate(design, main.deltas_hat, prepared.q, case.measure,
+                             getattr(case, "targets", None))
     mounts = mount_deltas(design.tool_mounts, seed=sim.seed, start=0, stop=R)
     if scale_mounts is not None:
         mounts = mounts * scale_mounts

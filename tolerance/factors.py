@@ -576,6 +576,8 @@ class FactorStudy:
             kw.update(measure=var.measure, noise_orientation=var.noise_orientation)
         if var.identify_compliance is not None:
             kw["identify_compliance"] = var.identify_compliance
+        if var.targets is not None:
+            kw["targets"] = self._targets(var.targets)
         if "noise" in var.scales:
             kw["noise_position"] = c.noise_position * var.scales["noise"]
             if c.noise_orientation is not None:
@@ -609,9 +611,10 @@ class FactorStudy:
             return out if tail else out[..., 0]
 
         noise = [side.noise_p, side.noise_o]
-        extra = [np.array([np.random.Generator(np.random.SFC64(np.random.SeedSequence(
-            [r_, int(Stream.NOISE), self.sim.seed, k]))).standard_normal((q.shape[0], 3))
-            for r_ in range(R)]) for k in range(2, K)]
+        from calibration.studies import target_noise
+        # drawn in the instrument frame, as the simulation adds them (Rᵀ·n per row)
+        extra = [target_noise(self.sim.seed, 0, R, k, q.shape[0]) @ self.R_ib
+                 for k in range(2, K)]
         ts = _Side(at(side.drives), at(side.encoder), at(side.bearing), at(side.instrument),
                    np.concatenate((noise + extra)[:K], axis=-1), np.zeros((R, q.shape[0], 0)))
         self._sides[key] = ts
@@ -699,9 +702,6 @@ class FactorStudy:
 
     def simulable(self, var: Variant) -> Optional[str]:
         """None when `simulate` can run the variant, else why not."""
-        if var.targets is not None:
-            return ("first order only: the simulated identification measures one point "
-                    "(several targets on the flange are not simulated)")
         return None
 
     def simulate_all(self, var: Variant, robots: Optional[int] = None) -> dict:
@@ -906,7 +906,8 @@ def what_to_buy(design, prepared, transfer, *, confirm: int = CONFIRM_TOP,
     if any(v.targets for v in st.variants()):
         settings["flange_targets"] = (f"targets {TARGET_SPACING * 1e3:g} mm apart on the "
                                       f"measured frame, each measured in position with the "
-                                      f"instrument's σ; first order only")
+                                      f"instrument's σ (the identification fits all their "
+                                      f"rows); simulated like any variant when confirmed")
     notes = []
     if st.R < prepared.robots:
         notes.append(f"ranked on robots 0 … {st.R - 1} of the {prepared.robots}: figures, "

@@ -194,9 +194,27 @@ def test_flange_targets_leave_at_the_tool_what_their_stack_cannot_see(side, K):
     # two targets 100 mm apart see the J6 zero (a turn about the flange axis)
     assert left < 1e-9
     row = next(a for a in res.measurement_alternatives if a["change"].startswith(f"{K} targets"))
-    assert row["not_simulated"].startswith("first order only")
+    assert "not_simulated" not in row
     assert row["per_tool"]["side"]["after_rms_mm"] < \
         res.settings["base"]["per_tool"]["side"]["after_rms_mm"]
+
+
+@pytest.mark.parametrize("K", [2, 3])
+def test_flange_targets_are_confirmed_by_simulation(side, K):
+    # first order (the K targets' stack, each source's displacement at every
+    # target) against the same robots measured at K targets and identified
+    # from all their rows (their noise the same draws)
+    _, d, p, _, st, _ = side
+    var = next(v for v in st.measurement_variants() if v.targets == K)
+    assert st.simulable(var) is None
+    pred, sim = st.predict_all(var), st.simulate_all(var)
+    for k in (None, "side"):
+        a, b = np.sqrt(np.mean(pred[k] ** 2)), np.sqrt(np.mean(sim[k] ** 2))
+        assert a == pytest.approx(b, rel=0.02), (k, a, b)
+        assert np.max(np.abs(pred[k] - sim[k])) < 0.02 * np.max(sim[k])
+    # and the targets see the J6 zero: the side tool gains on the design's one point
+    assert np.sqrt(np.mean(sim["side"] ** 2)) < 0.9 * np.sqrt(np.mean(
+        np.sum(st.points["side"].sim ** 2, axis=-1)))
 
 
 @pytest.mark.parametrize("factor,change", [("link_side_encoders", "encoders on the link side"),

@@ -343,3 +343,28 @@ def test_an_input_invisible_at_the_target_that_moves_the_probe_is_never_loosened
     r = recs["tool.dalpha"]
     assert r["per_tool"]["probe"]["effect_after_mm"] > 1e-4
     assert r["action"] in ("keep", "tighten") and "tool probe" in r["reason"]
+
+
+def test_three_targets_on_the_flange_identify_what_a_pose_measurement_does(tmp_path):
+    # noise-free, three targets not on a line fix the measured frame as a
+    # 6-DoF measurement does: the same identifiable subspace, the same exact
+    # fit — so the same estimate (positions computed here by the placement rule)
+    from calibration.identify import identify_population
+    d = _load(tmp_path, "targets", measured="tool")
+    model = d.model
+    prep = prepare_calibration(d, robots=4)
+    q, deltas = prep.q, prep.main.deltas_true[:4]
+    offsets = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.1, 0.0]])
+    T = np.array([model.tool_pose(q, dl) for dl in deltas])                 # (R, m, 4, 4)
+    p_targets = T[:, :, None, :3, 3] + np.einsum("rmij,kj->rmki", T[..., :3, :3], offsets)
+    kw = dict(noise_position=1e-6, T_instrument_base=np.eye(4))
+    by_targets = identify_population(model, q, p_targets, targets=offsets, **kw)
+    by_pose = identify_population(model, q, T[..., :3, 3], measured_rotations=T[..., :3, :3],
+                                  noise_orientation=1e-5, **kw)
+    assert by_targets.n_identifiable == by_pose.n_identifiable
+    val = prep.validation
+    for r in range(4):
+        a = model.tool_pose(val, by_targets.delta[r]) @ np.r_[offsets[1], 1.0]
+        b = model.tool_pose(val, by_pose.delta[r]) @ np.r_[offsets[1], 1.0]
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-10)
+    assert np.all(by_targets.residual_rms_after["position"] < 1e-10)
