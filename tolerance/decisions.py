@@ -127,6 +127,7 @@ class ToolRules:
     totals: dict                 # tool → after-calibration mean square (Monte Carlo) [m²]
     verdicts: dict               # tool → verdict against the promise (None without one)
     n_design: int                # the design's inputs; the mount inputs follow
+    measured: Optional[str] = None   # the used tool the robot is measured at (its mount is seen)
 
     def ms(self, tool, *, after=True):
         return self.transfer.mean_square(tool, after=after)
@@ -185,6 +186,9 @@ class ToolRules:
             u = name.split(".")[1]
             per = {v: (float(np.sqrt(self.ms(v, after=False)[j])), float(np.sqrt(self.ms(v)[j])))
                    for v in self.totals}
+            if u == self.measured:
+                out.append(self._measured_mount(j, name, per))
+                continue
             rms = per[u][1]
             missed = self.verdicts.get(u) == "not_met"
             share = rms ** 2 / max(self.totals[u], 1e-300)
@@ -198,6 +202,24 @@ class ToolRules:
                                       TIGHTEN_FACTOR if action == "tighten" else 1.0,
                                       per[u][0], rms, 0.0, share, reason, per, True))
         return out
+
+    def _measured_mount(self, j, name, per):
+        """The measured tool's own mount: the calibration at it sees it and
+        identifies it into the tool transform — which then carries it to the
+        other tools. Judged at the tool it leaves the largest share at."""
+        u = self.measured
+        shares = {v: per[v][1] ** 2 / max(self.totals[v], 1e-300) for v in per}
+        v = max(shares, key=shares.get)
+        missed = self.verdicts.get(v) == "not_met"
+        action = "tighten" if missed and shares[v] >= TIGHTEN_SHARE else "keep"
+        others = ", ".join(f"{_mm(per[w][1])} mm at tool {w}" for w in per if w != u)
+        reason = (f"tool {u}'s own mount, seen by the calibration measured at it and "
+                  f"identified into the tool transform: {_mm(per[u][1])} mm RMS left at tool {u}"
+                  + (f", {others} (the estimate carries it there)" if others else "")
+                  + (f"; tool {v} misses the promise" if missed else ""))
+        return Recommendation(name, self._text(j), action,
+                              TIGHTEN_FACTOR if action == "tighten" else 1.0, per[v][0],
+                              per[v][1], 0.0, shares[v], reason, per, False)
 
     def _text(self, j):
         return self._mount_texts[j - self.n_design]
@@ -843,7 +865,10 @@ def _tool_rules(design, prepared, study) -> ToolRules:
         verdicts[u] = None if promise is None else verdict(
             int(np.count_nonzero(m <= promise)), m.size, spec.yield_required, looks=looks)
     tt = tool_transfer(design, prepared.q, prepared.validation, prepared.case.measure)
-    rules = ToolRules(tt, totals, verdicts, design.tolerances.n_inputs)
+    from .tools import measured_tool
+    u = measured_tool(design)
+    rules = ToolRules(tt, totals, verdicts, design.tolerances.n_inputs,
+                      None if u is None else u.name)
     rules._mount_texts = [inp.text for inp in design.tool_mounts.inputs] \
         if design.tool_mounts is not None else []
     return rules

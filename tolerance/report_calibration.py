@@ -50,8 +50,10 @@ def calibration_section(data: dict) -> Optional[Section]:
     if s:
         facts.append(("procedure", f"{s.get('measurements')} {s.get('measure')} measurements "
                                    f"({s.get('pose_selection')}, {s.get('index')}), noise σ "
-                                   f"{s.get('noise_position_mm')} mm, {s.get('robots')} robots, "
-                                   f"validated at {s.get('validation_poses')} configurations"))
+                                   f"{s.get('noise_position_mm')} mm, measured at "
+                                   f"{s.get('measured_point', 'robot.tool')}, {s.get('robots')} "
+                                   f"robots, validated at {s.get('validation_poses')} "
+                                   f"configurations"))
     comp = cal.get("identified_compliance_rad_per_Nm") or {}
     if comp:
         facts.append(("identified compliance (first robot)",
@@ -472,7 +474,8 @@ def inverse_section(data: dict) -> Optional[Section]:
     per_tool = after.get("per_tool") or {}
     tool_blocks = []
     if per_tool and after.get("rms_mm") is not None:
-        labels = ["the measured point"] + [f"tool {u}" for u in per_tool]
+        labels = [f"the measured point ({after.get('measured_point', 'robot.tool')})"] + \
+            [f"tool {u}" for u in per_tool]
         tool_blocks.append(Figure("fig-tools", figures.hbars(
             labels, [after["rms_mm"]] + [b.get("rms_mm") or 0.0 for b in per_tool.values()],
             "fig-tools", "RMS position error after calibration [mm]"),

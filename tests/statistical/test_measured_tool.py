@@ -343,6 +343,11 @@ def test_an_input_invisible_at_the_target_that_moves_the_probe_is_never_loosened
     r = recs["tool.dalpha"]
     assert r["per_tool"]["probe"]["effect_after_mm"] > 1e-4
     assert r["action"] in ("keep", "tighten") and "tool probe" in r["reason"]
+    # the target's own mount is seen (identified into the tool transform), the probe's not
+    m = recs["tools.side.da"]
+    assert m["action"] != "loosen" and "seen by the calibration" in m["reason"]
+    assert not m["invisible_to_measurement"]
+    assert "never identifies" in recs["tools.probe.dc"]["reason"]
 
 
 def test_three_targets_on_the_flange_identify_what_a_pose_measurement_does(tmp_path):
