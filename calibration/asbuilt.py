@@ -156,6 +156,8 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
     if cal is None:
         raise ValueError("the design has no `calibration` section: the instrument, its noise "
                          "and frame are needed to read the measurements")
+    from .tools import refuse_measured_tool
+    refuse_measured_tool(design)
     model, tol = design.model, design.tolerances
     qs, meas = _per_robot(q, measured_positions)
     R = len(meas)

@@ -312,6 +312,8 @@ def calibrate_robot(design, q, positions, *, rotations=None, lines=None, validat
     if design.calibration is None:
         raise ValueError("the design has no `calibration` section: the instrument, its noise "
                          "and frame are needed to read the measurements")
+    from .tools import refuse_measured_tool
+    refuse_measured_tool(design)
     q = np.asarray(q, dtype=float)
     positions = np.asarray(positions, dtype=float)
     m = q.shape[0]
