@@ -237,12 +237,16 @@ class Simulator:
     def measurement_poses(self, case: Case, *, variant: int = 0) -> np.ndarray:
         """The case's measurement configurations (selections are cached: the
         studies ask for the same ones many times)."""
-        key = (case.measurements, case.measure, case.noise_position, case.noise_orientation,
-               case.region.tobytes(), case.select, case.index, case.candidates,
-               case.identify_compliance, variant)
+        key = self._poses_key(case, variant)
         if key not in self._poses:
             self._poses[key] = self._measurement_poses(case, variant)
         return self._poses[key]
+
+    @staticmethod
+    def _poses_key(case: Case, variant: int = 0):
+        return (case.measurements, case.measure, case.noise_position, case.noise_orientation,
+                case.region.tobytes(), case.select, case.index, case.candidates,
+                case.identify_compliance, variant)
 
     def _measurement_poses(self, case: Case, variant: int) -> np.ndarray:
         if case.select == "random":
@@ -729,42 +733,76 @@ def _true_of(sim, delta, frame):
             for name, unit in zip(frame.index, frame["unit"])]
 
 
+def _run_points(sim, points, robots, validation):
+    """CaseResults of a study's points [(case, q or None)]. On a cluster the
+    points go out together in as many tasks as the cluster has threads, each
+    a run of consecutive points on one copy of the simulator (points at the
+    same measured poses share its deflections and draws, as here); a point's
+    numbers are those of `Simulator.run` here, bit for bit."""
+    if sim.client is None:
+        return [sim.run(case, robots, validation, q_measured=q) for case, q in points]
+    slots = max(1, min(len(points), sum(sim.client.nthreads().values())))
+    cut = np.linspace(0, len(points), slots + 1).round().astype(int)
+    light = sim.for_worker()
+    futures = [sim.client.submit(_points_on_worker, light, points[a:b], robots, validation,
+                                 pure=False) for a, b in zip(cut[:-1], cut[1:])]
+    return [r for f in futures for r in f.result()]
+
+
+def _points_on_worker(sim, points, robots, validation):
+    sim = sim.for_worker()
+    return [sim.run(case, robots, validation, q_measured=q) for case, q in points]
+
+
+def _poses_of(sim, cases):
+    """The measurement configurations of several cases, kept: on a cluster
+    the selections not yet kept run as tasks side by side (each the one
+    `measurement_poses` makes here, bit for bit)."""
+    if sim.client is None:
+        return [sim.measurement_poses(c) for c in cases]
+    keys = [sim._poses_key(c) for c in cases]
+    todo = {k: c for k, c in zip(keys, cases) if k not in sim._poses}
+    light = sim.for_worker()
+    futures = {k: sim.client.submit(_poses_on_worker, light, c, pure=False)
+               for k, c in todo.items()}
+    for k, f in futures.items():
+        sim._poses[k] = f.result()
+    return [sim._poses[k] for k in keys]
+
+
+def _poses_on_worker(sim, case):
+    return sim.for_worker().measurement_poses(case)
+
+
 def study_measurements(sim, validation, counts=(10, 20, 40, 80, 160), robots=STUDY_ROBOTS):
-    rows = []
-    for m in counts:
-        case = dataclasses.replace(sim.base_case(), measurements=int(m), select="random")
-        r = sim.run(case, robots, validation)
-        rows.append({"measurements": int(m), **_after_figures(r)})
-    return rows
+    cases = [dataclasses.replace(sim.base_case(), measurements=int(m), select="random")
+             for m in counts]
+    results = _run_points(sim, [(c, None) for c in cases], robots, validation)
+    return [{"measurements": int(m), **_after_figures(r)} for m, r in zip(counts, results)]
 
 
 def study_noise(sim, validation, levels=(0.005e-3, 0.01e-3, 0.02e-3, 0.05e-3, 0.1e-3, 0.2e-3),
                 robots=STUDY_ROBOTS):
-    rows = []
     base = sim.base_case()
     q = sim.measurement_poses(base)
-    for s in levels:
-        case = dataclasses.replace(base, noise_position=float(s))
-        r = sim.run(case, robots, validation, q_measured=q)
-        rows.append({"noise_mm": s * 1e3, **_after_figures(r)})
-    return rows
+    results = _run_points(sim, [(dataclasses.replace(base, noise_position=float(s)), q)
+                                for s in levels], robots, validation)
+    return [{"noise_mm": s * 1e3, **_after_figures(r)} for s, r in zip(levels, results)]
 
 
 def study_compliance(sim, validation, robots=STUDY_ROBOTS):
     """The seed's Table 1: compliance off / on / on and identified."""
     base = sim.base_case()
     q = sim.measurement_poses(base)
-    rows = []
     variants = [("no compliance", dict(compliance=False, identify_compliance=False)),
                 ("compliance, geometric calibration", dict(compliance=True, identify_compliance=False))]
     if sim.drive_joints:
         variants.append(("compliance, compliances identified",
                          dict(compliance=True, identify_compliance=True)))
-    for label, kw in variants:
-        case = dataclasses.replace(base, **kw)
-        r = sim.run(case, robots, validation, q_measured=q)
-        rows.append({"case": label, **_after_figures(r), **_before_figures(r)})
-    return rows
+    results = _run_points(sim, [(dataclasses.replace(base, **kw), q) for _, kw in variants],
+                          robots, validation)
+    return [{"case": label, **_after_figures(r), **_before_figures(r)}
+            for (label, _), r in zip(variants, results)]
 
 
 REGION_SHARES = (0.25, 0.5, 0.75)    # boxes of the region study: a share of each joint's range
@@ -793,23 +831,20 @@ def study_region(sim, validation, robots=STUDY_ROBOTS, shares=REGION_SHARES):
              if not np.allclose(box, region) and not np.allclose(box, full)]
     boxes += [("limited region", region), ("whole workspace", full)]
     share = lambda box: float(np.mean((box[:, 1] - box[:, 0]) / np.where(span > 0, span, 1.0)))
-    rows = []
-    for label, box in sorted(boxes, key=lambda b: share(b[1])):
-        case = dataclasses.replace(base, region=box)
-        r = sim.run(case, robots, validation)
-        rows.append({"calibrated_in": label, "range_share": share(box), **_after_figures(r)})
-    return rows
+    boxes.sort(key=lambda b: share(b[1]))
+    cases = [dataclasses.replace(base, region=box) for _, box in boxes]
+    results = _run_points(sim, list(zip(cases, _poses_of(sim, cases))), robots, validation)
+    return [{"calibrated_in": label, "range_share": share(box), **_after_figures(r)}
+            for (label, box), r in zip(boxes, results)]
 
 
 def study_observability(sim, validation, sets=12, robots=10):
     """Index of random pose sets (same size, same region) vs achieved accuracy."""
     base = dataclasses.replace(sim.base_case(), select="random")
-    rows = []
-    for k in range(1, sets + 1):
-        q = sim.measurement_poses(base, variant=k)
-        r = sim.run(base, robots, validation, q_measured=q)
-        rows.append({"set": k, **{i: float(r.observability[i]) for i in ("O1", "O2", "O3", "O4", "O5")},
-                     "after_rms_mm": float(np.sqrt(np.mean(r.error_after**2)) * 1e3)})
+    points = [(base, sim.measurement_poses(base, variant=k)) for k in range(1, sets + 1)]
+    rows = [{"set": k, **{i: float(r.observability[i]) for i in ("O1", "O2", "O3", "O4", "O5")},
+             "after_rms_mm": float(np.sqrt(np.mean(r.error_after**2)) * 1e3)}
+            for k, r in enumerate(_run_points(sim, points, robots, validation), start=1)]
     corr = {}
     acc = np.array([row["after_rms_mm"] for row in rows])
     for i in ("O1", "O2", "O3", "O4", "O5"):
@@ -836,13 +871,12 @@ def _before_figures(r: CaseResult):
 def study_selection(sim, validation, robots=STUDY_ROBOTS):
     """Optimised pose selection against random sets of the same size and region."""
     base = sim.base_case()
-    rows = []
-    for label, case in (("optimised (" + base.index + ")", dataclasses.replace(base, select="optimised")),
-                        ("random", dataclasses.replace(base, select="random"))):
-        r = sim.run(case, robots, validation)
-        rows.append({"selection": label, base.index: float(r.observability[base.index]),
-                     **_after_figures(r)})
-    return rows
+    labelled = (("optimised (" + base.index + ")", dataclasses.replace(base, select="optimised")),
+                ("random", dataclasses.replace(base, select="random")))
+    cases = [c for _, c in labelled]
+    results = _run_points(sim, list(zip(cases, _poses_of(sim, cases))), robots, validation)
+    return [{"selection": label, base.index: float(r.observability[base.index]),
+             **_after_figures(r)} for (label, _), r in zip(labelled, results)]
 
 
 STUDIES = {
