@@ -29,3 +29,49 @@ def uniform_tolerances(model, length=5e-5, angle=0.01 * DEG, distribution="norma
                                          coefficients={p: 1.0}))
     inputs.extend(features)
     return ToleranceSet(tuple(inputs), tuple(model.param_names))
+
+
+# A geometry-only PUMA-class arm measured on J6 and used with a side tool 100 mm
+# off it (its own mount tolerances): small enough for per-tool tests.
+SIDE_DESIGN = """\
+schema_version: 1
+name: PUMA-class arm, geometry only, measured on J6, used with a side tool
+robot:
+  kinematics:
+    convention: dh
+    units: {length: mm, angle: deg}
+    joints:
+      - {name: J1, d: 671.8,  a: 0,     alpha: 90,  limits: [-160, 160]}
+      - {name: J2, d: 0,      a: 431.8, alpha: 0,   limits: [-45, 225]}
+      - {name: J3, d: 150.05, a: 20.3,  alpha: -90, limits: [-225, 45]}
+      - {name: J4, d: 431.8,  a: 0,     alpha: 90,  limits: [-110, 170]}
+      - {name: J5, d: 0,      a: 0,     alpha: -90, limits: [-100, 100]}
+      - {name: J6, d: 0,      a: 0,     alpha: 0,   limits: [-266, 266]}
+  tool: {xyz: [0, 0, 100], units: {length: mm}}
+  tools:
+    side:
+      xyz: [100, 0, 100]
+      units: {length: mm}
+      mount: {da: ±0.03 mm, db: ±0.03 mm}
+tolerances:
+  default: {length: ±0.05 mm, angle: ±0.01 deg, distribution: normal, k: 3}
+  transforms:
+    link5: {dgamma: ±0.05 deg}
+workspace:
+  poses: 64
+spec:
+  accuracy: 50 mm
+  metric: max
+  yield: 0.95
+analysis:
+  samples: 100
+  seed: 4
+calibration:
+  measurements: 30
+  measure: position
+  noise: {position: 0.03 mm}
+  instrument: {known: true, xyz: [2000, 0, 0], rpy: [0, 0, 180], units: {length: mm, angle: deg}}
+  poses: {select: random}
+  validation_poses: 40
+  robots: 48
+"""

@@ -138,7 +138,10 @@ class _OnCluster:
     def __init__(self, client, func, piece):
         self.client, self.piece = client, int(piece)
         self.how = {k: v for k, v in func.keywords.items() if k != "parts"}
-        self.parts = client.scatter(list(func.keywords["parts"]), broadcast=True)
+        # keys of their own (hash=False): equal data scattered by another call
+        # (the same tolerances, a None) would share a key, and that call's
+        # release could take the data from under this one's tasks
+        self.parts = client.scatter(list(func.keywords["parts"]), broadcast=True, hash=False)
 
     def __call__(self, x):
         step = self.piece * PIECES_PER_TASK

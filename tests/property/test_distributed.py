@@ -192,22 +192,32 @@ def test_studies_on_worker_processes_are_the_local_ones_bit_for_bit(client):
     _worker_pids(client)
 
 
-def test_sobol_after_calibration_on_worker_processes_is_the_local_one(client):
+def test_sobol_after_calibration_on_worker_processes_is_the_local_one(client, tmp_path,
+                                                                     monkeypatch):
     """`analyse --sensitivity` after calibration with --scheduler: the
     robots calibrated on the cluster and the Saltelli rows evaluated there
-    (in several tasks) give the local run's indices, bit for bit."""
+    (in several tasks) give the local run's indices, bit for bit — at the
+    measured point and, for a design with a used tool, at that tool."""
+    import tolerance
+    import tolerance.sensitivity_calibrated as sc
     from calibration.studies import prepare_calibration
-    from tolerance.sensitivity_calibrated import sensitivity_after_calibration_json
-    design = _small_puma()
-    rec = _Recording(client)
-    local = prepare_calibration(design, robots=24)
-    remote = prepare_calibration(design, robots=24, client=rec)
-    rec.log.clear()
-    a = sensitivity_after_calibration_json(design, local, n=64)
-    b = sensitivity_after_calibration_json(design, remote, n=64)
-    assert rec.log.count("submit") >= 2
-    for d in (a, b):
-        d["sensitivity_after_calibration_details"].pop("timing_s")
-    assert a == b
-    ranked = sorted(a["sensitivity_after_calibration"], key=lambda r: -r["ST"])
-    assert ranked[0]["ST"] > 0.05
+    from helpers import SIDE_DESIGN
+    (tmp_path / "side.yaml").write_text(SIDE_DESIGN)
+    for design, robots, n, per_task in ((_small_puma(), 24, 64, 8),
+                                        (tolerance.load_design(tmp_path / "side.yaml"), 48, 256, 1)):
+        monkeypatch.setattr(sc, "PIECES_PER_TASK", per_task)
+        rec = _Recording(client)
+        local = prepare_calibration(design, robots=robots)
+        remote = prepare_calibration(design, robots=robots, client=rec)
+        rec.log.clear()
+        a = sc.sensitivity_after_calibration_json(design, local, n=n)
+        b = sc.sensitivity_after_calibration_json(design, remote, n=n)
+        assert rec.log.count("submit") >= 2
+        for d in (a, b):
+            det = d["sensitivity_after_calibration_details"]
+            for x in [det] + list(det.get("per_tool", {}).values()):
+                x.pop("timing_s")
+        assert a == b
+        ranked = sorted(a["sensitivity_after_calibration"], key=lambda r: -r["ST"])
+        assert ranked[0]["ST"] > 0.05
+    assert set(a["sensitivity_after_calibration_per_tool"]) == {"side"}

@@ -13,6 +13,7 @@ from calibration.identify import identify_population, tool_poses
 from calibration.simulate import simulate_measurements
 from calibration.studies import prepare_calibration
 from calibration.transfer import calibration_transfer
+from helpers import SIDE_DESIGN
 from tolerance.sampling import Stream, block_rng
 from tolerance.sensitivity import group_labels
 from tolerance.sensitivity_calibrated import (
@@ -121,48 +122,6 @@ def test_grouped_indices_against_brute_force(calibrated):
 
 
 # -- at a used tool -----------------------------------------------------------------------
-SIDE_DESIGN = """\
-schema_version: 1
-name: PUMA-class arm, geometry only, measured on J6, used with a side tool
-robot:
-  kinematics:
-    convention: dh
-    units: {length: mm, angle: deg}
-    joints:
-      - {name: J1, d: 671.8,  a: 0,     alpha: 90,  limits: [-160, 160]}
-      - {name: J2, d: 0,      a: 431.8, alpha: 0,   limits: [-45, 225]}
-      - {name: J3, d: 150.05, a: 20.3,  alpha: -90, limits: [-225, 45]}
-      - {name: J4, d: 431.8,  a: 0,     alpha: 90,  limits: [-110, 170]}
-      - {name: J5, d: 0,      a: 0,     alpha: -90, limits: [-100, 100]}
-      - {name: J6, d: 0,      a: 0,     alpha: 0,   limits: [-266, 266]}
-  tool: {xyz: [0, 0, 100], units: {length: mm}}
-  tools:
-    side:
-      xyz: [100, 0, 100]
-      units: {length: mm}
-      mount: {da: ±0.03 mm, db: ±0.03 mm}
-tolerances:
-  default: {length: ±0.05 mm, angle: ±0.01 deg, distribution: normal, k: 3}
-  transforms:
-    link5: {dgamma: ±0.05 deg}
-workspace:
-  poses: 64
-spec:
-  accuracy: 50 mm
-  metric: max
-  yield: 0.95
-analysis:
-  samples: 100
-  seed: 4
-calibration:
-  measurements: 30
-  measure: position
-  noise: {position: 0.03 mm}
-  instrument: {known: true, xyz: [2000, 0, 0], rpy: [0, 0, 180], units: {length: mm, angle: deg}}
-  poses: {select: random}
-  validation_poses: 40
-  robots: 48
-"""
 
 
 def test_grouped_indices_at_a_used_tool_against_brute_force(tmp_path):
