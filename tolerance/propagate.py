@@ -226,7 +226,10 @@ def robot_deltas(tolerances, seed, start, stop):
 def _distributed_chunks(client, model, tolerances, poses, seed, samples, chunk, metric,
                         effects, backend, starts):
     """Chunks on a Dask cluster, yielded in order as they are gathered."""
-    shared = client.scatter([model, tolerances, poses, effects], broadcast=True)
+    # keys of their own (hash=False): a second call scattering equal data would
+    # share content-derived keys, and the first call's release could take them
+    # from under the second's tasks ("lost dependencies")
+    shared = client.scatter([model, tolerances, poses, effects], broadcast=True, hash=False)
     futures = [client.submit(evaluate_chunk, *shared[:3], seed, s, min(samples, s + chunk),
                              metric, shared[3], backend, pure=False) for s in starts]
     for f in futures:
