@@ -30,6 +30,9 @@ from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
 from tolerance.stats import quantile_estimate, wilson_interval, yield_judgement
 from tolerance.transforms import homogeneous, rot_x, rot_y
 
+from tolerance.tools import (from_tool_deltas, measured_prior, measured_tool, mount_deltas,
+                             mount_of, tool_deltas, tool_model)
+
 from .identify import _chain, identify, identify_population, tool_poses
 from .physical import compliance_model, encoder_resolutions, gravity_model
 from .poses import select_poses
@@ -59,6 +62,8 @@ class Case:
     encoder: bool = True               # quantisation in the true robot
     identify_compliance: bool = False
     instrument_known: bool = True
+    targets: Optional[np.ndarray] = None   # (K, 3) points on the measured frame, each measured
+    #                                        in position (measure: position) [m]
 
 
 @dataclass(frozen=True)
@@ -144,6 +149,11 @@ class Simulator:
         self._rows = None
         self._tau = {}
         self.client = None          # a dask.distributed.Client: blocks of robots run there
+        # the measured point: robot.tool, or the used tool `calibration.tool` names —
+        # then robots are measured, identified and validated on the chain whose
+        # tool is u (its errors δ' = tool_deltas(δ, u, δ_u)); results in δ
+        self.measured = measured_tool(design)
+        self.chain = self.model if self.measured is None else tool_model(self.model, self.measured)
 
     # -- robots ------------------------------------------------------------------
     def robot(self, r: int):
@@ -161,6 +171,28 @@ class Simulator:
         """Robot r's random inputs x (n_inputs,) [m, rad]."""
         self.robot(r)
         return self._robots[r][0]
+
+    def measured_deltas(self, deltas, a: int, b: int) -> np.ndarray:
+        """The measured chain's errors δ' of robots a … b−1 with chain errors
+        `deltas`: u's mount errors from their own stream (the forward mode's
+        draws) folded into the last six; δ itself when robot.tool is measured."""
+        u = self.measured
+        if u is None:
+            return deltas
+        mounts = mount_deltas(self.design.tool_mounts, seed=self.seed, start=a, stop=b)
+        return tool_deltas(deltas, u, mount_of(mounts, u))
+
+    def chain_deltas(self, deltas_u) -> np.ndarray:
+        """An estimate on the measured chain mapped back to the chain's own
+        errors (E(δ̂_n) = T_rel·E(δ̂'_n)·T_rel⁻¹: u's mount error included, as a
+        real calibration at u identifies it)."""
+        return deltas_u if self.measured is None else from_tool_deltas(deltas_u, self.measured)
+
+    def identify_cov(self, tolerance_cov=None):
+        """Σ of the measured chain's errors the identification assumes."""
+        if self.measured is None:
+            return self.tolerances.delta_cov if tolerance_cov is None else tolerance_cov
+        return measured_prior(self.design, tolerance_cov)
 
     def base_case(self) -> Case:
         c = self.cal
@@ -205,12 +237,16 @@ class Simulator:
     def measurement_poses(self, case: Case, *, variant: int = 0) -> np.ndarray:
         """The case's measurement configurations (selections are cached: the
         studies ask for the same ones many times)."""
-        key = (case.measurements, case.measure, case.noise_position, case.noise_orientation,
-               case.region.tobytes(), case.select, case.index, case.candidates,
-               case.identify_compliance, variant)
+        key = self._poses_key(case, variant)
         if key not in self._poses:
             self._poses[key] = self._measurement_poses(case, variant)
         return self._poses[key]
+
+    @staticmethod
+    def _poses_key(case: Case, variant: int = 0):
+        return (case.measurements, case.measure, case.noise_position, case.noise_orientation,
+                case.region.tobytes(), case.select, case.index, case.candidates,
+                case.identify_compliance, variant)
 
     def _measurement_poses(self, case: Case, variant: int) -> np.ndarray:
         if case.select == "random":
@@ -222,7 +258,7 @@ class Simulator:
         kw = self.compliance_arguments(case, cands)
         # O1 has a determinant-lemma update; the others need a spectrum per
         # candidate and swap, so their exchange phase gets fewer sweeps.
-        sel = select_poses(self.model, cands, case.measurements, index=case.index,
+        sel = select_poses(self.chain, cands, case.measurements, index=case.index,
                            measure=case.measure, noise_position=case.noise_position,
                            noise_orientation=case.noise_orientation,
                            max_sweeps=10 if case.index == "O1" else 2,
@@ -235,9 +271,9 @@ class Simulator:
         return lo + rng.random((case.measurements, lo.size)) * (hi - lo)
 
     def observability(self, case: Case, q) -> dict:
-        res = identify(self.model, q, self.model.tool_position(q), noise_position=case.noise_position,
+        res = identify(self.chain, q, self.chain.tool_position(q), noise_position=case.noise_position,
                        noise_orientation=case.noise_orientation,
-                       measured_rotations=self.model.tool_pose(q)[..., :3, :3]
+                       measured_rotations=self.chain.tool_pose(q)[..., :3, :3]
                        if case.measure == "pose" else None, max_iter=1)
         return res.observability()
 
@@ -331,7 +367,7 @@ class Simulator:
         Stream.NOISE: encoder, position noise, orientation noise) or
         "validation" (`true_positions`' encoder draws from Stream.ENCODER)."""
         m, n = q.shape
-        pose = case.measure == "pose"
+        pose = case.measure == "pose" or case.targets is not None   # targets: a second draw
         _, _, lm, pm = self.rows(a, b)
         cm_on = case.compliance and self.compliance is not None and not self.compliance.is_rigid
         res = self.resolution if case.encoder else None
@@ -488,7 +524,7 @@ class Simulator:
     def _validate(self, case, validation, truth, pop):
         """(before, residual) of robots whose true tool positions at the
         validation poses are `truth`, identified as `pop`."""
-        model = self.model
+        model = self.chain
         if not case.instrument_known:
             # both sides in the instrument frame, then back through the nominal pose
             D = self._instrument_offset(case)
@@ -519,7 +555,7 @@ class Simulator:
         """(J_v (V, 3, n_params), J_q (V, 3, n)) of the nominal chain (kept)."""
         key = validation.tobytes()
         if self._jac_key != key:
-            _, _, Jd, Jq = _chain(self.model, validation, np.zeros((1, self.model.n_params)),
+            _, _, Jd, Jq = _chain(self.chain, validation, np.zeros((1, self.model.n_params)),
                                   pose=False, joint=True)
             self._jac = (np.ascontiguousarray(Jd[0, :, :3]), np.ascontiguousarray(Jq[0, :, :3]))
             self._jac_key = key
@@ -547,8 +583,9 @@ class Simulator:
     def _measure(self, case, q, deltas, a, b, *, validation):
         """What the instrument records of robots a … b−1 (errors `deltas`) at
         q (positions (R, m, 3), rotations (R, m, 3, 3) or None), and with
-        validation poses the true tool positions there (R, V, 3), base frame."""
-        model, pose = self.model, case.measure == "pose"
+        validation poses the true tool positions there (R, V, 3), base frame;
+        `deltas` the measured chain's (`measured_deltas`)."""
+        model, pose = self.chain, case.measure == "pose"
         T_true = self._instrument(case)
         sp = np.broadcast_to(np.asarray(case.noise_position, dtype=float), (3,))
         so = np.broadcast_to(np.asarray(case.noise_orientation if pose and
@@ -556,6 +593,9 @@ class Simulator:
                                         dtype=float), (3,))
         st = self._state(case, "measured", q, a, b)
         meas_R = None
+        if case.targets is not None:
+            return self._measure_targets(case, q, deltas, a, b, st, T_true, sp), None, \
+                self._validation_truth(case, deltas, a, b, validation)
         if pose:
             T_inst = T_true @ self._mounted(model, st.q_link, st.tilt, deltas)
             p_true, true_R = T_inst[..., :3, 3], T_inst[..., :3, :3]
@@ -568,31 +608,51 @@ class Simulator:
             p_true = self._mounted_positions(model, st.q_link, st.tilt, deltas) \
                 @ T_true[:3, :3].T + T_true[:3, 3]
         meas_p = p_true + st.noise_position * sp if np.any(sp > 0.0) else p_true
-        truth = None
-        if validation is not None:
-            st = self._state(case, "validation", validation, a, b)
-            truth = self._mounted_positions(model, st.q_link, st.tilt, deltas)
-        return meas_p, meas_R, truth
+        return meas_p, meas_R, self._validation_truth(case, deltas, a, b, validation)
+
+    def _validation_truth(self, case, deltas, a, b, validation):
+        if validation is None:
+            return None
+        st = self._state(case, "validation", validation, a, b)
+        return self._mounted_positions(self.chain, st.q_link, st.tilt, deltas)
+
+    def _measure_targets(self, case, q, deltas, a, b, st, T_true, sp):
+        """The K targets' recorded positions (R, m, K, 3), instrument frame:
+        target 0 with the position-noise draw, 1 with the orientation-noise
+        draw, the others with `target_noise`."""
+        T = T_true @ self._mounted(self.chain, st.q_link, st.tilt, deltas)
+        p = T[..., None, :3, 3] + np.einsum("rmij,kj->rmki", T[..., :3, :3], case.targets)
+        K = len(case.targets)
+        draws = [st.noise_position, st.noise_orientation][:K] + \
+            [target_noise(self.seed, a, b, k, q.shape[0]) for k in range(2, K)]
+        return p + np.stack(draws, axis=2) * sp
 
     def _identify(self, case, q, meas_p, meas_R, tolerance_cov):
         pose = case.measure == "pose"
-        return identify_population(self.model, q, meas_p, measured_rotations=meas_R,
-                                   noise_position=case.noise_position,
+        return identify_population(self.chain, q, meas_p, measured_rotations=meas_R,
+                                   targets=case.targets, noise_position=case.noise_position,
                                    noise_orientation=case.noise_orientation if pose else None,
-                                   tolerance_cov=self.tolerances.delta_cov
-                                   if tolerance_cov is None else tolerance_cov,
+                                   tolerance_cov=self.identify_cov(tolerance_cov),
                                    T_instrument_base=self.cal.T_instrument_base,
                                    **self.compliance_arguments(case, q))
+
+
+def target_noise(seed, a, b, k, m) -> np.ndarray:
+    """Unit normal draws (b − a, m, 3) of target k ≥ 2's noise for robots
+    a … b−1 (one generator per robot and target)."""
+    return np.array([np.random.Generator(np.random.SFC64(np.random.SeedSequence(
+        [r, int(Stream.NOISE), seed, k]))).standard_normal((m, 3)) for r in range(a, b)])
 
 
 def _run_block(sim, case, q, validation, scale, tolerance_cov, a, b) -> dict:
     """Robots a … b−1 of `Simulator.run`: measured, identified, validated."""
     deltas = sim._deltas(a, b, scale)
-    meas_p, meas_R, truth = sim._measure(case, q, deltas, a, b, validation=validation)
+    meas_p, meas_R, truth = sim._measure(case, q, sim.measured_deltas(deltas, a, b), a, b,
+                                         validation=validation)
     pop = sim._identify(case, q, meas_p, meas_R, tolerance_cov)
     before, residual = sim._validate(case, validation, truth, pop)
     return {"before": before, "after": np.linalg.norm(residual, axis=-1),
-            "converged": pop.converged, "deltas": deltas, "delta_hat": pop.delta,
+            "converged": pop.converged, "deltas": deltas, "delta_hat": sim.chain_deltas(pop.delta),
             "compliance": pop.compliance, "residual": residual}
 
 
@@ -600,12 +660,15 @@ def _rerun_block(sim, case, q, validation, scale, tolerance_cov, a, b, deltas0, 
                  compliance0, residual0) -> dict:
     """Robots a … b−1 of `Simulator.rerun` (their base rows given)."""
     deltas = sim._deltas(a, b, scale)
-    meas_p, meas_R, _ = sim._measure(case, q, deltas, a, b, validation=None)
+    d_u = sim.measured_deltas(deltas, a, b)
+    meas_p, meas_R, _ = sim._measure(case, q, d_u, a, b, validation=None)
     pop = sim._identify(case, q, meas_p, meas_R, tolerance_cov)
     dc = None if pop.compliance is None else pop.compliance - compliance0
-    residual = residual0 + sim._first_order(case, validation, (deltas - deltas0)
+    if sim.measured is not None:     # the change on the measured chain, where J_v is
+        deltas0, hat0 = sim.measured_deltas(deltas0, a, b), tool_deltas(hat0, sim.measured)
+    residual = residual0 + sim._first_order(case, validation, (d_u - deltas0)
                                             - (pop.delta - hat0), dc)
-    return {"converged": pop.converged, "deltas": deltas, "delta_hat": pop.delta,
+    return {"converged": pop.converged, "deltas": deltas, "delta_hat": sim.chain_deltas(pop.delta),
             "compliance": pop.compliance, "residual": residual}
 
 
@@ -619,18 +682,19 @@ def _on_worker(fn, sim, shared, a, b, extra):
 def identification_report(sim: Simulator, case: Case, q) -> dict:
     """Identifiability of the measured set on robot 0 (counts, words, indices)."""
     delta, cm = sim.robot(0)
+    delta = sim.measured_deltas(delta[None], 0, 1)[0]      # the measured chain's
     pose = case.measure == "pose"
-    m = simulate_measurements(sim.model, delta, q, encoder_resolution=sim.resolution,
+    m = simulate_measurements(sim.chain, delta, q, encoder_resolution=sim.resolution,
                               compliance=cm, measure=case.measure,
                               noise_position=case.noise_position,
                               noise_orientation=case.noise_orientation if pose else 0.0,
                               T_instrument_base=sim.cal.T_instrument_base,
                               rng=block_rng(sim.seed, Stream.NOISE, 0))
     kw = sim.compliance_arguments(case, q)
-    res = identify(sim.model, q, m.positions, measured_rotations=m.rotations if pose else None,
+    res = identify(sim.chain, q, m.positions, measured_rotations=m.rotations if pose else None,
                    noise_position=case.noise_position,
                    noise_orientation=case.noise_orientation if pose else None,
-                   tolerance_cov=sim.tolerances.delta_cov,
+                   tolerance_cov=sim.identify_cov(),
                    T_instrument_base=sim.cal.T_instrument_base, **kw)
     obs = res.observability()
     frame = res.to_frame()
@@ -669,42 +733,76 @@ def _true_of(sim, delta, frame):
             for name, unit in zip(frame.index, frame["unit"])]
 
 
+def _run_points(sim, points, robots, validation):
+    """CaseResults of a study's points [(case, q or None)]. On a cluster the
+    points go out together in as many tasks as the cluster has threads, each
+    a run of consecutive points on one copy of the simulator (points at the
+    same measured poses share its deflections and draws, as here); a point's
+    numbers are those of `Simulator.run` here, bit for bit."""
+    if sim.client is None:
+        return [sim.run(case, robots, validation, q_measured=q) for case, q in points]
+    slots = max(1, min(len(points), sum(sim.client.nthreads().values())))
+    cut = np.linspace(0, len(points), slots + 1).round().astype(int)
+    light = sim.for_worker()
+    futures = [sim.client.submit(_points_on_worker, light, points[a:b], robots, validation,
+                                 pure=False) for a, b in zip(cut[:-1], cut[1:])]
+    return [r for f in futures for r in f.result()]
+
+
+def _points_on_worker(sim, points, robots, validation):
+    sim = sim.for_worker()
+    return [sim.run(case, robots, validation, q_measured=q) for case, q in points]
+
+
+def _poses_of(sim, cases):
+    """The measurement configurations of several cases, kept: on a cluster
+    the selections not yet kept run as tasks side by side (each the one
+    `measurement_poses` makes here, bit for bit)."""
+    if sim.client is None:
+        return [sim.measurement_poses(c) for c in cases]
+    keys = [sim._poses_key(c) for c in cases]
+    todo = {k: c for k, c in zip(keys, cases) if k not in sim._poses}
+    light = sim.for_worker()
+    futures = {k: sim.client.submit(_poses_on_worker, light, c, pure=False)
+               for k, c in todo.items()}
+    for k, f in futures.items():
+        sim._poses[k] = f.result()
+    return [sim._poses[k] for k in keys]
+
+
+def _poses_on_worker(sim, case):
+    return sim.for_worker().measurement_poses(case)
+
+
 def study_measurements(sim, validation, counts=(10, 20, 40, 80, 160), robots=STUDY_ROBOTS):
-    rows = []
-    for m in counts:
-        case = dataclasses.replace(sim.base_case(), measurements=int(m), select="random")
-        r = sim.run(case, robots, validation)
-        rows.append({"measurements": int(m), **_after_figures(r)})
-    return rows
+    cases = [dataclasses.replace(sim.base_case(), measurements=int(m), select="random")
+             for m in counts]
+    results = _run_points(sim, [(c, None) for c in cases], robots, validation)
+    return [{"measurements": int(m), **_after_figures(r)} for m, r in zip(counts, results)]
 
 
 def study_noise(sim, validation, levels=(0.005e-3, 0.01e-3, 0.02e-3, 0.05e-3, 0.1e-3, 0.2e-3),
                 robots=STUDY_ROBOTS):
-    rows = []
     base = sim.base_case()
     q = sim.measurement_poses(base)
-    for s in levels:
-        case = dataclasses.replace(base, noise_position=float(s))
-        r = sim.run(case, robots, validation, q_measured=q)
-        rows.append({"noise_mm": s * 1e3, **_after_figures(r)})
-    return rows
+    results = _run_points(sim, [(dataclasses.replace(base, noise_position=float(s)), q)
+                                for s in levels], robots, validation)
+    return [{"noise_mm": s * 1e3, **_after_figures(r)} for s, r in zip(levels, results)]
 
 
 def study_compliance(sim, validation, robots=STUDY_ROBOTS):
     """The seed's Table 1: compliance off / on / on and identified."""
     base = sim.base_case()
     q = sim.measurement_poses(base)
-    rows = []
     variants = [("no compliance", dict(compliance=False, identify_compliance=False)),
                 ("compliance, geometric calibration", dict(compliance=True, identify_compliance=False))]
     if sim.drive_joints:
         variants.append(("compliance, compliances identified",
                          dict(compliance=True, identify_compliance=True)))
-    for label, kw in variants:
-        case = dataclasses.replace(base, **kw)
-        r = sim.run(case, robots, validation, q_measured=q)
-        rows.append({"case": label, **_after_figures(r), **_before_figures(r)})
-    return rows
+    results = _run_points(sim, [(dataclasses.replace(base, **kw), q) for _, kw in variants],
+                          robots, validation)
+    return [{"case": label, **_after_figures(r), **_before_figures(r)}
+            for (label, _), r in zip(variants, results)]
 
 
 REGION_SHARES = (0.25, 0.5, 0.75)    # boxes of the region study: a share of each joint's range
@@ -733,23 +831,20 @@ def study_region(sim, validation, robots=STUDY_ROBOTS, shares=REGION_SHARES):
              if not np.allclose(box, region) and not np.allclose(box, full)]
     boxes += [("limited region", region), ("whole workspace", full)]
     share = lambda box: float(np.mean((box[:, 1] - box[:, 0]) / np.where(span > 0, span, 1.0)))
-    rows = []
-    for label, box in sorted(boxes, key=lambda b: share(b[1])):
-        case = dataclasses.replace(base, region=box)
-        r = sim.run(case, robots, validation)
-        rows.append({"calibrated_in": label, "range_share": share(box), **_after_figures(r)})
-    return rows
+    boxes.sort(key=lambda b: share(b[1]))
+    cases = [dataclasses.replace(base, region=box) for _, box in boxes]
+    results = _run_points(sim, list(zip(cases, _poses_of(sim, cases))), robots, validation)
+    return [{"calibrated_in": label, "range_share": share(box), **_after_figures(r)}
+            for (label, box), r in zip(boxes, results)]
 
 
 def study_observability(sim, validation, sets=12, robots=10):
     """Index of random pose sets (same size, same region) vs achieved accuracy."""
     base = dataclasses.replace(sim.base_case(), select="random")
-    rows = []
-    for k in range(1, sets + 1):
-        q = sim.measurement_poses(base, variant=k)
-        r = sim.run(base, robots, validation, q_measured=q)
-        rows.append({"set": k, **{i: float(r.observability[i]) for i in ("O1", "O2", "O3", "O4", "O5")},
-                     "after_rms_mm": float(np.sqrt(np.mean(r.error_after**2)) * 1e3)})
+    points = [(base, sim.measurement_poses(base, variant=k)) for k in range(1, sets + 1)]
+    rows = [{"set": k, **{i: float(r.observability[i]) for i in ("O1", "O2", "O3", "O4", "O5")},
+             "after_rms_mm": float(np.sqrt(np.mean(r.error_after**2)) * 1e3)}
+            for k, r in enumerate(_run_points(sim, points, robots, validation), start=1)]
     corr = {}
     acc = np.array([row["after_rms_mm"] for row in rows])
     for i in ("O1", "O2", "O3", "O4", "O5"):
@@ -776,13 +871,12 @@ def _before_figures(r: CaseResult):
 def study_selection(sim, validation, robots=STUDY_ROBOTS):
     """Optimised pose selection against random sets of the same size and region."""
     base = sim.base_case()
-    rows = []
-    for label, case in (("optimised (" + base.index + ")", dataclasses.replace(base, select="optimised")),
-                        ("random", dataclasses.replace(base, select="random"))):
-        r = sim.run(case, robots, validation)
-        rows.append({"selection": label, base.index: float(r.observability[base.index]),
-                     **_after_figures(r)})
-    return rows
+    labelled = (("optimised (" + base.index + ")", dataclasses.replace(base, select="optimised")),
+                ("random", dataclasses.replace(base, select="random")))
+    cases = [c for _, c in labelled]
+    results = _run_points(sim, list(zip(cases, _poses_of(sim, cases))), robots, validation)
+    return [{"selection": label, base.index: float(r.observability[base.index]),
+             **_after_figures(r)} for (label, _), r in zip(labelled, results)]
 
 
 STUDIES = {
@@ -851,6 +945,7 @@ def calibrate_design(design, *, seed=None, robots=None, studies=tuple(STUDIES),
                       "unknown: identified, absorbed by the base errors",
         "true_mass_tolerance": MASS_TOLERANCE, "true_payload_tolerance": PAYLOAD_TOLERANCE,
         "seed": sim.seed,
+        "measured_point": "robot.tool" if sim.measured is None else f"tools.{sim.measured.name}",
     }
     out["before"] = accuracy_block(main.error_before, metric, spec.accuracy, spec.yield_required)
     out["after"] = accuracy_block(main.error_after, metric, spec.after_calibration,
