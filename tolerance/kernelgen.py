@@ -112,31 +112,30 @@ def kernel_source(types: str, tile: int, group: int, tilt: bool = False,
         w(f"{I}x{s} -= px{s}; y{s} -= py{s}; z{s} -= pz{s}")
         w(f"{I}buf[{4 * j}, l] = x{s}; buf[{4 * j + 1}, l] = y{s}; buf[{4 * j + 2}, l] = z{s}")
         w(f"{I}buf[{4 * j + 3}, l] = fma(z{s}, z{s}, fma(x{s}, x{s}, y{s} * y{s}))")
-    for j, s in enumerate(sfx):
-        b = 4 * j
-        w(f"                p = pk + {j}")
-        w("                if p < P:")
-        # Branch-free chain above; the metric update in its own loop.
-        w("                    if code == 0:")
-        w("                        for l in range(TILE):")
-        w(f"                            acc[l] = max(acc[l], buf[{b + 3}, l])")
-        w("                    elif code == 1:")
-        w("                        for l in range(TILE):")
-        w(f"                            acc[l] += buf[{b + 3}, l]")
-        # Per-pose sums over robots: one accumulator per (pose, lane), added
-        # element-wise (vectorised, no dependency chain); the lanes are
-        # summed in a fixed order once per group, so the result does not
-        # depend on chunks.
-        w("                    for l in range(TILE):")
-        w(f"                        w2 = buf[{b + 3}, l] * wl[l]")
-        w(f"                        ps[p, 0, l] = fma(buf[{b}, l], wl[l], ps[p, 0, l])")
-        w(f"                        ps[p, 1, l] = fma(buf[{b + 1}, l], wl[l], ps[p, 1, l])")
-        w(f"                        ps[p, 2, l] = fma(buf[{b + 2}, l], wl[l], ps[p, 2, l])")
-        w("                        ps[p, 3, l] += w2; ps[p, 4, l] = fma(w2, w2, ps[p, 4, l])")
-        w("                        ps[p, 5, l] = max(ps[p, 5, l], w2)")
-        w("                    if store:")
-        w("                        for l in range(valid):")
-        w(f"                            norms[t * TILE + l, p] = np.sqrt(buf[{b + 3}, l])")
+    # the statistics of the block's poses in a loop (written out four times
+    # they compiled for seconds longer and ran no faster)
+    w(f"                for j in range(min({K}, P - pk)):")
+    w("                    p = pk + j")
+    w("                    b = 4 * j")
+    w("                    if code == 0:")
+    w("                        for l in range(TILE):")
+    w("                            acc[l] = max(acc[l], buf[b + 3, l])")
+    w("                    elif code == 1:")
+    w("                        for l in range(TILE):")
+    w("                            acc[l] += buf[b + 3, l]")
+    # Per-pose sums over robots: one accumulator per (pose, lane), added
+    # element-wise (vectorised, no dependency chain); the lanes are summed
+    # in a fixed order once per group, so the result does not depend on chunks.
+    w("                    for l in range(TILE):")
+    w("                        w2 = buf[b + 3, l] * wl[l]")
+    w("                        ps[p, 0, l] = fma(buf[b, l], wl[l], ps[p, 0, l])")
+    w("                        ps[p, 1, l] = fma(buf[b + 1, l], wl[l], ps[p, 1, l])")
+    w("                        ps[p, 2, l] = fma(buf[b + 2, l], wl[l], ps[p, 2, l])")
+    w("                        ps[p, 3, l] += w2; ps[p, 4, l] = fma(w2, w2, ps[p, 4, l])")
+    w("                        ps[p, 5, l] = max(ps[p, 5, l], w2)")
+    w("                    if store:")
+    w("                        for l in range(valid):")
+    w("                            norms[t * TILE + l, p] = np.sqrt(buf[b + 3, l])")
     w("            for l in range(valid):")
     w("                if code == 0:")
     w("                    metric[t * TILE + l] = np.sqrt(acc[l])")
