@@ -43,38 +43,103 @@ MAX_N = 4096             # the convergence mode doubles N up to here
 
 
 def robot_parts(design, prepared, transfer, *, tool=None, study=None):
-    """(T (V, 3, n_params), N (R, V, 3), E (R, V, 3), M (V, 3, 6) or None):
+    """(T (V, 3, n_params), N (R, V, 3), E (R, V, 3), M (V, 3, n_mount) or None):
     the transfer at the measured point (tool None) or at used tool `tool`,
     each robot's non-tolerance part of its simulated after-calibration error
     there, that error [m] (robots 0 … R−1, R the design's
-    `calibration.robots`), and the tool's mount transfer (what is left of
-    its own mount δ_u, all of it unless its point is taught)."""
+    `calibration.robots`), and the transfer of the mounts that reach that
+    point (`mount_tools`: the tool's own, all of it unless its point is
+    taught, and the measured tool's, whose mount the estimate carries)."""
     from .factors import FactorStudy
     st = study or FactorStudy(design, prepared, transfer)
     pt = st.points[tool]
+    names = mount_tools(design, tool)
     if tool is None:
         T, M = transfer.after, None
     else:
         T, M = st.transfer_at(tool)
+    M = _mount_transfer(design, st, T, M, tool, names)
     N = pt.sim - np.einsum("vip,rp->rvi", T, st.deltas)
     if M is not None:
-        N = N - np.einsum("vij,rj->rvi", M, _mounts_of(design, prepared, tool, st.R))
+        N = N - np.einsum("vij,rj->rvi", M, _mounts_of(design, prepared, names, st.R))
     return T, N, pt.sim, M
 
 
-def _mounts_of(design, prepared, tool, R):
+def mount_tools(design, tool) -> tuple:
+    """The used tools whose own mount errors reach the point `tool` (None:
+    the measured point) after calibration, in the design's order: the tool
+    itself, and the tool the robot is measured at (its mount is identified
+    into the chain's tool transform, so the estimate carries it to every
+    other point)."""
+    from .tools import measured_tool
+    u = measured_tool(design)
+    want = {tool} | ({u.name} if u is not None else set())
+    return tuple(t.name for t in getattr(design, "tools", ()) or () if t.name in want)
+
+
+def _mount_transfer(design, st, T, M_own, tool, names):
+    """(V, 3, 6·len(names)) or None: what calibration leaves at point `tool`
+    per unit mount error of each tool in `names`. The measured tool u's
+    δ_u enters the measured chain's last six (δ'_n = Ad·δ_n + δ_u to first
+    order), so at a point where it is not carried its column is the
+    estimate's (T per unit δ' less the truth's own J·S), where it is (u
+    itself, the measured point) T per unit δ' on the last six."""
+    if not names:
+        return None
+    u = st.u
+    V = T.shape[0]
+    out = np.zeros((V, 3, 6 * len(names)))
+    for k, name in enumerate(names):
+        cols = slice(6 * k, 6 * k + 6)
+        if name == tool:
+            out[..., cols] = M_own
+        elif u is not None and name == u.name:
+            Tu = (T @ st.Mi)[..., -6:]                     # per unit δ'_n, taught if tool is
+            if tool is None:
+                out[..., cols] = Tu
+            else:
+                pt = st.points[tool]
+                carried = pt.P_geo[..., -6:]               # the truth's part: not this tool's
+                out[..., cols] = Tu - np.moveaxis(pt.teach(np.moveaxis(carried, -1, 0)), 0, -1)
+    return out
+
+
+def _mounts_of(design, prepared, names, R):
+    """(R, 6·len(names)) the mount errors of those tools of robots 0 … R−1."""
     from .tools import mount_deltas, mount_of
-    t = next(t for t in design.tools if t.name == tool)
-    return mount_of(mount_deltas(design.tool_mounts, seed=prepared.sim.seed, start=0, stop=R), t)
+    m = mount_deltas(design.tool_mounts, seed=prepared.sim.seed, start=0, stop=R)
+    by = {t.name: t for t in design.tools}
+    return np.concatenate([mount_of(m, by[n]) for n in names], axis=1)
 
 
 def tool_mount_set(design, tool) -> ToleranceSet:
-    """Used tool `tool`'s own mount inputs as a ToleranceSet over its six
-    parameters (tools.<u>.dalpha … dc)."""
-    prefix = f"tools.{tool}."
+    """Mount inputs of used tool `tool` (a name, or a sequence of names) as a
+    ToleranceSet over their six parameters each (tools.<u>.dalpha … dc), in
+    the order given."""
+    names = (tool,) if isinstance(tool, str) else tuple(tool)
     ms = design.tool_mounts
-    params = tuple(p for p in ms.param_names if p.startswith(prefix))
-    return ToleranceSet(tuple(i for i in ms.inputs if i.name.startswith(prefix)), params)
+    params, inputs = [], []
+    for name in names:
+        prefix = f"tools.{name}."
+        params += [p for p in ms.param_names if p.startswith(prefix)]
+        inputs += [i for i in ms.inputs if i.name.startswith(prefix)]
+    return ToleranceSet(tuple(inputs), tuple(params))
+
+
+def mount_labels(mounts: ToleranceSet, grouping) -> list:
+    """Group label of each mount input: the mount of tool u is one transform
+    `tools.u`; by kind its kind; by feature a parameter (and in a grouping
+    given by labels, `tools.u` too)."""
+    out = []
+    for inp in mounts.inputs:
+        tool = "tools." + inp.name.split(".")[1]
+        if grouping == "kind":
+            out.append(inp.kind)
+        elif grouping == "feature":
+            out.append("parameters")
+        else:
+            out.append(tool)
+    return out
 
 
 def after_function(design, T, N, *, output="metric", pose=None, coordinate=None,
@@ -177,9 +242,10 @@ def after_calibration_sensitivity(design, prepared, transfer, *, n: Optional[int
                                   groupings=None, progress=None, tool: Optional[str] = None,
                                   study=None, client=None):
     """Sobol S1/ST of the after-calibration output (module docstring): a
-    `SensitivityResult` over the design's inputs (with `tool`, a used tool:
-    its own mount inputs too, judged at that tool) and the non-tolerance
-    input; its linear_share is each input's first-order share of the
+    `SensitivityResult` over the design's inputs, the mount inputs that
+    reach the point (`mount_tools`: with `tool`, a used tool, its own; when
+    the robot is measured at a used tool, that tool's, at every point) and
+    the non-tolerance input; its linear_share is each input's first-order share of the
     after-calibration mean square (the non-tolerance input: the rest).
     client: a `dask.distributed.Client` the Saltelli rows are evaluated on
     (the same numbers as here)."""
@@ -190,7 +256,8 @@ def after_calibration_sensitivity(design, prepared, transfer, *, n: Optional[int
     groupings = groups0 if groupings is None else tuple(groupings)
     tol = design.tolerances
     T, N, E, M = robot_parts(design, prepared, transfer, tool=tool, study=study)
-    mounts = None if tool is None else tool_mount_set(design, tool)
+    names = mount_tools(design, tool)
+    mounts = tool_mount_set(design, names) if names else None
     func, desc = after_function(design, T, N, output=output, pose=pose, coordinate=coordinate,
                                 M=M, mounts=mounts)
     if tool is not None:
@@ -200,10 +267,9 @@ def after_calibration_sensitivity(design, prepared, transfer, *, n: Optional[int
     own = tuple(tol.inputs) + (tuple(mounts.inputs) if mounts is not None else ())
     params = tuple(tol.param_names) + (tuple(mounts.param_names) if mounts is not None else ())
     ts = ToleranceSet(own + (extra,), params)
-    base = ToleranceSet(own, params)
-    pairs = [(g, list(group_labels(base, g)) + [NON_TOLERANCE]) if isinstance(g, str) else
-             (g[0], list(g[1]) + ([inp.name for inp in mounts.inputs] if mounts is not None
-                                  else []) + [NON_TOLERANCE]) for g in groupings]
+    tail = lambda g: (mount_labels(mounts, g) if mounts is not None else []) + [NON_TOLERANCE]
+    pairs = [(g, list(group_labels(tol, g)) + tail(g)) if isinstance(g, str) else
+             (g[0], list(g[1]) + tail(None)) for g in groupings]
     _groupings(pairs, ts)
     seed = design.analysis.seed if seed is None else int(seed)
     chunk = max(1, (1 << 18) // max(N.shape[1], 1))
@@ -218,10 +284,10 @@ def after_calibration_sensitivity(design, prepared, transfer, *, n: Optional[int
     else:
         e = np.einsum("vip,kp->kvi", T, tol.coefficient_matrix)
         ms = m2 * np.mean(np.sum(e * e, axis=2), axis=1)
-        if mounts.n_inputs:
-            em = np.einsum("vij,kj->kvi", M, mounts.coefficient_matrix)
-            ms = np.r_[ms, (mounts.input_mean ** 2 + mounts.input_sigma ** 2)
-                       * np.mean(np.sum(em * em, axis=2), axis=1)]
+    if mounts is not None and mounts.n_inputs:
+        em = np.einsum("vij,kj->kvi", M, mounts.coefficient_matrix)
+        ms = np.r_[ms, (mounts.input_mean ** 2 + mounts.input_sigma ** 2)
+                   * np.mean(np.sum(em * em, axis=2), axis=1)]
     total = float(np.mean(np.sum(E ** 2, axis=-1)))
     share = np.append(ms, max(total - ms.sum(), 0.0)) / max(total, 1e-300)
     return dataclasses.replace(res, linear_share=share,
@@ -249,8 +315,9 @@ def _details(design, res, tool=None):
     details = res.to_dict()
     details.pop("inputs")
     inputs = list(design.tolerances.inputs)
-    if tool is not None:
-        inputs += list(tool_mount_set(design, tool).inputs)
+    names = mount_tools(design, tool)
+    if names:
+        inputs += list(tool_mount_set(design, names).inputs)
     details["short_descriptions"] = {inp.name: short_description(inp) for inp in inputs}
     details["short_descriptions"][NON_TOLERANCE] = (
         "one of the calibrated robots: its noise, masses, encoders")

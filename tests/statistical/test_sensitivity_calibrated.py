@@ -222,3 +222,128 @@ def test_grouped_indices_at_a_used_tool_against_brute_force(tmp_path):
     here = after_calibration_sensitivity(d, p, tr, n=256, output="rms", groupings=("kind",),
                                          seed=5).groups["kind"]
     assert here.ST[here.names.index("angle")] < 0.5 * bf["ST"][order.index("angle")]
+
+
+# -- measured at a used tool, judged at another -------------------------------------------
+PROBE_DESIGN = SIDE_DESIGN.replace(
+    "  tools:\n    side:\n",
+    "  tools:\n    probe:\n      xyz: [0, 0, 150]\n      units: {length: mm}\n"
+    "      mount: {da: ±0.15 mm, db: ±0.15 mm, dc: ±0.1 mm}\n    side:\n",
+).replace("  robots: 48\n", "  robots: 48\n  tool: probe\n")
+
+
+def _E(d):
+    """E(δ) = Trans(δa, δb, δc)·Rx(δα)·Ry(δβ)·Rz(δγ) of rows d (..., 6), written out here."""
+    d = np.asarray(d, dtype=float)
+    c, s = np.cos(d[..., :3]), np.sin(d[..., :3])
+    one, zero = np.ones(d.shape[:-1]), np.zeros(d.shape[:-1])
+    Rx = np.stack([one, zero, zero, zero, c[..., 0], -s[..., 0], zero, s[..., 0], c[..., 0]], -1)
+    Ry = np.stack([c[..., 1], zero, s[..., 1], zero, one, zero, -s[..., 1], zero, c[..., 1]], -1)
+    Rz = np.stack([c[..., 2], -s[..., 2], zero, s[..., 2], c[..., 2], zero, zero, zero, one], -1)
+    T = np.zeros(d.shape[:-1] + (4, 4))
+    shape = d.shape[:-1] + (3, 3)
+    T[..., :3, :3] = Rx.reshape(shape) @ Ry.reshape(shape) @ Rz.reshape(shape)
+    T[..., :3, 3], T[..., 3, 3] = d[..., 3:], 1.0
+    return T
+
+
+def _E_inv(T):
+    R = T[..., :3, :3]
+    return np.concatenate([np.stack([np.arctan2(-R[..., 1, 2], R[..., 2, 2]),
+                                     np.arcsin(R[..., 0, 2]),
+                                     np.arctan2(-R[..., 0, 1], R[..., 0, 0])], -1),
+                           T[..., :3, 3]], -1)
+
+
+def _translation(xyz_mm):
+    T = np.eye(4)
+    T[:3, 3] = np.asarray(xyz_mm) * 1e-3
+    return T
+
+
+def test_the_measured_tools_mount_is_a_group_of_its_own_at_another_tool(tmp_path):
+    """Measured at a probe whose mount band dominates: the calibration reads
+    the probe's mount as the flange's tool transform, so at the side tool the
+    estimate is off by it — its own group `tools.probe` there, not the
+    non-tolerance one. Brute force: every row's robot measured at the probe
+    by the placement rule, identified by a Σ'-weighted Gauss–Newton on the
+    probe chain's errors (finite-difference stack and map), all written here."""
+    path = tmp_path / "probe.yaml"
+    path.write_text(PROBE_DESIGN)
+    d = tolerance.load_design(path)
+    p = prepare_calibration(d)
+    from tolerance.sensitivity_calibrated import design_transfer
+    tr = design_transfer(d, p)
+    mine = after_calibration_sensitivity(d, p, tr, n=512, output="rms",
+                                         groupings=("transform",), seed=5, tool="side")
+    g = mine.groups["transform"]
+    assert list(mine.names[-6:]) == ["tools.probe.da", "tools.probe.db", "tools.probe.dc",
+                                     "tools.side.da", "tools.side.db", NON_TOLERANCE]
+    tol, cal, model = d.tolerances, d.calibration, d.model
+    mounts = d.tool_mounts                                 # probe's three, then side's two
+    D, Dm, n = tol.n_inputs, mounts.n_inputs, model.n_params
+    names = list(tol.names) + list(mounts.names) + [NON_TOLERANCE]
+    labels = group_labels(tol, "transform") + ["tools.probe"] * 3 + ["tools.side"] * 2 \
+        + [NON_TOLERANCE]
+    problem = {"num_vars": len(names), "names": names, "bounds": [[0.0, 1.0]] * len(names),
+               "groups": labels}
+    U = sobol_sample.sample(problem, 256, calc_second_order=False, seed=11)
+    deltas = tol.to_deltas(tol.inputs_from_unit(U[:, :D]))
+    m = mounts.to_deltas(mounts.inputs_from_unit(U[:, D:D + Dm]))     # (rows, 12)
+    m_probe, m_side = m[:, :6], m[:, 6:]
+    r = np.minimum((U[:, -1] * p.robots).astype(int), p.robots - 1)
+    T_tool = _translation([0, 0, 100])
+    X = np.linalg.inv(T_tool) @ _translation([0, 0, 150])             # the probe on the flange
+    Y = np.linalg.inv(T_tool) @ _translation([100, 0, 100])           # the side tool
+    Xi = np.linalg.inv(X)
+
+    def to_probe(dl, mount):        # the probe chain's errors: E' = X⁻¹·E(δ_n)·X·E(δ_u)
+        out = np.array(dl, dtype=float, copy=True)
+        out[..., -6:] = _E_inv(Xi @ _E(dl[..., -6:]) @ X @ _E(mount))
+        return out
+
+    def from_probe(dl):
+        out = np.array(dl, dtype=float, copy=True)
+        out[..., -6:] = _E_inv(X @ _E(dl[..., -6:]) @ Xi)
+        return out
+
+    q, val = p.q, p.validation
+    at = lambda qs, dl, F: (model.tool_pose(qs, dl[:, None, :]) @ F)[..., :3, 3]
+    # measured at the probe (its mount on), with each robot index's own noise
+    noise = np.random.default_rng(7).standard_normal((p.robots,) + q.shape[:1] + (3,))
+    y = (model.tool_pose(q, deltas[:, None, :]) @ X @ _E(m_probe)[:, None])[..., :3, 3] \
+        + noise[r] * cal.noise_position
+    h = 1e-7
+    Mfd = np.array([(to_probe(e, np.zeros(6)) - to_probe(-e, np.zeros(6))) / (2 * h)
+                    for e in np.eye(n) * h]).T
+    S = Mfd @ tol.delta_cov @ Mfd.T
+    S[-6:, -6:] += mounts.delta_cov[:6, :6]
+    mu = to_probe(tol.delta_mean, mounts.delta_mean[:6])
+    f = lambda x: at(q, from_probe(x), X)                              # (rows, m, 3)
+    A = np.array([(f((mu + e)[None]) - f((mu - e)[None]))[0].ravel() / (2 * h)
+                  for e in np.eye(n) * h]).T
+    K = S @ A.T @ np.linalg.pinv(A @ S @ A.T, rcond=1e-10)
+    x = np.broadcast_to(mu, deltas.shape).copy()
+    for _ in range(3):
+        x = x + (y - f(x)).reshape(len(x), -1) @ K.T
+    hat = from_probe(x)
+    truth = (model.tool_pose(val, deltas[:, None, :]) @ Y @ _E(m_side)[:, None])[..., :3, 3]
+    out = np.sqrt(np.mean(np.sum((truth - at(val, hat, Y)) ** 2, axis=-1), axis=1))
+    bf = sobol_analyze.analyze(problem, out, calc_second_order=False, seed=13)
+    order = list(dict.fromkeys(labels))
+    for k, name in enumerate(order):
+        j = g.names.index(name)
+        for key in ("S1", "ST"):
+            diff = abs(bf[key][k] - getattr(g, key)[j])
+            # 3σ of the difference; groups that both routes put below 1e-3 (base: its
+            # errors are identified away at every tool) agree as zero
+            bound = 1.53 * np.hypot(bf[f"{key}_conf"][k], getattr(g, f"{key}_conf")[j])
+            assert diff <= max(bound, 1e-3), (name, key, bf[key][k], getattr(g, key)[j], bound)
+    k = order.index("tools.probe")
+    assert bf["S1"][k] > 0.5 and g.S1[g.names.index("tools.probe")] > 0.5
+    # not counted among the robots' noise any more: that group is small at the side tool
+    assert g.ST[g.names.index(NON_TOLERANCE)] < 0.2
+    # at the probe itself its own mount is identified away
+    here = after_calibration_sensitivity(d, p, tr, n=256, output="rms",
+                                         groupings=("transform",), seed=5).groups["transform"]
+    assert here.ST[here.names.index("tools.probe")] < 0.05
