@@ -16,7 +16,16 @@ normal for every robot r (Σ = U·Λ·Uᵀ). Then:
   χ²_{(R−1)k}; the sample covariance's eigenvectors say which combination of
   parameters.
 What the model does not carry — encoder quantisation, compliance that is not
-identified — widens δ̂ a little; the result says so. Lengths in m inside.
+identified — widens δ̂ a little; the result says so.
+
+Measured at a used tool u (`calibration.tool`), the robots are identified on
+the chain whose tool is u (`tolerance.tools.tool_model`, errors
+δ' = δ'(δ, δ_u)) with its prior Σ' = M·Σ_δ·Mᵀ + Σ_u: the inputs judged are the
+design's tolerances (through M = ∂δ'/∂δ) and u's own mount inputs
+(`tools.u.*`, on the last six), since the measurements see that mount as
+they see the tool transform; the robots' estimates are reported mapped back
+to the chain's own tool (E(δ̂_n) = T_rel·E(δ̂'_n)·T_rel⁻¹), and their
+accuracy is judged at u. Lengths in m inside.
 """
 from __future__ import annotations
 
@@ -156,16 +165,17 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
     if cal is None:
         raise ValueError("the design has no `calibration` section: the instrument, its noise "
                          "and frame are needed to read the measurements")
-    from .tools import refuse_measured_tool
-    refuse_measured_tool(design)
-    model, tol = design.model, design.tolerances
+    from .tools import measured_chain
+    model, u = measured_chain(design)         # the chain whose tool is the measured point
+    tol, G = judged_inputs(design, u)         # its inputs, and their map onto its errors
     qs, meas = _per_robot(q, measured_positions)
     R = len(meas)
     if R < 2:
         raise ValueError("the population tests need at least 2 robots")
     robot_ids = tuple(range(R)) if robot_ids is None else tuple(robot_ids)
     identify_c = cal.identify_compliance if identify_compliance is None else identify_compliance
-    cov = tol.delta_cov
+    from tolerance.tools import measured_prior
+    cov, mean_u = measured_prior(design, mean=True)
     drives = _drive_model(design)        # built once: each build makes a Pinocchio model
     same_shape = all(x.shape == qs[0].shape for x in qs)
     identical = same_shape and all(np.array_equal(x, qs[0]) for x in qs)
@@ -197,10 +207,10 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
         # perfect robot (compliance it does not model exactly, or not at all) is
         # an offset of every robot's δ̂, not production's: take it from the
         # nominal robot, simulated without errors or noise.
-        bias = _drive_bias(design, drives, qg, common, kw)
+        bias = _drive_bias(model, drives, qg, common, kw)
         ests.append(est)
         Ms.append(M)
-        mus.append(M @ tol.delta_mean + bias)
+        mus.append(M @ mean_u + bias)
         Ss.append(M @ cov @ M.T + Eg @ Eg.T)
     est, M = ests[0], np.mean(Ms, axis=0)
     lam, U = np.linalg.eigh(np.mean(Ss, axis=0))
@@ -209,8 +219,8 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
     k = int(lam.size)
     if k == 0:
         raise ValueError("the measurements identify nothing the tolerances move")
-    C = tol.coefficient_matrix
-    foot = (C * tol.input_sigma[:, None])                      # one σ of each input, in δ
+    C = tol.coefficient_matrix @ G.T                           # inputs → the measured chain's δ'
+    foot = (C * tol.input_sigma[:, None])                      # one σ of each input, in δ'
     if same_program:
         mu = mus[0]
         z = ((delta_hat - mu) @ U) / np.sqrt(lam)             # (R, k)
@@ -292,6 +302,12 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
     if not cal.instrument_known:
         notes.append("the instrument pose is identified (known: false): the base errors "
                      "absorb it, so their centre is not judged")
+    if u is not None:
+        notes.append(f"measured at the used tool {u.name!r}: identified on the chain whose tool "
+                     f"is {u.name}, its mount inputs (tools.{u.name}.*) judged with the "
+                     f"tolerances; the directions' tool.* are that chain's tool transform, the "
+                     f"robots' identified errors the chain's own (its tool transform carrying "
+                     f"the mount), their accuracy judged at {u.name}")
     if R <= k:
         notes.append(f"{R} robots for {k} directions: too few for the widest directions "
                      f"(the tests still hold)")
@@ -304,7 +320,7 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
         notes.append("the design has compliant drives whose compliance is not identified: "
                      "their deflection is read as geometry and can look like a spread")
     notes.append("encoder quantisation is not in the expected spread (it widens it slightly)")
-    acc = _accuracy(design, poses, delta_hat) if poses is not None else None
+    acc = _accuracy(design, poses, delta_hat, u) if poses is not None else None
     settings = {"measurements": [int(x.shape[0]) for x in qs] if not same_shape
                 else int(qs[0].shape[0]),
                 "own_readings": not identical, "own_configurations": not same_program,
@@ -317,20 +333,29 @@ def production_check(design, q, measured_positions, *, robot_ids=None, poses=Non
                     "(mean ± t_(R−1)·s/√R) / |a_j|, in σ of the input (offset_sigma_ci) and in "
                     "its unit (offset_ci); judged without the instrument-pose projection of the "
                     "centre test")},
-                "fitted": est.fitted}
+                "fitted": est.fitted,
+                "measured_point": "robot.tool" if u is None else f"tools.{u.name}"}
+    # each robot reported in the chain's own errors (J: the map at its estimate)
+    from .single import chain_map
+    maps = [chain_map(design.model, u, np.r_[delta_hat[r], [] if comp_hat is None
+                                             else comp_hat[r]]) for r in range(R)]
     if identical:
         ref = identify(model, qs[0], meas[0], **common, **_compliance(drives, qs[0], identify_c))
         E = ests[0].E
-        std = [np.sqrt(np.sum(E * E, axis=1))] * R
-        status = [_status(ref, _fitted_basis(ref))] * R
+        std = [np.sqrt(np.sum((J @ E) ** 2, axis=1)) for _, J in maps]
+        status = [_status(ref, _fitted_basis(ref), None if u is None else maps[0][1])] * R
         names = ref.names
     else:
-        std = [f.param_std for f in fits]
-        status = [_status(f, _fitted_basis(f)) for f in fits]
+        std = [np.sqrt(np.maximum(np.diag(J @ np.diag(f.param_std ** 2) @ J.T), 0.0))
+               if u is not None else f.param_std for f, (_, J) in zip(fits, maps)]
+        status = [_status(f, _fitted_basis(f), None if u is None else J)
+                  for f, (_, J) in zip(fits, maps)]
         names = fits[0].names
     comp_joints = [model.joint_names[j] for j in
                    _compliance(drives, qs[0], identify_c).get("compliance_joints", [])]
-    resid = _residuals(design, drives, qs, meas, delta_hat, comp_hat, identify_c)
+    resid = _residuals(design, model, drives, qs, meas, delta_hat, comp_hat, identify_c)
+    n_par = design.model.n_params
+    delta_hat = np.array([th[:n_par] for th, _ in maps])    # the chain's own errors
     detail = tuple(_robot_row(rid, names, delta_hat[r],
                               None if comp_hat is None else comp_hat[r], comp_joints, std[r],
                               status[r], rms_after[r], resid[r])
@@ -364,8 +389,9 @@ def _per_robot(q, measured_positions):
     return qs, meas
 
 
-def _residuals(design, drives, qs, meas, delta_hat, comp_hat, identify_c):
-    """Per robot, |measured − identified model| at each of its configurations [m]."""
+def _residuals(design, model, drives, qs, meas, delta_hat, comp_hat, identify_c):
+    """Per robot, |measured − identified model| at each of its configurations
+    [m] (model: the measured chain, delta_hat its errors)."""
     from .identify import tool_poses
     T = design.calibration.T_instrument_base
     out = []
@@ -374,7 +400,7 @@ def _residuals(design, drives, qs, meas, delta_hat, comp_hat, identify_c):
         kw = _compliance(drives, q, identify_c)
         if comp_hat is not None and kw:
             q_eff[:, kw["compliance_joints"]] -= comp_hat[r] * kw["compliance_torques"]
-        pred = tool_poses(design.model, q_eff, delta_hat[r])[1].reshape(-1, 3)
+        pred = tool_poses(model, q_eff, delta_hat[r])[1].reshape(-1, 3)
         out.append(np.linalg.norm(p - (pred @ T[:3, :3].T + T[:3, 3]), axis=-1))
     return out
 
@@ -492,6 +518,28 @@ def _per_input(tol, a, na, z, zbar, R, P_centre):
     return rows, groups
 
 
+def judged_inputs(design, u):
+    """(ToleranceSet, G): the inputs the as-built check judges and the map
+    of their parameters onto the measured chain's errors, δ' = G·δ_all.
+    At robot.tool (u None) the design's tolerances and the identity; at a
+    used tool u also u's mount inputs, over the chain's parameters then
+    tools.u.* (G = [M | S]: M = ∂δ'/∂δ, S puts δ_u on the last six)."""
+    from tolerance.tolerances import ToleranceSet
+    from tolerance.tools import measured_map
+    tol = design.tolerances
+    n = design.model.n_params
+    if u is None:
+        return tol, np.eye(n)
+    ms = design.tool_mounts
+    prefix = f"tools.{u.name}."
+    params = tuple(p for p in ms.param_names if p.startswith(prefix))
+    mounts = tuple(i for i in ms.inputs if i.name.startswith(prefix))
+    G = np.zeros((n, n + 6))
+    G[:, :n] = measured_map(n, u)
+    G[-6:, n:] = np.eye(6)
+    return ToleranceSet(tuple(tol.inputs) + mounts, tuple(tol.param_names) + params), G
+
+
 def _drive_model(design):
     """The design's drives and bearing under its nominal masses, or None."""
     from tolerance.drives import compliance_model, gravity_model
@@ -500,15 +548,16 @@ def _drive_model(design):
     return compliance_model(design, gravity_model(design))
 
 
-def _drive_bias(design, drives, q, common, kw):
+def _drive_bias(model, drives, q, common, kw):
     """δ̂ of the nominal robot (no errors, nominal masses, no noise, exact
-    encoders) measured with the design's drives: zero without drives."""
+    encoders) measured with the design's drives on the measured chain
+    `model`: zero without drives."""
     from .simulate import simulate_measurements
     if drives is None or drives.is_rigid:
-        return np.zeros(design.model.n_params)
-    meas = simulate_measurements(design.model, np.zeros(design.model.n_params), q,
+        return np.zeros(model.n_params)
+    meas = simulate_measurements(model, np.zeros(model.n_params), q,
                                  compliance=drives, T_instrument_base=common["T_instrument_base"])
-    return identify(design.model, q, meas.positions, **common, **kw).delta
+    return identify(model, q, meas.positions, **common, **kw).delta
 
 
 def _attribute(tol, a, na, z, zbar, R, groups, max_inputs=5):
@@ -563,17 +612,34 @@ def _compliance(drives, q, identify):
     return dict(compliance_torques=tau, compliance_joints=np.array(joints))
 
 
-def _accuracy(design, poses, delta_hat) -> dict:
+def _accuracy(design, poses, delta_hat, u=None) -> dict:
     """Geometric accuracy over the workspace of the identified robots and of
-    the design's robots (same poses, metric as the spec), in mm."""
-    from tolerance.propagate import propagate, robot_metric
+    the design's robots (same poses, metric as the spec), in mm; measured at
+    a used tool u, at u (delta_hat the measured chain's errors; the design's
+    robots with u's mount)."""
+    from tolerance.propagate import propagate, robot_metric, robot_deltas
     model, spec = design.model, design.spec
-    p0 = model.tool_position(poses)
-    built = robot_metric(np.linalg.norm(model.positions(poses, delta_hat) - p0, axis=-1),
-                         spec.metric)
-    ref = propagate(model, design.tolerances, poses, samples=max(2000, 10 * len(built)),
-                    seed=design.analysis.seed, metric=spec.metric,
-                    accuracy=spec.accuracy).metric_per_robot
+    samples = max(2000, 10 * len(delta_hat))
+    if u is None:
+        p0 = model.tool_position(poses)
+        built = robot_metric(np.linalg.norm(model.positions(poses, delta_hat) - p0, axis=-1),
+                             spec.metric)
+        ref = propagate(model, design.tolerances, poses, samples=samples,
+                        seed=design.analysis.seed, metric=spec.metric,
+                        accuracy=spec.accuracy).metric_per_robot
+    else:
+        from tolerance.tools import mount_deltas, mount_of, tool_deltas, tool_model
+        chain = tool_model(model, u)
+        p0 = chain.tool_position(poses)
+        at_u = lambda d: robot_metric(np.linalg.norm(chain.positions(poses, d) - p0, axis=-1),
+                                      spec.metric)
+        built = at_u(delta_hat)
+        seed = design.analysis.seed
+        ref = np.concatenate([at_u(tool_deltas(
+            robot_deltas(design.tolerances, seed, a, min(samples, a + 500)), u,
+            mount_of(mount_deltas(design.tool_mounts, seed=seed, start=a,
+                                  stop=min(samples, a + 500)), u)))
+            for a in range(0, samples, 500)])
     q = lambda a, p: float(np.quantile(a, p) * 1e3)
     return {"metric": spec.metric, "geometry_only": True,
             "as_built": {"mean_mm": float(built.mean() * 1e3), "p95_mm": q(built, 0.95),

@@ -22,12 +22,15 @@ def as_built_tolerances(tol, check: ProductionCheck):
     from tolerance.tolerances import ToleranceSet
     names = tol.names
     factors = np.ones(tol.n_inputs)
+    # a measured tool's mount inputs (tools.u.*) are judged too, but do not move robot.tool
     for row in check.attribution:
-        factors[names.index(row["input"])] = row["band_factor"]
+        if row["input"] in names:
+            factors[names.index(row["input"])] = row["band_factor"]
     built = tol.scaled(factors)
     shift = np.zeros(tol.n_inputs)
     for row in check.centre_attribution:
-        shift[names.index(row["input"])] = row["offset_si"]
+        if row["input"] in names:
+            shift[names.index(row["input"])] = row["offset_si"]
     def moved(inp, s):
         unit, conv = ("mm", 1e3) if inp.kind == "length" else ("arcsec", 180 / np.pi * 3600)
         return replace(inp, low=inp.low + s, high=inp.high + s,

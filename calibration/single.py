@@ -18,6 +18,14 @@ an outlier when its p-value is below OUTLIER_ALPHA / m (Bonferroni over the
 m configurations). `drop_outliers` leaves all of them out at once and
 identifies again (once: the rule is not iterated).
 
+Measured at a used tool u (`calibration.tool`), the measurements are of
+the chain whose tool is u (`tolerance.tools.tool_model`): identified there,
+with the prior Σ' = M·Σ·Mᵀ + Σ_u (u's mount band on the last six), residuals,
+outliers and validation on that chain; the estimate is then mapped back to
+the chain's own tool transform, E(δ̂_n) = T_rel·E(δ̂'_n)·T_rel⁻¹ (u's mount
+error read into it, as the measurements cannot tell the two apart), its
+covariance and status through the map's Jacobian at the estimate.
+
 Validation: the held-out measurements' residuals against the calibrated
 model — the instrument's noise included, as a user with a tracker sees
 them — or, without a held-out file, k-fold cross-validation: configuration
@@ -74,7 +82,8 @@ class RobotCalibration:
 
     @property
     def theta(self) -> np.ndarray:
-        return self.identification.theta
+        """All unknowns [δ, c] in SI (δ the chain's own errors)."""
+        return np.r_[self.delta, [] if self.compliance is None else self.compliance]
 
     def to_dict(self, spec=None) -> dict:
         out = {"kind": "measured-robot",
@@ -179,26 +188,27 @@ class _Fit:
     """One identification of one robot and its predictions."""
 
     def __init__(self, sim: Simulator, q, positions, rotations):
-        d, cal = sim.design, sim.cal
+        cal = sim.cal
         self.sim, self.q = sim, q
         self.case = sim.base_case()
         self.pose = cal.measure == "pose" and rotations is not None
         self.kw = sim.compliance_arguments(self.case, q)
-        self.res = identify(d.model, q, positions,
+        # the measured chain (robot.tool, or the used tool measured at) and its prior
+        self.res = identify(sim.chain, q, positions,
                             measured_rotations=rotations if self.pose else None,
                             noise_position=cal.noise_position,
                             noise_orientation=cal.noise_orientation if self.pose else None,
-                            tolerance_cov=d.tolerances.delta_cov,
+                            tolerance_cov=sim.identify_cov(),
                             T_instrument_base=cal.T_instrument_base, **self.kw)
 
     def predict(self, q):
-        """Tool poses of the calibrated model at readings q, in the mounting frame."""
+        """Measured-point poses of the calibrated model at readings q, in the mounting frame."""
         q_eff = np.array(q, dtype=float)
         c = self.res.compliance
         if c is not None:
             tau = self.sim.compliance_arguments(self.case, q_eff)["compliance_torques"]
             q_eff[:, self.kw["compliance_joints"]] -= c * tau
-        R, p = tool_poses(self.sim.model, q_eff, self.res.delta)
+        R, p = tool_poses(self.sim.chain, q_eff, self.res.delta)
         return R.reshape(-1, 3, 3), p.reshape(-1, 3)
 
 
@@ -236,8 +246,8 @@ def _fitted_basis(res):
 def _covariance(fit, Vf):
     """Covariance of θ and the hat matrix's diagonal blocks, from the scaled
     stack at the estimate (under the stated noise)."""
-    d, cal = fit.sim.design, fit.sim.cal
-    st = scaled_stack(d.model, fit.q, fit.res.delta, measure="pose" if fit.pose else "position",
+    cal = fit.sim.cal
+    st = scaled_stack(fit.sim.chain, fit.q, fit.res.delta, measure="pose" if fit.pose else "position",
                       noise_position=cal.noise_position,
                       noise_orientation=cal.noise_orientation if fit.pose else None,
                       compliance=fit.res.compliance, **fit.kw)
@@ -251,12 +261,17 @@ def _covariance(fit, Vf):
     return cov, Q, st.row_weight
 
 
-def _status(res, Vf):
+def _status(res, Vf, J=None):
     """Per unknown: how much of its unit vector (scaled) the fitted and the
-    weak subspaces hold."""
+    weak subspaces hold; J (N, N): the unknowns reported are J·θ (the
+    measured chain's mapped back), the subspaces mapped with them."""
     V = res.identifiable_basis
     weak = np.array([w.vector for w in res.weak_directions]).T if res.weak_directions \
         else np.zeros((V.shape[0], 0))
+    if J is not None:
+        D = res.column_scale
+        Jx = (D[:, None] * J) / D[None, :]             # the map in scaled coordinates
+        Vf, weak = _span(Jx @ Vf), _span(Jx @ weak)
     out = []
     for k in range(V.shape[0]):
         f_fit = float(np.sum(Vf[k] ** 2))
@@ -268,6 +283,37 @@ def _status(res, Vf):
         else:
             out.append("weak" if f_weak > f_fit else "in_combination")
     return tuple(out)
+
+
+def _span(B):
+    """An orthonormal basis of B's columns."""
+    if B.shape[1] == 0:
+        return B
+    U, s, _ = np.linalg.svd(B, full_matrices=False)
+    return U[:, s > 1e-12 * max(float(s[0]), 1e-300)]
+
+
+def chain_map(model, u, theta) -> tuple:
+    """(θ of the chain's own errors, J = ∂θ/∂θ' at the estimate) of an
+    estimate θ' (n_unknowns,) on the chain measured at used tool u (None:
+    robot.tool, θ itself and the identity): the last six of δ through
+    E(δ̂_n) = T_rel·E(δ̂'_n)·T_rel⁻¹, the rest as they are; J's 6×6 block by
+    central differences (step 1e-7)."""
+    from tolerance.tools import from_tool_deltas
+    theta = np.asarray(theta, dtype=float)
+    J = np.eye(theta.size)
+    if u is None:
+        return theta, J
+    n = model.n_params
+    out = theta.copy()
+    out[:n] = from_tool_deltas(theta[None, :n], u)[0]
+    h = 1e-7
+    steps = np.zeros((6, n))
+    steps[:, -6:] = np.eye(6) * h
+    plus = from_tool_deltas(theta[None, :n] + steps, u)[:, -6:]
+    minus = from_tool_deltas(theta[None, :n] - steps, u)[:, -6:]
+    J[n - 6:n, n - 6:n] = ((plus - minus) / (2 * h)).T
+    return out, J
 
 
 def _outliers(res_rows, Q, rows_per, n_fit, lines):
@@ -312,14 +358,12 @@ def calibrate_robot(design, q, positions, *, rotations=None, lines=None, validat
     if design.calibration is None:
         raise ValueError("the design has no `calibration` section: the instrument, its noise "
                          "and frame are needed to read the measurements")
-    from .tools import refuse_measured_tool
-    refuse_measured_tool(design)
     q = np.asarray(q, dtype=float)
     positions = np.asarray(positions, dtype=float)
     m = q.shape[0]
     lines = np.arange(1, m + 1) if lines is None else np.asarray(lines)
     sim = Simulator(design)
-    cal, model = sim.cal, sim.model
+    cal, model = sim.cal, sim.chain            # the measured chain: its tool is the measured point
     notes = []
     pose = cal.measure == "pose"
     if pose and rotations is None:
@@ -355,6 +399,8 @@ def calibrate_robot(design, q, positions, *, rotations=None, lines=None, validat
     for o in outliers:
         o["dropped"] = bool(drop_outliers)
     res = f.res
+    theta, J = chain_map(sim.model, sim.measured, res.theta)
+    n_par = sim.model.n_params
     T_ib = cal.T_instrument_base
     before = _to_base(cal, positions[keep], None)[0] - model.tool_position(q[keep])
     val = _validate(sim, design, f, q[keep], positions[keep],
@@ -363,15 +409,27 @@ def calibrate_robot(design, q, positions, *, rotations=None, lines=None, validat
         notes.append("the instrument pose is identified (known: false): the base errors absorb "
                      "it, so the base parameters describe the robot in the instrument's frame "
                      "through the design's nominal instrument pose")
+    if sim.measured is not None:
+        notes.append(f"measured at the used tool {sim.measured.name!r}: identified on the chain "
+                     f"whose tool is {sim.measured.name} (its mount band in the prior), the "
+                     f"estimate mapped back to the chain's own tool transform, which carries "
+                     f"that tool's mount error; the combinations name the measured chain's "
+                     f"unknowns (its tool.* the tool transform carried to "
+                     f"{sim.measured.name})")
     notes.extend(res.notes)
     settings = {"measurements": int(m), "used": int(keep.size), "measure": cal.measure,
                 "noise_position_mm": cal.noise_position * 1e3,
                 "identify_compliance": bool(f.kw), "instrument_known": bool(cal.instrument_known),
-                "outlier_alpha": OUTLIER_ALPHA, "drop_outliers": bool(drop_outliers)}
+                "outlier_alpha": OUTLIER_ALPHA, "drop_outliers": bool(drop_outliers),
+                "measured_point": "robot.tool" if sim.measured is None
+                else f"tools.{sim.measured.name}"}
     joints = tuple(model.joint_names[j] for j in f.kw.get("compliance_joints", []))
+    if sim.measured is not None:
+        cov = J @ cov @ J.T
     return RobotCalibration(
-        delta=res.delta, compliance=res.compliance, compliance_joints=joints,
-        names=tuple(res.names), covariance=cov, status=_status(res, Vf),
+        delta=theta[:n_par], compliance=res.compliance, compliance_joints=joints,
+        names=tuple(res.names), covariance=cov,
+        status=_status(res, Vf, None if sim.measured is None else J),
         combinations=tuple(res.unidentifiable),
         residuals=dp @ T_ib[:3, :3].T, residuals_before=before @ T_ib[:3, :3].T,
         outliers=tuple(outliers), validation=val, identification=res, settings=settings,
@@ -386,7 +444,7 @@ def _validate(sim, design, fit, q, positions, rotations, validation, folds):
         norms = np.linalg.norm(pb - fit.predict(q_v)[1], axis=-1)
         out = _figures(norms, metric)
         out["method"] = "held_out"
-        out["before"] = _figures(np.linalg.norm(pb - sim.model.tool_position(q_v), axis=-1),
+        out["before"] = _figures(np.linalg.norm(pb - sim.chain.tool_position(q_v), axis=-1),
                                  metric)
     else:
         m = q.shape[0]
@@ -396,7 +454,7 @@ def _validate(sim, design, fit, q, positions, rotations, validation, folds):
         for i in range(k):
             test = np.arange(i, m, k)
             train = np.setdiff1d(np.arange(m), test)
-            _check_rows(sim.model, train.size, len(fit.kw.get("compliance_joints", [])), rows_per,
+            _check_rows(sim.chain, train.size, len(fit.kw.get("compliance_joints", [])), rows_per,
                         f"cross-validation fold {i + 1} of {k}")
             fi = _Fit(sim, q[train], positions[train],
                       None if rotations is None or not fit.pose else rotations[train])

@@ -270,15 +270,3 @@ def tool_transfer(design, q_measured, q_validation, measure: str = "position") -
                (mounts.input_mean ** 2 + mounts.input_sigma ** 2) if Km else np.zeros(0)]
     names = tuple(tol.names) + (tuple(mounts.names) if Km else ())
     return ToolTransfer(names, before, after, invisible, orient, m2)
-
-
-def refuse_measured_tool(design) -> None:
-    """Real measurements are read as taken at robot.tool: a design measured at
-    a used tool (`calibration.tool`) is refused, said so, rather than misread."""
-    from tolerance.tools import measured_tool
-    u = measured_tool(design)
-    if u is not None:
-        raise ValueError(f"calibration.tool names the used tool {u.name!r}: reading a real "
-                         f"robot's measurements taken at a used tool is not supported yet (the "
-                         f"simulated calibration is); give the measured point as robot.tool "
-                         f"for this command")

@@ -373,14 +373,3 @@ def test_three_targets_on_the_flange_identify_what_a_pose_measurement_does(tmp_p
         b = model.tool_pose(val, by_pose.delta[r]) @ np.r_[offsets[1], 1.0]
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-10)
     assert np.all(by_targets.residual_rms_after["position"] < 1e-10)
-
-
-def test_real_measurements_at_a_used_tool_are_refused_not_misread(tmp_path):
-    from calibration.asbuilt import production_check
-    from calibration.single import calibrate_robot
-    d = _load(tmp_path, "real")
-    q = np.zeros((40, 6))
-    for call in (lambda: calibrate_robot(d, q, np.zeros((40, 3))),
-                 lambda: production_check(d, q, np.zeros((2, 40, 3)))):
-        with pytest.raises(ValueError, match="calibration.tool names the used tool 'side'"):
-            call()

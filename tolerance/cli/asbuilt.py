@@ -55,11 +55,6 @@ def asbuilt(design: Path = typer.Argument(..., help="the design the robots were 
         if d.calibration is None:
             raise InputError(f"{design}: the as-built check needs the design's `calibration` "
                              f"section (instrument frame and noise)")
-        from calibration.tools import refuse_measured_tool
-        try:
-            refuse_measured_tool(d)
-        except ValueError as e:
-            raise InputError(f"{design}: {e}")
         try:
             eol = read_end_of_line(measurements, d.model)
         except MeasurementError as e:

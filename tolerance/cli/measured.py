@@ -34,11 +34,6 @@ def calibrate_measured(design: Path, measurements: Path, *, validate: Optional[P
     if d.calibration is None:
         raise InputError(f"{design}: calibrating a robot needs the design's `calibration` "
                          f"section (instrument frame and noise)")
-    from calibration.tools import refuse_measured_tool
-    try:
-        refuse_measured_tool(d)
-    except ValueError as e:
-        raise InputError(f"{design}: {e}")
     f = _read(measurements, d, "--measurements")
     held = _read(validate, d, "--validate") if validate is not None else None
     from threadpoolctl import threadpool_limits
