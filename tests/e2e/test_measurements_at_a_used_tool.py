@@ -284,3 +284,20 @@ def test_a_fleet_whose_target_mount_spreads_wider_is_flagged_and_named(fleet):
     assert named & {"tools.side.da", "tools.side.db", "tools.side.dc"}
     wide = [r for r in res["attribution"] if r["input"].startswith("tools.side.")]
     assert wide and all(r["band_factor_ci"][0] > 1.2 for r in wide), wide
+
+
+def test_the_terminal_says_where_the_files_were_measured(fleet):
+    """Both commands' headlines name the used tool the files were taken at
+    (the JSON's settings.measured_point), so a reader of the log knows it."""
+    tmp, path, files = fleet
+    r = runner.invoke(app, ["asbuilt", str(path), str(files["design"])])
+    assert r.exit_code in (0, 1), r.output
+    assert "measured at tools.side" in " ".join(r.output.split())
+    d = load_design(path)
+    q = workspace_poses(d.workspace.limits, 40, "random", seed=8)
+    delta, mount = _robots(d, 1, seed=9)
+    _write_figaroh(tmp / "one.csv", d.model.joint_names, q,
+                   _measured(d, q, delta[0], mount[0], np.random.default_rng(2)))
+    r = runner.invoke(app, ["calibrate", str(path), "--measurements", str(tmp / "one.csv")])
+    assert r.exit_code in (0, 1), r.output
+    assert "measured at tools.side" in " ".join(r.output.split())

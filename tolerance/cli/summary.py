@@ -406,7 +406,8 @@ def print_check(res: dict) -> None:
 def print_asbuilt(data: dict) -> None:
     a = data["as_built"]
     verdict = "[green]holding[/green]" if a["holding"] else "[red]not holding[/red]"
-    out.print(f"[bold]{data['design']['name']}[/bold] — {a['robots']} measured robots, "
+    out.print(f"[bold]{data['design']['name']}[/bold] — {a['robots']} measured robots"
+              f"{_measured_at(a.get('settings', {}))}, "
               f"{a['directions_judged']} identified directions: production is {verdict} the "
               f"design's tolerances", soft_wrap=True)
     m, sp = a["mean_test"], a["spread_test"]
@@ -490,13 +491,20 @@ def print_asbuilt(data: dict) -> None:
 
 
 
+def _measured_at(settings: dict) -> str:
+    """', measured at tools.<u>' when the files were taken at a used tool."""
+    point = settings.get("measured_point", "robot.tool")
+    return "" if point == "robot.tool" else f", measured at {point}"
+
+
 def print_measured_robot(data: dict) -> None:
     """One robot calibrated from its measurement file."""
     c = data["calibration"]
     v = c["validation"]
     m = data["measurements"]
     out.print(f"[bold]{data['design']['name']}[/bold] — one measured robot, {m['file']} "
-              f"({m['layout']} layout, {m['rows']} configurations)", soft_wrap=True)
+              f"({m['layout']} layout, {m['rows']} configurations"
+              f"{_measured_at(c.get('settings', {}))})", soft_wrap=True)
     k = len(c["identified_compliance"])
     out.print(f"  {c['parameters_total']} geometric parameters"
               + (f" and {k} compliances" if k else "")
