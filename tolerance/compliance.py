@@ -41,7 +41,7 @@ MAX_PASSES = 10                        # fixed-point passes of ComplianceModel.d
 PASS_TOL = 1e-12                       # [rad] stop when the largest update is below this
 
 if HAVE_NUMBA:
-    from .gravity import LANES, _gravity_lanes_nb
+    from .gravity import _gravity_one_nb
 
     @njit(cache=True, nogil=True)
     def _phi_nb(tau, kind, hd):
@@ -65,66 +65,46 @@ if HAVE_NUMBA:
     def _deflect_robots_nb(a, b, q_motor, shapes, axes, prismatic, masses, coms, gvec,
                            offsets, kind, hd, kb, q_link, tilt, gen, iters, resid):
         """`ComplianceModel._deflect` of robots a … b−1 (q_motor (R, P, n),
-        robot r with its own masses and centres), LANES configurations at a
-        time: the same passes, arithmetic and stopping rule per configuration
-        (a configuration that has stopped is carried along, not updated)."""
+        robot r with its own masses and centres), one configuration at a time:
+        the same passes, arithmetic and stopping rule per configuration."""
         n = axes.shape[0]
         P = q_motor.shape[1]
-        L = LANES
-        R = np.empty((9, L))
-        Rn = np.empty((9, L))
-        t = np.empty((3, L))
-        AX = np.empty((n + 2, 3, L))
-        ORG = np.empty((n + 2, 3, L))
-        FIRST = np.empty((n, 3, L))
-        cb, sb, th = np.empty(L), np.empty(L), np.empty(L)
-        G = np.empty((n + 2, L))
-        QL = np.empty((n, L))
-        QM = np.empty((n, L))
-        T0, T1 = np.empty(L), np.empty(L)
-        live = np.empty(L, dtype=np.bool_)
+        G = np.empty(n + 2)
+        AX = np.empty(3 * (n + 2))
+        ORG = np.empty(3 * (n + 2))
+        FIRST = np.empty(3 * n)
+        QL = np.empty(n)
+        TH = np.empty(n)
         for s in range(a, b):
-            for p0 in range(0, P, L):
-                w = min(L, P - p0)
-                for l in range(L):
-                    pl = p0 + min(l, w - 1)
-                    for j in range(n):
-                        QM[j, l] = q_motor[s, pl, j]
-                        QL[j, l] = q_motor[s, pl, j]
-                    T0[l], T1[l] = 0.0, 0.0
-                    live[l] = l < w
+            ms, cs = masses[s], coms[s]
+            for p in range(P):
+                for j in range(n):
+                    QL[j] = q_motor[s, p, j]
+                T0, T1 = 0.0, 0.0
+                change = 0.0
+                it = 0
                 for it in range(1, MAX_PASSES + 1):
-                    _gravity_lanes_nb(T0, T1, QL, offsets, shapes, axes, prismatic, masses[s],
-                                      coms[s], gvec, G, R, Rn, t, AX, ORG, FIRST, cb, sb, th)
-                    more = False
-                    for l in range(w):
-                        if not live[l]:
-                            continue
-                        change = 0.0
-                        for j in range(n):
-                            tau = G[2 + j, l]
-                            phi = _phi_nb(tau, kind[j], hd[j])
-                            new = QM[j, l] - phi
-                            change = max(change, abs(new - QL[j, l]))
-                            QL[j, l] = new
-                        if kb[0] > 0.0:
-                            n0, n1 = -G[0, l] / kb[0], -G[1, l] / kb[1]
-                            change = max(change, max(abs(n0 - T0[l]), abs(n1 - T1[l])))
-                            T0[l], T1[l] = n0, n1
-                        k = p0 + l
-                        iters[s, k], resid[s, k] = it, change
-                        for j in range(n + 2):
-                            gen[s, k, j] = G[j, l]
-                        if change >= PASS_TOL:
-                            more = True
-                        else:
-                            live[l] = False
-                    if not more:
-                        break
-                for l in range(w):
                     for j in range(n):
-                        q_link[s, p0 + l, j] = QL[j, l]
-                    tilt[s, p0 + l, 0], tilt[s, p0 + l, 1] = T0[l], T1[l]
+                        TH[j] = QL[j] + offsets[j]
+                    _gravity_one_nb(T0, T1, TH, shapes, axes, prismatic, ms, cs, gvec, G, AX,
+                                    ORG, FIRST)
+                    change = 0.0
+                    for j in range(n):
+                        new = q_motor[s, p, j] - _phi_nb(G[2 + j], kind[j], hd[j])
+                        change = max(change, abs(new - QL[j]))
+                        QL[j] = new
+                    if kb[0] > 0.0:
+                        n0, n1 = -G[0] / kb[0], -G[1] / kb[1]
+                        change = max(change, max(abs(n0 - T0), abs(n1 - T1)))
+                        T0, T1 = n0, n1
+                    if change < PASS_TOL:
+                        break
+                iters[s, p], resid[s, p] = it, change
+                for j in range(n + 2):
+                    gen[s, p, j] = G[j]
+                for j in range(n):
+                    q_link[s, p, j] = QL[j]
+                tilt[s, p, 0], tilt[s, p, 1] = T0, T1
 
 
 @dataclass(frozen=True)

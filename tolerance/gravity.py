@@ -61,184 +61,111 @@ def _joint_model(axis, prismatic):
 
 if HAVE_NUMBA:
     @njit(cache=True, nogil=True)
-    def _gravity_row_nb(qq, shapes, axes, prismatic, masses, coms, gvec, out, R, Rn, t, ax,
-                        org, first):
-        """Point-mass statics of one row qq = [t_x, t_y, q + offsets]: the
+    def _gravity_one_nb(tx, ty, qq, shapes, axes, prismatic, masses, coms, gvec, G, AX, ORG,
+                        FIRST):
+        """Point-mass statics of one configuration: bearing tilt (tx, ty), link
+        values with their offsets qq (n,); G (n + 2,) ← [M_x, M_y, τ]. The
         torque of a joint is −(a × (S − M·o))·g for a revolute joint (a, o its
         axis and origin, M the mass beyond it, S that mass's first moment) and
         −M·(a·g) for a prismatic one; the bearing joints (about x, then the
-        tilted y, at the mounting origin) carry all of it. R … first: scratch."""
+        tilted y, at the mounting origin) carry all of it. The frame is carried
+        in scalars (no stores per joint but the axes, origins and first moments
+        the backward sweep needs: AX, ORG (3·(n + 2),), FIRST (3·n,) scratch),
+        so one configuration costs a few hundred ns; every caller runs these
+        same products in the same order, so the same bits."""
         n = axes.shape[0]
-        cx, sx, cy, sy = np.cos(qq[0]), np.sin(qq[0]), np.cos(qq[1]), np.sin(qq[1])
-        R[0, 0], R[0, 1], R[0, 2] = cy, 0.0, sy
-        R[1, 0], R[1, 1], R[1, 2] = sx * sy, cx, -sx * cy
-        R[2, 0], R[2, 1], R[2, 2] = -cx * sy, sx, cx * cy
-        t[:] = 0.0
-        ax[0, 0], ax[0, 1], ax[0, 2] = 1.0, 0.0, 0.0
-        ax[1, 0], ax[1, 1], ax[1, 2] = 0.0, cx, sx
+        cx, sx = np.cos(tx), np.sin(tx)
+        cy, sy = np.cos(ty), np.sin(ty)
+        R00, R01, R02 = cy, 0.0, sy
+        R10, R11, R12 = sx * sy, cx, -sx * cy
+        R20, R21, R22 = -cx * sy, sx, cx * cy
+        t0, t1, t2 = 0.0, 0.0, 0.0
+        AX[0], AX[1], AX[2] = 1.0, 0.0, 0.0
+        AX[3], AX[4], AX[5] = 0.0, cx, sx
+        for k in range(6):
+            ORG[k] = 0.0
         for i in range(n):
-            # frame before joint i: T·shape_i
-            for r in range(3):
-                for c in range(3):
-                    Rn[r, c] = R[r, 0] * shapes[i, 0, c] + R[r, 1] * shapes[i, 1, c] \
-                        + R[r, 2] * shapes[i, 2, c]
-            for r in range(3):
-                org[i + 2, r] = t[r] + R[r, 0] * shapes[i, 0, 3] + R[r, 1] * shapes[i, 1, 3] \
-                    + R[r, 2] * shapes[i, 2, 3]
-            for r in range(3):
-                ax[i + 2, r] = Rn[r, 0] * axes[i, 0] + Rn[r, 1] * axes[i, 1] \
-                    + Rn[r, 2] * axes[i, 2]
-            a0, a1, a2 = ax[i + 2, 0], ax[i + 2, 1], ax[i + 2, 2]
-            th = qq[2 + i]
-            for r in range(3):
-                t[r] = org[i + 2, r]
+            S00, S01, S02, S03 = shapes[i, 0, 0], shapes[i, 0, 1], shapes[i, 0, 2], shapes[i, 0, 3]
+            S10, S11, S12, S13 = shapes[i, 1, 0], shapes[i, 1, 1], shapes[i, 1, 2], shapes[i, 1, 3]
+            S20, S21, S22, S23 = shapes[i, 2, 0], shapes[i, 2, 1], shapes[i, 2, 2], shapes[i, 2, 3]
+            b0, b1, b2 = axes[i, 0], axes[i, 1], axes[i, 2]
+            th = qq[i]
+            N00 = R00 * S00 + R01 * S10 + R02 * S20
+            N01 = R00 * S01 + R01 * S11 + R02 * S21
+            N02 = R00 * S02 + R01 * S12 + R02 * S22
+            o0 = t0 + R00 * S03 + R01 * S13 + R02 * S23
+            N10 = R10 * S00 + R11 * S10 + R12 * S20
+            N11 = R10 * S01 + R11 * S11 + R12 * S21
+            N12 = R10 * S02 + R11 * S12 + R12 * S22
+            o1 = t1 + R10 * S03 + R11 * S13 + R12 * S23
+            N20 = R20 * S00 + R21 * S10 + R22 * S20
+            N21 = R20 * S01 + R21 * S11 + R22 * S21
+            N22 = R20 * S02 + R21 * S12 + R22 * S22
+            o2 = t2 + R20 * S03 + R21 * S13 + R22 * S23
+            a0 = N00 * b0 + N01 * b1 + N02 * b2
+            a1 = N10 * b0 + N11 * b1 + N12 * b2
+            a2 = N20 * b0 + N21 * b1 + N22 * b2
+            k = 3 * (i + 2)
+            AX[k], AX[k + 1], AX[k + 2] = a0, a1, a2
+            ORG[k], ORG[k + 1], ORG[k + 2] = o0, o1, o2
             if prismatic[i]:
-                t[0] += a0 * th
-                t[1] += a1 * th
-                t[2] += a2 * th
-                for r in range(3):
-                    for c in range(3):
-                        R[r, c] = Rn[r, c]
+                t0, t1, t2 = o0 + a0 * th, o1 + a1 * th, o2 + a2 * th
+                R00, R01, R02 = N00, N01, N02
+                R10, R11, R12 = N10, N11, N12
+                R20, R21, R22 = N20, N21, N22
             else:
                 cq, sq = np.cos(th), np.sin(th)
                 v = 1.0 - cq
                 J00, J01, J02 = cq + a0 * a0 * v, a0 * a1 * v - a2 * sq, a0 * a2 * v + a1 * sq
                 J10, J11, J12 = a1 * a0 * v + a2 * sq, cq + a1 * a1 * v, a1 * a2 * v - a0 * sq
                 J20, J21, J22 = a2 * a0 * v - a1 * sq, a2 * a1 * v + a0 * sq, cq + a2 * a2 * v
-                for c in range(3):
-                    x, y, z = Rn[0, c], Rn[1, c], Rn[2, c]
-                    R[0, c] = J00 * x + J01 * y + J02 * z
-                    R[1, c] = J10 * x + J11 * y + J12 * z
-                    R[2, c] = J20 * x + J21 * y + J22 * z
-            for r in range(3):
-                first[i, r] = masses[i] * (t[r] + R[r, 0] * coms[i, 0] + R[r, 1] * coms[i, 1]
-                                           + R[r, 2] * coms[i, 2])
-        Sx, Sy, Sz, Mb = 0.0, 0.0, 0.0, 0.0
-        for j in range(n + 1, -1, -1):
-            if j >= 2:
-                Sx += first[j - 2, 0]
-                Sy += first[j - 2, 1]
-                Sz += first[j - 2, 2]
-                Mb += masses[j - 2]
-            if j >= 2 and prismatic[j - 2]:
-                # 0.0 − x, not −x: a torque that is zero is +0 (as Pinocchio's)
-                out[j] = 0.0 - Mb * (ax[j, 0] * gvec[0] + ax[j, 1] * gvec[1]
-                                        + ax[j, 2] * gvec[2])
-            else:
-                lx, ly, lz = Sx - Mb * org[j, 0], Sy - Mb * org[j, 1], Sz - Mb * org[j, 2]
-                cx_ = ax[j, 1] * lz - ax[j, 2] * ly
-                cy_ = ax[j, 2] * lx - ax[j, 0] * lz
-                cz_ = ax[j, 0] * ly - ax[j, 1] * lx
-                out[j] = 0.0 - (cx_ * gvec[0] + cy_ * gvec[1] + cz_ * gvec[2])
-
-
-    LANES = 8     # configurations of one robot carried side by side
-
-    @njit(cache=True, nogil=True)
-    def _gravity_lanes_nb(T0, T1, QL, offsets, shapes, axes, prismatic, masses, coms, gvec,
-                          G, R, Rn, t, AX, ORG, FIRST, cb, sb, th):
-        """`_gravity_row_nb` for LANES configurations (tilts T0, T1, link
-        values QL (n, L)) of one arm at once: the same products in the same
-        order, lane by lane, so that they vectorise."""
-        n = axes.shape[0]
-        L = T0.shape[0]
-        for l in range(L):
-            cb[l] = np.cos(T0[l])
-            sb[l] = np.sin(T0[l])
-        for l in range(L):
-            cx, sx = cb[l], sb[l]
-            cy, sy = np.cos(T1[l]), np.sin(T1[l])
-            R[0, l], R[1, l], R[2, l] = cy, 0.0, sy
-            R[3, l], R[4, l], R[5, l] = sx * sy, cx, -sx * cy
-            R[6, l], R[7, l], R[8, l] = -cx * sy, sx, cx * cy
-            t[0, l], t[1, l], t[2, l] = 0.0, 0.0, 0.0
-            AX[0, 0, l], AX[0, 1, l], AX[0, 2, l] = 1.0, 0.0, 0.0
-            AX[1, 0, l], AX[1, 1, l], AX[1, 2, l] = 0.0, cx, sx
-            for k in range(3):
-                ORG[0, k, l] = 0.0
-                ORG[1, k, l] = 0.0
-        for i in range(n):
-            S00, S01, S02, S03 = shapes[i, 0, 0], shapes[i, 0, 1], shapes[i, 0, 2], shapes[i, 0, 3]
-            S10, S11, S12, S13 = shapes[i, 1, 0], shapes[i, 1, 1], shapes[i, 1, 2], shapes[i, 1, 3]
-            S20, S21, S22, S23 = shapes[i, 2, 0], shapes[i, 2, 1], shapes[i, 2, 2], shapes[i, 2, 3]
-            b0, b1, b2 = axes[i, 0], axes[i, 1], axes[i, 2]
+                R00 = J00 * N00 + J01 * N10 + J02 * N20
+                R10 = J10 * N00 + J11 * N10 + J12 * N20
+                R20 = J20 * N00 + J21 * N10 + J22 * N20
+                R01 = J00 * N01 + J01 * N11 + J02 * N21
+                R11 = J10 * N01 + J11 * N11 + J12 * N21
+                R21 = J20 * N01 + J21 * N11 + J22 * N21
+                R02 = J00 * N02 + J01 * N12 + J02 * N22
+                R12 = J10 * N02 + J11 * N12 + J12 * N22
+                R22 = J20 * N02 + J21 * N12 + J22 * N22
+                t0, t1, t2 = o0, o1, o2
             m_i = masses[i]
             c0, c1, c2 = coms[i, 0], coms[i, 1], coms[i, 2]
-            pr = prismatic[i]
-            for l in range(L):
-                th[l] = QL[i, l] + offsets[i]
-            if not pr:
-                for l in range(L):
-                    cb[l] = np.cos(th[l])
-                    sb[l] = np.sin(th[l])
-            for l in range(L):
-                for r in range(3):
-                    x0, x1, x2 = R[3 * r, l], R[3 * r + 1, l], R[3 * r + 2, l]
-                    Rn[3 * r, l] = x0 * S00 + x1 * S10 + x2 * S20
-                    Rn[3 * r + 1, l] = x0 * S01 + x1 * S11 + x2 * S21
-                    Rn[3 * r + 2, l] = x0 * S02 + x1 * S12 + x2 * S22
-                    ORG[i + 2, r, l] = t[r, l] + x0 * S03 + x1 * S13 + x2 * S23
-                for r in range(3):
-                    AX[i + 2, r, l] = Rn[3 * r, l] * b0 + Rn[3 * r + 1, l] * b1 \
-                        + Rn[3 * r + 2, l] * b2
-                a0, a1, a2 = AX[i + 2, 0, l], AX[i + 2, 1, l], AX[i + 2, 2, l]
-                q_ = th[l]
-                t0_, t1_, t2_ = ORG[i + 2, 0, l], ORG[i + 2, 1, l], ORG[i + 2, 2, l]
-                if pr:
-                    t0_ += a0 * q_
-                    t1_ += a1 * q_
-                    t2_ += a2 * q_
-                    for k in range(9):
-                        R[k, l] = Rn[k, l]
-                else:
-                    cq, sq = cb[l], sb[l]
-                    v = 1.0 - cq
-                    J00, J01, J02 = cq + a0 * a0 * v, a0 * a1 * v - a2 * sq, a0 * a2 * v + a1 * sq
-                    J10, J11, J12 = a1 * a0 * v + a2 * sq, cq + a1 * a1 * v, a1 * a2 * v - a0 * sq
-                    J20, J21, J22 = a2 * a0 * v - a1 * sq, a2 * a1 * v + a0 * sq, cq + a2 * a2 * v
-                    for c in range(3):
-                        x, y, z = Rn[c, l], Rn[3 + c, l], Rn[6 + c, l]
-                        R[c, l] = J00 * x + J01 * y + J02 * z
-                        R[3 + c, l] = J10 * x + J11 * y + J12 * z
-                        R[6 + c, l] = J20 * x + J21 * y + J22 * z
-                t[0, l], t[1, l], t[2, l] = t0_, t1_, t2_
-                FIRST[i, 0, l] = m_i * (t0_ + R[0, l] * c0 + R[1, l] * c1 + R[2, l] * c2)
-                FIRST[i, 1, l] = m_i * (t1_ + R[3, l] * c0 + R[4, l] * c1 + R[5, l] * c2)
-                FIRST[i, 2, l] = m_i * (t2_ + R[6, l] * c0 + R[7, l] * c1 + R[8, l] * c2)
+            FIRST[3 * i] = m_i * (t0 + R00 * c0 + R01 * c1 + R02 * c2)
+            FIRST[3 * i + 1] = m_i * (t1 + R10 * c0 + R11 * c1 + R12 * c2)
+            FIRST[3 * i + 2] = m_i * (t2 + R20 * c0 + R21 * c1 + R22 * c2)
         g0, g1, g2 = gvec[0], gvec[1], gvec[2]
-        for l in range(L):
-            Sx, Sy, Sz, Mb = 0.0, 0.0, 0.0, 0.0
-            for j in range(n + 1, -1, -1):
-                if j >= 2:
-                    Sx += FIRST[j - 2, 0, l]
-                    Sy += FIRST[j - 2, 1, l]
-                    Sz += FIRST[j - 2, 2, l]
-                    Mb += masses[j - 2]
-                if j >= 2 and prismatic[j - 2]:
-                    G[j, l] = 0.0 - Mb * (AX[j, 0, l] * g0 + AX[j, 1, l] * g1 + AX[j, 2, l] * g2)
-                else:
-                    lx = Sx - Mb * ORG[j, 0, l]
-                    ly = Sy - Mb * ORG[j, 1, l]
-                    lz = Sz - Mb * ORG[j, 2, l]
-                    cx_ = AX[j, 1, l] * lz - AX[j, 2, l] * ly
-                    cy_ = AX[j, 2, l] * lx - AX[j, 0, l] * lz
-                    cz_ = AX[j, 0, l] * ly - AX[j, 1, l] * lx
-                    G[j, l] = 0.0 - (cx_ * g0 + cy_ * g1 + cz_ * g2)
+        Sx, Sy, Sz, Mb = 0.0, 0.0, 0.0, 0.0
+        for j in range(n + 1, -1, -1):
+            k = 3 * j
+            if j >= 2:
+                Sx += FIRST[k - 6]
+                Sy += FIRST[k - 5]
+                Sz += FIRST[k - 4]
+                Mb += masses[j - 2]
+            if j >= 2 and prismatic[j - 2]:
+                G[j] = 0.0 - Mb * (AX[k] * g0 + AX[k + 1] * g1 + AX[k + 2] * g2)
+            else:
+                lx = Sx - Mb * ORG[k]
+                ly = Sy - Mb * ORG[k + 1]
+                lz = Sz - Mb * ORG[k + 2]
+                cx_ = AX[k + 1] * lz - AX[k + 2] * ly
+                cy_ = AX[k + 2] * lx - AX[k] * lz
+                cz_ = AX[k] * ly - AX[k + 1] * lx
+                G[j] = 0.0 - (cx_ * g0 + cy_ * g1 + cz_ * g2)
 
     @njit(cache=True, nogil=True)
     def _gravity_nb(qq, chain, gvec, out):
-        """[M_x, M_y, τ] row by row (`_gravity_row_nb`)."""
+        """[M_x, M_y, τ] row by row (`_gravity_one_nb`) for rows qq =
+        [t_x, t_y, q + offsets]."""
         shapes, axes, prismatic, masses, coms = chain
         n = axes.shape[0]
-        R = np.empty((3, 3))
-        Rn = np.empty((3, 3))
-        t = np.empty(3)
-        ax = np.empty((n + 2, 3))
-        org = np.zeros((n + 2, 3))
-        first = np.empty((n, 3))
+        AX = np.empty(3 * (n + 2))
+        ORG = np.empty(3 * (n + 2))
+        FIRST = np.empty(3 * n)
         for k in range(qq.shape[0]):
-            _gravity_row_nb(qq[k], shapes, axes, prismatic, masses, coms, gvec, out[k], R, Rn,
-                            t, ax, org, first)
+            _gravity_one_nb(qq[k, 0], qq[k, 1], qq[k, 2:], shapes, axes, prismatic, masses, coms,
+                            gvec, out[k], AX, ORG, FIRST)
 
 
 def _inertia(mass, com):
