@@ -133,6 +133,14 @@ def over_rows(kernel, n_rows: int, *args, min_rows: int = 256, max_rows: int | N
         started are cancelled, so the process can stop without running them.
     """
     cap = max(1, n_rows) if max_rows is None else max(1, int(max_rows))
+    if n_rows < 2 * min_rows and n_rows <= cap:
+        # one range here (what the general path below does for it, without
+        # asking numba for its threads: one robot's identification calls this
+        # a few times per iteration)
+        if n_rows > 0:
+            _check_cancelled()
+            kernel(0, int(n_rows), *args)
+        return
     k = min(threads(), max(1, n_rows // min_rows))
     inline = k <= 1 or in_pool()
     # a few ranges per thread: a loaded core then does less of the work
