@@ -362,13 +362,18 @@ class _Problem:
             r = r - np.einsum("smk,sk->sm", X, e) * np.tile(self.w, self.m)
         if not jacobian:
             return r, None
-        parts = [Jd]
+        # A = (J·w)/D column block by column block into one array: the same
+        # products as on the concatenated J, without building it
+        a, b = self.n_params, self.n_params + self.k_c
+        A = np.empty((S, self.m, self.rows, self.n))
+        wr = self.w[:, None]
+        np.multiply(Jd, wr, out=A[..., :a])
         if self.k_c:
-            parts.append(Jq[:, :, :self.rows][..., self.joints] * -self.tau[None, :, None, :])
+            Jc = Jq[:, :, :self.rows][..., self.joints] * -self.tau[None, :, None, :]
+            np.multiply(Jc, wr, out=A[..., a:b])
         if self.k_e:
-            parts.append(X.reshape(S, self.m, self.rows, self.k_e))
-        J = np.concatenate(parts, -1) if len(parts) > 1 else Jd
-        A = (J * self.w[:, None]) / self.D
+            np.multiply(X.reshape(S, self.m, self.rows, self.k_e), wr, out=A[..., b:])
+        A /= self.D
         return r, A.reshape(S, self.m * self.rows, self.n)
 
     def _evaluate_targets(self, delta, qe, meas_p, jacobian):
@@ -393,41 +398,6 @@ class _Problem:
         J = np.concatenate(parts, -1) if len(parts) > 1 else parts[0]
         A = (J * self.w[:, None]) / self.D
         return r, A.reshape(S, self.m * self.rows, self.n)
-
-    def gauss_newton_system(self, theta, meas_p, meas_R, Vf):
-        """Whitened residuals r (S, m·rows) and the stack restricted to the
-        fitted directions, B = A·Vf (S, m·rows, r_fit), without forming A:
-        A·Vf = w_row·(J·(Vf/D)), so the Jacobian goes into one stacked
-        product per block of columns (the same robot-by-robot products
-        whatever robots share the call). B only sets Gauss–Newton's
-        correction, whose rounding the next exact residual corrects."""
-        if self.targets is not None:
-            r, A = self.evaluate(theta, meas_p, meas_R, jacobian=True)
-            return r, A @ Vf
-        delta, c, e = self.split(theta)
-        S = theta.shape[0]
-        M = self.m * self.rows
-        a, b = self.n_params, self.n_params + self.k_c
-        Vs = Vf / self.D[:, None]
-        Rt, pt, Jd, Jq = _chain(self.model, self.q_eff(c), delta, pose=self.pose,
-                                joint=self.k_c > 0)
-        res = np.empty((S, self.m, self.rows))
-        res[..., :3] = meas_p - pt
-        if self.pose:
-            res[..., 3:] = rotation_log(meas_R @ np.swapaxes(Rt, -1, -2))
-        res *= self.w
-        r = res.reshape(S, M)
-        B = Jd.reshape(S, M, a) @ Vs[:a]
-        if self.k_c:
-            # ∂pred/∂c_k = −J_q[:, joint_k]·τ_k
-            Jc = Jq[:, :, :self.rows][..., self.joints] * -self.tau[None, :, None, :]
-            B += Jc.reshape(S, M, self.k_c) @ Vs[a:b]
-        if self.k_e:
-            X = np.stack([self._extra(delta[s]) for s in range(S)])          # (S, M, k_e)
-            r = r - np.einsum("smk,sk->sm", X, e) * np.tile(self.w, self.m)
-            B += X @ Vs[b:]
-        B *= np.tile(self.w, self.m)[None, :, None]
-        return r, B
 
     def rms(self, r):
         """RMS position [m] (and orientation [rad]) error per robot from whitened r."""
@@ -1168,8 +1138,9 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
             prev = last.copy()
             for a in range(0, R_rob, chunk):
                 sl = slice(a, a + chunk)
-                rr, B = prob.gauss_newton_system(X[sl] / prob.D, meas_p[sl],
-                                                 None if meas_R is None else meas_R[sl], Vf)
+                rr, A = prob.evaluate(X[sl] / prob.D, meas_p[sl],
+                                      None if meas_R is None else meas_R[sl], jacobian=True)
+                B = A @ Vf                                       # (S, M, r)
                 Nrm = np.swapaxes(B, -1, -2) @ B
                 g = np.einsum("smr,sm->sr", B, rr)
                 Lc = np.linalg.cholesky(Nrm)
