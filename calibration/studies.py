@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import threading
 from dataclasses import dataclass
 from typing import Optional
 
@@ -46,10 +45,6 @@ STUDY_VALIDATION = 200     # validation configurations per study point
 INSTRUMENT_ERROR = (1e-3, np.radians(0.05))   # σ of an unknown instrument pose [m, rad]
 ROBOT_BLOCK = 256          # robots simulated at once in Simulator.run (memory only)
 KEPT_DEFLECTIONS = 96      # blocks of deflections kept between runs (they do not depend on δ)
-# Blocks of robots run side by side on the thread pool (`tolerance.jit.over_tasks`):
-# what a simulator keeps (population rows, draws, deflections, torques) is
-# read and stored under this lock, computed outside it.
-_KEEP = threading.RLock()
 
 
 @dataclass(frozen=True)
@@ -150,7 +145,7 @@ class Simulator:
         self._pop = None
         self._deflections = {}
         self._kept_draws = {}
-        self._jac = None            # (validation bytes, J_v, J_q) of the first-order rerun
+        self._jac_key = self._jac = None
         self._rows = None
         self._tau = {}
         self.client = None          # a dask.distributed.Client: blocks of robots run there
@@ -231,14 +226,11 @@ class Simulator:
             return None
         # a what-if copy shares the dict: the torques are kept with whose they are
         key = (q.shape, q.tobytes(), tuple(self.drive_joints))
-        with _KEEP:
-            hit = self._tau.get(key)
+        hit = self._tau.get(key)
         if hit is None or hit[0] is not self.gravity:
-            hit = (self.gravity, self.gravity.torques(q)[:, self.drive_joints])
-            with _KEEP:
-                if len(self._tau) > 8:
-                    self._tau.clear()
-                self._tau[key] = hit
+            if len(self._tau) > 8:
+                self._tau.clear()
+            hit = self._tau[key] = (self.gravity, self.gravity.torques(q)[:, self.drive_joints])
         return hit[1]
 
     # -- measurement configurations ------------------------------------------------
@@ -291,36 +283,29 @@ class Simulator:
         (stop, n) and payload masses (stop,) of robots 0 … stop−1 (None, None
         for the masses without drives). Robot r's rows are `robot(r)`'s:
         counter-based inputs, masses from its own block of Stream.MASSES."""
-        with _KEEP:
-            have = 0 if self._pop is None else self._pop[0].shape[0]
-            if stop > have:
-                x, d, lm, pm = self._draw(have, stop)
-                if self._pop is not None:
-                    x, d = np.concatenate([self._pop[0], x]), np.concatenate([self._pop[1], d])
-                    if lm is not None:
-                        lm = np.concatenate([self._pop[2], lm])
-                        pm = np.concatenate([self._pop[3], pm])
-                self._pop = (x, d, lm, pm)
-            x, d, lm, pm = self._pop
+        have = 0 if self._pop is None else self._pop[0].shape[0]
+        if stop > have:
+            x, d, lm, pm = self._draw(have, stop)
+            if self._pop is not None:
+                x, d = np.concatenate([self._pop[0], x]), np.concatenate([self._pop[1], d])
+                if lm is not None:
+                    lm, pm = np.concatenate([self._pop[2], lm]), np.concatenate([self._pop[3], pm])
+            self._pop = (x, d, lm, pm)
+        x, d, lm, pm = self._pop
         return x[:stop], d[:stop], None if lm is None else lm[:stop], \
             None if pm is None else pm[:stop]
 
     def rows(self, a: int, b: int):
         """`population`'s rows a … b−1, drawn alone when they are not kept
         (a worker simulating one block draws only its own robots)."""
-        with _KEEP:
-            pop = self._pop
-            have = 0 if pop is None else pop[0].shape[0]
-            if b <= have:
-                return tuple(None if v is None else v[a:b] for v in pop)
-            if a <= have:
-                return tuple(None if v is None else v[a:b] for v in self.population(b))
-            hit = self._rows
-        if hit is not None and hit[0] == (a, b):
-            return hit[1]
-        rows = self._draw(a, b)
-        self._rows = ((a, b), rows)
-        return rows
+        have = 0 if self._pop is None else self._pop[0].shape[0]
+        if b <= have:
+            return tuple(None if v is None else v[a:b] for v in self._pop)
+        if a <= have:
+            return tuple(None if v is None else v[a:b] for v in self.population(b))
+        if self._rows is None or self._rows[0] != (a, b):
+            self._rows = ((a, b), self._draw(a, b))
+        return self._rows[1]
 
     def _draw(self, a, b):
         x = draw_inputs(self.tolerances, seed=self.seed, start=a, stop=b)
@@ -341,11 +326,8 @@ class Simulator:
         """Per-robot draws of robots a … b−1 from their own blocks of a stream:
         shape_of(rng) draws one robot's arrays (a tuple); kept under key."""
         k = (self.seed, stream, key, a, b)
-        if key is not None:
-            with _KEEP:
-                hit = self._kept_draws.get(k)
-            if hit is not None:
-                return hit
+        if key is not None and k in self._kept_draws:
+            return self._kept_draws[k]
         first = shape_of(block_rng(self.seed, stream, a))
         out = tuple(None if x is None else np.empty((b - a,) + x.shape) for x in first)
         for r in range(a, b):
@@ -354,10 +336,9 @@ class Simulator:
                 if o is not None:
                     o[r - a] = x
         if key is not None:
-            with _KEEP:
-                if len(self._kept_draws) >= KEPT_DEFLECTIONS:
-                    self._kept_draws.pop(next(iter(self._kept_draws)))
-                self._kept_draws[k] = out
+            if len(self._kept_draws) >= KEPT_DEFLECTIONS:
+                self._kept_draws.pop(next(iter(self._kept_draws)))
+            self._kept_draws[k] = out
         return out
 
     def _links(self, role, q, e, res, a, b, lm, pm, cm_on):
@@ -368,18 +349,16 @@ class Simulator:
         if not cm_on:
             return np.array(q_motor), None
         key = (role, q.shape, q.tobytes(), None if e is None else np.asarray(res).tobytes(), a, b)
-        with _KEEP:
-            hit = self._deflections.get(key)
+        hit = self._deflections.get(key)
         # a copy of the simulator with other drives shares the dict: check whose it is
         if hit is None or hit[0] is not self.compliance:
             d = self.compliance.deflect_robots(np.ascontiguousarray(q_motor), lm, pm)
             hit = (self.compliance, d.q_link, d.tilt if np.any(d.tilt != 0.0) else None)
             # every block of a grown population, measured and validation sets,
             # for the design and a what-if model or two (~16 MB per block)
-            with _KEEP:
-                if len(self._deflections) >= KEPT_DEFLECTIONS:
-                    self._deflections.pop(next(iter(self._deflections)))
-                self._deflections[key] = hit
+            if len(self._deflections) >= KEPT_DEFLECTIONS:
+                self._deflections.pop(next(iter(self._deflections)))
+            self._deflections[key] = hit
         return hit[1:]
 
     def _state(self, case: Case, role: str, q, a: int, b: int) -> "TrueState":
@@ -516,10 +495,7 @@ class Simulator:
         spans = [(a, min(stop, a + block)) for a in range(start, stop, block)]
         extra = (lambda a, b: ()) if per_block is None else per_block
         if self.client is None:
-            # blocks side by side on the thread pool: the numpy between the
-            # compiled calls (identification, validation) overlaps too
-            from tolerance.jit import over_tasks
-            return over_tasks(lambda ab: fn(self, *shared, *ab, *extra(*ab)), spans)
+            return [fn(self, *shared, a, b, *extra(a, b)) for a, b in spans]
         # the simulator (~0.2 MB) goes with every task, not scattered: a task
         # then carries all it needs, and the scheduler can run it again on
         # another worker when one is lost (scattered data has no recipe, so a
@@ -578,13 +554,12 @@ class Simulator:
     def _validation_jacobians(self, validation):
         """(J_v (V, 3, n_params), J_q (V, 3, n)) of the nominal chain (kept)."""
         key = validation.tobytes()
-        kept = self._jac
-        if kept is None or kept[0] != key:
+        if self._jac_key != key:
             _, _, Jd, Jq = _chain(self.chain, validation, np.zeros((1, self.model.n_params)),
                                   pose=False, joint=True)
-            kept = self._jac = (key, np.ascontiguousarray(Jd[0, :, :3]),
-                                np.ascontiguousarray(Jq[0, :, :3]))
-        return kept[1:]
+            self._jac = (np.ascontiguousarray(Jd[0, :, :3]), np.ascontiguousarray(Jq[0, :, :3]))
+            self._jac_key = key
+        return self._jac
 
     def _deltas(self, start, robots, scale):
         """δ of robots start … robots−1, with bands ×scale when given."""

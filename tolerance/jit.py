@@ -82,45 +82,6 @@ def in_pool() -> bool:
     return _WORKER is not None and getattr(_WORKER, "flag", False)
 
 
-class Cancelled(Exception):
-    """Raised in a worker of `over_tasks` whose caller was interrupted."""
-
-
-def _check_cancelled():
-    stop = getattr(_WORKER, "stop", None) if in_pool() else None
-    if stop is not None and stop.is_set():
-        raise Cancelled("the caller was interrupted")
-
-
-def over_tasks(fn, items) -> list:
-    """[fn(item) for item in items], the items spread over `pool()` (each
-    task's nested row loops then run inline, so a task is computed by the
-    same code whatever runs beside it). In a worker, or for one item, here.
-    On an interrupt of the waiting thread the tasks not started are
-    cancelled and the running ones stop at their next row range
-    (`Cancelled`), as `over_rows` does for its ranges."""
-    items = list(items)
-    if len(items) <= 1 or threads() <= 1 or in_pool():
-        return [fn(x) for x in items]
-    import threading
-    stop = threading.Event()
-
-    def task(x):
-        _WORKER.stop = stop
-        try:
-            return fn(x)
-        finally:
-            _WORKER.stop = None
-    futures = [pool().submit(task, x) for x in items]
-    try:
-        return [f.result() for f in futures]
-    except BaseException:
-        stop.set()
-        for f in futures:
-            f.cancel()
-        raise
-
-
 def over_rows(kernel, n_rows: int, *args, min_rows: int = 256, max_rows: int | None = None) -> None:
     """Call ``kernel(a, b, *args)`` on consecutive row ranges covering
     0 … n_rows−1, spread over a thread pool (the kernels are serial and
@@ -138,7 +99,6 @@ def over_rows(kernel, n_rows: int, *args, min_rows: int = 256, max_rows: int | N
         # asking numba for its threads: one robot's identification calls this
         # a few times per iteration)
         if n_rows > 0:
-            _check_cancelled()
             kernel(0, int(n_rows), *args)
         return
     k = min(threads(), max(1, n_rows // min_rows))
@@ -149,7 +109,6 @@ def over_rows(kernel, n_rows: int, *args, min_rows: int = 256, max_rows: int | N
     if inline:              # in this thread: a signal is handled between two ranges
         for a, b in zip(bounds[:-1], bounds[1:]):
             if b > a:
-                _check_cancelled()
                 kernel(int(a), int(b), *args)
         return
     futures = [pool().submit(kernel, int(a), int(b), *args)
