@@ -362,13 +362,18 @@ class _Problem:
             r = r - np.einsum("smk,sk->sm", X, e) * np.tile(self.w, self.m)
         if not jacobian:
             return r, None
-        parts = [Jd]
+        # A = (J·w)/D column block by column block into one array: the same
+        # products as on the concatenated J, without building it
+        a, b = self.n_params, self.n_params + self.k_c
+        A = np.empty((S, self.m, self.rows, self.n))
+        wr = self.w[:, None]
+        np.multiply(Jd, wr, out=A[..., :a])
         if self.k_c:
-            parts.append(Jq[:, :, :self.rows][..., self.joints] * -self.tau[None, :, None, :])
+            Jc = Jq[:, :, :self.rows][..., self.joints] * -self.tau[None, :, None, :]
+            np.multiply(Jc, wr, out=A[..., a:b])
         if self.k_e:
-            parts.append(X.reshape(S, self.m, self.rows, self.k_e))
-        J = np.concatenate(parts, -1) if len(parts) > 1 else Jd
-        A = (J * self.w[:, None]) / self.D
+            np.multiply(X.reshape(S, self.m, self.rows, self.k_e), wr, out=A[..., b:])
+        A /= self.D
         return r, A.reshape(S, self.m * self.rows, self.n)
 
     def _evaluate_targets(self, delta, qe, meas_p, jacobian):
