@@ -385,13 +385,61 @@ def _analysis_seed(seed, block) -> int:
 
 
 def _analyze_sobol(problem, y, seed):
-    from SALib.analyze import sobol as sobol_analyze
-    with _quiet():
-        S = sobol_analyze.analyze(problem, y, calc_second_order=False,
-                                  num_resamples=NUM_RESAMPLES, conf_level=CONF_LEVEL,
-                                  print_to_console=False,
-                                  seed=_analysis_seed(seed, _SOBOL_BOOTSTRAP_BLOCK))
-    return tuple(np.asarray(S[k], dtype=float) for k in ("S1", "S1_conf", "ST", "ST_conf"))
+    return sobol_analysis(problem, y, seed=_analysis_seed(seed, _SOBOL_BOOTSTRAP_BLOCK))
+
+
+_BOOTSTRAP_COLUMNS = 8      # inputs resampled at once: (N, resamples, 8) floats at a time
+
+
+def sobol_analysis(problem, y, *, seed: int, num_resamples: int = NUM_RESAMPLES,
+                   conf_level: float = CONF_LEVEL):
+    """(S1, S1_conf, ST, ST_conf) of `SALib.analyze.sobol.analyze` without
+    second order — the same centring, estimators (Saltelli 2010 S1, Jansen ST),
+    bootstrap rows (its generator, seeded the same) and degenerate cases — in
+    arrays over the inputs: SALib resamples input by input (0.2–0.3 s for
+    D = 42, N = 1024, more than the model runs); rows tested equal to SALib's.
+    seed ≥ 1 (SALib uses the global RNG for 0)."""
+    from SALib.util import extract_group_names
+    from scipy.stats import norm
+    _, D = extract_group_names(problem)
+    y = np.asarray(y, dtype=float).ravel()
+    step = D + 2
+    if y.size % step:
+        raise RuntimeError("the model outputs are not N·(D + 2) Saltelli rows")
+    N = y.size // step
+    with np.errstate(invalid="ignore", divide="ignore"):     # a constant model: NaN, as SALib
+        Y = (y - y.mean()) / y.std()
+    A, B = Y[0::step], Y[step - 1::step]
+    AB = np.stack([Y[j + 1::step] for j in range(D)], axis=1)                  # (N, D)
+    r = np.random.default_rng(seed).integers(N, size=(N, num_resamples))
+    Z = norm.ppf(0.5 + conf_level / 2)
+    eps = np.finfo(float).eps
+
+    def indices(a, b, ab):
+        # a, b (N, …); ab (N, …, k): SALib's first_order and total_order
+        both = np.r_[a, b]
+        if np.ptp(both) <= eps:
+            z = np.zeros(ab.shape[1:])
+            return z, z
+        var = np.var(both, axis=0)[..., None]
+        ok = var > eps
+        s1 = np.divide(np.mean(b[..., None] * (ab - a[..., None]), axis=0), var,
+                       out=np.zeros(ab.shape[1:]), where=ok)
+        st = np.divide(0.5 * np.mean((a[..., None] - ab) ** 2, axis=0), var,
+                       out=np.zeros(ab.shape[1:]), where=ok)
+        return s1, st
+
+    S1, ST = indices(A, B, AB)
+    Ar, Br = A[r], B[r]                                                         # (N, R)
+    spread = np.ptp(np.r_[Ar, Br]) != 0.0
+    S1c, STc = np.zeros(D), np.zeros(D)
+    for j0 in range(0, D, _BOOTSTRAP_COLUMNS):
+        cols = slice(j0, min(D, j0 + _BOOTSTRAP_COLUMNS))
+        s1r, str_ = indices(Ar, Br, AB[:, cols][r])                               # (R, k)
+        if spread:
+            S1c[cols] = Z * s1r.std(axis=0, ddof=1)
+            STc[cols] = Z * str_.std(axis=0, ddof=1)
+    return S1, S1c, ST, STc
 
 
 def _analyze_rbd(problem, x, y, seed):

@@ -271,3 +271,35 @@ def test_vectorised_saltelli_rows_are_salibs(D, n, groups):
         got = saltelli_rows(dict(problem), n, seed=np.random.default_rng(11))
     assert got.shape == ref.shape
     assert np.array_equal(got, ref)
+
+
+@pytest.mark.parametrize("D, n, groups, kind", [(5, 64, None, "ishigami"), (42, 1024, None, "sum"),
+                                                (7, 32, "abcabcd", "sum"), (3, 16, None, "const"),
+                                                (6, 128, None, "one_dead")])
+def test_vectorised_sobol_analysis_is_salibs(D, n, groups, kind):
+    """The array-wise analysis equals SALib's sobol.analyze (second order
+    off) — indices and bootstrap half-widths — on the same outputs and seed:
+    plain, grouped, a constant model, and an input with no effect."""
+    from SALib.analyze import sobol as sobol_analyze
+    from SALib.sample import sobol as sobol_sample
+    from tolerance.sensitivity import sobol_analysis
+    names = [f"x{i}" for i in range(D)]
+    problem = {"num_vars": D, "names": names, "bounds": [[-np.pi, np.pi]] * D}
+    if groups is not None:
+        problem["groups"] = list(groups)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        X = sobol_sample.sample(dict(problem), n, calc_second_order=False, scramble=True,
+                                seed=np.random.default_rng(3))
+        w = np.linspace(1.0, 2.0, D)
+        y = {"ishigami": lambda: np.sin(X[:, 0]) + 7 * np.sin(X[:, 1]) ** 2
+             + 0.1 * X[:, 2] ** 4 * np.sin(X[:, 0]),
+             "sum": lambda: X @ w + 0.3 * X[:, 0] * X[:, 1],
+             "const": lambda: np.full(X.shape[0], 2.5),
+             "one_dead": lambda: X[:, :-1] @ w[:-1]}[kind]()
+        ref = sobol_analyze.analyze(dict(problem), y, calc_second_order=False, num_resamples=100,
+                                    conf_level=0.95, print_to_console=False, seed=12345)
+    got = sobol_analysis(dict(problem), y, seed=12345)
+    for k, g in zip(("S1", "S1_conf", "ST", "ST_conf"), got):
+        np.testing.assert_allclose(g, np.asarray(ref[k], dtype=float), rtol=1e-12, atol=1e-15,
+                                   err_msg=k)
