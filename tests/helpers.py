@@ -75,3 +75,38 @@ calibration:
   validation_poses: 40
   robots: 48
 """
+
+
+# -- the placement rule written out again, for tests of the used tools -------------------
+# (an independent route: none of tolerance.transforms or tolerance.tools)
+def rot(axis, a):
+    """Rotation by a about the x (0), y (1) or z (2) axis."""
+    c, s = np.cos(a), np.sin(a)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    R = np.eye(3)
+    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
+    return R
+
+
+def error_T(d):
+    """E(δ) = Trans(δa, δb, δc)·Rx(δα)·Ry(δβ)·Rz(δγ)."""
+    T = np.eye(4)
+    T[:3, :3] = rot(0, d[0]) @ rot(1, d[1]) @ rot(2, d[2])
+    T[:3, 3] = d[3:]
+    return T
+
+
+def error_T_inverse(T):
+    """δ of E(δ) = T: R = Rx(α)Ry(β)Rz(γ) read off its entries."""
+    R = T[:3, :3]
+    return np.r_[np.arctan2(-R[1, 2], R[2, 2]), np.arcsin(R[0, 2]),
+                 np.arctan2(-R[0, 1], R[0, 0]), T[:3, 3]]
+
+
+def placement(xyz_mm, rpy_deg=(0, 0, 0)):
+    """A design's xyz [mm] / rpy [deg] (URDF rpy: R = Rz(yaw)·Ry(pitch)·Rx(roll))."""
+    r, p, y = np.radians(rpy_deg)
+    T = np.eye(4)
+    T[:3, :3] = rot(2, y) @ rot(1, p) @ rot(0, r)
+    T[:3, 3] = np.asarray(xyz_mm) * 1e-3
+    return T

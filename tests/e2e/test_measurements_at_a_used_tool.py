@@ -19,6 +19,7 @@ from typer.testing import CliRunner
 from tolerance.cli import app
 from tolerance.sampling import workspace_poses
 from tolerance.schema import load_design
+from helpers import rot as _rot, error_T as _E, error_T_inverse as _E_inv, placement as _placement
 
 runner = CliRunner()
 
@@ -83,33 +84,6 @@ def _design(tmp, name, *, mount=MOUNT, bands=TOOL_BANDS, moved=False):
 
 
 # -- the test's own placement rule ---------------------------------------------------------
-def _rot(axis, a):
-    c, s = np.cos(a), np.sin(a)
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    R = np.eye(3)
-    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
-    return R
-
-
-def _E(d):
-    T = np.eye(4)
-    T[:3, :3] = _rot(0, d[0]) @ _rot(1, d[1]) @ _rot(2, d[2])
-    T[:3, 3] = d[3:]
-    return T
-
-
-def _E_inv(T):
-    R = T[:3, :3]
-    return np.r_[np.arctan2(-R[1, 2], R[2, 2]), np.arcsin(R[0, 2]),
-                 np.arctan2(-R[0, 1], R[0, 0]), T[:3, 3]]
-
-
-def _placement(xyz_mm, rpy_deg=(0, 0, 0)):
-    r, p, y = np.radians(rpy_deg)
-    T = np.eye(4)
-    T[:3, :3] = _rot(2, y) @ _rot(1, p) @ _rot(0, r)
-    T[:3, 3] = np.asarray(xyz_mm) * 1e-3
-    return T
 
 
 X = np.linalg.inv(_placement([0, 0, 100])) @ _placement([100, 0, 100], [0, 0, 30])

@@ -20,6 +20,7 @@ from calibration.tools import tool_errors_after, tool_transfer
 from tolerance.cli import app
 from tolerance.schema import DesignError
 from tolerance.tools import measured_map, measured_tool, mount_deltas, mount_of, tool_deltas
+from helpers import rot as _rot, error_T as _E, error_T_inverse as _E_inv, placement as _placement
 
 DESIGN = """\
 schema_version: 1
@@ -93,35 +94,6 @@ def _load(tmp, name, **kw):
 
 
 # -- the independent route ----------------------------------------------------------------
-def _rot(axis, a):
-    c, s = np.cos(a), np.sin(a)
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    R = np.eye(3)
-    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
-    return R
-
-
-def _E(d):
-    """E(δ) = Trans(δa, δb, δc)·Rx(δα)·Ry(δβ)·Rz(δγ), written out again."""
-    T = np.eye(4)
-    T[:3, :3] = _rot(0, d[0]) @ _rot(1, d[1]) @ _rot(2, d[2])
-    T[:3, 3] = d[3:]
-    return T
-
-
-def _E_inv(T):
-    """δ of E(δ) = T: R = Rx(α)Ry(β)Rz(γ) read off its entries."""
-    R = T[:3, :3]
-    return np.r_[np.arctan2(-R[1, 2], R[2, 2]), np.arcsin(R[0, 2]),
-                 np.arctan2(-R[0, 1], R[0, 0]), T[:3, 3]]
-
-
-def _placement(xyz_mm, rpy_deg=(0, 0, 0)):
-    r, p, y = np.radians(rpy_deg)
-    T = np.eye(4)
-    T[:3, :3] = _rot(2, y) @ _rot(1, p) @ _rot(0, r)
-    T[:3, 3] = np.asarray(xyz_mm) * 1e-3
-    return T
 
 
 T_TOOL = _placement([0, 0, 100])

@@ -19,6 +19,7 @@ from calibration.tools import tool_errors_after
 from tolerance.decisions import calibration_and_decisions
 from tolerance.propagate import robot_deltas, robot_metric
 from tolerance.tools import forward_tool_metrics, mount_deltas
+from helpers import rot as _rot, error_T as _E, placement as _placement
 
 DESIGN = """\
 schema_version: 1
@@ -79,29 +80,6 @@ def _load(tmp, tcp):
 
 
 # -- the independent simulation -----------------------------------------------------------
-def _rot(axis, a):
-    c, s = np.cos(a), np.sin(a)
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    R = np.eye(3)
-    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
-    return R
-
-
-def _E(d):
-    """E(δ) = Trans(δa, δb, δc)·Rx(δα)·Ry(δβ)·Rz(δγ), written out again."""
-    T = np.eye(4)
-    T[:3, :3] = _rot(0, d[0]) @ _rot(1, d[1]) @ _rot(2, d[2])
-    T[:3, 3] = d[3:]
-    return T
-
-
-def _placement(xyz_mm, rpy_deg):
-    """URDF rpy: R = Rz(yaw)·Ry(pitch)·Rx(roll)."""
-    r, p, y = np.radians(rpy_deg)
-    T = np.eye(4)
-    T[:3, :3] = _rot(2, y) @ _rot(1, p) @ _rot(0, r)
-    T[:3, 3] = np.asarray(xyz_mm) * 1e-3
-    return T
 
 
 T_TOOL = _placement([0, 0, 100], [0, 0, 0])
