@@ -103,12 +103,17 @@ def linear_estimator(model, q, *, measure: str = "position", noise_position: flo
     A = A[0]
     sub = _subspace(pm, A, cov, rank_rtol)
     Vf = sub.fit
-    if Vf.shape[1]:
-        Q, Rb = np.linalg.qr(A @ Vf)
-        E = (Vf @ np.linalg.solve(Rb, Q.T)) / pm.D[:, None]
-    else:
-        E = np.zeros((pm.n, A.shape[0]))
-    return LinearEstimator(E, A, pm.D, pm.n_params, int(sub.rank), int(Vf.shape[1]), pm)
+    return LinearEstimator(estimator_map(A, Vf, pm.D), A, pm.D, pm.n_params, int(sub.rank),
+                           int(Vf.shape[1]), pm)
+
+
+def estimator_map(A, Vf, D) -> np.ndarray:
+    """The linearised identification's map E (n, rows), θ̂ = E·y: the least-squares
+    fit of the scaled stack A (x = D·θ) within the fitted subspace Vf, in θ."""
+    if not Vf.shape[1]:
+        return np.zeros((D.size, A.shape[0]))
+    Q, Rb = np.linalg.qr(A @ Vf)
+    return (Vf @ np.linalg.solve(Rb, Q.T)) / D[:, None]
 
 
 def calibration_transfer(model, q_measured, q_validation, *, measure: str = "position",

@@ -628,7 +628,7 @@ class FactorStudy:
         if key in self._est:
             return self._est[key]
         from calibration.identify import _subspace
-        from calibration.transfer import linear_estimator
+        from calibration.transfer import estimator_map, linear_estimator
         c, q, model, sim = self.case, self.q, self.chain, self.sim
         ident = bool(c.identify_compliance and sim.drive_joints)
         kw = dict(compliance_torques=sim._torques(q), compliance_joints=sim.drive_joints) \
@@ -649,12 +649,7 @@ class FactorStudy:
         A_si = np.stack(rows, axis=1).reshape(-1, J.shape[-1]) / c.noise_position
         A = A_si / pm.D                                                  # scaled: x = D·θ
         sub = _subspace(pm, A, self.cov_u, 1e-8)
-        Vf = sub.fit
-        if Vf.shape[1]:
-            Q, Rb = np.linalg.qr(A @ Vf)
-            E = (Vf @ np.linalg.solve(Rb, Q.T)) / pm.D[:, None]
-        else:
-            E = np.zeros((pm.n, A.shape[0]))
+        E = estimator_map(A, sub.fit, pm.D)
         k = pm.n_params
         out = (E, A[:, :k] * pm.D[:k], np.full(3 * K, 1.0 / c.noise_position), ident,
                self._completion(A_si[:, :k]))
