@@ -27,7 +27,7 @@ from typing import Callable, NamedTuple, Optional
 import numpy as np
 
 from .allocation import GROWTH_WITHOUT_SPEC
-from .stats import quantile_estimate, verdict, wilson_interval
+from .stats import bonferroni_z, quantile_estimate, verdict, wilson_interval
 from .tolerances import ToleranceSet
 
 TIGHTEN_SHARE = 0.10     # of the after-calibration mean square: a driver worth tightening
@@ -927,26 +927,61 @@ def forward_figure(design, *, seed: Optional[int] = None, samples: int = FORWARD
 GROWTH_BLOCK = 256        # robots: the population grows in aligned blocks, doubling
 
 
-def growth_schedule(start: int, max_robots: int, block: int = GROWTH_BLOCK) -> list:
+def growth_schedule(start: int, max_robots: int, required: Optional[float] = None,
+                    block: int = GROWTH_BLOCK) -> list:
     """The planned looks of a growing calibrated population: its first
-    `start` robots, then the fixed doubling schedule block, 2·block, 4·block …
-    above it, up to `max_robots` (the last look when it is off the schedule).
-    Fixed in advance, so that the verdict's interval can be widened for every
-    look (Bonferroni) whatever the robots turn out to show.
+    `start` robots; then the decisive look n₁, the smallest multiple of
+    `block` at which a population whose every robot keeps the promise shows
+    the `required` yield with the schedule's own interval (Wilson, two-sided,
+    1 − 0.05/looks); then 2·n₁, 4·n₁ … below `max_robots`, and `max_robots`
+    (for populations with a few misses). Fixed in advance, so that the
+    verdict's interval can be widened for every look (Bonferroni) whatever
+    the robots turn out to show.
 
-    >>> growth_schedule(200, 4096)
-    [200, 256, 512, 1024, 2048, 4096]
-    >>> growth_schedule(1000, 3000), growth_schedule(500, 100)
-    ([1000, 1024, 2048, 3000], [500])
+    Why not the doubling 256, 512, 1024 …: a yield is shown no earlier than
+    at n₁ — those looks could only find it missed sooner, and each of them
+    widens every interval, pushing n₁ up (the PUMA's 99.73 %: 2,575 robots
+    at six looks, so 4,096 simulated; 2,117 at three, so 2,304). Without a
+    required yield the schedule doubles from `block`.
+
+    >>> growth_schedule(200, 4096, 0.9973)
+    [200, 2304, 4096]
+    >>> growth_schedule(200, 4096, 0.99), growth_schedule(200, 4096, 0.95)
+    ([200, 768, 1536, 3072, 4096], [200, 256, 512, 1024, 2048, 4096])
+    >>> growth_schedule(200, 4096), growth_schedule(500, 100, 0.9973)
+    ([200, 256, 512, 1024, 2048, 4096], [500])
+    >>> growth_schedule(200, 4096, 0.9999)        # not showable below the cap
+    [200, 4096]
     """
-    looks, size = [int(start)], int(block)
-    while size <= max_robots:
-        if size > looks[-1]:
-            looks.append(size)
-        size *= 2
-    if max_robots > looks[-1]:
-        looks.append(int(max_robots))
-    return looks
+    def plan(first):
+        looks, size = [int(start)], int(first)
+        while size <= max_robots:
+            if size > looks[-1]:
+                looks.append(size)
+            size *= 2
+        if max_robots > looks[-1]:
+            looks.append(int(max_robots))
+        return looks
+    if required is None:
+        return plan(block)
+    for n_looks in range(2, 64):
+        n1 = _all_kept_shows(required, n_looks)
+        looks = plan(max(block, -(-n1 // block) * block)) if n1 is not None else plan(2**62)
+        if len(looks) <= n_looks:
+            return looks
+    return plan(block)
+
+
+def _all_kept_shows(required: float, looks: int) -> Optional[int]:
+    """Smallest n at which n robots out of n show `required` with the
+    Wilson interval of `looks` planned looks (None: never, required = 1)."""
+    if not required < 1.0:
+        return None
+    z2 = bonferroni_z(looks) ** 2
+    n = max(1, int(np.floor(z2 * required / (1.0 - required))))
+    while wilson_interval(n, n, np.sqrt(z2)).low < required:       # n/(n + z²) ≥ required
+        n += 1
+    return n
 
 
 def _joined(a, b):
@@ -971,7 +1006,7 @@ def grow(design, prepared, *, max_robots: Optional[int] = None,
     if not binds(spec, calibrated=True):
         return prepared
     cap = design.calibration.max_robots if max_robots is None else int(max_robots)
-    looks = growth_schedule(prepared.robots, cap)
+    looks = growth_schedule(prepared.robots, cap, spec.yield_required)
     p, main, n = prepared, prepared.main, prepared.robots
     history = []
     for size in looks:

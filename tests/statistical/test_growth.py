@@ -1,6 +1,8 @@
-"""The calibrated population grows on its fixed doubling schedule until the
+"""The calibrated population grows on its fixed schedule until the
 after-calibration verdict is decided: a three-joint arm whose every robot
-keeps a loose promise — 200 of them cannot show 99.73 %, 4,096 can. Checked
+keeps a loose promise — 200 of them cannot show 99.73 %, the decisive look
+(the first block multiple where all robots kept show it at the schedule's
+own Bonferroni level, 2,304 of 3 looks) can. Checked
 against scipy's Wilson interval and against a population calibrated whole."""
 from pathlib import Path
 
@@ -61,17 +63,24 @@ def test_a_yield_of_one_on_200_robots_is_not_shown_then_met_after_growth(tmp_pat
     d = _design(tmp_path, "1 mm")                   # every robot is far inside it
     prep = prepare_calibration(d)
     assert prep.robots == 200
-    looks = growth_schedule(200, d.calibration.max_robots)
-    assert looks == [200, 256, 512, 1024, 2048, 4096]
+    looks = growth_schedule(200, d.calibration.max_robots, 0.9973)
+    L = len(looks)
+    assert looks[0] == 200 and looks[-1] == 4096 and L == 3
+    # the decisive look, by scipy: all kept shows 99.73 % there, one block earlier it does not
+    n1 = looks[1]
+    assert n1 % 256 == 0 and _wilson_low(n1, n1, L) >= 0.9973 > _wilson_low(n1 - 256, n1 - 256, L)
+    # and more looks would not have helped: at the old doubling schedule's six looks
+    # an all-kept population is first shown at 4,096
+    assert _wilson_low(2048, 2048, 6) < 0.9973 <= _wilson_low(4096, 4096, 6)
     per = robot_metric(prep.main.error_after, "max")
     assert np.all(per <= 1e-3)
-    # before growth: 1.0 on 200 robots does not show 99.73 %, at one look or six
+    # before growth: 1.0 on 200 robots does not show 99.73 %, at one look or three
     assert _wilson_low(200, 200, 1) < 0.9973
     grown = grow(d, prep)
-    assert [x["verdict"] for x in grown.growth["looks"]] == ["not_shown"] * 5 + ["met"]
-    assert grown.robots == 4096 and grown.looks == 6
+    assert [x["verdict"] for x in grown.growth["looks"]] == ["not_shown", "met"]
+    assert grown.robots == n1 and grown.looks == 3
     for x in grown.growth["looks"]:                 # the same rule, by scipy
-        expect = "met" if _wilson_low(x["robots"], x["robots"], 6) >= 0.9973 else "not_shown"
+        expect = "met" if _wilson_low(x["robots"], x["robots"], L) >= 0.9973 else "not_shown"
         assert x["verdict"] == expect
     # growth only adds robots: the first 200 are the ones calibrated first
     np.testing.assert_array_equal(grown.main.error_after[:200], prep.main.error_after)
