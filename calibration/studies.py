@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import threading
 from dataclasses import dataclass
 from typing import Optional
 
@@ -25,6 +26,7 @@ from scipy.spatial.transform import Rotation
 from scipy.stats import spearmanr
 
 from tolerance.distribution import distribution_summary
+from tolerance.jit import in_pool, pool, stopping, threads
 from tolerance.propagate import robot_metric
 from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
 from tolerance.stats import quantile_estimate, wilson_interval, yield_judgement
@@ -44,6 +46,10 @@ STUDY_ROBOTS = 40          # robots per point of a study (a study has many point
 STUDY_VALIDATION = 200     # validation configurations per study point
 INSTRUMENT_ERROR = (1e-3, np.radians(0.05))   # σ of an unknown instrument pose [m, rad]
 ROBOT_BLOCK = 256          # robots simulated at once in Simulator.run (memory only)
+# Blocks run side by side on the kernels' thread pool: the simulator's kept
+# draws, deflections and torques are read and stored under this lock (module
+# level: a simulator is copied and pickled for Dask workers).
+_KEPT = threading.RLock()
 KEPT_DEFLECTIONS = 96      # blocks of deflections kept between runs (they do not depend on δ)
 
 
@@ -226,11 +232,12 @@ class Simulator:
             return None
         # a what-if copy shares the dict: the torques are kept with whose they are
         key = (q.shape, q.tobytes(), tuple(self.drive_joints))
-        hit = self._tau.get(key)
-        if hit is None or hit[0] is not self.gravity:
-            if len(self._tau) > 8:
-                self._tau.clear()
-            hit = self._tau[key] = (self.gravity, self.gravity.torques(q)[:, self.drive_joints])
+        with _KEPT:
+            hit = self._tau.get(key)
+            if hit is None or hit[0] is not self.gravity:
+                if len(self._tau) > 8:
+                    self._tau.clear()
+                hit = self._tau[key] = (self.gravity, self.gravity.torques(q)[:, self.drive_joints])
         return hit[1]
 
     # -- measurement configurations ------------------------------------------------
@@ -283,6 +290,10 @@ class Simulator:
         (stop, n) and payload masses (stop,) of robots 0 … stop−1 (None, None
         for the masses without drives). Robot r's rows are `robot(r)`'s:
         counter-based inputs, masses from its own block of Stream.MASSES."""
+        with _KEPT:
+            return self._population(stop)
+
+    def _population(self, stop: int):
         have = 0 if self._pop is None else self._pop[0].shape[0]
         if stop > have:
             x, d, lm, pm = self._draw(have, stop)
@@ -298,14 +309,15 @@ class Simulator:
     def rows(self, a: int, b: int):
         """`population`'s rows a … b−1, drawn alone when they are not kept
         (a worker simulating one block draws only its own robots)."""
-        have = 0 if self._pop is None else self._pop[0].shape[0]
-        if b <= have:
-            return tuple(None if v is None else v[a:b] for v in self._pop)
-        if a <= have:
-            return tuple(None if v is None else v[a:b] for v in self.population(b))
-        if self._rows is None or self._rows[0] != (a, b):
-            self._rows = ((a, b), self._draw(a, b))
-        return self._rows[1]
+        with _KEPT:
+            have = 0 if self._pop is None else self._pop[0].shape[0]
+            if b <= have:
+                return tuple(None if v is None else v[a:b] for v in self._pop)
+            if a <= have:
+                return tuple(None if v is None else v[a:b] for v in self.population(b))
+            if self._rows is None or self._rows[0] != (a, b):
+                self._rows = ((a, b), self._draw(a, b))
+            return self._rows[1]
 
     def _draw(self, a, b):
         x = draw_inputs(self.tolerances, seed=self.seed, start=a, stop=b)
@@ -326,8 +338,9 @@ class Simulator:
         """Per-robot draws of robots a … b−1 from their own blocks of a stream:
         shape_of(rng) draws one robot's arrays (a tuple); kept under key."""
         k = (self.seed, stream, key, a, b)
-        if key is not None and k in self._kept_draws:
-            return self._kept_draws[k]
+        with _KEPT:
+            if key is not None and k in self._kept_draws:
+                return self._kept_draws[k]
         first = shape_of(block_rng(self.seed, stream, a))
         out = tuple(None if x is None else np.empty((b - a,) + x.shape) for x in first)
         for r in range(a, b):
@@ -336,9 +349,10 @@ class Simulator:
                 if o is not None:
                     o[r - a] = x
         if key is not None:
-            if len(self._kept_draws) >= KEPT_DEFLECTIONS:
-                self._kept_draws.pop(next(iter(self._kept_draws)))
-            self._kept_draws[k] = out
+            with _KEPT:
+                if len(self._kept_draws) >= KEPT_DEFLECTIONS:
+                    self._kept_draws.pop(next(iter(self._kept_draws)))
+                self._kept_draws[k] = out
         return out
 
     def _links(self, role, q, e, res, a, b, lm, pm, cm_on):
@@ -349,16 +363,18 @@ class Simulator:
         if not cm_on:
             return np.array(q_motor), None
         key = (role, q.shape, q.tobytes(), None if e is None else np.asarray(res).tobytes(), a, b)
-        hit = self._deflections.get(key)
+        with _KEPT:
+            hit = self._deflections.get(key)
         # a copy of the simulator with other drives shares the dict: check whose it is
         if hit is None or hit[0] is not self.compliance:
             d = self.compliance.deflect_robots(np.ascontiguousarray(q_motor), lm, pm)
             hit = (self.compliance, d.q_link, d.tilt if np.any(d.tilt != 0.0) else None)
             # every block of a grown population, measured and validation sets,
             # for the design and a what-if model or two (~16 MB per block)
-            if len(self._deflections) >= KEPT_DEFLECTIONS:
-                self._deflections.pop(next(iter(self._deflections)))
-            self._deflections[key] = hit
+            with _KEPT:
+                if len(self._deflections) >= KEPT_DEFLECTIONS:
+                    self._deflections.pop(next(iter(self._deflections)))
+                self._deflections[key] = hit
         return hit[1:]
 
     def _state(self, case: Case, role: str, q, a: int, b: int) -> "TrueState":
@@ -495,7 +511,14 @@ class Simulator:
         spans = [(a, min(stop, a + block)) for a in range(start, stop, block)]
         extra = (lambda a, b: ()) if per_block is None else per_block
         if self.client is None:
-            return [fn(self, *shared, a, b, *extra(a, b)) for a, b in spans]
+            if len(spans) < 2 or threads() < 2 or in_pool():
+                return [fn(self, *shared, a, b, *extra(a, b)) for a, b in spans]
+            # side by side on the kernels' pool: a block's own compiled loops
+            # then run inline (in_pool), its numpy and LAPACK work release the
+            # GIL, and every robot is computed by the same code, so the same bits
+            futures = [pool().submit(fn, self, *shared, a, b, *extra(a, b)) for a, b in spans]
+            with stopping(futures):
+                return [f.result() for f in futures]
         # the simulator (~0.2 MB) goes with every task, not scattered: a task
         # then carries all it needs, and the scheduler can run it again on
         # another worker when one is lost (scattered data has no recipe, so a
@@ -554,12 +577,14 @@ class Simulator:
     def _validation_jacobians(self, validation):
         """(J_v (V, 3, n_params), J_q (V, 3, n)) of the nominal chain (kept)."""
         key = validation.tobytes()
-        if self._jac_key != key:
-            _, _, Jd, Jq = _chain(self.chain, validation, np.zeros((1, self.model.n_params)),
-                                  pose=False, joint=True)
-            self._jac = (np.ascontiguousarray(Jd[0, :, :3]), np.ascontiguousarray(Jq[0, :, :3]))
-            self._jac_key = key
-        return self._jac
+        with _KEPT:
+            if self._jac_key != key:
+                _, _, Jd, Jq = _chain(self.chain, validation, np.zeros((1, self.model.n_params)),
+                                      pose=False, joint=True)
+                self._jac = (np.ascontiguousarray(Jd[0, :, :3]),
+                             np.ascontiguousarray(Jq[0, :, :3]))
+                self._jac_key = key
+            return self._jac
 
     def _deltas(self, start, robots, scale):
         """δ of robots start … robots−1, with bands ×scale when given."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import threading
 
 import numpy as np
 
@@ -83,6 +84,39 @@ def _mark_worker():
     _WORKER.flag = True
 
 
+class Stopped(Exception):
+    """Raised in a pool worker between two ranges of an inline `over_rows`
+    when the caller waiting for it is interrupted (`stopping`)."""
+
+
+_STOP = threading.Event()
+
+
+@contextlib.contextmanager
+def stopping(futures):
+    """On any BaseException in the block (an interrupt in the waiting
+    thread): cancel the futures not started, make those running stop at
+    their next range (`Stopped`), wait for them, re-raise. Work submitted
+    to the pool whose compiled loops run inline in a worker otherwise goes
+    on to its end after the signal."""
+    try:
+        yield
+    except BaseException:
+        for f in futures:
+            f.cancel()
+        _STOP.set()
+        try:
+            for f in futures:
+                if not f.cancelled():
+                    try:
+                        f.exception()
+                    except BaseException:
+                        pass
+        finally:
+            _STOP.clear()
+        raise
+
+
 def pool():
     """The shared thread pool (`threads()` workers) of the serial kernels."""
     global _POOL, _WORKER
@@ -129,6 +163,8 @@ def over_rows(kernel, n_rows: int, *args, min_rows: int = 256, max_rows: int | N
     if inline:              # in this thread: a signal is handled between two ranges
         for a, b in zip(bounds[:-1], bounds[1:]):
             if b > a:
+                if _STOP.is_set():
+                    raise Stopped("stopped: the work this range belongs to was cancelled")
                 kernel(int(a), int(b), *args)
         return
     futures = [pool().submit(kernel, int(a), int(b), *args)
