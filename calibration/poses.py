@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tolerance.jit import HAVE_NUMBA, njit
+from tolerance.jit import HAVE_NUMBA, njit, over_rows
 
 from .identify import check_configurations, scaled_stack
 from .observability import INDEX_NAMES, DEFAULT_RANK_RTOL, observability_indices
@@ -246,13 +246,14 @@ def _logdet_without_np(C, G, b, Sinv):
 
 if HAVE_NUMBA:
     @njit(cache=True, nogil=True)
-    def _logdet_without_nb(C, G, b, Sinv, out):
-        """log det(I + G_k + X_k·S⁻¹·X_kᵀ), X_k = C_k·bᵀ, per candidate k (Cholesky)."""
+    def _logdet_without_nb(k0, k1, C, G, b, Sinv, out):
+        """log det(I + G_k + X_k·S⁻¹·X_kᵀ), X_k = C_k·bᵀ, per candidate k of
+        k0 … k1−1 (Cholesky)."""
         N, r, L = C.shape
         X = np.empty((r, r))
         Y = np.empty((r, r))
         K = np.empty((r, r))
-        for k in range(N):
+        for k in range(k0, k1):
             for i in range(r):
                 for j in range(r):
                     acc = 0.0
@@ -278,7 +279,9 @@ def _logdet_without(C, G, b, Sinv):
     if not HAVE_NUMBA:
         return _logdet_without_np(C, G, b, Sinv)
     out = np.empty(C.shape[0])
-    _logdet_without_nb(C, np.ascontiguousarray(G), b, np.ascontiguousarray(Sinv), out)
+    # candidates spread over the kernels' pool (each scored by the same code)
+    over_rows(_logdet_without_nb, C.shape[0], C, np.ascontiguousarray(G), b,
+              np.ascontiguousarray(Sinv), out, min_rows=256)
     return out
 
 

@@ -41,7 +41,21 @@ MAX_PASSES = 10                        # fixed-point passes of ComplianceModel.d
 PASS_TOL = 1e-12                       # [rad] stop when the largest update is below this
 
 if HAVE_NUMBA:
-    from .gravity import _gravity_one_nb
+    from .gravity import _gravity_cs_nb
+    from .kernels import _SMALL, _cos_series, _sin_series
+
+    @njit(cache=True, nogil=True, inline="always")
+    def _cos_sin_near(th, th0, c0, s0):
+        """cos and sin of th from those of th0 (c0, s0): the addition theorem
+        with the series of the small step (exact to double precision below
+        1/64, `kernels._SMALL`), libm past it. The drives' passes move the
+        joints by their deflections (≲ 1e-3 rad) from the first pass's angles,
+        so every pass after the first needs no libm call (a third of a pass)."""
+        d = th - th0
+        if abs(d) < _SMALL:
+            cd, sd = _cos_series(d), _sin_series(d)
+            return c0 * cd - s0 * sd, s0 * cd + c0 * sd
+        return np.cos(th), np.sin(th)
 
     @njit(cache=True, nogil=True)
     def _phi_nb(tau, kind, hd):
@@ -66,7 +80,9 @@ if HAVE_NUMBA:
                            offsets, kind, hd, kb, q_link, tilt, gen, iters, resid):
         """`ComplianceModel._deflect` of robots a … b−1 (q_motor (R, P, n),
         robot r with its own masses and centres), one configuration at a time:
-        the same passes, arithmetic and stopping rule per configuration."""
+        the same passes and stopping rule per configuration, the joints'
+        sines and cosines after the first pass carried from it
+        (`_cos_sin_near`: to rounding, within a few units of the last place)."""
         n = axes.shape[0]
         P = q_motor.shape[1]
         G = np.empty(n + 2)
@@ -75,19 +91,26 @@ if HAVE_NUMBA:
         FIRST = np.empty(3 * n)
         QL = np.empty(n)
         TH = np.empty(n)
+        TH0, C0, S0 = np.empty(n), np.empty(n), np.empty(n)
+        CQ, SQ = np.empty(n), np.empty(n)
         for s in range(a, b):
             ms, cs = masses[s], coms[s]
             for p in range(P):
                 for j in range(n):
                     QL[j] = q_motor[s, p, j]
+                    TH0[j] = QL[j] + offsets[j]
+                    C0[j], S0[j] = np.cos(TH0[j]), np.sin(TH0[j])
                 T0, T1 = 0.0, 0.0
                 change = 0.0
                 it = 0
                 for it in range(1, MAX_PASSES + 1):
                     for j in range(n):
                         TH[j] = QL[j] + offsets[j]
-                    _gravity_one_nb(T0, T1, TH, shapes, axes, prismatic, ms, cs, gvec, G, AX,
-                                    ORG, FIRST)
+                        CQ[j], SQ[j] = _cos_sin_near(TH[j], TH0[j], C0[j], S0[j])
+                    cx, sx = _cos_sin_near(T0, 0.0, 1.0, 0.0)
+                    cy, sy = _cos_sin_near(T1, 0.0, 1.0, 0.0)
+                    _gravity_cs_nb(cx, sx, cy, sy, TH, CQ, SQ, shapes, axes, prismatic, ms, cs,
+                                   gvec, G, AX, ORG, FIRST)
                     change = 0.0
                     for j in range(n):
                         new = q_motor[s, p, j] - _phi_nb(G[2 + j], kind[j], hd[j])
@@ -250,7 +273,15 @@ class ComplianceModel:
         hit = self._memo.get(key)
         if hit is not None:
             return hit
-        out = self._deflect(q_motor)
+        if HAVE_NUMBA and not self.is_rigid and q_motor.size:
+            # the compiled fixed point of `deflect_robots`, one robot: the same bits
+            g = self.gravity
+            one = self.deflect_robots(q_motor.reshape(1, -1, self.n_joints), g.masses[None],
+                                      None if g.payload is None else [g.payload_mass])
+            out = self._pack(q_motor.shape, *(getattr(one, f.name)[0]
+                                              for f in dataclasses.fields(Deflection)))
+        else:
+            out = self._deflect(q_motor)
         # Shared with later calls (which do not modify them) and left
         # writeable: a read-only array is another type to the compiled
         # kernels it goes into, one more compile.

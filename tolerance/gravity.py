@@ -62,9 +62,22 @@ def _joint_model(axis, prismatic):
 if HAVE_NUMBA:
     @njit(cache=True, nogil=True)
     def _gravity_one_nb(tx, ty, qq, shapes, axes, prismatic, masses, coms, gvec, G, AX, ORG,
-                        FIRST):
-        """Point-mass statics of one configuration: bearing tilt (tx, ty), link
-        values with their offsets qq (n,); G (n + 2,) ← [M_x, M_y, τ]. The
+                        FIRST, CQ, SQ):
+        """`_gravity_cs_nb` at bearing tilt (tx, ty) and link values with their
+        offsets qq (n,), the sines and cosines from libm (CQ, SQ (n,) scratch)."""
+        for i in range(qq.shape[0]):
+            CQ[i], SQ[i] = np.cos(qq[i]), np.sin(qq[i])
+        _gravity_cs_nb(np.cos(tx), np.sin(tx), np.cos(ty), np.sin(ty), qq, CQ, SQ, shapes, axes,
+                       prismatic, masses, coms, gvec, G, AX, ORG, FIRST)
+
+    @njit(cache=True, nogil=True)
+    def _gravity_cs_nb(cx, sx, cy, sy, qq, CQ, SQ, shapes, axes, prismatic, masses, coms, gvec,
+                       G, AX, ORG, FIRST):
+        """Point-mass statics of one configuration: bearing tilt (tx, ty) by its
+        cosines and sines (cx, sx, cy, sy), link values with their offsets qq
+        (n,) and their cosines and sines CQ, SQ (revolute joints); G (n + 2,)
+        ← [M_x, M_y, τ]. Callers give the sines and cosines so that the drives'
+        fixed point can carry them from pass to pass (`compliance`). The
         torque of a joint is −(a × (S − M·o))·g for a revolute joint (a, o its
         axis and origin, M the mass beyond it, S that mass's first moment) and
         −M·(a·g) for a prismatic one; the bearing joints (about x, then the
@@ -74,8 +87,6 @@ if HAVE_NUMBA:
         so one configuration costs a few hundred ns; every caller runs these
         same products in the same order, so the same bits."""
         n = axes.shape[0]
-        cx, sx = np.cos(tx), np.sin(tx)
-        cy, sy = np.cos(ty), np.sin(ty)
         R00, R01, R02 = cy, 0.0, sy
         R10, R11, R12 = sx * sy, cx, -sx * cy
         R20, R21, R22 = -cx * sy, sx, cx * cy
@@ -114,7 +125,7 @@ if HAVE_NUMBA:
                 R10, R11, R12 = N10, N11, N12
                 R20, R21, R22 = N20, N21, N22
             else:
-                cq, sq = np.cos(th), np.sin(th)
+                cq, sq = CQ[i], SQ[i]
                 v = 1.0 - cq
                 J00, J01, J02 = cq + a0 * a0 * v, a0 * a1 * v - a2 * sq, a0 * a2 * v + a1 * sq
                 J10, J11, J12 = a1 * a0 * v + a2 * sq, cq + a1 * a1 * v, a1 * a2 * v - a0 * sq
@@ -163,9 +174,10 @@ if HAVE_NUMBA:
         AX = np.empty(3 * (n + 2))
         ORG = np.empty(3 * (n + 2))
         FIRST = np.empty(3 * n)
+        CQ, SQ = np.empty(n), np.empty(n)
         for k in range(qq.shape[0]):
             _gravity_one_nb(qq[k, 0], qq[k, 1], qq[k, 2:], shapes, axes, prismatic, masses, coms,
-                            gvec, out[k], AX, ORG, FIRST)
+                            gvec, out[k], AX, ORG, FIRST, CQ, SQ)
 
 
 def _inertia(mass, com):
