@@ -26,7 +26,7 @@ from scipy.spatial.transform import Rotation
 from scipy.stats import spearmanr
 
 from tolerance.distribution import distribution_summary
-from tolerance.jit import in_pool, pool, stopping, threads
+from tolerance.jit import HAVE_NUMBA, in_pool, pool, stopping, threads
 from tolerance.propagate import robot_metric
 from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
 from tolerance.stats import quantile_estimate, wilson_interval, yield_judgement
@@ -46,6 +46,11 @@ STUDY_ROBOTS = 40          # robots per point of a study (a study has many point
 STUDY_VALIDATION = 200     # validation configurations per study point
 INSTRUMENT_ERROR = (1e-3, np.radians(0.05))   # σ of an unknown instrument pose [m, rad]
 ROBOT_BLOCK = 256          # robots simulated at once in Simulator.run (memory only)
+MIN_BLOCK = 16             # robots a block at least when a small run is split over threads
+# The robots' chains on one backend whatever the block's size (the automatic
+# choice goes by the number of robot-poses, and numpy and the compiled chain
+# agree to rounding only): robot r's figures then do not depend on its block.
+ROBOTS_BACKEND = "numba" if HAVE_NUMBA else "numpy"
 # Blocks run side by side on the kernels' thread pool: the simulator's kept
 # draws, deflections and torques are read and stored under this lock (module
 # level: a simulator is copied and pickled for Dask workers).
@@ -407,8 +412,8 @@ class Simulator:
     def true_state(self, case: Case, q, robots: int, *, role: str = "validation") -> "TrueState":
         """`_state` of robots 0 … robots−1 (what-if studies that take the
         simulated robots apart: the same draws and deflections as `run`)."""
-        parts = [self._state(case, role, np.asarray(q, dtype=float), a, min(robots, a + ROBOT_BLOCK))
-                 for a in range(0, robots, ROBOT_BLOCK)]
+        parts = [self._state(case, role, np.asarray(q, dtype=float), a, b)
+                 for a, b in robot_spans(0, robots)]
         cat = lambda k: None if getattr(parts[0], k) is None else \
             np.concatenate([getattr(p, k) for p in parts])
         st = TrueState(*(cat(f.name) for f in dataclasses.fields(TrueState)))
@@ -432,7 +437,7 @@ class Simulator:
         """The tool positions (R, m, 3) of `_mounted`, without building the
         4×4 poses: the bearing tilt Rx(t_x)·Ry(t_y) applied to the positions
         component by component (the validation needs no rotations)."""
-        p = model.tool_position(q_link, deltas[:, None, :])
+        p = model.tool_position(q_link, deltas[:, None, :], backend=ROBOTS_BACKEND)
         if tilt is None:
             return p
         x, y, z = p[..., 0], p[..., 1], p[..., 2]
@@ -446,7 +451,7 @@ class Simulator:
     # -- one case --------------------------------------------------------------------
     def run(self, case: Case, robots: int, validation: np.ndarray, *, q_measured=None,
             scale=None, tolerance_cov=None, start: int = 0,
-            block: int = ROBOT_BLOCK) -> CaseResult:
+            block: Optional[int] = None) -> CaseResult:
         """Calibrate robots start … robots−1 and validate them.
 
         start : the first robot (a population grows by whole robots: robot r
@@ -474,7 +479,7 @@ class Simulator:
                           cat("residual"))
 
     def rerun(self, base: CaseResult, validation, *, scale, tolerance_cov=None,
-              block: int = ROBOT_BLOCK) -> CaseResult:
+              block: Optional[int] = None) -> CaseResult:
         """`run` of base's robots (0 … R−1) with bands ×scale, the same draws:
         measured and identified exactly; validated to first order in the
         change — residual' = residual + J_v·((δ'−δ) − (δ̂'−δ̂)) + J_q·(ĉ'−ĉ)·τ,
@@ -508,7 +513,7 @@ class Simulator:
         start … stop−1, in order: here, or one task per block on `client`
         (the simulator shipped with each, without its kept draws and
         deflections)."""
-        spans = [(a, min(stop, a + block)) for a in range(start, stop, block)]
+        spans = robot_spans(start, stop, block)
         extra = (lambda a, b: ()) if per_block is None else per_block
         if self.client is None:
             if len(spans) < 2 or threads() < 2 or in_pool():
@@ -557,7 +562,8 @@ class Simulator:
         if pop.compliance is not None:
             tau = self._torques(validation)                                      # (V, k)
             q_val[..., self.drive_joints] -= pop.compliance[:, None, :] * tau[None]
-        return before, truth - model.tool_position(q_val, pop.delta[:, None, :])
+        return before, truth - model.tool_position(q_val, pop.delta[:, None, :],
+                                                   backend=ROBOTS_BACKEND)
 
     def _first_order(self, case, validation, change, dc):
         """The change of the residuals at the validation poses (R, V, 3) that
@@ -660,6 +666,23 @@ class Simulator:
                                    tolerance_cov=self.identify_cov(tolerance_cov),
                                    T_instrument_base=self.cal.T_instrument_base,
                                    **self.compliance_arguments(case, q))
+
+
+def robot_spans(start: int, stop: int, block: Optional[int] = None) -> list:
+    """The blocks (a, b) robots start … stop−1 are simulated in: `block`
+    robots each when given; else ROBOT_BLOCK, or, for a run of fewer, one
+    block per thread of the kernels' pool (at least MIN_BLOCK robots), so
+    that a small population keeps both cores busy. A robot's figures do not
+    depend on its block; the rule only has to be the same for the runs that
+    share kept deflections (`run`, `true_state`).
+
+    >>> robot_spans(0, 600), robot_spans(200, 300, 64)
+    ([(0, 256), (256, 512), (512, 600)], [(200, 264), (264, 300)])
+    """
+    n = stop - start
+    if block is None:
+        block = ROBOT_BLOCK if n > ROBOT_BLOCK else max(MIN_BLOCK, -(-n // threads()))
+    return [(a, min(stop, a + block)) for a in range(start, stop, int(block))]
 
 
 def target_noise(seed, a, b, k, m) -> np.ndarray:

@@ -20,6 +20,7 @@ import pytest
 
 import tolerance
 from tolerance.compliance import HarmonicDriveStiffness, LinearStiffness
+from tolerance.kinematics import COMPILED_MIN
 from calibration.identify import _chain, tool_poses
 from calibration.poses import _score, _scores_added
 from calibration.studies import Simulator
@@ -141,6 +142,20 @@ def test_run_does_not_depend_on_the_robots_computed_with_it(sim):
         assert np.array_equal(d[r], delta)
         assert np.array_equal(lm[r], cm.gravity.masses)
     assert np.median(b.error_after) < 0.2 * np.median(b.error_before)
+
+
+def test_run_does_not_depend_on_the_block_across_the_backend_threshold(sim):
+    """64 robots × 80 poses in one block are past the size where the chain's
+    automatic backend turns compiled, 8 or 5 robots a block are not: the
+    simulator keeps one backend, so robot r's bits do not depend on it."""
+    case = sim.base_case()
+    q = workspace = sim.measurement_poses(dataclasses.replace(case, select="random"))
+    val = sim.validation_poses(20)
+    runs = [sim.run(case, 64, val, q_measured=q, block=b) for b in (64, 8, 5)]
+    for r in runs[1:]:
+        for k in ("error_before", "error_after", "deltas_hat", "compliance_hat"):
+            assert np.array_equal(getattr(r, k), getattr(runs[0], k)), k
+    assert workspace.shape[0] * 8 < COMPILED_MIN <= workspace.shape[0] * 64
 
 
 def test_o1_scores_follow_the_eigenvalues():
