@@ -25,6 +25,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 from scipy.stats import spearmanr
 
+from tolerance.deflect_near import deflect_near
 from tolerance.distribution import distribution_summary
 from tolerance.jit import HAVE_NUMBA, in_pool, pool, stopping, threads
 from tolerance.propagate import robot_metric
@@ -372,7 +373,7 @@ class Simulator:
             hit = self._deflections.get(key)
         # a copy of the simulator with other drives shares the dict: check whose it is
         if hit is None or hit[0] is not self.compliance:
-            d = self.compliance.deflect_robots(np.ascontiguousarray(q_motor), lm, pm)
+            d = deflect_near(self.compliance, q, e, lm, pm)
             hit = (self.compliance, d.q_link, d.tilt if np.any(d.tilt != 0.0) else None)
             # every block of a grown population, measured and validation sets,
             # for the design and a what-if model or two (~16 MB per block)

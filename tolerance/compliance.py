@@ -334,18 +334,10 @@ class ComplianceModel:
             return self._deflect_each(q_motor, masses, coms)
         from .jit import DEFLECT_CALL_WORK, over_rows, rows_per_call
         shapes, axes, prismatic = self.gravity._chain_arrays[:3]
-        kind = np.zeros(n, dtype=np.int64)
-        hd = np.zeros((n, 7))
-        for j, s in self.drives.items():
-            if isinstance(s, LinearStiffness):
-                kind[j], hd[j, 0] = 1, s.k
-            elif isinstance(s, HarmonicDriveStiffness):
-                f1 = s.T1 / s.K1
-                kind[j] = 2
-                hd[j] = (s.T1, s.T2, s.K1, s.K2, s.K3, f1, f1 + (s.T2 - s.T1) / s.K2)
-            else:
-                return self._deflect_each(q_motor, masses, coms)
-        kb = np.zeros(2) if self.bearing_stiffness is None else np.asarray(self.bearing_stiffness)
+        arrays = self._drive_arrays()
+        if arrays is None:
+            return self._deflect_each(q_motor, masses, coms)
+        kind, hd, kb = arrays
         qm = np.ascontiguousarray(q_motor)
         q_link, tilt = np.empty((R_rob, P, n)), np.empty((R_rob, P, 2))
         gen, iters = np.empty((R_rob, P, n + 2)), np.empty((R_rob, P), dtype=np.int64)
@@ -356,6 +348,25 @@ class ComplianceModel:
                   q_link, tilt, gen, iters, resid, min_rows=max(1, 2048 // max(P, 1)),
                   max_rows=rows_per_call(DEFLECT_CALL_WORK, P))
         return Deflection(q_link, tilt, gen[..., 2:], gen[..., :2], iters, resid)
+
+    def _drive_arrays(self):
+        """(kind (n,), parameters (n, 7), bearing (2,)) of the compiled loops'
+        drives — kind 1 linear, 2 harmonic drive, 0 rigid; None when a drive
+        has a stiffness model they do not know."""
+        n = self.n_joints
+        kind = np.zeros(n, dtype=np.int64)
+        hd = np.zeros((n, 7))
+        for j, s in self.drives.items():
+            if isinstance(s, LinearStiffness):
+                kind[j], hd[j, 0] = 1, s.k
+            elif isinstance(s, HarmonicDriveStiffness):
+                f1 = s.T1 / s.K1
+                kind[j] = 2
+                hd[j] = (s.T1, s.T2, s.K1, s.K2, s.K3, f1, f1 + (s.T2 - s.T1) / s.K2)
+            else:
+                return None
+        kb = np.zeros(2) if self.bearing_stiffness is None else np.asarray(self.bearing_stiffness)
+        return kind, hd, kb
 
     def _deflect_each(self, q_motor, masses, coms):
         """`deflect_robots` robot by robot through `_deflect` (numpy, rigid, or

@@ -29,7 +29,7 @@ def test_calibration_kernels_run_in_calls_within_the_row_budget(monkeypatch):
     budget // poses robots; and the
     figures are bit-identical to one call per dispatch (the budget unbounded)."""
     import tolerance.chain as ci
-    import tolerance.compliance as cc
+    import tolerance.deflect_near as dn
     from calibration.studies import Simulator
     from tolerance import jit
 
@@ -41,7 +41,7 @@ def test_calibration_kernels_run_in_calls_within_the_row_budget(monkeypatch):
             calls.append((name, a, b, q.shape[-2]))
             kernel(a, b, q, *args)
         return k
-    monkeypatch.setattr(cc, "_deflect_robots_nb", counted("deflect", cc._deflect_robots_nb))
+    monkeypatch.setattr(dn, "_deflect_near_nb", counted("deflect", dn._deflect_near_nb))
     monkeypatch.setattr(ci, "_poses_rows_nb", counted("poses", ci._poses_rows_nb))
     monkeypatch.setattr(ci, "_chain_nb_rows", counted("jacobians", ci._chain_nb_rows))
 
@@ -103,16 +103,16 @@ def logged(kernel, armed, work):
 
 if when == "calibration":
     # the inverse mode's calibrated population, past the design's own robots
-    import tolerance.compliance as cc, calibration.studies as st
+    import tolerance.deflect_near as dn, calibration.studies as st
     run = st.Simulator.run
     def counted_run(self, *a, **k):
         state["runs"] += 1
         return run(self, *a, **k)
     st.Simulator.run = counted_run
-    cc._deflect_robots_nb = logged(cc._deflect_robots_nb, 
-                                lambda a: state["runs"] >= 2 and a[2].shape[1] >= 1000,
-                                # robot-poses: rows a[0] … a[1]−1 of q_motor (R, P, n)
-                                lambda a: (a[1] - a[0]) * a[2].shape[1])
+    dn._deflect_near_nb = logged(dn._deflect_near_nb,
+                                 lambda a: state["runs"] >= 2 and a[2].shape[0] >= 1000,
+                                 # robot-poses: rows a[0] … a[1]−1 of the robots at q (P, n)
+                                 lambda a: (a[1] - a[0]) * a[2].shape[0])
 else:
     import tolerance.propagate as tp
     tp.evaluate_chunk = logged(tp.evaluate_chunk, lambda a: True, lambda a: a[5] - a[4])

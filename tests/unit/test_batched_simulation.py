@@ -39,7 +39,7 @@ def _pinocchio_fixed_point(cm, links, payload, q_motor):
     moves (Pinocchio's gravity on the robot's own masses)."""
     g = dataclasses.replace(cm.gravity, links=links, payload=payload)
     pm, data = g.pin_model, g.pin_model.createData()
-    kb = np.asarray(cm.bearing_stiffness)
+    kb = None if cm.bearing_stiffness is None else np.asarray(cm.bearing_stiffness)
     out = np.empty_like(q_motor)
     tilts = np.empty((q_motor.shape[0], 2))
     for k, qm in enumerate(q_motor):
@@ -49,7 +49,7 @@ def _pinocchio_fixed_point(cm, links, payload, q_motor):
             phi = np.zeros_like(ql)
             for j, s in cm.drives.items():
                 phi[j] = s.deflection(gg[2 + j])
-            ql_new, t_new = qm - phi, -gg[:2] / kb
+            ql_new, t_new = qm - phi, (np.zeros(2) if kb is None else -gg[:2] / kb)
             done = max(np.max(np.abs(ql_new - ql)), np.max(np.abs(t_new - t))) < 1e-16
             ql, t = ql_new, t_new
             if done:

@@ -1,0 +1,95 @@
+"""The drives' fixed point of many robots at shared commanded configurations
+(tolerance.deflect_near): started from the model arm's first-order
+prediction and iterated with its Newton matrix, it must land on each robot's
+own equilibrium. References: the fixed point of Pinocchio's
+computeGeneralizedGravity on the robot's own masses, iterated here to 1e-16
+rad (independent of the compiled statics), and the plain passes."""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import tolerance
+from calibration.studies import Simulator
+from test_batched_simulation import _pinocchio_fixed_point
+from tolerance.compliance import LinearStiffness
+from tolerance.deflect_near import deflect_near
+from tolerance.jit import HAVE_NUMBA
+
+ROOT = Path(__file__).resolve().parents[2]
+needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="the Newton passes are compiled")
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return Simulator(tolerance.load_design(ROOT / "examples/puma560.yaml"))
+
+
+def _robots(sim, R, P, seed, *, spread=1.0):
+    _, _, lm, pm = sim.population(R)
+    rng = np.random.default_rng(seed)
+    q = sim.validation_poses(P)
+    e = rng.uniform(-1.5e-5, 1.5e-5, (R, P, q.shape[1])) * spread
+    return q, e, lm, pm
+
+
+@needs_numba
+def test_each_robots_equilibrium_by_pinocchio(sim):
+    cm = sim.compliance
+    q, e, lm, pm = _robots(sim, 4, 17, 1)
+    got = deflect_near(cm, q, e, lm, pm)
+    com_payload = cm.gravity.payload[1]
+    for r in range(4):
+        links = tuple((m, c) for m, (_, c) in zip(lm[r], cm.gravity.links))
+        ref_q, ref_t = _pinocchio_fixed_point(cm, links, (pm[r], com_payload), q + e[r])
+        np.testing.assert_allclose(got.q_link[r], ref_q, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(got.tilt[r], ref_t, rtol=0, atol=1e-16)
+    # fewer passes than the plain ones (4 from q + e), the same rule met
+    assert np.all(got.residual < 1e-12) and np.mean(got.iterations) < 3
+    assert np.max(np.abs(got.q_link - q - e)) > 1e-5                   # they do deflect
+
+
+@needs_numba
+def test_the_plain_passes_agree_and_robots_do_not_depend_on_their_batch(sim):
+    cm = sim.compliance
+    q, e, lm, pm = _robots(sim, 6, 31, 2)
+    near = deflect_near(cm, q, e, lm, pm)
+    plain = cm.deflect_robots(np.ascontiguousarray(q[None] + e), lm, pm)
+    np.testing.assert_allclose(near.q_link, plain.q_link, rtol=0, atol=2e-15)
+    np.testing.assert_allclose(near.tilt, plain.tilt, rtol=0, atol=1e-17)
+    part = deflect_near(cm, q, e[2:4], lm[2:4], pm[2:4])
+    assert np.array_equal(part.q_link, near.q_link[2:4])
+    assert np.array_equal(part.tilt, near.tilt[2:4])
+    # no encoder error: motors at q
+    zero = deflect_near(cm, q, None, lm[:2], pm[:2])
+    ref = cm.deflect_robots(np.ascontiguousarray(np.broadcast_to(q, (2,) + q.shape)), lm[:2], pm[:2])
+    np.testing.assert_allclose(zero.q_link, ref.q_link, rtol=0, atol=2e-15)
+
+
+@needs_numba
+def test_linear_drives_without_bearing_and_robots_far_from_the_model(sim):
+    """Linear drives on J1–J3, a rigid bearing, rigid wrist joints held at
+    q + e to the bit; masses off by ±40 % and encoder errors ×100: more
+    passes, the same equilibrium."""
+    cm = dataclasses.replace(sim.compliance, drives={0: LinearStiffness(3e4),
+                                                     1: LinearStiffness(2e4),
+                                                     2: LinearStiffness(1e4)},
+                             bearing_stiffness=None)
+    q, e, lm, pm = _robots(sim, 3, 23, 3, spread=100.0)
+    lm = lm * np.array([[1.4], [0.6], [1.0]])
+    got = deflect_near(cm, q, e, lm, pm)
+    com_payload = cm.gravity.payload[1]
+    for r in range(3):
+        links = tuple((m, c) for m, (_, c) in zip(lm[r], cm.gravity.links))
+        ref_q, _ = _pinocchio_fixed_point(cm, links, (pm[r], com_payload), q + e[r])
+        np.testing.assert_allclose(got.q_link[r], ref_q, rtol=0, atol=1e-14)
+        assert np.array_equal(got.q_link[r][:, 3:], (q + e[r])[:, 3:])
+        assert np.all(got.tilt[r] == 0.0)
+    assert np.all(got.residual < 1e-12)
+    # far from the model arm the prediction is worse: more passes than the
+    # robot with the model's masses
+    passes = got.iterations.mean(axis=1)
+    assert passes[0] > passes[2] and passes[1] > passes[2]
