@@ -27,7 +27,8 @@ from scipy.stats import spearmanr
 
 from tolerance.deflect_near import deflect_near
 from tolerance.distribution import distribution_summary
-from tolerance.jit import HAVE_NUMBA, in_pool, pool, stopping, threads
+from tolerance.near_chain import near_positions
+from tolerance.jit import in_pool, pool, stopping, threads
 from tolerance.propagate import robot_metric
 from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
 from tolerance.stats import quantile_estimate, wilson_interval, yield_judgement
@@ -48,10 +49,6 @@ STUDY_VALIDATION = 200     # validation configurations per study point
 INSTRUMENT_ERROR = (1e-3, np.radians(0.05))   # σ of an unknown instrument pose [m, rad]
 ROBOT_BLOCK = 256          # robots simulated at once in Simulator.run (memory only)
 MIN_BLOCK = 16             # robots a block at least when a small run is split over threads
-# The robots' chains on one backend whatever the block's size (the automatic
-# choice goes by the number of robot-poses, and numpy and the compiled chain
-# agree to rounding only): robot r's figures then do not depend on its block.
-ROBOTS_BACKEND = "numba" if HAVE_NUMBA else "numpy"
 # Blocks run side by side on the kernels' thread pool: the simulator's kept
 # draws, deflections and torques are read and stored under this lock (module
 # level: a simulator is copied and pickled for Dask workers).
@@ -434,11 +431,12 @@ class Simulator:
         return T
 
     @staticmethod
-    def _mounted_positions(model, q_link, tilt, deltas):
+    def _mounted_positions(model, q_link, tilt, deltas, q_ref):
         """The tool positions (R, m, 3) of `_mounted`, without building the
-        4×4 poses: the bearing tilt Rx(t_x)·Ry(t_y) applied to the positions
-        component by component (the validation needs no rotations)."""
-        p = model.tool_position(q_link, deltas[:, None, :], backend=ROBOTS_BACKEND)
+        4×4 poses: the chain near the commanded q_ref (m, n) (`near_chain`),
+        the bearing tilt Rx(t_x)·Ry(t_y) applied to the positions component by
+        component (the validation needs no rotations)."""
+        p = near_positions(model, q_ref, q_link, deltas)
         if tilt is None:
             return p
         x, y, z = p[..., 0], p[..., 1], p[..., 2]
@@ -563,8 +561,7 @@ class Simulator:
         if pop.compliance is not None:
             tau = self._torques(validation)                                      # (V, k)
             q_val[..., self.drive_joints] -= pop.compliance[:, None, :] * tau[None]
-        return before, truth - model.tool_position(q_val, pop.delta[:, None, :],
-                                                   backend=ROBOTS_BACKEND)
+        return before, truth - near_positions(model, validation, q_val, pop.delta)
 
     def _first_order(self, case, validation, change, dc):
         """The change of the residuals at the validation poses (R, V, 3) that
@@ -637,7 +634,7 @@ class Simulator:
             else:
                 meas_R = true_R
         else:
-            p_true = self._mounted_positions(model, st.q_link, st.tilt, deltas) \
+            p_true = self._mounted_positions(model, st.q_link, st.tilt, deltas, q) \
                 @ T_true[:3, :3].T + T_true[:3, 3]
         meas_p = p_true + st.noise_position * sp if np.any(sp > 0.0) else p_true
         return meas_p, meas_R, self._validation_truth(case, deltas, a, b, validation)
@@ -646,7 +643,7 @@ class Simulator:
         if validation is None:
             return None
         st = self._state(case, "validation", validation, a, b)
-        return self._mounted_positions(self.chain, st.q_link, st.tilt, deltas)
+        return self._mounted_positions(self.chain, st.q_link, st.tilt, deltas, validation)
 
     def _measure_targets(self, case, q, deltas, a, b, st, T_true, sp):
         """The K targets' recorded positions (R, m, K, 3), instrument frame:

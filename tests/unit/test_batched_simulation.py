@@ -147,7 +147,8 @@ def test_run_does_not_depend_on_the_robots_computed_with_it(sim):
 def test_run_does_not_depend_on_the_block_across_the_backend_threshold(sim):
     """64 robots × 80 poses in one block are past the size where the chain's
     automatic backend turns compiled, 8 or 5 robots a block are not: the
-    simulator keeps one backend, so robot r's bits do not depend on it."""
+    simulator's chains do not switch with the size (`near_chain` for the
+    positions), so robot r's bits do not depend on its block."""
     case = sim.base_case()
     q = workspace = sim.measurement_poses(dataclasses.replace(case, select="random"))
     val = sim.validation_poses(20)

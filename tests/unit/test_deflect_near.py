@@ -1,9 +1,11 @@
-"""The drives' fixed point of many robots at shared commanded configurations
-(tolerance.deflect_near): started from the model arm's first-order
-prediction and iterated with its Newton matrix, it must land on each robot's
-own equilibrium. References: the fixed point of Pinocchio's
+"""Simulated robots near shared commanded configurations: the drives' fixed
+point (tolerance.deflect_near), started from the model arm's first-order
+prediction and iterated with its Newton matrix, must land on each robot's
+own equilibrium; the tool positions (tolerance.near_chain) must be the
+chain's. References: the fixed point of Pinocchio's
 computeGeneralizedGravity on the robot's own masses, iterated here to 1e-16
-rad (independent of the compiled statics), and the plain passes."""
+rad (independent of the compiled statics), the plain passes, and the numpy
+chain."""
 from __future__ import annotations
 
 import dataclasses
@@ -18,6 +20,8 @@ from test_batched_simulation import _pinocchio_fixed_point
 from tolerance.compliance import LinearStiffness
 from tolerance.deflect_near import deflect_near
 from tolerance.jit import HAVE_NUMBA
+from tolerance.near_chain import near_positions
+from model_zoo import MODELS, random_deltas, random_q
 
 ROOT = Path(__file__).resolve().parents[2]
 needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="the Newton passes are compiled")
@@ -93,3 +97,21 @@ def test_linear_drives_without_bearing_and_robots_far_from_the_model(sim):
     # robot with the model's masses
     passes = got.iterations.mean(axis=1)
     assert passes[0] > passes[2] and passes[1] > passes[2]
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_near_positions_are_the_chains_positions(name):
+    """Tool positions near shared configurations (near_chain) against the
+    numpy chain (itself checked against Pinocchio), every model of the zoo:
+    robots 1e-3 rad off the shared poses, one of them 0.5 rad off (libm)."""
+    model = MODELS[name]()
+    rng = np.random.default_rng(11)
+    R, P = 5, 37
+    q_ref = random_q(model, rng, P)
+    q = q_ref[None] + rng.uniform(-1e-3, 1e-3, (R, P, model.n_joints))
+    q[1, 3] += 0.5
+    d = random_deltas(model, rng, R)
+    got = near_positions(model, q_ref, q, d)
+    ref = model.tool_position(q, d[:, None, :], backend="numpy")
+    np.testing.assert_allclose(got, ref, rtol=0, atol=2e-15)
+    assert np.array_equal(near_positions(model, q_ref, q[2:4], d[2:4]), got[2:4])
