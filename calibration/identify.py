@@ -95,6 +95,7 @@ from tolerance.chain import (_chain, _chain_fast, _chain_numpy, _cross,  # noqa:
 from tolerance.jit import HAVE_NUMBA
 from tolerance.transforms import PARAM_KINDS, rotation_log
 
+from .exact_positions import SharedPositions
 from .observability import observability_indices
 
 if HAVE_NUMBA:      # the old names of the compiled chain, for callers that still use them
@@ -305,6 +306,8 @@ class _Problem:
         self.w = _row_weight(measure, self.noise_position, self.noise_orientation)
         if self.targets is not None:
             self.w = np.tile(self.w, len(self.targets))
+        self.w_rows = np.tile(self.w, self.m)         # the weight of every row of r
+        self._positions = None
         self.names = _names(model, joints, self.k_e)
 
     # -- pieces of θ ---------------------------------------------------------
@@ -332,25 +335,69 @@ class _Problem:
         return qe
 
     # -- evaluation ------------------------------------------------------------
+    def residuals(self, theta, meas_p, meas_R, *, chain=False):
+        """Whitened residuals r (S, m·rows) alone.
+
+        chain=True: the chain without its Jacobians (numba: the same bits as
+        with them, a third of the work). Otherwise positions alone (no
+        orientation, compliance, extras or targets) are
+        ``model.positions``' (compiled, the same bits: `SharedPositions`),
+        as the population's fixed-Jacobian phase has always taken them.
+        """
+        if chain or self.pose or self.k_c or self.k_e or self.targets is not None:
+            return self._evaluate(theta, meas_p, meas_R, jacobian=False)[0]
+        if self._positions is None:
+            self._positions = SharedPositions(self.model, self.q)
+        r = (meas_p - self._positions(theta[:, :self.n_params])) * self.w[:3]
+        return r.reshape(theta.shape[0], -1)
+
     def evaluate(self, theta, meas_p, meas_R, *, jacobian):
         """Whitened residuals r (S, m·rows) and, with jacobian, A (S, m·rows, n)."""
+        r, blocks = self._evaluate(theta, meas_p, meas_R, jacobian=jacobian)
+        if not jacobian:
+            return r, None
+        # A = (J·w)/D column block by column block into one array: the same
+        # products as on the concatenated J, without building it
+        S = theta.shape[0]
+        A = np.empty((S, self.m, self.rows, self.n))
+        wr = self.w[:, None]
+        for a, J in blocks:
+            np.multiply(J, wr, out=A[..., a:a + J.shape[-1]])
+        A /= self.D
+        return r, A.reshape(S, self.m * self.rows, self.n)
+
+    def fit_basis(self, Vf):
+        """Vf in θ (unscaled) coordinates, D⁻¹·Vf: the argument of `fitted`."""
+        return Vf / self.D[:, None]
+
+    def fitted(self, theta, meas_p, meas_R, Vs):
+        """Residuals r (S, m·rows) and the fitted block B = A·Vf (S, m·rows,
+        r_fit) as W·(J·D⁻¹Vf), Vs = D⁻¹Vf (`fit_basis`): one product of each
+        Jacobian block with the few fitted columns instead of scaling all of
+        A first (the same matrix to rounding)."""
+        r, blocks = self._evaluate(theta, meas_p, meas_R, jacobian=True)
+        S, M = theta.shape[0], self.m * self.rows
+        B = None
+        for a, J in blocks:
+            k = J.shape[-1]
+            part = np.ascontiguousarray(J).reshape(S, M, k) @ Vs[a:a + k]
+            B = part if B is None else np.add(B, part, out=B)
+        B *= self.w_rows[:, None]
+        return r, B
+
+    def _evaluate(self, theta, meas_p, meas_R, *, jacobian):
+        """r (S, m·rows) and, with jacobian, the unweighted, unscaled column
+        blocks [(first column, J (S, m, rows, k))] of ∂(measurement)/∂θ."""
         delta, c, e = self.split(theta)
         S = theta.shape[0]
         qe = self.q_eff(c)
-        if self.targets is not None:
-            return self._evaluate_targets(delta, qe, meas_p, jacobian)
-        if not jacobian and not self.pose and not self.k_c:
-            p = self.model.positions(self.q, delta)                          # (S, m, 3)
-            r = (meas_p - p) * self.w[:3]
-            r = r.reshape(S, -1)
-            if self.k_e:
-                r = r - np.stack([self._extra(delta[s]) @ e[s] for s in range(S)]) \
-                    * np.tile(self.w, self.m)
-            return r, None
+        pose = self.pose or self.targets is not None
         if jacobian or not HAVE_NUMBA:
-            Rt, pt, Jd, Jq = _chain(self.model, qe, delta, pose=self.pose, joint=self.k_c > 0)
-        else:       # the same chain without its Jacobians (the same bits, a third of the work)
-            Rt, pt = tool_poses(self.model, qe, delta)
+            Rt, pt, Jd, Jq = _chain(self.model, qe, delta, pose=pose, joint=self.k_c > 0)
+        else:
+            (Rt, pt), Jd, Jq = tool_poses(self.model, qe, delta), None, None
+        if self.targets is not None:
+            return self._evaluate_targets(Rt, pt, Jd, Jq, meas_p)
         res = np.empty((S, self.m, self.rows))
         res[..., :3] = meas_p - pt
         if self.pose:
@@ -359,32 +406,25 @@ class _Problem:
         r = res.reshape(S, -1)
         if self.k_e:
             X = np.stack([self._extra(delta[s]) for s in range(S)])          # (S, M, k_e)
-            r = r - np.einsum("smk,sk->sm", X, e) * np.tile(self.w, self.m)
+            r = r - np.einsum("smk,sk->sm", X, e) * self.w_rows
         if not jacobian:
             return r, None
-        # A = (J·w)/D column block by column block into one array: the same
-        # products as on the concatenated J, without building it
+        blocks = [(0, Jd)]
         a, b = self.n_params, self.n_params + self.k_c
-        A = np.empty((S, self.m, self.rows, self.n))
-        wr = self.w[:, None]
-        np.multiply(Jd, wr, out=A[..., :a])
         if self.k_c:
-            Jc = Jq[:, :, :self.rows][..., self.joints] * -self.tau[None, :, None, :]
-            np.multiply(Jc, wr, out=A[..., a:b])
+            blocks.append((a, Jq[:, :, :self.rows][..., self.joints] * -self.tau[None, :, None, :]))
         if self.k_e:
-            np.multiply(X.reshape(S, self.m, self.rows, self.k_e), wr, out=A[..., b:])
-        A /= self.D
-        return r, A.reshape(S, self.m * self.rows, self.n)
+            blocks.append((b, X.reshape(S, self.m, self.rows, self.k_e)))
+        return r, blocks
 
-    def _evaluate_targets(self, delta, qe, meas_p, jacobian):
-        """`evaluate` with K targets t_k on the tool frame: p_k = p + R·t_k,
+    def _evaluate_targets(self, Rt, pt, Jd, Jq, meas_p):
+        """`_evaluate` with K targets t_k on the tool frame: p_k = p + R·t_k,
         ∂p_k/∂θ = J_p − (R·t_k) × J_ω; meas_p (S, m, K, 3)."""
-        S, K = delta.shape[0], len(self.targets)
-        Rt, pt, Jd, Jq = _chain(self.model, qe, delta, pose=True, joint=self.k_c > 0)
+        S = Rt.shape[0]
         r_k = np.einsum("smij,kj->smki", Rt, self.targets)                  # (S, m, K, 3)
         res = (meas_p - (pt[:, :, None] + r_k)).reshape(S, self.m, self.rows) * self.w
         r = res.reshape(S, -1)
-        if not jacobian:
+        if Jd is None:
             return r, None
 
         def at(J):                                   # (S, m, 6, k) → (S, m, 3K, k)
@@ -392,12 +432,10 @@ class _Problem:
                                                 axisa=-2, axisb=-2, axisc=-2)
             return out.reshape(S, self.m, self.rows, J.shape[-1])
 
-        parts = [at(Jd)]
+        blocks = [(0, at(Jd))]
         if self.k_c:
-            parts.append(at(Jq[..., self.joints] * -self.tau[None, :, None, :]))
-        J = np.concatenate(parts, -1) if len(parts) > 1 else parts[0]
-        A = (J * self.w[:, None]) / self.D
-        return r, A.reshape(S, self.m * self.rows, self.n)
+            blocks.append((self.n_params, at(Jq[..., self.joints] * -self.tau[None, :, None, :])))
+        return r, blocks
 
     def rms(self, r):
         """RMS position [m] (and orientation [rad]) error per robot from whitened r."""
@@ -915,33 +953,41 @@ def identify(model, q, measured_positions, *, measured_rotations=None, noise_pos
     success, it, step = False, 0, np.inf
     Vf = sub.fit
     message = ""
+    theta_r = None                   # where r was last evaluated (None: the nominal)
     if Vf.shape[1] == 0:
         success, message = True, "nothing identifiable to fit"
         floor, normal_eq = np.inf, False
     else:
         floor = prob.rounding_floor(float(sub.s_fit[-1]))
         normal_eq = sub.s_fit[0] / sub.s_fit[-1] < _NORMAL_EQ_COND
+        B = A0 @ Vf
+        Vs = prob.fit_basis(Vf)
     for it in range(1, int(max_iter) + 1):
         if Vf.shape[1] == 0:
             it = 0
             break
-        dx = Vf @ _lsq(A[0] @ Vf, r[0], normal_eq)
+        dx = Vf @ _lsq(B, r[0], normal_eq)
         x = x + dx
         step = float(np.linalg.norm(dx))
         if not np.all(np.isfinite(x)):
             message = f"non-finite estimate at iteration {it}"
             break
-        theta = (x / prob.D)[None]
-        r, A = prob.evaluate(theta, meas_p, meas_R, jacobian=True)
+        theta_r = (x / prob.D)[None]
         if step <= tol * np.linalg.norm(x) or step <= floor:
+            # the last residuals need no Jacobian (the diagnostics take it when asked)
+            r = prob.residuals(theta_r, meas_p, meas_R, chain=True)
             success = True
             message = (f"converged in {it} iterations (last relative correction "
                        f"{step / max(np.linalg.norm(x), 1e-300):.2g})")
             break
+        if it == int(max_iter):
+            r = prob.residuals(theta_r, meas_p, meas_R, chain=True)
+        else:
+            r, B = prob.fitted(theta_r, meas_p, meas_R, Vs)
+            B = B[0]
     else:
         message = (f"no convergence in {max_iter} iterations (last correction {step:.3g} m, "
                    f"relative {step / max(np.linalg.norm(x), 1e-300):.2g})")
-    A_hat = A[0]
     rms_after = {k: float(v[0]) for k, v in prob.rms(r).items()}
     delta, c, e = prob.split((x / prob.D)[None])
     return IdentificationResult(
@@ -956,7 +1002,7 @@ def identify(model, q, measured_positions, *, measured_rotations=None, noise_pos
         residual_rms_after=rms_after, measure=measure,
         scale_length=prob.L, m=prob.m, rank_rtol=float(rank_rtol),
         keep_order=tuple(_keep_order(model, prob.n)),
-        _late=_Diagnostics(prob, sub, A0, A_hat, cov, float(rank_rtol)))
+        _late=_Diagnostics(prob, sub, A0, theta_r, meas_p, meas_R, cov, float(rank_rtol)))
 
 
 @dataclass(frozen=True)
@@ -965,12 +1011,16 @@ class _Diagnostics:
     prob: "_Problem"
     sub: _Subspace
     A0: np.ndarray
-    A_hat: np.ndarray
+    theta_hat: Optional[np.ndarray]    # (1, n) where the stack A_hat is taken (None: the nominal)
+    meas_p: np.ndarray
+    meas_R: Optional[np.ndarray]
     cov: Optional[np.ndarray]
     rank_rtol: float
 
     def run(self):
-        prob, sub, A_hat, Vf = self.prob, self.sub, self.A_hat, self.sub.fit
+        prob, sub, Vf = self.prob, self.sub, self.sub.fit
+        A_hat = self.A0 if self.theta_hat is None else \
+            prob.evaluate(self.theta_hat, self.meas_p, self.meas_R, jacobian=True)[1][0]
         # Covariance of the estimate within the fitted subspace, at the estimate:
         # Cov_x = Vf (BᵀB)⁻¹ Vfᵀ = (Vf R⁻¹)(Vf R⁻¹)ᵀ with B = QR.
         if Vf.shape[1]:
@@ -1096,9 +1146,8 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
         out = np.empty((idx.size, prob.m * prob.rows))
         for a in range(0, idx.size, chunk):
             sl = idx[a:a + chunk]
-            out[a:a + chunk] = prob.evaluate(theta[a:a + chunk], meas_p[sl],
-                                             None if meas_R is None else meas_R[sl],
-                                             jacobian=False)[0]
+            out[a:a + chunk] = prob.residuals(theta[a:a + chunk], meas_p[sl],
+                                              None if meas_R is None else meas_R[sl])
         return out
 
     _, A0 = prob.evaluate(np.zeros((1, prob.n)), meas_p[:1],
@@ -1134,13 +1183,13 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
             ra = residuals(X[active] / prob.D, active)
         last = np.zeros(R_rob)
         prev = np.zeros(R_rob)
+        Vs = prob.fit_basis(Vf)
         for _ in range(int(gn_steps)):
             prev = last.copy()
             for a in range(0, R_rob, chunk):
                 sl = slice(a, a + chunk)
-                rr, A = prob.evaluate(X[sl] / prob.D, meas_p[sl],
-                                      None if meas_R is None else meas_R[sl], jacobian=True)
-                B = A @ Vf                                       # (S, M, r)
+                rr, B = prob.fitted(X[sl] / prob.D, meas_p[sl],
+                                    None if meas_R is None else meas_R[sl], Vs)   # (S, M, r)
                 Nrm = np.swapaxes(B, -1, -2) @ B
                 g = np.einsum("smr,sm->sr", B, rr)
                 Lc = np.linalg.cholesky(Nrm)
