@@ -377,12 +377,16 @@ class _Problem:
         A first (the same matrix to rounding)."""
         r, blocks = self._evaluate(theta, meas_p, meas_R, jacobian=True)
         S, M = theta.shape[0], self.m * self.rows
+        uniform = bool(np.all(self.w == self.w[0]))     # one σ for every row: into Vs
+        if uniform:
+            Vs = Vs * self.w[0]
         B = None
         for a, J in blocks:
             k = J.shape[-1]
             part = np.ascontiguousarray(J).reshape(S, M, k) @ Vs[a:a + k]
             B = part if B is None else np.add(B, part, out=B)
-        B *= self.w_rows[:, None]
+        if not uniform:
+            B *= self.w_rows[:, None]
         return r, B
 
     def _evaluate(self, theta, meas_p, meas_R, *, jacobian):
@@ -1192,9 +1196,7 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
                                     None if meas_R is None else meas_R[sl], Vs)   # (S, M, r)
                 Nrm = np.swapaxes(B, -1, -2) @ B
                 g = np.einsum("smr,sm->sr", B, rr)
-                Lc = np.linalg.cholesky(Nrm)
-                y = np.linalg.solve(np.swapaxes(Lc, -1, -2),
-                                    np.linalg.solve(Lc, g[..., None]))[..., 0]
+                y = np.linalg.solve(Nrm, g[..., None])[..., 0]
                 dX = np.einsum("sf,nf->sn", y, Vf)
                 X[sl] += dX
                 last[sl] = np.linalg.norm(dX, axis=1)
