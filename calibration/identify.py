@@ -243,9 +243,15 @@ def _names(model, joints, k_extra):
     return tuple(names)
 
 
+@lru_cache(maxsize=64)
+def _angle_mask(param_names: tuple) -> np.ndarray:
+    mask = np.array([PARAM_KINDS.index(p.split(".")[1]) < 3 for p in param_names])
+    mask.flags.writeable = False
+    return mask
+
+
 def _column_scale(model, L, tau, joints, extra_scale):
-    kinds = np.array([PARAM_KINDS.index(p.split(".")[1]) < 3 for p in model.param_names])
-    D = np.where(kinds, L, 1.0)
+    D = np.where(_angle_mask(tuple(model.param_names)), L, 1.0)
     if joints.size:
         rms = np.sqrt(np.mean(tau ** 2, axis=0))
         D = np.concatenate([D, L * np.where(rms > 0, rms, 1.0)])
@@ -306,9 +312,17 @@ class _Problem:
         self.w = _row_weight(measure, self.noise_position, self.noise_orientation)
         if self.targets is not None:
             self.w = np.tile(self.w, len(self.targets))
-        self.w_rows = np.tile(self.w, self.m)         # the weight of every row of r
+        self.uniform = bool(np.all(self.w == self.w[0]))     # one σ for every row
+        self._w_rows = None
         self._positions = None
         self.names = _names(model, joints, self.k_e)
+
+    @property
+    def w_rows(self):
+        """The weight of every row of r (m·rows,)."""
+        if self._w_rows is None:
+            self._w_rows = np.tile(self.w, self.m)
+        return self._w_rows
 
     # -- pieces of θ ---------------------------------------------------------
     def split(self, theta):
@@ -377,15 +391,14 @@ class _Problem:
         A first (the same matrix to rounding)."""
         r, blocks = self._evaluate(theta, meas_p, meas_R, jacobian=True)
         S, M = theta.shape[0], self.m * self.rows
-        uniform = bool(np.all(self.w == self.w[0]))     # one σ for every row: into Vs
-        if uniform:
+        if self.uniform:                                 # the one weight into Vs
             Vs = Vs * self.w[0]
         B = None
         for a, J in blocks:
             k = J.shape[-1]
             part = np.ascontiguousarray(J).reshape(S, M, k) @ Vs[a:a + k]
             B = part if B is None else np.add(B, part, out=B)
-        if not uniform:
+        if not self.uniform:
             B *= self.w_rows[:, None]
         return r, B
 
