@@ -26,12 +26,13 @@ if HAVE_NUMBA:
             for p in range(P):
                 v0, v1, v2 = M[s, K - 1, 0, 3], M[s, K - 1, 1, 3], M[s, K - 1, 2, 3]
                 for i in range(n - 1, -1, -1):
-                    w0 = J[p, i, 0, 0] * v0 + J[p, i, 0, 1] * v1 + J[p, i, 0, 2] * v2 + J[p, i, 0, 3]
-                    w1 = J[p, i, 1, 0] * v0 + J[p, i, 1, 1] * v1 + J[p, i, 1, 2] * v2 + J[p, i, 1, 3]
-                    w2 = J[p, i, 2, 0] * v0 + J[p, i, 2, 1] * v1 + J[p, i, 2, 2] * v2 + J[p, i, 2, 3]
-                    v0 = M[s, i, 0, 0] * w0 + M[s, i, 0, 1] * w1 + M[s, i, 0, 2] * w2 + M[s, i, 0, 3]
-                    v1 = M[s, i, 1, 0] * w0 + M[s, i, 1, 1] * w1 + M[s, i, 1, 2] * w2 + M[s, i, 1, 3]
-                    v2 = M[s, i, 2, 0] * w0 + M[s, i, 2, 1] * w1 + M[s, i, 2, 2] * w2 + M[s, i, 2, 3]
+                    Ji, Mi = J[p, i], M[s, i]
+                    w0 = Ji[0, 0] * v0 + Ji[0, 1] * v1 + Ji[0, 2] * v2 + Ji[0, 3]
+                    w1 = Ji[1, 0] * v0 + Ji[1, 1] * v1 + Ji[1, 2] * v2 + Ji[1, 3]
+                    w2 = Ji[2, 0] * v0 + Ji[2, 1] * v1 + Ji[2, 2] * v2 + Ji[2, 3]
+                    v0 = Mi[0, 0] * w0 + Mi[0, 1] * w1 + Mi[0, 2] * w2 + Mi[0, 3]
+                    v1 = Mi[1, 0] * w0 + Mi[1, 1] * w1 + Mi[1, 2] * w2 + Mi[1, 3]
+                    v2 = Mi[2, 0] * w0 + Mi[2, 1] * w1 + Mi[2, 2] * w2 + Mi[2, 3]
                 out[s, p, 0] = v0
                 out[s, p, 1] = v1
                 out[s, p, 2] = v2

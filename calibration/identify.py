@@ -1116,11 +1116,11 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
     Gauss–Newton's (orthogonal to the columns at the estimate) unless the
     residual vanishes, so ``gn_steps`` full Gauss–Newton steps per robot follow
     (Jacobian at its estimate, normal equations solved in one batched LAPACK
-    call — they only solve for a correction far below the estimate). Near the solution Gauss–Newton's
-    rate is ~ residual × curvature (≈ σ_noise/L; measured ≈ 1e-5…1e-6 for the
-    PUMA at σ = 5–50 µm), so the first step lands within that fraction of its
-    own length of the fixed point, and the second step measures the rate that
-    the convergence flag uses.
+    call — they only solve for a correction far below the estimate). Near the
+    solution Gauss–Newton's rate is ~ residual × curvature (≈ σ_noise/L;
+    measured ≈ 1e-5…1e-6 for the PUMA at σ = 5–50 µm), so the first step
+    lands within that fraction of its own length of the fixed point, and the
+    second step measures the rate that the convergence flag uses.
 
     Parameters as :func:`identify`; measured_positions (R, m, 3) [m],
     measured_rotations (R, m, 3, 3); compliance torques are the model's,

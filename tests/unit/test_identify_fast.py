@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import DEG, puma, uniform_tolerances
+from model_zoo import MODELS, random_deltas, random_q
 from scipy.spatial.transform import Rotation
 
 from calibration.exact_positions import SharedPositions
 from calibration.identify import identify, identify_population
-from helpers import DEG, puma, uniform_tolerances
-from model_zoo import MODELS, random_q, random_deltas
 
 RTOL = 1e-9
 RANK_RTOL = 1e-8
@@ -68,9 +68,12 @@ class Reference:
         delta, c = self.split(theta)
         T = self.model.tool_pose(self.q_eff(c), delta, backend="numpy")
         if self.targets is not None:
-            pts = T[:, None, :3, 3] + np.einsum("mij,kj->mki", T[:, :3, :3], self.targets)
-            return pts.reshape(-1), None
+            return self._points(T), None
         return T[:, :3, 3], T[:, :3, :3]
+
+    def _points(self, T):
+        p = T[:, None, :3, 3] + np.einsum("mij,kj->mki", T[:, :3, :3], self.targets)
+        return p.reshape(-1)
 
     def residual(self, theta, meas_p, meas_R=None):
         p, R = self.predict(theta)
@@ -94,16 +97,14 @@ class Reference:
                                           axisc=-2)                      # (m, K, 3, n)
         J = J.reshape(-1, self.model.n_params)
         cols = [J]
-        for k, j in enumerate(self.joints):           # ∂/∂c_j = ∂p/∂q_j · (−τ_j), by differences
+        for k, j in enumerate(self.joints):   # ∂/∂c_j = ∂p/∂q_j·(−τ_j), by differences
             h = 1e-6
             dq = np.zeros_like(self.q)
             dq[:, j] = h
             up = self.model.tool_pose(qe + dq, delta, backend="numpy")
             dn = self.model.tool_pose(qe - dq, delta, backend="numpy")
             if self.targets is not None:
-                f = lambda T: (T[:, None, :3, 3] + np.einsum("mij,kj->mki", T[:, :3, :3],
-                                                             self.targets)).reshape(-1)
-                dp = (f(up) - f(dn)) / (2 * h)
+                dp = (self._points(up) - self._points(dn)) / (2 * h)
             else:
                 dp = (up[:, :3, 3] - dn[:, :3, 3]) / (2 * h)
                 if self.pose:
@@ -174,7 +175,7 @@ def puma_case():
 
 
 def test_position_identify_and_population_match_plain_gauss_newton(puma_case):
-    m, tol, q, d, rng = puma_case
+    m, _, q, d, rng = puma_case
     p, _ = _measured(m, q, d, rng, 5e-5)
     ref = Reference(m, q, 5e-5)
     pop = identify_population(m, q, p, noise_position=5e-5)
@@ -189,7 +190,7 @@ def test_position_identify_and_population_match_plain_gauss_newton(puma_case):
 
 
 def test_pose_measurement_matches_plain_gauss_newton(puma_case):
-    m, tol, q, d, rng = puma_case
+    m, _, q, d, rng = puma_case
     p, R = _measured(m, q, d[:2], rng, 5e-5, pose=True, sigma_rot=2e-5)
     ref = Reference(m, q, 5e-5, pose=True, sigma_rot=2e-5)
     pop = identify_population(m, q, p, measured_rotations=R, noise_position=5e-5,
@@ -215,8 +216,8 @@ def test_compliance_with_a_prior_matches_plain_gauss_newton(puma_case):
     p, _ = _measured(m, qe, d[:3], rng, 5e-5)
     cov = tol.delta_cov * 0.05
     ref = Reference(m, q, 5e-5, tau=tau, joints=joints, cov=cov)
-    kw = dict(noise_position=5e-5, compliance_torques=tau, compliance_joints=joints,
-              tolerance_cov=cov)
+    kw = {"noise_position": 5e-5, "compliance_torques": tau, "compliance_joints": joints,
+          "tolerance_cov": cov}
     pop = identify_population(m, q, p, **kw)
     for r in range(3):
         theta, std, n_fit = ref.solve(p[r])
@@ -230,7 +231,7 @@ def test_compliance_with_a_prior_matches_plain_gauss_newton(puma_case):
 
 
 def test_flange_targets_match_plain_gauss_newton(puma_case):
-    m, tol, q, d, rng = puma_case
+    m, _, q, d, rng = puma_case
     targets = np.array([[0.05, 0.0, 0.02], [-0.03, 0.04, 0.01], [0.0, -0.05, 0.03]])
     p, _ = _measured(m, q, d[:2], rng, 5e-5, targets=targets)
     ref = Reference(m, q, 5e-5, targets=targets)
@@ -260,7 +261,7 @@ def test_seven_joint_urdf_arm_matches_plain_gauss_newton():
 
 
 def test_population_does_not_depend_on_the_chunk(puma_case):
-    m, tol, q, d, rng = puma_case
+    m, _, q, _, rng = puma_case
     p, _ = _measured(m, q, random_deltas(m, rng, 9, rot=0.01 * DEG, lin=5e-5), rng, 5e-5)
     a = identify_population(m, q, p, noise_position=5e-5, chunk=128)
     b = identify_population(m, q, p, noise_position=5e-5, chunk=4)
