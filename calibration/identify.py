@@ -402,6 +402,35 @@ class _Problem:
             B *= self.w_rows[:, None]
         return r, B
 
+    def normal_equations(self, theta, meas_p, meas_R, Vs):
+        """Residuals r (S, m·rows) and the normal equations of the fitted
+        block, N = BᵀB (S, r_fit, r_fit) and g = Bᵀr (S, r_fit), B = A·Vf, from
+        the Gram matrices of the Jacobian blocks: N = Σ Vs_aᵀ (J_aᵀJ_b) Vs_b
+        (weights folded in), fewer products than forming B first."""
+        r, blocks = self._evaluate(theta, meas_p, meas_R, jacobian=True)
+        S, M = theta.shape[0], self.m * self.rows
+        Js = [(a, np.ascontiguousarray(J).reshape(S, M, J.shape[-1])) for a, J in blocks]
+        if not self.uniform:
+            Js = [(a, J * self.w_rows[:, None]) for a, J in Js]
+        V = [Vs[a:a + J.shape[-1]] for a, J in Js]
+        N = None
+        g = None
+        # every product batched robot by robot (a 3-D operand): a robot's
+        # numbers must not depend on which robots share the call
+        for i, (_, Ji) in enumerate(Js):
+            JiT = np.swapaxes(Ji, -1, -2)
+            gi = (V[i].T @ (JiT @ r[..., None]))[..., 0]
+            g = gi if g is None else g + gi
+            for j in range(i, len(Js)):
+                P = V[i].T @ (JiT @ Js[j][1]) @ V[j]
+                if j != i:
+                    P = P + np.swapaxes(P, -1, -2)
+                N = P if N is None else N + P
+        if self.uniform:
+            N = N * self.w[0] ** 2
+            g = g * self.w[0]
+        return r, N, g
+
     def _evaluate(self, theta, meas_p, meas_R, *, jacobian):
         """r (S, m·rows) and, with jacobian, the unweighted, unscaled column
         blocks [(first column, J (S, m, rows, k))] of ∂(measurement)/∂θ."""
@@ -1205,10 +1234,8 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
             prev = last.copy()
             for a in range(0, R_rob, chunk):
                 sl = slice(a, a + chunk)
-                rr, B = prob.fitted(X[sl] / prob.D, meas_p[sl],
-                                    None if meas_R is None else meas_R[sl], Vs)   # (S, M, r)
-                Nrm = np.swapaxes(B, -1, -2) @ B
-                g = np.einsum("smr,sm->sr", B, rr)
+                _, Nrm, g = prob.normal_equations(X[sl] / prob.D, meas_p[sl],
+                                                  None if meas_R is None else meas_R[sl], Vs)
                 y = np.linalg.solve(Nrm, g[..., None])[..., 0]
                 dX = np.einsum("sf,nf->sn", y, Vf)
                 X[sl] += dX
