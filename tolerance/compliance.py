@@ -75,6 +75,17 @@ if HAVE_NUMBA:
             return np.sign(tau) * f
         return 0.0
 
+    @njit(cache=True, nogil=True, inline="always")
+    def _store_nb(s, p, it, change, G, X, t0, t1, q_link, tilt, gen, iters, resid):
+        """One configuration's solution into the outputs of `deflection_outputs`."""
+        n = q_link.shape[2]
+        iters[s, p], resid[s, p] = it, change
+        for j in range(n + 2):
+            gen[s, p, j] = G[j]
+        for j in range(n):
+            q_link[s, p, j] = X[j]
+        tilt[s, p, 0], tilt[s, p, 1] = t0, t1
+
     @njit(cache=True, nogil=True)
     def _deflect_robots_nb(a, b, q_motor, shapes, axes, prismatic, masses, coms, gvec,
                            offsets, kind, hd, kb, q_link, tilt, gen, iters, resid):
@@ -122,12 +133,14 @@ if HAVE_NUMBA:
                         T0, T1 = n0, n1
                     if change < PASS_TOL:
                         break
-                iters[s, p], resid[s, p] = it, change
-                for j in range(n + 2):
-                    gen[s, p, j] = G[j]
-                for j in range(n):
-                    q_link[s, p, j] = QL[j]
-                tilt[s, p, 0], tilt[s, p, 1] = T0, T1
+                _store_nb(s, p, it, change, G, QL, T0, T1, q_link, tilt, gen, iters, resid)
+
+
+def deflection_outputs(R: int, P: int, n: int) -> tuple:
+    """The compiled fixed points' outputs for R robots at P configurations:
+    q_link (R, P, n), tilt (R, P, 2), [M, τ] (R, P, n + 2), passes, last update."""
+    return (np.empty((R, P, n)), np.empty((R, P, 2)), np.empty((R, P, n + 2)),
+            np.empty((R, P), dtype=np.int64), np.empty((R, P)))
 
 
 @dataclass(frozen=True)
@@ -150,6 +163,11 @@ class Deflection:
     bearing_moments: np.ndarray
     iterations: np.ndarray
     residual: np.ndarray
+
+    @classmethod
+    def of_outputs(cls, q_link, tilt, gen, iterations, residual) -> "Deflection":
+        """From the arrays of `deflection_outputs` ([M, τ] split)."""
+        return cls(q_link, tilt, gen[..., 2:], gen[..., :2], iterations, residual)
 
     @property
     def converged(self) -> bool:
@@ -339,15 +357,13 @@ class ComplianceModel:
             return self._deflect_each(q_motor, masses, coms)
         kind, hd, kb = arrays
         qm = np.ascontiguousarray(q_motor)
-        q_link, tilt = np.empty((R_rob, P, n)), np.empty((R_rob, P, 2))
-        gen, iters = np.empty((R_rob, P, n + 2)), np.empty((R_rob, P), dtype=np.int64)
-        resid = np.empty((R_rob, P))
+        outs = deflection_outputs(R_rob, P, n)
         over_rows(_deflect_robots_nb, R_rob, qm, shapes, axes, prismatic, masses,
                   np.ascontiguousarray(coms), np.asarray(self.gravity.gravity),
                   np.asarray(self.gravity.model.offsets, dtype=float), kind, hd, kb,
-                  q_link, tilt, gen, iters, resid, min_rows=max(1, 2048 // max(P, 1)),
+                  *outs, min_rows=max(1, 2048 // max(P, 1)),
                   max_rows=rows_per_call(DEFLECT_CALL_WORK, P))
-        return Deflection(q_link, tilt, gen[..., 2:], gen[..., :2], iters, resid)
+        return Deflection.of_outputs(*outs)
 
     def _drive_arrays(self):
         """(kind (n,), parameters (n, 7), bearing (2,)) of the compiled loops'

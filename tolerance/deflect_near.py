@@ -128,7 +128,7 @@ def reference(cm, q) -> Reference:
 
 
 if HAVE_NUMBA:
-    from .compliance import MAX_PASSES, PASS_TOL, _cos_sin_near, _phi_nb
+    from .compliance import MAX_PASSES, PASS_TOL, _cos_sin_near, _phi_nb, _store_nb
     from .gravity import _gravity_cs_nb
 
     @njit(cache=True, nogil=True)
@@ -191,12 +191,7 @@ if HAVE_NUMBA:
                         X[i] = acc
                     if change < PASS_TOL:
                         break
-                iters[s, p], resid[s, p] = it, change
-                for j in range(n + 2):
-                    gen[s, p, j] = G[j]
-                for j in range(n):
-                    q_link[s, p, j] = X[j]
-                tilt[s, p, 0], tilt[s, p, 1] = X[n], X[n + 1]
+                _store_nb(s, p, it, change, G, X, X[n], X[n + 1], q_link, tilt, gen, iters, resid)
 
 
 def deflect_near(cm, q, e, link_masses, payload_masses=None):
@@ -206,7 +201,7 @@ def deflect_near(cm, q, e, link_masses, payload_masses=None):
     same equilibrium (within PASS_TOL's rule, ~1e-17 rad here) by the module
     docstring's passes. Without numba, or for a stiffness model the compiled
     loop does not know, the plain passes."""
-    from .compliance import Deflection
+    from .compliance import Deflection, deflection_outputs
     q = np.ascontiguousarray(q, dtype=float)
     g = cm.gravity
     n = cm.n_joints
@@ -230,12 +225,10 @@ def deflect_near(cm, q, e, link_masses, payload_masses=None):
     kind, hd, kb = arrays
     from .jit import DEFLECT_CALL_WORK, over_rows, rows_per_call
     shapes, axes, prismatic = g._chain_arrays[:3]
-    q_link, tilt = np.empty((R, P, n)), np.empty((R, P, 2))
-    gen, iters = np.empty((R, P, n + 2)), np.empty((R, P), dtype=np.int64)
-    resid = np.empty((R, P))
+    outs = deflection_outputs(R, P, n)
     over_rows(_deflect_near_nb, R, q, e, dm, shapes, axes, prismatic, masses,
               np.ascontiguousarray(coms), np.asarray(g.gravity, dtype=float),
               np.asarray(g.model.offsets, dtype=float), kind, hd, kb, ref.X0, ref.Pe, ref.Pm,
-              ref.Kc, ref.th0, ref.c0, ref.s0, q_link, tilt, gen, iters, resid,
+              ref.Kc, ref.th0, ref.c0, ref.s0, *outs,
               min_rows=max(1, 2048 // max(P, 1)), max_rows=rows_per_call(DEFLECT_CALL_WORK, P))
-    return Deflection(q_link, tilt, gen[..., 2:], gen[..., :2], iters, resid)
+    return Deflection.of_outputs(*outs)

@@ -40,15 +40,19 @@ def _robots(sim, R, P, seed, *, spread=1.0):
     return q, e, lm, pm
 
 
+def _by_pinocchio(cm, q, e, lm, pm):
+    """Each robot's (q_link, tilt) by `_pinocchio_fixed_point` on its own masses."""
+    com_payload = cm.gravity.payload[1]
+    return [_pinocchio_fixed_point(cm, tuple((m, c) for m, (_, c) in zip(lm[r], cm.gravity.links)),
+                                   (pm[r], com_payload), q + e[r]) for r in range(len(lm))]
+
+
 @needs_numba
 def test_each_robots_equilibrium_by_pinocchio(sim):
     cm = sim.compliance
     q, e, lm, pm = _robots(sim, 4, 17, 1)
     got = deflect_near(cm, q, e, lm, pm)
-    com_payload = cm.gravity.payload[1]
-    for r in range(4):
-        links = tuple((m, c) for m, (_, c) in zip(lm[r], cm.gravity.links))
-        ref_q, ref_t = _pinocchio_fixed_point(cm, links, (pm[r], com_payload), q + e[r])
+    for r, (ref_q, ref_t) in enumerate(_by_pinocchio(cm, q, e, lm, pm)):
         np.testing.assert_allclose(got.q_link[r], ref_q, rtol=0, atol=1e-14)
         np.testing.assert_allclose(got.tilt[r], ref_t, rtol=0, atol=1e-16)
     # fewer passes than the plain ones (4 from q + e), the same rule met
@@ -85,10 +89,7 @@ def test_linear_drives_without_bearing_and_robots_far_from_the_model(sim):
     q, e, lm, pm = _robots(sim, 3, 23, 3, spread=100.0)
     lm = lm * np.array([[1.4], [0.6], [1.0]])
     got = deflect_near(cm, q, e, lm, pm)
-    com_payload = cm.gravity.payload[1]
-    for r in range(3):
-        links = tuple((m, c) for m, (_, c) in zip(lm[r], cm.gravity.links))
-        ref_q, _ = _pinocchio_fixed_point(cm, links, (pm[r], com_payload), q + e[r])
+    for r, (ref_q, _) in enumerate(_by_pinocchio(cm, q, e, lm, pm)):
         np.testing.assert_allclose(got.q_link[r], ref_q, rtol=0, atol=1e-14)
         assert np.array_equal(got.q_link[r][:, 3:], (q + e[r])[:, 3:])
         assert np.all(got.tilt[r] == 0.0)
