@@ -39,6 +39,7 @@ from tolerance.tools import (from_tool_deltas, measured_prior, measured_tool, mo
 
 from .identify import _chain, identify, identify_population, tool_poses
 from .physical import compliance_model, encoder_resolutions, gravity_model
+from . import selection_cache
 from .poses import select_poses
 from .simulate import simulate_measurements
 
@@ -268,12 +269,22 @@ class Simulator:
         kw = self.compliance_arguments(case, cands)
         # O1 has a determinant-lemma update; the others need a spectrum per
         # candidate and swap, so their exchange phase gets fewer sweeps.
-        sel = select_poses(self.chain, cands, case.measurements, index=case.index,
-                           measure=case.measure, noise_position=case.noise_position,
-                           noise_orientation=case.noise_orientation,
-                           max_sweeps=10 if case.index == "O1" else 2,
-                           rng=block_rng(self.seed, Stream.CALIBRATION_POSES, 0), **kw)
-        return cands[sel.indices]
+        settings = dict(m=case.measurements, index=case.index, measure=case.measure,
+                        noise_position=case.noise_position,
+                        noise_orientation=case.noise_orientation,
+                        max_sweeps=10 if case.index == "O1" else 2,
+                        rng=(self.seed, int(Stream.CALIBRATION_POSES), 0))
+        key = selection_cache.selection_key(self.chain, cands, settings, kw)
+        idx = selection_cache.load(key, case.measurements, cands.shape[0])
+        if idx is None:
+            idx = select_poses(self.chain, cands, case.measurements, index=case.index,
+                               measure=case.measure, noise_position=case.noise_position,
+                               noise_orientation=case.noise_orientation,
+                               max_sweeps=settings["max_sweeps"],
+                               rng=block_rng(self.seed, Stream.CALIBRATION_POSES, 0),
+                               **kw).indices
+            selection_cache.store(key, idx)
+        return cands[idx]
 
     def _random_set(self, case, variant):
         rng = block_rng(self.seed, Stream.CALIBRATION_POSES, variant)

@@ -1,5 +1,6 @@
 """Where the program keeps what it can rebuild: generated kernels, pint's
-parsed unit definitions. `TOLERANCE_CACHE_DIR`, else the user's cache folder
+parsed unit definitions, optimised measurement poses
+(`calibration.selection_cache`). `TOLERANCE_CACHE_DIR`, else the user's cache folder
 (`$XDG_CACHE_HOME/tolerance`, `~/.cache/tolerance`). Nothing kept there
 changes a result: a missing or unusable folder only costs time."""
 from __future__ import annotations
