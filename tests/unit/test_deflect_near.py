@@ -116,3 +116,34 @@ def test_near_positions_are_the_chains_positions(name):
     ref = model.tool_position(q, d[:, None, :], backend="numpy")
     np.testing.assert_allclose(got, ref, rtol=0, atol=2e-15)
     assert np.array_equal(near_positions(model, q_ref, q[2:4], d[2:4]), got[2:4])
+
+
+@needs_numba
+@pytest.mark.parametrize("name", ["gantry", "mixed_chain"])
+def test_prismatic_and_unaligned_drives(name):
+    """Any chain: a gantry (drives on prismatic axes, unaligned revolute
+    wrist) and a mixed chain, linear and harmonic drives and a bearing,
+    robots with ±5 % masses and ±10 % payload: the equilibrium of the plain
+    passes (themselves checked against Pinocchio in test_batched_simulation)."""
+    from tolerance.compliance import ComplianceModel, HarmonicDriveStiffness
+    from tolerance.gravity import GravityModel
+    model = MODELS[name]()
+    n = model.n_joints
+    rng = np.random.default_rng(21)
+    links = [(float(rng.uniform(1, 8)), tuple(rng.uniform(-0.2, 0.2, 3))) for _ in range(n)]
+    g = GravityModel(model, links, payload=(3.0, tuple(model.shapes[-1][:3, 3])))
+    drives = {j: (LinearStiffness(2e5) if model.prismatic[j] else
+                  HarmonicDriveStiffness(10.0, 40.0, 2e4, 3.5e4, 4e4)) for j in range(n - 1)}
+    cm = ComplianceModel(g, drives, 5e6)
+    R, P = 4, 29
+    q = random_q(model, rng, P)
+    e = rng.uniform(-2e-5, 2e-5, (R, P, n))
+    lm = g.masses * (1 + rng.uniform(-0.05, 0.05, (R, n)))
+    pm = 3.0 * (1 + rng.uniform(-0.1, 0.1, R))
+    got = deflect_near(cm, q, e, lm, pm)
+    ref = cm.deflect_robots(np.ascontiguousarray(q[None] + e), lm, pm)
+    np.testing.assert_allclose(got.q_link, ref.q_link, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(got.tilt, ref.tilt, rtol=0, atol=1e-15)
+    assert np.all(got.residual < 1e-12)
+    assert np.max(np.abs(got.q_link - q - e)) > 1e-6                    # they do deflect
+    assert np.array_equal(got.q_link[..., n - 1], (q + e)[..., n - 1])   # the rigid last joint
