@@ -650,7 +650,20 @@ def _lsq(B, r, normal_eq):
 
 
 def _describe_direction(v, names, k_max=4):
-    order = np.argsort(-np.abs(v))
+    """The largest components of a direction in words. ±v is one direction,
+    and a singular vector's sign (or the order of two equal components)
+    turns with the last bits of the data: the components are ordered by
+    their shown magnitude, then by parameter, and the first is shown positive.
+
+    >>> _describe_direction(np.array([0.7071, -0.7071, 0.01]), ["a", "b", "c"])
+    '+0.71·a, -0.71·b'
+    >>> _describe_direction(np.array([-0.70710678, 0.70710679, 0.0]), ["a", "b", "c"])
+    '+0.71·a, -0.71·b'
+    """
+    v = np.asarray(v, dtype=float)
+    order = sorted(range(v.size), key=lambda i: (-round(abs(float(v[i])), 2), i))
+    if v[order[0]] < 0:
+        v = -v
     big = [i for i in order[:k_max] if abs(v[i]) >= 0.25 * abs(v[order[0]])]
     return ", ".join(f"{v[i]:+.2f}·{names[i]}" for i in big)
 

@@ -124,6 +124,28 @@ if HAVE_NUMBA:
                 R00, R01, R02 = N00, N01, N02
                 R10, R11, R12 = N10, N11, N12
                 R20, R21, R22 = N20, N21, N22
+            elif b0 == 0.0 and b1 == 0.0:
+                # about the local ±z (every DH joint): J·N = N·Rz(±θ), two columns mix
+                sz = SQ[i] * b2
+                cq = CQ[i]
+                R00, R01, R02 = N00 * cq + N01 * sz, N01 * cq - N00 * sz, N02
+                R10, R11, R12 = N10 * cq + N11 * sz, N11 * cq - N10 * sz, N12
+                R20, R21, R22 = N20 * cq + N21 * sz, N21 * cq - N20 * sz, N22
+                t0, t1, t2 = o0, o1, o2
+            elif b1 == 0.0 and b2 == 0.0:
+                sx_ = SQ[i] * b0                                   # local ±x
+                cq = CQ[i]
+                R00, R01, R02 = N00, N01 * cq + N02 * sx_, N02 * cq - N01 * sx_
+                R10, R11, R12 = N10, N11 * cq + N12 * sx_, N12 * cq - N11 * sx_
+                R20, R21, R22 = N20, N21 * cq + N22 * sx_, N22 * cq - N21 * sx_
+                t0, t1, t2 = o0, o1, o2
+            elif b0 == 0.0 and b2 == 0.0:
+                sy_ = SQ[i] * b1                                   # local ±y
+                cq = CQ[i]
+                R00, R01, R02 = N00 * cq - N02 * sy_, N01, N00 * sy_ + N02 * cq
+                R10, R11, R12 = N10 * cq - N12 * sy_, N11, N10 * sy_ + N12 * cq
+                R20, R21, R22 = N20 * cq - N22 * sy_, N21, N20 * sy_ + N22 * cq
+                t0, t1, t2 = o0, o1, o2
             else:
                 cq, sq = CQ[i], SQ[i]
                 v = 1.0 - cq
