@@ -21,6 +21,8 @@ from typing import Optional
 import numpy as np
 
 from .jit import HAVE_NUMBA, njit, over_rows, prange, resolve_backend
+if HAVE_NUMBA:
+    from .jit import fma
 
 from .kernelgen import quantisation_errors, specialised_kernel
 from .transforms import rot_x
@@ -29,6 +31,7 @@ GROUP = 256          # robots per partial sum; equals propagate.SUM_BLOCK
 TILE = 32            # robots per tile: one tile's coefficients stay in L1
 METRIC_CODES = {"max": 0, "rms": 1, "p95": 2, "none": 3}
 _ROWS_PER_TASK = 1 << 16   # robot-poses below which a range is not split off to a thread
+POSE_LANES = 16            # poses from which grid_poses carries a robot's poses side by side
 
 
 
@@ -228,9 +231,19 @@ class ChainKernel:
         C = self.coefficients(deltas, reuse=False)
         out = np.empty((S, P, 16 if poses else 3))
         # one kernel for every chain (a kernel generated per joint sequence
-        # measured no faster here, and would compile for each new chain)
-        over_rows(_grid_poses_rows_nb, C.shape[0], C, cs, sn, lin, self.prismatic, S,
-                  bool(poses), out, min_rows=max(1, 16384 // (TILE * P)))
+        # measured no faster here, and would compile for each new chain);
+        # from POSE_LANES poses on the poses are the vector lanes, below the
+        # robots of a tile (same products either way, so the same bits)
+        if P >= POSE_LANES:
+            cssn = np.empty((cs.shape[0], self.n_joints, 2 * P))      # C order: the kernel's layout
+            cssn[..., :P], cssn[..., P:] = np.swapaxes(cs, 1, 2), np.swapaxes(sn, 1, 2)
+            cssn[:, self.prismatic, :P], cssn[:, self.prismatic, P:] = 1.0, 0.0
+            over_rows(_grid_poses_robots_nb, S, C, cssn, np.ascontiguousarray(
+                np.swapaxes(lin, 1, 2)), self.prismatic, S, bool(poses), out,
+                min_rows=max(1, 16384 // P))
+        else:
+            over_rows(_grid_poses_rows_nb, C.shape[0], C, cs, sn, lin, self.prismatic, S,
+                      bool(poses), out, min_rows=max(1, 16384 // (TILE * P)))
         return out.reshape(S, P, 4, 4) if poses else out
 
     def positions(self, q, deltas):
@@ -552,6 +565,77 @@ if HAVE_NUMBA:
                     else:
                         for r in range(3):
                             out[s, p, r] = v[r, l]
+
+
+    @njit(cache=True, nogil=True, inline="always")
+    def _zm_poses(c, cssn, qi, i, P, x, y, z, point):
+        """Z_i (cos, sin of the P poses in cssn[qi, i, :P], [P:]), then M'_i (its
+        12 coefficients c of one robot) on one vector at every pose: the FMAs
+        that 'contract' makes of `_grid_poses_rows_nb` (tested equal bit for
+        bit), written out so that they do not depend on the shape LLVM gives
+        the loop. cos and sin share one array so that LLVM's run-time alias
+        checks stay few enough for it to vectorise the loop."""
+        for p in range(P):
+            x0, y0, z0 = x[p], y[p], z[p]
+            cq, sq = cssn[qi, i, p], cssn[qi, i, P + p]
+            xr = fma(cq, x0, -(sq * y0))
+            yr = fma(cq, y0, sq * x0)
+            x1 = fma(c[2], z0, fma(c[0], xr, c[1] * yr))
+            y1 = fma(c[5], z0, fma(c[3], xr, c[4] * yr))
+            z1 = fma(c[8], z0, fma(c[6], xr, c[7] * yr))
+            if point:
+                x1 += c[9]
+                y1 += c[10]
+                z1 += c[11]
+            x[p], y[p], z[p] = x1, y1, z1
+
+    @njit(cache=True, nogil=True)
+    def _grid_poses_robots_nb(a, b, C, cssn, lin, prismatic, S, rot, out):
+        """`_grid_poses_rows_nb` for robots a … b−1 (rows are robots), the
+        poses side by side: cssn (1 or S, n, 2P) cos then sin of the joint
+        angles (1 and 0 for a prismatic joint), lin (1 or S, n, P). The same
+        products on the same numbers, so the same bits; the vectorised loops
+        run over all P poses (the tile kernel's 32 lanes in scalar code
+        measured 1.3–1.5× slower at 100 poses) and a robot's poses are
+        written one after the other."""
+        n = C.shape[1] - 1
+        P = lin.shape[2]
+        px, py, pz = np.empty(P), np.empty(P), np.empty(P)
+        ax, ay, az = np.empty(P), np.empty(P), np.empty(P)     # columns of R
+        bx, by, bz = np.empty(P), np.empty(P), np.empty(P)
+        cx, cy, cz = np.empty(P), np.empty(P), np.empty(P)
+        for s in range(a, b):
+            t, l = s // TILE, s % TILE
+            qi = 0 if lin.shape[0] == 1 else s
+            px[:] = C[t, n, 9, l]
+            py[:] = C[t, n, 10, l]
+            pz[:] = C[t, n, 11, l]
+            if rot:
+                ax[:], ay[:], az[:] = C[t, n, 0, l], C[t, n, 3, l], C[t, n, 6, l]
+                bx[:], by[:], bz[:] = C[t, n, 1, l], C[t, n, 4, l], C[t, n, 7, l]
+                cx[:], cy[:], cz[:] = C[t, n, 2, l], C[t, n, 5, l], C[t, n, 8, l]
+            for i in range(n - 1, -1, -1):
+                if prismatic[i]:
+                    for p in range(P):
+                        pz[p] += lin[qi, i, p]
+                # a tuple: values in registers, which no store of the loops can alias
+                c = (C[t, i, 0, l], C[t, i, 1, l], C[t, i, 2, l], C[t, i, 3, l],
+                     C[t, i, 4, l], C[t, i, 5, l], C[t, i, 6, l], C[t, i, 7, l],
+                     C[t, i, 8, l], C[t, i, 9, l], C[t, i, 10, l], C[t, i, 11, l])
+                _zm_poses(c, cssn, qi, i, P, px, py, pz, True)
+                if rot:
+                    _zm_poses(c, cssn, qi, i, P, ax, ay, az, False)
+                    _zm_poses(c, cssn, qi, i, P, bx, by, bz, False)
+                    _zm_poses(c, cssn, qi, i, P, cx, cy, cz, False)
+            o = out[s]
+            for p in range(P):
+                if rot:
+                    o[p, 0], o[p, 1], o[p, 2], o[p, 3] = ax[p], bx[p], cx[p], px[p]
+                    o[p, 4], o[p, 5], o[p, 6], o[p, 7] = ay[p], by[p], cy[p], py[p]
+                    o[p, 8], o[p, 9], o[p, 10], o[p, 11] = az[p], bz[p], cz[p], pz[p]
+                    o[p, 12], o[p, 13], o[p, 14], o[p, 15] = 0.0, 0.0, 0.0, 1.0
+                else:
+                    o[p, 0], o[p, 1], o[p, 2] = px[p], py[p], pz[p]
 
 
 class LinearisedKernel:
