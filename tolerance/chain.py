@@ -16,7 +16,7 @@ import numpy as np
 from .jit import HAVE_NUMBA, njit, over_rows
 from .transforms import rot_x, rot_y, rot_z
 
-__all__ = ["chain_with_jacobians", "joint_jacobian", "tool_poses"]
+__all__ = ["chain_with_jacobians", "error_jacobians", "joint_jacobian", "tool_poses"]
 
 
 def _cross(a, b):
@@ -356,6 +356,195 @@ if HAVE_NUMBA:
                         for c in range(3):
                             Rout[s, p0 + l, r, c] = R[3 * r + c, l]
                         pout[s, p0 + l, r] = t[r, l]
+
+
+    @njit(cache=True, nogil=True)
+    def _joint_shapes_pose_nb(qs, shapes, axes, prismatic, offsets, JS):
+        """J_i(q_i)·As_i+1 of one configuration qs (n,) into JS (n, 12):
+        rotation row-major, then translation; `_chain_pose_nb`'s products."""
+        n = axes.shape[0]
+        for i in range(n):
+            ax, ay, az = axes[i, 0], axes[i, 1], axes[i, 2]
+            th = qs[i] + offsets[i]
+            tjx, tjy, tjz = 0.0, 0.0, 0.0
+            if prismatic[i]:
+                J00, J01, J02, J10, J11, J12, J20, J21, J22 = \
+                    1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+                tjx, tjy, tjz = th * ax, th * ay, th * az
+            else:
+                cq, sq = np.cos(th), np.sin(th)
+                v = 1.0 - cq
+                J00 = cq + ax * ax * v
+                J01 = ax * ay * v - az * sq
+                J02 = ax * az * v + ay * sq
+                J10 = ay * ax * v + az * sq
+                J11 = cq + ay * ay * v
+                J12 = ay * az * v - ax * sq
+                J20 = az * ax * v - ay * sq
+                J21 = az * ay * v + ax * sq
+                J22 = cq + az * az * v
+            for c in range(3):
+                JS[i, c] = J00 * shapes[i + 1, 0, c] + J01 * shapes[i + 1, 1, c] \
+                    + J02 * shapes[i + 1, 2, c]
+                JS[i, 3 + c] = J10 * shapes[i + 1, 0, c] + J11 * shapes[i + 1, 1, c] \
+                    + J12 * shapes[i + 1, 2, c]
+                JS[i, 6 + c] = J20 * shapes[i + 1, 0, c] + J21 * shapes[i + 1, 1, c] \
+                    + J22 * shapes[i + 1, 2, c]
+            JS[i, 9] = (J00 * shapes[i + 1, 0, 3] + J01 * shapes[i + 1, 1, 3]
+                        + J02 * shapes[i + 1, 2, 3]) + tjx
+            JS[i, 10] = (J10 * shapes[i + 1, 0, 3] + J11 * shapes[i + 1, 1, 3]
+                         + J12 * shapes[i + 1, 2, 3]) + tjy
+            JS[i, 11] = (J20 * shapes[i + 1, 0, 3] + J21 * shapes[i + 1, 1, 3]
+                         + J22 * shapes[i + 1, 2, 3]) + tjz
+
+    @njit(cache=True, nogil=True)
+    def _joint_shapes_nb(q, shapes, axes, prismatic, offsets, JS):
+        """`_joint_shapes_pose_nb` of every configuration q (P, n) into JS (P, n, 12)."""
+        for p in range(q.shape[0]):
+            _joint_shapes_pose_nb(q[p], shapes, axes, prismatic, offsets, JS[p])
+
+    @njit(cache=True, nogil=True)
+    def _error_jacobian_rows_nb(a, b, q, JS_shared, shapes, axes, prismatic, offsets,
+                                ER, Et, AL, Jd):
+        """∂p/∂δ (rows 3 of Jd) or ∂(p, ω)/∂δ (6) of robots a … b−1 at every
+        pose, written in place in Jd (S, P, rows, n_params): `_chain_pose_nb`'s
+        products in its order (so its bits) without the tool pose and the
+        joint Jacobian it also returns. The joints' J_i·As_i+1 come from
+        JS_shared (P, n, 12) when the robots share their poses (q (1, P, n)),
+        else are formed per robot and pose. The running product stays in
+        registers; the frames F_k wait in a (K, 12) scratch for the columns."""
+        n = axes.shape[0]
+        K = n + 1
+        P = Jd.shape[1]
+        rows = Jd.shape[2]
+        shared = q.shape[0] == 1
+        JSo = np.empty((n, 12))
+        F = np.empty((K, 12))           # R_F row-major, then p_F
+        for r in range(3):
+            for c in range(3):
+                F[0, 3 * r + c] = shapes[0, r, c]
+            F[0, 9 + r] = shapes[0, r, 3]
+        for s in range(a, b):
+            # R, t = As_0·E_0 (per robot)
+            R00, R01, R02, R10, R11, R12, R20, R21, R22, t0, t1, t2 = _first_factor(shapes, ER, Et, s)
+            for p in range(P):
+                if shared:
+                    JS = JS_shared[p]
+                else:
+                    _joint_shapes_pose_nb(q[s, p], shapes, axes, prismatic, offsets, JSo)
+                    JS = JSo
+                r00, r01, r02, r10, r11, r12, r20, r21, r22 = R00, R01, R02, R10, R11, R12, R20, R21, R22
+                x0, x1, x2 = t0, t1, t2
+                for i in range(n):
+                    f = F[i + 1]
+                    g = JS[i]
+                    f[0] = r00 * g[0] + r01 * g[3] + r02 * g[6]
+                    f[1] = r00 * g[1] + r01 * g[4] + r02 * g[7]
+                    f[2] = r00 * g[2] + r01 * g[5] + r02 * g[8]
+                    f[3] = r10 * g[0] + r11 * g[3] + r12 * g[6]
+                    f[4] = r10 * g[1] + r11 * g[4] + r12 * g[7]
+                    f[5] = r10 * g[2] + r11 * g[5] + r12 * g[8]
+                    f[6] = r20 * g[0] + r21 * g[3] + r22 * g[6]
+                    f[7] = r20 * g[1] + r21 * g[4] + r22 * g[7]
+                    f[8] = r20 * g[2] + r21 * g[5] + r22 * g[8]
+                    f[9] = r00 * g[9] + r01 * g[10] + r02 * g[11] + x0
+                    f[10] = r10 * g[9] + r11 * g[10] + r12 * g[11] + x1
+                    f[11] = r20 * g[9] + r21 * g[10] + r22 * g[11] + x2
+                    e = ER[s, i + 1]
+                    et = Et[s, i + 1]
+                    r00 = f[0] * e[0, 0] + f[1] * e[1, 0] + f[2] * e[2, 0]
+                    r01 = f[0] * e[0, 1] + f[1] * e[1, 1] + f[2] * e[2, 1]
+                    r02 = f[0] * e[0, 2] + f[1] * e[1, 2] + f[2] * e[2, 2]
+                    r10 = f[3] * e[0, 0] + f[4] * e[1, 0] + f[5] * e[2, 0]
+                    r11 = f[3] * e[0, 1] + f[4] * e[1, 1] + f[5] * e[2, 1]
+                    r12 = f[3] * e[0, 2] + f[4] * e[1, 2] + f[5] * e[2, 2]
+                    r20 = f[6] * e[0, 0] + f[7] * e[1, 0] + f[8] * e[2, 0]
+                    r21 = f[6] * e[0, 1] + f[7] * e[1, 1] + f[8] * e[2, 1]
+                    r22 = f[6] * e[0, 2] + f[7] * e[1, 2] + f[8] * e[2, 2]
+                    x0 = f[0] * et[0] + f[1] * et[1] + f[2] * et[2] + f[9]
+                    x1 = f[3] * et[0] + f[4] * et[1] + f[5] * et[2] + f[10]
+                    x2 = f[6] * et[0] + f[7] * et[1] + f[8] * et[2] + f[11]
+                J = Jd[s, p]
+                for k in range(K):
+                    f = F[k]
+                    e0, e1, e2 = Et[s, k, 0], Et[s, k, 1], Et[s, k, 2]
+                    ux = x0 - f[9] - (f[0] * e0 + f[1] * e1 + f[2] * e2)
+                    uy = x1 - f[10] - (f[3] * e0 + f[4] * e1 + f[5] * e2)
+                    uz = x2 - f[11] - (f[6] * e0 + f[7] * e1 + f[8] * e2)
+                    for j in range(3):
+                        a0, a1, a2 = AL[s, k, 0, j], AL[s, k, 1, j], AL[s, k, 2, j]
+                        bx = f[0] * a0 + f[1] * a1 + f[2] * a2
+                        by = f[3] * a0 + f[4] * a1 + f[5] * a2
+                        bz = f[6] * a0 + f[7] * a1 + f[8] * a2
+                        J[0, 6 * k + j] = by * uz - bz * uy
+                        J[1, 6 * k + j] = bz * ux - bx * uz
+                        J[2, 6 * k + j] = bx * uy - by * ux
+                        J[0, 6 * k + 3 + j] = f[j]
+                        J[1, 6 * k + 3 + j] = f[3 + j]
+                        J[2, 6 * k + 3 + j] = f[6 + j]
+                        if rows == 6:
+                            J[3, 6 * k + j] = bx
+                            J[4, 6 * k + j] = by
+                            J[5, 6 * k + j] = bz
+                            J[3, 6 * k + 3 + j] = 0.0
+                            J[4, 6 * k + 3 + j] = 0.0
+                            J[5, 6 * k + 3 + j] = 0.0
+
+    @njit(cache=True, nogil=True, inline="always")
+    def _first_factor(shapes, ER, Et, s):
+        """As_0·E_0 of robot s as 12 numbers (R row-major, t): `_chain_pose_nb`'s products."""
+        e = ER[s, 0]
+        R00 = shapes[0, 0, 0] * e[0, 0] + shapes[0, 0, 1] * e[1, 0] + shapes[0, 0, 2] * e[2, 0]
+        R01 = shapes[0, 0, 0] * e[0, 1] + shapes[0, 0, 1] * e[1, 1] + shapes[0, 0, 2] * e[2, 1]
+        R02 = shapes[0, 0, 0] * e[0, 2] + shapes[0, 0, 1] * e[1, 2] + shapes[0, 0, 2] * e[2, 2]
+        R10 = shapes[0, 1, 0] * e[0, 0] + shapes[0, 1, 1] * e[1, 0] + shapes[0, 1, 2] * e[2, 0]
+        R11 = shapes[0, 1, 0] * e[0, 1] + shapes[0, 1, 1] * e[1, 1] + shapes[0, 1, 2] * e[2, 1]
+        R12 = shapes[0, 1, 0] * e[0, 2] + shapes[0, 1, 1] * e[1, 2] + shapes[0, 1, 2] * e[2, 2]
+        R20 = shapes[0, 2, 0] * e[0, 0] + shapes[0, 2, 1] * e[1, 0] + shapes[0, 2, 2] * e[2, 0]
+        R21 = shapes[0, 2, 0] * e[0, 1] + shapes[0, 2, 1] * e[1, 1] + shapes[0, 2, 2] * e[2, 1]
+        R22 = shapes[0, 2, 0] * e[0, 2] + shapes[0, 2, 1] * e[1, 2] + shapes[0, 2, 2] * e[2, 2]
+        t0 = (shapes[0, 0, 0] * Et[s, 0, 0] + shapes[0, 0, 1] * Et[s, 0, 1]
+              + shapes[0, 0, 2] * Et[s, 0, 2] + shapes[0, 0, 3])
+        t1 = (shapes[0, 1, 0] * Et[s, 0, 0] + shapes[0, 1, 1] * Et[s, 0, 1]
+              + shapes[0, 1, 2] * Et[s, 0, 2] + shapes[0, 1, 3])
+        t2 = (shapes[0, 2, 0] * Et[s, 0, 0] + shapes[0, 2, 1] * Et[s, 0, 1]
+              + shapes[0, 2, 2] * Et[s, 0, 2] + shapes[0, 2, 3])
+        return R00, R01, R02, R10, R11, R12, R20, R21, R22, t0, t1, t2
+
+
+def error_jacobians(model, q, deltas, *, pose=False):
+    """∂p/∂δ (S, P, 3, n_params), or with pose ∂(p, ω)/∂δ (S, P, 6, n_params),
+    of S robots at q (P, n) shared or (S, P, n) their own: the public
+    `KinematicModel.error_jacobian` on the compiled chain. The same numbers
+    as `chain_with_jacobians(...)[2]` (the identification's), in one pass
+    that writes only the Jacobian: robots' error rotations formed once, and
+    the joints' factors once for all robots when they share the poses."""
+    if not HAVE_NUMBA:
+        return _chain_numpy(model, q, deltas, pose=pose)[2]
+    from .jit import POSES_CALL_WORK, rows_per_call
+    K = model.n_joints + 1
+    deltas = np.ascontiguousarray(deltas, dtype=float)
+    S = deltas.shape[0]
+    q3 = np.ascontiguousarray(q if q.ndim == 3 else q[None], dtype=float)
+    P = q3.shape[1]
+    ER = np.empty((S, K, 3, 3))
+    AL = np.empty((S, K, 3, 3))
+    Et = np.ascontiguousarray(deltas.reshape(S, K, 6)[..., 3:])
+    _error_rotations_nb(deltas, ER, AL)
+    shapes = np.ascontiguousarray(model.shapes)
+    axes = np.ascontiguousarray(model.axes)
+    offsets = np.asarray(model.offsets, dtype=float)
+    prismatic = np.asarray(model.prismatic, dtype=np.bool_)
+    if q3.shape[0] == 1:
+        JS = np.empty((P, model.n_joints, 12))
+        _joint_shapes_nb(q3[0], shapes, axes, prismatic, offsets, JS)
+    else:
+        JS = np.empty((1, model.n_joints, 12))
+    Jd = np.empty((S, P, 6 if pose else 3, 6 * K))
+    over_rows(_error_jacobian_rows_nb, S, q3, JS, shapes, axes, prismatic, offsets,
+              ER, Et, AL, Jd, min_rows=max(1, 2048 // max(P, 1)),
+              max_rows=rows_per_call(POSES_CALL_WORK, P))
+    return Jd
 
 
 def _chain_fast(model, q, deltas, *, pose, joint=False):

@@ -356,7 +356,7 @@ class KinematicModel:
         q : (..., n) [rad, m]; deltas : (..., n_params) or None (δ = 0).
         Returns (..., 3, n_params) [m/rad | m/m]; with pose=True (..., 6, n_params):
         rows 3–5 are the base-frame rotation ω_k with ∂R/∂δ_k · Rᵀ = [ω_k]×.
-        backend as in `tool_pose` (compiled: `chain.chain_with_jacobians`).
+        backend as in `tool_pose` (compiled: `chain.error_jacobians`).
 
         With p = p_F + R_F (t + Rx Ry Rz r) and w = Rx Ry Rz r = R_Fᵀ(p − p_F) − t:
         ∂p/∂t = R_F, ∂p/∂α = R_F (e_x × w), ∂p/∂β = R_F Rx (e_y × Rxᵀ w),
@@ -364,9 +364,9 @@ class KinematicModel:
         """
         grid = self._compiled(self._check_q(q), self._check_deltas(deltas), backend)
         if grid is not None:
-            from .chain import chain_with_jacobians
+            from .chain import error_jacobians
             B, d2, qq = grid
-            Jd = chain_with_jacobians(self, qq, d2, pose=pose)[2]
+            Jd = error_jacobians(self, qq, d2, pose=pose)
             return Jd.reshape(B + Jd.shape[-2:])
         F, T, d, Rx, Ry = self._frames(q, deltas)
         p = T[..., :3, 3]

@@ -74,3 +74,25 @@ def test_many_poses_equal_pinocchio_numpy_and_the_tile_kernel(name):
                                           T[:, a:a + 5])
             np.testing.assert_array_equal(model.tool_position(part, d[:, None], backend="numba"),
                                           p[:, a:a + 5])
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_error_jacobians_equal_the_identifications_chain_and_numpy(name):
+    """The public error Jacobian's own pass (chain.error_jacobians) gives the
+    identification's numbers (chain_with_jacobians, the same products) bit
+    for bit, and the numpy reference to 1e-12, shared poses or own."""
+    from tolerance.chain import chain_with_jacobians, error_jacobians
+    model = MODELS[name]()
+    rng = np.random.default_rng(22)
+    d = random_deltas(model, rng, S)
+    shared = random_q(model, rng, P)
+    own = np.stack([random_q(model, rng, P) for _ in range(S)])
+    for q, qb in ((shared, shared[None]), (own, own)):
+        for pose in (False, True):
+            J = error_jacobians(model, q, d, pose=pose)
+            np.testing.assert_array_equal(J, chain_with_jacobians(model, q, d, pose=pose)[2])
+            np.testing.assert_allclose(
+                J, model.error_jacobian(qb, d[:, None], pose=pose, backend="numpy"),
+                rtol=0, atol=ATOL)
+            np.testing.assert_array_equal(
+                J, model.error_jacobian(qb, d[:, None], pose=pose, backend="numba"))
