@@ -418,7 +418,9 @@ if HAVE_NUMBA:
         P = Jd.shape[1]
         rows = Jd.shape[2]
         shared = q.shape[0] == 1
-        JSo = np.empty((n, 12))
+        # arrays indexed in full, never sliced in the loops: a view there
+        # costs a reference count (atomic) per use
+        G = JS_shared if shared else np.empty((1, n, 12))
         F = np.empty((K, 12))           # R_F row-major, then p_F
         for r in range(3):
             for c in range(3):
@@ -426,69 +428,73 @@ if HAVE_NUMBA:
             F[0, 9 + r] = shapes[0, r, 3]
         for s in range(a, b):
             # R, t = As_0·E_0 (per robot)
-            R00, R01, R02, R10, R11, R12, R20, R21, R22, t0, t1, t2 = _first_factor(shapes, ER, Et, s)
+            R00, R01, R02, R10, R11, R12, R20, R21, R22, t0, t1, t2 = \
+                _first_factor(shapes, ER, Et, s)
             for p in range(P):
-                if shared:
-                    JS = JS_shared[p]
-                else:
-                    _joint_shapes_pose_nb(q[s, p], shapes, axes, prismatic, offsets, JSo)
-                    JS = JSo
-                r00, r01, r02, r10, r11, r12, r20, r21, r22 = R00, R01, R02, R10, R11, R12, R20, R21, R22
-                x0, x1, x2 = t0, t1, t2
+                g = p
+                if not shared:
+                    _joint_shapes_pose_nb(q[s, p], shapes, axes, prismatic, offsets, G[0])
+                    g = 0
+                r00, r01, r02, r10, r11, r12 = R00, R01, R02, R10, R11, R12
+                r20, r21, r22, x0, x1, x2 = R20, R21, R22, t0, t1, t2
                 for i in range(n):
-                    f = F[i + 1]
-                    g = JS[i]
-                    f[0] = r00 * g[0] + r01 * g[3] + r02 * g[6]
-                    f[1] = r00 * g[1] + r01 * g[4] + r02 * g[7]
-                    f[2] = r00 * g[2] + r01 * g[5] + r02 * g[8]
-                    f[3] = r10 * g[0] + r11 * g[3] + r12 * g[6]
-                    f[4] = r10 * g[1] + r11 * g[4] + r12 * g[7]
-                    f[5] = r10 * g[2] + r11 * g[5] + r12 * g[8]
-                    f[6] = r20 * g[0] + r21 * g[3] + r22 * g[6]
-                    f[7] = r20 * g[1] + r21 * g[4] + r22 * g[7]
-                    f[8] = r20 * g[2] + r21 * g[5] + r22 * g[8]
-                    f[9] = r00 * g[9] + r01 * g[10] + r02 * g[11] + x0
-                    f[10] = r10 * g[9] + r11 * g[10] + r12 * g[11] + x1
-                    f[11] = r20 * g[9] + r21 * g[10] + r22 * g[11] + x2
-                    e = ER[s, i + 1]
-                    et = Et[s, i + 1]
-                    r00 = f[0] * e[0, 0] + f[1] * e[1, 0] + f[2] * e[2, 0]
-                    r01 = f[0] * e[0, 1] + f[1] * e[1, 1] + f[2] * e[2, 1]
-                    r02 = f[0] * e[0, 2] + f[1] * e[1, 2] + f[2] * e[2, 2]
-                    r10 = f[3] * e[0, 0] + f[4] * e[1, 0] + f[5] * e[2, 0]
-                    r11 = f[3] * e[0, 1] + f[4] * e[1, 1] + f[5] * e[2, 1]
-                    r12 = f[3] * e[0, 2] + f[4] * e[1, 2] + f[5] * e[2, 2]
-                    r20 = f[6] * e[0, 0] + f[7] * e[1, 0] + f[8] * e[2, 0]
-                    r21 = f[6] * e[0, 1] + f[7] * e[1, 1] + f[8] * e[2, 1]
-                    r22 = f[6] * e[0, 2] + f[7] * e[1, 2] + f[8] * e[2, 2]
-                    x0 = f[0] * et[0] + f[1] * et[1] + f[2] * et[2] + f[9]
-                    x1 = f[3] * et[0] + f[4] * et[1] + f[5] * et[2] + f[10]
-                    x2 = f[6] * et[0] + f[7] * et[1] + f[8] * et[2] + f[11]
-                J = Jd[s, p]
+                    g0, g1, g2, g3 = G[g, i, 0], G[g, i, 1], G[g, i, 2], G[g, i, 3]
+                    g4, g5, g6, g7 = G[g, i, 4], G[g, i, 5], G[g, i, 6], G[g, i, 7]
+                    g8, g9, g10, g11 = G[g, i, 8], G[g, i, 9], G[g, i, 10], G[g, i, 11]
+                    f0 = r00 * g0 + r01 * g3 + r02 * g6
+                    f1 = r00 * g1 + r01 * g4 + r02 * g7
+                    f2 = r00 * g2 + r01 * g5 + r02 * g8
+                    f3 = r10 * g0 + r11 * g3 + r12 * g6
+                    f4 = r10 * g1 + r11 * g4 + r12 * g7
+                    f5 = r10 * g2 + r11 * g5 + r12 * g8
+                    f6 = r20 * g0 + r21 * g3 + r22 * g6
+                    f7 = r20 * g1 + r21 * g4 + r22 * g7
+                    f8 = r20 * g2 + r21 * g5 + r22 * g8
+                    f9 = r00 * g9 + r01 * g10 + r02 * g11 + x0
+                    f10 = r10 * g9 + r11 * g10 + r12 * g11 + x1
+                    f11 = r20 * g9 + r21 * g10 + r22 * g11 + x2
+                    F[i + 1, 0], F[i + 1, 1], F[i + 1, 2], F[i + 1, 3] = f0, f1, f2, f3
+                    F[i + 1, 4], F[i + 1, 5], F[i + 1, 6], F[i + 1, 7] = f4, f5, f6, f7
+                    F[i + 1, 8], F[i + 1, 9], F[i + 1, 10], F[i + 1, 11] = f8, f9, f10, f11
+                    e00, e01, e02 = ER[s, i + 1, 0, 0], ER[s, i + 1, 0, 1], ER[s, i + 1, 0, 2]
+                    e10, e11, e12 = ER[s, i + 1, 1, 0], ER[s, i + 1, 1, 1], ER[s, i + 1, 1, 2]
+                    e20, e21, e22 = ER[s, i + 1, 2, 0], ER[s, i + 1, 2, 1], ER[s, i + 1, 2, 2]
+                    u0, u1, u2 = Et[s, i + 1, 0], Et[s, i + 1, 1], Et[s, i + 1, 2]
+                    r00 = f0 * e00 + f1 * e10 + f2 * e20
+                    r01 = f0 * e01 + f1 * e11 + f2 * e21
+                    r02 = f0 * e02 + f1 * e12 + f2 * e22
+                    r10 = f3 * e00 + f4 * e10 + f5 * e20
+                    r11 = f3 * e01 + f4 * e11 + f5 * e21
+                    r12 = f3 * e02 + f4 * e12 + f5 * e22
+                    r20 = f6 * e00 + f7 * e10 + f8 * e20
+                    r21 = f6 * e01 + f7 * e11 + f8 * e21
+                    r22 = f6 * e02 + f7 * e12 + f8 * e22
+                    x0 = f0 * u0 + f1 * u1 + f2 * u2 + f9
+                    x1 = f3 * u0 + f4 * u1 + f5 * u2 + f10
+                    x2 = f6 * u0 + f7 * u1 + f8 * u2 + f11
                 for k in range(K):
-                    f = F[k]
                     e0, e1, e2 = Et[s, k, 0], Et[s, k, 1], Et[s, k, 2]
-                    ux = x0 - f[9] - (f[0] * e0 + f[1] * e1 + f[2] * e2)
-                    uy = x1 - f[10] - (f[3] * e0 + f[4] * e1 + f[5] * e2)
-                    uz = x2 - f[11] - (f[6] * e0 + f[7] * e1 + f[8] * e2)
+                    ux = x0 - F[k, 9] - (F[k, 0] * e0 + F[k, 1] * e1 + F[k, 2] * e2)
+                    uy = x1 - F[k, 10] - (F[k, 3] * e0 + F[k, 4] * e1 + F[k, 5] * e2)
+                    uz = x2 - F[k, 11] - (F[k, 6] * e0 + F[k, 7] * e1 + F[k, 8] * e2)
                     for j in range(3):
                         a0, a1, a2 = AL[s, k, 0, j], AL[s, k, 1, j], AL[s, k, 2, j]
-                        bx = f[0] * a0 + f[1] * a1 + f[2] * a2
-                        by = f[3] * a0 + f[4] * a1 + f[5] * a2
-                        bz = f[6] * a0 + f[7] * a1 + f[8] * a2
-                        J[0, 6 * k + j] = by * uz - bz * uy
-                        J[1, 6 * k + j] = bz * ux - bx * uz
-                        J[2, 6 * k + j] = bx * uy - by * ux
-                        J[0, 6 * k + 3 + j] = f[j]
-                        J[1, 6 * k + 3 + j] = f[3 + j]
-                        J[2, 6 * k + 3 + j] = f[6 + j]
+                        bx = F[k, 0] * a0 + F[k, 1] * a1 + F[k, 2] * a2
+                        by = F[k, 3] * a0 + F[k, 4] * a1 + F[k, 5] * a2
+                        bz = F[k, 6] * a0 + F[k, 7] * a1 + F[k, 8] * a2
+                        Jd[s, p, 0, 6 * k + j] = by * uz - bz * uy
+                        Jd[s, p, 1, 6 * k + j] = bz * ux - bx * uz
+                        Jd[s, p, 2, 6 * k + j] = bx * uy - by * ux
+                        Jd[s, p, 0, 6 * k + 3 + j] = F[k, j]
+                        Jd[s, p, 1, 6 * k + 3 + j] = F[k, 3 + j]
+                        Jd[s, p, 2, 6 * k + 3 + j] = F[k, 6 + j]
                         if rows == 6:
-                            J[3, 6 * k + j] = bx
-                            J[4, 6 * k + j] = by
-                            J[5, 6 * k + j] = bz
-                            J[3, 6 * k + 3 + j] = 0.0
-                            J[4, 6 * k + 3 + j] = 0.0
-                            J[5, 6 * k + 3 + j] = 0.0
+                            Jd[s, p, 3, 6 * k + j] = bx
+                            Jd[s, p, 4, 6 * k + j] = by
+                            Jd[s, p, 5, 6 * k + j] = bz
+                            Jd[s, p, 3, 6 * k + 3 + j] = 0.0
+                            Jd[s, p, 4, 6 * k + 3 + j] = 0.0
+                            Jd[s, p, 5, 6 * k + 3 + j] = 0.0
 
     @njit(cache=True, nogil=True, inline="always")
     def _first_factor(shapes, ER, Et, s):
