@@ -16,7 +16,8 @@ import numpy as np
 from .jit import HAVE_NUMBA, njit, over_rows
 from .transforms import rot_x, rot_y, rot_z
 
-__all__ = ["chain_with_jacobians", "error_jacobians", "joint_jacobian", "tool_poses"]
+__all__ = ["chain_with_jacobians", "error_jacobians", "joint_jacobian", "joint_jacobians",
+           "tool_poses"]
 
 
 def _cross(a, b):
@@ -405,19 +406,20 @@ if HAVE_NUMBA:
 
     @njit(cache=True, nogil=True)
     def _error_jacobian_rows_nb(a, b, q, JS_shared, shapes, axes, prismatic, offsets,
-                                ER, Et, AL, Jd):
+                                ER, Et, AL, Jd, Jq, joint):
         """∂p/∂δ (rows 3 of Jd) or ∂(p, ω)/∂δ (6) of robots a … b−1 at every
-        pose, written in place in Jd (S, P, rows, n_params): `_chain_pose_nb`'s
-        products in its order (so its bits) without the tool pose and the
-        joint Jacobian it also returns. The joints' J_i·As_i+1 come from
+        pose, written in place in Jd (S, P, rows, n_params), or with joint
+        ∂p/∂q in Jq (S, P, 3, n) instead: `_chain_pose_nb`'s products in its
+        order (so its bits) without the tool pose. The joints' J_i·As_i+1 come from
         JS_shared (P, n, 12) when the robots share their poses (q (1, P, n)),
         else are formed per robot and pose. The running product stays in
         registers; the frames F_k wait in a (K, 12) scratch for the columns."""
         n = axes.shape[0]
         K = n + 1
-        P = Jd.shape[1]
+        P = Jq.shape[1] if joint else Jd.shape[1]
         rows = Jd.shape[2]
         shared = q.shape[0] == 1
+        ZO = np.empty((n, 6))           # joint axes and origins in the base frame
         # arrays indexed in full, never sliced in the loops: a view there
         # costs a reference count (atomic) per use
         G = JS_shared if shared else np.empty((1, n, 12))
@@ -438,6 +440,12 @@ if HAVE_NUMBA:
                 r00, r01, r02, r10, r11, r12 = R00, R01, R02, R10, R11, R12
                 r20, r21, r22, x0, x1, x2 = R20, R21, R22, t0, t1, t2
                 for i in range(n):
+                    if joint:
+                        ax, ay, az = axes[i, 0], axes[i, 1], axes[i, 2]
+                        ZO[i, 0] = r00 * ax + r01 * ay + r02 * az
+                        ZO[i, 1] = r10 * ax + r11 * ay + r12 * az
+                        ZO[i, 2] = r20 * ax + r21 * ay + r22 * az
+                        ZO[i, 3], ZO[i, 4], ZO[i, 5] = x0, x1, x2
                     g0, g1, g2, g3 = G[g, i, 0], G[g, i, 1], G[g, i, 2], G[g, i, 3]
                     g4, g5, g6, g7 = G[g, i, 4], G[g, i, 5], G[g, i, 6], G[g, i, 7]
                     g8, g9, g10, g11 = G[g, i, 8], G[g, i, 9], G[g, i, 10], G[g, i, 11]
@@ -472,6 +480,17 @@ if HAVE_NUMBA:
                     x0 = f0 * u0 + f1 * u1 + f2 * u2 + f9
                     x1 = f3 * u0 + f4 * u1 + f5 * u2 + f10
                     x2 = f6 * u0 + f7 * u1 + f8 * u2 + f11
+                if joint:
+                    for i in range(n):
+                        z0, z1, z2 = ZO[i, 0], ZO[i, 1], ZO[i, 2]
+                        if prismatic[i]:
+                            Jq[s, p, 0, i], Jq[s, p, 1, i], Jq[s, p, 2, i] = z0, z1, z2
+                        else:
+                            dx, dy, dz = x0 - ZO[i, 3], x1 - ZO[i, 4], x2 - ZO[i, 5]
+                            Jq[s, p, 0, i] = z1 * dz - z2 * dy
+                            Jq[s, p, 1, i] = z2 * dx - z0 * dz
+                            Jq[s, p, 2, i] = z0 * dy - z1 * dx
+                    continue
                 for k in range(K):
                     e0, e1, e2 = Et[s, k, 0], Et[s, k, 1], Et[s, k, 2]
                     ux = x0 - F[k, 9] - (F[k, 0] * e0 + F[k, 1] * e1 + F[k, 2] * e2)
@@ -518,17 +537,10 @@ if HAVE_NUMBA:
         return R00, R01, R02, R10, R11, R12, R20, R21, R22, t0, t1, t2
 
 
-def error_jacobians(model, q, deltas, *, pose=False):
-    """∂p/∂δ (S, P, 3, n_params), or with pose ∂(p, ω)/∂δ (S, P, 6, n_params),
-    of S robots at q (P, n) shared or (S, P, n) their own: the public
-    `KinematicModel.error_jacobian` on the compiled chain. The same numbers
-    as `chain_with_jacobians(...)[2]` (the identification's), in one pass
-    that writes only the Jacobian: robots' error rotations formed once, and
-    the joints' factors once for all robots when they share the poses."""
-    if not HAVE_NUMBA:
-        return _chain_numpy(model, q, deltas, pose=pose)[2]
+def _batched(model, q, deltas, *, pose, joint):
+    """The public Jacobians' compiled pass (see `error_jacobians`)."""
     from .jit import POSES_CALL_WORK, rows_per_call
-    K = model.n_joints + 1
+    n, K = model.n_joints, model.n_joints + 1
     deltas = np.ascontiguousarray(deltas, dtype=float)
     S = deltas.shape[0]
     q3 = np.ascontiguousarray(q if q.ndim == 3 else q[None], dtype=float)
@@ -542,15 +554,39 @@ def error_jacobians(model, q, deltas, *, pose=False):
     offsets = np.asarray(model.offsets, dtype=float)
     prismatic = np.asarray(model.prismatic, dtype=np.bool_)
     if q3.shape[0] == 1:
-        JS = np.empty((P, model.n_joints, 12))
+        JS = np.empty((P, n, 12))
         _joint_shapes_nb(q3[0], shapes, axes, prismatic, offsets, JS)
     else:
-        JS = np.empty((1, model.n_joints, 12))
-    Jd = np.empty((S, P, 6 if pose else 3, 6 * K))
+        JS = np.empty((1, n, 12))
+    none = np.empty((1, 1, 3, 1))                       # the output not asked for
+    Jd = none if joint else np.empty((S, P, 6 if pose else 3, 6 * K))
+    Jq = np.empty((S, P, 3, n)) if joint else none
     over_rows(_error_jacobian_rows_nb, S, q3, JS, shapes, axes, prismatic, offsets,
-              ER, Et, AL, Jd, min_rows=max(1, 2048 // max(P, 1)),
+              ER, Et, AL, Jd, Jq, bool(joint), min_rows=max(1, 2048 // max(P, 1)),
               max_rows=rows_per_call(POSES_CALL_WORK, P))
-    return Jd
+    return Jq if joint else Jd
+
+
+def error_jacobians(model, q, deltas, *, pose=False):
+    """∂p/∂δ (S, P, 3, n_params), or with pose ∂(p, ω)/∂δ (S, P, 6, n_params),
+    of S robots at q (P, n) shared or (S, P, n) their own: the public
+    `KinematicModel.error_jacobian` on the compiled chain. The same numbers
+    as `chain_with_jacobians(...)[2]` (the identification's), in one pass
+    that writes only the Jacobian: robots' error rotations formed once, and
+    the joints' factors once for all robots when they share the poses."""
+    if not HAVE_NUMBA:
+        return _chain_numpy(model, q, deltas, pose=pose)[2]
+    return _batched(model, q, deltas, pose=pose, joint=False)
+
+
+def joint_jacobians(model, q, deltas):
+    """∂p/∂q (S, P, 3, n) of S robots at q (P, n) shared or (S, P, n) their
+    own: the public `KinematicModel.joint_jacobian` on the compiled chain,
+    the numbers of `chain_with_jacobians(..., joint=True)[3][..., :3, :]`
+    in the pass of `error_jacobians`."""
+    if not HAVE_NUMBA:
+        return _chain_numpy(model, q, deltas, pose=False, joint=True)[3][..., :3, :]
+    return _batched(model, q, deltas, pose=False, joint=True)
 
 
 def _chain_fast(model, q, deltas, *, pose, joint=False):

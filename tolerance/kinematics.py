@@ -388,12 +388,21 @@ class KinematicModel:
                 Jac[..., 3:, j + 2] = RFxy[..., :, 2]
         return Jac
 
-    def joint_jacobian(self, q, deltas=None):
+    def joint_jacobian(self, q, deltas=None, *, backend=None):
         """∂p/∂q of the tool point, (..., 3, n) [m/rad | m/m], mounting frame:
         ``a_j × (p − o_j)`` for a revolute joint, ``a_j`` for a prismatic one
-        (a_j, o_j the joint's axis and origin in the mounting frame)."""
+        (a_j, o_j the joint's axis and origin in the mounting frame).
+        backend as in `tool_pose` (compiled: `chain.joint_jacobians`, equal
+        to this numpy reference to rounding, its running product formed in
+        another order)."""
         q = self._check_q(q)
         deltas = self._check_deltas(deltas)
+        grid = self._compiled(q, deltas, backend)
+        if grid is not None:
+            from .chain import joint_jacobians
+            B, d2, qq = grid
+            Jq = joint_jacobians(self, qq, d2)
+            return Jq.reshape(B + Jq.shape[-2:])
         M = self.link_transforms(deltas)
         J = self.joint_transforms(q)
         T = M[..., 0, :, :]

@@ -96,3 +96,74 @@ def test_error_jacobians_equal_the_identifications_chain_and_numpy(name):
                 rtol=0, atol=ATOL)
             np.testing.assert_array_equal(
                 J, model.error_jacobian(qb, d[:, None], pose=pose, backend="numba"))
+
+
+def _forms(model, rng):
+    """(q, δ) in the broadcasting forms the methods document."""
+    q = random_q(model, rng, P)
+    d = random_deltas(model, rng, S)
+    own = np.stack([random_q(model, rng, P) for _ in range(S)])
+    return {"robots x shared poses": (q[None], d[:, None]), "robots x own poses": (own, d[:, None]),
+            "one robot, many poses": (q, d[0]), "nominal": (q, None),
+            "one pose, many robots": (q[0], d), "extra leading axis": (q[None, None],
+                                                                       d[:6].reshape(2, 3, 1, -1))}
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_compiled_joint_jacobian_equals_numpy_and_the_identifications(name):
+    """joint_jacobian on the compiled pass: the numpy reference to 1e-12 in
+    every broadcasting form, and the identification chain's ∂p/∂q
+    (chain_with_jacobians(joint=True), rows 0–2) bit for bit."""
+    from tolerance.chain import chain_with_jacobians
+    model = MODELS[name]()
+    rng = np.random.default_rng(23)
+    for case, (q, d) in _forms(model, rng).items():
+        fast = model.joint_jacobian(q, d, backend="numba")
+        ref = model.joint_jacobian(q, d, backend="numpy")
+        assert fast.shape == ref.shape, case
+        np.testing.assert_allclose(fast, ref, rtol=0, atol=ATOL, err_msg=case)
+    q, d = random_q(model, rng, P), random_deltas(model, rng, S)
+    np.testing.assert_array_equal(model.joint_jacobian(q[None], d[:, None], backend="numba"),
+                                  chain_with_jacobians(model, q, d, pose=False,
+                                                       joint=True)[3][..., :3, :])
+
+
+@pytest.mark.parametrize("name", ["arm7", "prismatic-mdh", "mixed_chain", "gantry"])
+def test_compiled_joint_jacobian_equals_finite_differences(name):
+    """Central differences of the tool position in each joint variable
+    (h = 1e-6 rad | m: truncation ~h²·|p'''| ≈ 1e-12, rounding ~ε|p|/h ≈ 2e-10),
+    to 1e-7 of the largest entry."""
+    model = MODELS[name]()
+    rng = np.random.default_rng(24)
+    q, d = random_q(model, rng, 6), random_deltas(model, rng, 3)
+    J = model.joint_jacobian(q[None], d[:, None], backend="numba")      # (3, 6, 3, n)
+    h = 1e-6
+    for j in range(model.n_joints):
+        e = np.zeros(model.n_joints)
+        e[j] = h
+        fd = (model.tool_position((q + e)[None], d[:, None], backend="numpy")
+              - model.tool_position((q - e)[None], d[:, None], backend="numpy")) / (2 * h)
+        scale = max(np.abs(fd).max(), 1.0)
+        np.testing.assert_allclose(J[..., j], fd, rtol=0, atol=1e-7 * scale,
+                                   err_msg=model.joint_names[j])
+
+
+def test_joint_jacobian_backend_follows_the_problem_size():
+    """Below COMPILED_MIN robot-poses the numpy reference (bit for bit), from
+    it on the compiled pass; a robot's compiled result does not depend on
+    the robots sharing the call; an unknown backend is refused."""
+    from tolerance.kinematics import COMPILED_MIN
+    model = MODELS["puma560-dh"]()
+    rng = np.random.default_rng(25)
+    q = random_q(model, rng, 64)
+    big = random_deltas(model, rng, -(-COMPILED_MIN // 64) + 3)
+    small = big[:2]
+    np.testing.assert_array_equal(model.joint_jacobian(q[None], small[:, None]),
+                                  model.joint_jacobian(q[None], small[:, None], backend="numpy"))
+    whole = model.joint_jacobian(q[None], big[:, None])
+    np.testing.assert_array_equal(whole, model.joint_jacobian(q[None], big[:, None],
+                                                              backend="numba"))
+    np.testing.assert_array_equal(whole[:2], model.joint_jacobian(q[None], small[:, None],
+                                                                  backend="numba"))
+    with pytest.raises(ValueError, match="backend"):
+        model.joint_jacobian(q, backend="cuda")
