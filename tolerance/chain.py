@@ -516,6 +516,101 @@ if HAVE_NUMBA:
                             Jd[s, p, 5, 6 * k + 3 + j] = 0.0
 
     @njit(cache=True, nogil=True, inline="always")
+    def _dot3_lanes(o, a0, a1, a2, b0, b1, b2):
+        for p in range(o.size):
+            o[p] = a0[p] * b0[p] + a1[p] * b1[p] + a2[p] * b2[p]
+
+    @njit(cache=True, nogil=True, inline="always")
+    def _dot3_lanes_add(o, a0, a1, a2, b0, b1, b2, c):
+        for p in range(o.size):
+            o[p] = a0[p] * b0[p] + a1[p] * b1[p] + a2[p] * b2[p] + c[p]
+
+    @njit(cache=True, nogil=True, inline="always")
+    def _dot3s_lanes(o, a0, a1, a2, s0, s1, s2):
+        for p in range(o.size):
+            o[p] = a0[p] * s0 + a1[p] * s1 + a2[p] * s2
+
+    @njit(cache=True, nogil=True, inline="always")
+    def _dot3s_lanes_add(o, a0, a1, a2, s0, s1, s2, c):
+        for p in range(o.size):
+            o[p] = a0[p] * s0 + a1[p] * s1 + a2[p] * s2 + c[p]
+
+    @njit(cache=True, nogil=True)
+    def _frames_lanes_nb(s, JT, shapes, ER, Et, F, RX):
+        """The frames F_k (K, 12, P) of robot s at the P shared poses, the
+        poses side by side (JT (n, 12, P): the joints' J_i·As_i+1), and the
+        final R, t in RX (12, P): `_error_jacobian_rows_nb`'s products in its
+        order. Each loop writes one row and reads a few others (so LLVM's
+        run-time alias checks suffice to vectorise it)."""
+        n = JT.shape[0]
+        f0 = _first_factor(shapes, ER, Et, s)
+        for m in range(12):
+            RX[m, :] = f0[m]
+        for i in range(n):
+            G, Fi = JT[i], F[i + 1]
+            for r in range(3):
+                for c in range(3):
+                    _dot3_lanes(Fi[3 * r + c], RX[3 * r], RX[3 * r + 1], RX[3 * r + 2],
+                                G[c], G[3 + c], G[6 + c])
+                _dot3_lanes_add(Fi[9 + r], RX[3 * r], RX[3 * r + 1], RX[3 * r + 2],
+                                G[9], G[10], G[11], RX[9 + r])
+            for r in range(3):
+                for c in range(3):
+                    _dot3s_lanes(RX[3 * r + c], Fi[3 * r], Fi[3 * r + 1], Fi[3 * r + 2],
+                                 ER[s, i + 1, 0, c], ER[s, i + 1, 1, c], ER[s, i + 1, 2, c])
+                _dot3s_lanes_add(RX[9 + r], Fi[3 * r], Fi[3 * r + 1], Fi[3 * r + 2],
+                                 Et[s, i + 1, 0], Et[s, i + 1, 1], Et[s, i + 1, 2], Fi[9 + r])
+
+    @njit(cache=True, nogil=True)
+    def _error_jacobian_lanes_nb(a, b, JT, shapes, ER, Et, AL, Jd):
+        """`_error_jacobian_rows_nb` (error Jacobian) of robots a … b−1 at
+        shared poses, their frames formed with the poses side by side
+        (`_frames_lanes_nb`), the columns pose by pose: the same bits."""
+        n = JT.shape[0]
+        K = n + 1
+        P = Jd.shape[1]
+        rows = Jd.shape[2]
+        F = np.empty((K, 12, P))
+        RX = np.empty((12, P))
+        for r in range(3):
+            for c in range(3):
+                F[0, 3 * r + c, :] = shapes[0, r, c]
+            F[0, 9 + r, :] = shapes[0, r, 3]
+        for s in range(a, b):
+            _frames_lanes_nb(s, JT, shapes, ER, Et, F, RX)
+            for p in range(P):
+                x0, x1, x2 = RX[9, p], RX[10, p], RX[11, p]
+                for k in range(K):
+                    F0, F1, F2, F3 = F[k, 0, p], F[k, 1, p], F[k, 2, p], F[k, 3, p]
+                    F4, F5, F6, F7 = F[k, 4, p], F[k, 5, p], F[k, 6, p], F[k, 7, p]
+                    F8, F9, F10, F11 = F[k, 8, p], F[k, 9, p], F[k, 10, p], F[k, 11, p]
+                    e0, e1, e2 = Et[s, k, 0], Et[s, k, 1], Et[s, k, 2]
+                    ux = x0 - F9 - (F0 * e0 + F1 * e1 + F2 * e2)
+                    uy = x1 - F10 - (F3 * e0 + F4 * e1 + F5 * e2)
+                    uz = x2 - F11 - (F6 * e0 + F7 * e1 + F8 * e2)
+                    for j in range(3):
+                        a0, a1, a2 = AL[s, k, 0, j], AL[s, k, 1, j], AL[s, k, 2, j]
+                        bx = F0 * a0 + F1 * a1 + F2 * a2
+                        by = F3 * a0 + F4 * a1 + F5 * a2
+                        bz = F6 * a0 + F7 * a1 + F8 * a2
+                        Jd[s, p, 0, 6 * k + j] = by * uz - bz * uy
+                        Jd[s, p, 1, 6 * k + j] = bz * ux - bx * uz
+                        Jd[s, p, 2, 6 * k + j] = bx * uy - by * ux
+                        if rows == 6:
+                            Jd[s, p, 3, 6 * k + j] = bx
+                            Jd[s, p, 4, 6 * k + j] = by
+                            Jd[s, p, 5, 6 * k + j] = bz
+                    Jd[s, p, 0, 6 * k + 3], Jd[s, p, 0, 6 * k + 4] = F0, F1
+                    Jd[s, p, 0, 6 * k + 5], Jd[s, p, 1, 6 * k + 3] = F2, F3
+                    Jd[s, p, 1, 6 * k + 4], Jd[s, p, 1, 6 * k + 5] = F4, F5
+                    Jd[s, p, 2, 6 * k + 3], Jd[s, p, 2, 6 * k + 4] = F6, F7
+                    Jd[s, p, 2, 6 * k + 5] = F8
+                    if rows == 6:
+                        for r in range(3, 6):
+                            for j in range(3, 6):
+                                Jd[s, p, r, 6 * k + j] = 0.0
+
+    @njit(cache=True, nogil=True, inline="always")
     def _first_factor(shapes, ER, Et, s):
         """As_0·E_0 of robot s as 12 numbers (R row-major, t): `_chain_pose_nb`'s products."""
         e = ER[s, 0]
@@ -561,9 +656,14 @@ def _batched(model, q, deltas, *, pose, joint):
     none = np.empty((1, 1, 3, 1))                       # the output not asked for
     Jd = none if joint else np.empty((S, P, 6 if pose else 3, 6 * K))
     Jq = np.empty((S, P, 3, n)) if joint else none
-    over_rows(_error_jacobian_rows_nb, S, q3, JS, shapes, axes, prismatic, offsets,
-              ER, Et, AL, Jd, Jq, bool(joint), min_rows=max(1, 2048 // max(P, 1)),
-              max_rows=rows_per_call(POSES_CALL_WORK, P))
+    rows_kw = dict(min_rows=max(1, 2048 // max(P, 1)), max_rows=rows_per_call(POSES_CALL_WORK, P))
+    if q3.shape[0] == 1 and not joint and P >= LANES:
+        # shared poses: the frames with the poses side by side (same bits)
+        over_rows(_error_jacobian_lanes_nb, S, np.ascontiguousarray(np.moveaxis(JS, 0, 2)),
+                  shapes, ER, Et, AL, Jd, **rows_kw)
+    else:
+        over_rows(_error_jacobian_rows_nb, S, q3, JS, shapes, axes, prismatic, offsets,
+                  ER, Et, AL, Jd, Jq, bool(joint), **rows_kw)
     return Jq if joint else Jd
 
 
