@@ -515,22 +515,22 @@ if HAVE_NUMBA:
                             Jd[s, p, 4, 6 * k + 3 + j] = 0.0
                             Jd[s, p, 5, 6 * k + 3 + j] = 0.0
 
-    @njit(cache=True, nogil=True, inline="always")
+    @njit(cache=True, nogil=True)
     def _dot3_lanes(o, a0, a1, a2, b0, b1, b2):
         for p in range(o.size):
             o[p] = a0[p] * b0[p] + a1[p] * b1[p] + a2[p] * b2[p]
 
-    @njit(cache=True, nogil=True, inline="always")
+    @njit(cache=True, nogil=True)
     def _dot3_lanes_add(o, a0, a1, a2, b0, b1, b2, c):
         for p in range(o.size):
             o[p] = a0[p] * b0[p] + a1[p] * b1[p] + a2[p] * b2[p] + c[p]
 
-    @njit(cache=True, nogil=True, inline="always")
+    @njit(cache=True, nogil=True)
     def _dot3s_lanes(o, a0, a1, a2, s0, s1, s2):
         for p in range(o.size):
             o[p] = a0[p] * s0 + a1[p] * s1 + a2[p] * s2
 
-    @njit(cache=True, nogil=True, inline="always")
+    @njit(cache=True, nogil=True)
     def _dot3s_lanes_add(o, a0, a1, a2, s0, s1, s2, c):
         for p in range(o.size):
             o[p] = a0[p] * s0 + a1[p] * s1 + a2[p] * s2 + c[p]

@@ -567,7 +567,7 @@ if HAVE_NUMBA:
                             out[s, p, r] = v[r, l]
 
 
-    @njit(cache=True, nogil=True, inline="always")
+    @njit(cache=True, nogil=True)
     def _zm_poses(c, cssn, qi, i, P, x, y, z, point):
         """Z_i (cos, sin of the P poses in cssn[qi, i, :P], [P:]), then M'_i (its
         12 coefficients c of one robot) on one vector at every pose: the FMAs
