@@ -32,6 +32,7 @@ TILE = 32            # robots per tile: one tile's coefficients stay in L1
 METRIC_CODES = {"max": 0, "rms": 1, "p95": 2, "none": 3}
 _ROWS_PER_TASK = 1 << 16   # robot-poses below which a range is not split off to a thread
 POSE_LANES = 16            # poses from which grid_poses carries a robot's poses side by side
+POSE_BLOCK = 256           # poses at most in one such row
 
 
 
@@ -235,12 +236,21 @@ class ChainKernel:
         # from POSE_LANES poses on the poses are the vector lanes, below the
         # robots of a tile (same products either way, so the same bits)
         if P >= POSE_LANES:
-            cssn = np.empty((cs.shape[0], self.n_joints, 2 * P))      # C order: the kernel's layout
-            cssn[..., :P], cssn[..., P:] = np.swapaxes(cs, 1, 2), np.swapaxes(sn, 1, 2)
-            cssn[:, self.prismatic, :P], cssn[:, self.prismatic, P:] = 1.0, 0.0
-            over_rows(_grid_poses_robots_nb, S, C, cssn, np.ascontiguousarray(
-                np.swapaxes(lin, 1, 2)), self.prismatic, S, bool(poses), out,
-                min_rows=max(1, 16384 // P))
+            # blocks of at most POSE_BLOCK poses, each robot's blocks rows of
+            # their own: the lanes stay in cache and one robot at many poses
+            # spreads over the threads; the padding poses (cos 1, sin 0) are
+            # computed and not written
+            nb = -(-P // POSE_BLOCK)
+            B = -(-P // nb)
+            Q, n = cs.shape[0], self.n_joints
+            pad = lambda a, v: np.concatenate([a, np.full((Q, nb * B - P, n), v)], axis=1)
+            blocks = lambda a: np.swapaxes(a.reshape(Q, nb, B, n), 2, 3)     # (Q, nb, n, B)
+            cssn = np.empty((Q, nb, n, 2 * B))                       # C order: the kernel's layout
+            cssn[..., :B], cssn[..., B:] = blocks(pad(cs, 1.0)), blocks(pad(sn, 0.0))
+            cssn[:, :, self.prismatic, :B], cssn[:, :, self.prismatic, B:] = 1.0, 0.0
+            over_rows(_grid_poses_robots_nb, S * nb, C, cssn,
+                      np.ascontiguousarray(blocks(pad(lin, 0.0))), self.prismatic, S, P,
+                      bool(poses), out, min_rows=max(1, 16384 // B))
         else:
             over_rows(_grid_poses_rows_nb, C.shape[0], C, cs, sn, lin, self.prismatic, S,
                       bool(poses), out, min_rows=max(1, 16384 // (TILE * P)))
@@ -568,16 +578,16 @@ if HAVE_NUMBA:
 
 
     @njit(cache=True, nogil=True)
-    def _zm_poses(c, cssn, qi, i, P, x, y, z, point):
-        """Z_i (cos, sin of the P poses in cssn[qi, i, :P], [P:]), then M'_i (its
+    def _zm_poses(c, cssn, qi, k, i, B, x, y, z, point):
+        """Z_i (cos, sin of B poses in cssn[qi, k, i, :B], [B:]), then M'_i (its
         12 coefficients c of one robot) on one vector at every pose: the FMAs
         that 'contract' makes of `_grid_poses_rows_nb` (tested equal bit for
         bit), written out so that they do not depend on the shape LLVM gives
         the loop. cos and sin share one array so that LLVM's run-time alias
         checks stay few enough for it to vectorise the loop."""
-        for p in range(P):
+        for p in range(B):
             x0, y0, z0 = x[p], y[p], z[p]
-            cq, sq = cssn[qi, i, p], cssn[qi, i, P + p]
+            cq, sq = cssn[qi, k, i, p], cssn[qi, k, i, B + p]
             xr = fma(cq, x0, -(sq * y0))
             yr = fma(cq, y0, sq * x0)
             x1 = fma(c[2], z0, fma(c[0], xr, c[1] * yr))
@@ -590,21 +600,23 @@ if HAVE_NUMBA:
             x[p], y[p], z[p] = x1, y1, z1
 
     @njit(cache=True, nogil=True)
-    def _grid_poses_robots_nb(a, b, C, cssn, lin, prismatic, S, rot, out):
-        """`_grid_poses_rows_nb` for robots a … b−1 (rows are robots), the
-        poses side by side: cssn (1 or S, n, 2P) cos then sin of the joint
-        angles (1 and 0 for a prismatic joint), lin (1 or S, n, P). The same
-        products on the same numbers, so the same bits; the vectorised loops
-        run over all P poses (the tile kernel's 32 lanes in scalar code
-        measured 1.3–1.5× slower at 100 poses) and a robot's poses are
-        written one after the other."""
+    def _grid_poses_robots_nb(a, b, C, cssn, lin, prismatic, S, P, rot, out):
+        """`_grid_poses_rows_nb` for rows a … b−1, row r robot r // nb at its
+        block of poses r % nb, the poses side by side: cssn (1 or S, nb, n,
+        2B) cos then sin of the joint angles (1 and 0 for a prismatic joint
+        and past the last pose), lin (1 or S, nb, n, B). The same products on
+        the same numbers, so the same bits; the vectorised loops run over a
+        block's B poses (the tile kernel's 32 lanes in scalar code measured
+        1.3–1.5× slower at 100 poses) and a robot's poses are written one
+        after the other."""
         n = C.shape[1] - 1
-        P = lin.shape[2]
-        px, py, pz = np.empty(P), np.empty(P), np.empty(P)
-        ax, ay, az = np.empty(P), np.empty(P), np.empty(P)     # columns of R
-        bx, by, bz = np.empty(P), np.empty(P), np.empty(P)
-        cx, cy, cz = np.empty(P), np.empty(P), np.empty(P)
-        for s in range(a, b):
+        nb, B = lin.shape[1], lin.shape[3]
+        px, py, pz = np.empty(B), np.empty(B), np.empty(B)
+        ax, ay, az = np.empty(B), np.empty(B), np.empty(B)     # columns of R
+        bx, by, bz = np.empty(B), np.empty(B), np.empty(B)
+        cx, cy, cz = np.empty(B), np.empty(B), np.empty(B)
+        for row in range(a, b):
+            s, k = row // nb, row % nb
             t, l = s // TILE, s % TILE
             qi = 0 if lin.shape[0] == 1 else s
             px[:] = C[t, n, 9, l]
@@ -616,19 +628,19 @@ if HAVE_NUMBA:
                 cx[:], cy[:], cz[:] = C[t, n, 2, l], C[t, n, 5, l], C[t, n, 8, l]
             for i in range(n - 1, -1, -1):
                 if prismatic[i]:
-                    for p in range(P):
-                        pz[p] += lin[qi, i, p]
+                    for p in range(B):
+                        pz[p] += lin[qi, k, i, p]
                 # a tuple: values in registers, which no store of the loops can alias
                 c = (C[t, i, 0, l], C[t, i, 1, l], C[t, i, 2, l], C[t, i, 3, l],
                      C[t, i, 4, l], C[t, i, 5, l], C[t, i, 6, l], C[t, i, 7, l],
                      C[t, i, 8, l], C[t, i, 9, l], C[t, i, 10, l], C[t, i, 11, l])
-                _zm_poses(c, cssn, qi, i, P, px, py, pz, True)
+                _zm_poses(c, cssn, qi, k, i, B, px, py, pz, True)
                 if rot:
-                    _zm_poses(c, cssn, qi, i, P, ax, ay, az, False)
-                    _zm_poses(c, cssn, qi, i, P, bx, by, bz, False)
-                    _zm_poses(c, cssn, qi, i, P, cx, cy, cz, False)
-            o = out[s]
-            for p in range(P):
+                    _zm_poses(c, cssn, qi, k, i, B, ax, ay, az, False)
+                    _zm_poses(c, cssn, qi, k, i, B, bx, by, bz, False)
+                    _zm_poses(c, cssn, qi, k, i, B, cx, cy, cz, False)
+            o = out[s, k * B:min(P, (k + 1) * B)]
+            for p in range(o.shape[0]):
                 if rot:
                     o[p, 0], o[p, 1], o[p, 2], o[p, 3] = ax[p], bx[p], cx[p], px[p]
                     o[p, 4], o[p, 5], o[p, 6], o[p, 7] = ay[p], by[p], cy[p], py[p]

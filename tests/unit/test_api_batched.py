@@ -167,3 +167,27 @@ def test_joint_jacobian_backend_follows_the_problem_size():
                                                                   backend="numba"))
     with pytest.raises(ValueError, match="backend"):
         model.joint_jacobian(q, backend="cuda")
+
+
+@pytest.mark.parametrize("name", ["arm7", "prismatic-mdh", "shape"])
+def test_poses_past_one_block_equal_numpy_and_the_tile_kernel(name):
+    """More poses than one row's block (kernels.POSE_BLOCK): one robot at
+    many shared poses, and robots at their own; the blocks' padding is not
+    written (the shapes match) and the numbers are the numpy reference's to
+    1e-12 and the tile kernel's (10 poses a call) bit for bit."""
+    from tolerance.kernels import POSE_BLOCK
+    model = MODELS[name]()
+    rng = np.random.default_rng(26)
+    n_poses = 2 * POSE_BLOCK + 37
+    d = random_deltas(model, rng, 3)
+    cases = ((random_q(model, rng, n_poses), d[0]),
+             (np.stack([random_q(model, rng, n_poses) for _ in range(3)]), d[:, None]))
+    for q, dd in cases:
+        for method in ("tool_pose", "tool_position"):
+            f = getattr(model, method)
+            fast = f(q, dd, backend="numba")
+            np.testing.assert_allclose(fast, f(q, dd, backend="numpy"), rtol=0, atol=ATOL)
+            for a in (0, POSE_BLOCK - 5, n_poses - 10):
+                np.testing.assert_array_equal(f(q[..., a:a + 10, :], dd, backend="numba"),
+                                              fast[..., a:a + 10, :, :] if method == "tool_pose"
+                                              else fast[..., a:a + 10, :])
