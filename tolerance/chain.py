@@ -262,6 +262,7 @@ if HAVE_NUMBA:
                                joint, Rout, pout, Jd, Jq, RF, pF, z, o)
 
     LANES = 8     # poses of one robot carried side by side (one AVX-512 register)
+    POSE_BLOCK = 256   # poses at most in one row of the error Jacobian's pose-lane pass
 
     @njit(cache=True, nogil=True)
     def _poses_rows_nb(a, b, q, shapes, axes, prismatic, offsets, ER, Et, Rout, pout):
@@ -403,6 +404,23 @@ if HAVE_NUMBA:
         """`_joint_shapes_pose_nb` of every configuration q (P, n) into JS (P, n, 12)."""
         for p in range(q.shape[0]):
             _joint_shapes_pose_nb(q[p], shapes, axes, prismatic, offsets, JS[p])
+
+    @njit(cache=True, nogil=True)
+    def _joint_shapes_blocks_nb(a, b, q, shapes, axes, prismatic, offsets, JT):
+        """`_joint_shapes_pose_nb` of the poses of blocks a … b−1 into JT
+        (nb, n, 12, B), pose blk·B + l at [blk, :, :, l]; zeros past the last."""
+        n, B = JT.shape[1], JT.shape[3]
+        JS = np.empty((n, 12))
+        for blk in range(a, b):
+            for l in range(B):
+                p = blk * B + l
+                if p < q.shape[0]:
+                    _joint_shapes_pose_nb(q[p], shapes, axes, prismatic, offsets, JS)
+                else:
+                    JS[:, :] = 0.0
+                for i in range(n):
+                    for m in range(12):
+                        JT[blk, i, m, l] = JS[i, m]
 
     @njit(cache=True, nogil=True)
     def _error_jacobian_rows_nb(a, b, q, JS_shared, shapes, axes, prismatic, offsets,
@@ -563,27 +581,31 @@ if HAVE_NUMBA:
 
     @njit(cache=True, nogil=True)
     def _error_jacobian_lanes_nb(a, b, JT, shapes, ER, Et, AL, Jd):
-        """`_error_jacobian_rows_nb` (error Jacobian) of robots a … b−1 at
-        shared poses, their frames formed with the poses side by side
-        (`_frames_lanes_nb`), the columns pose by pose: the same bits."""
-        n = JT.shape[0]
+        """`_error_jacobian_rows_nb` (error Jacobian) at shared poses for rows
+        a … b−1, row r robot r // nb at its block r % nb of B poses (JT (nb,
+        n, 12, B), padded past the last pose): the frames formed with a
+        block's poses side by side (`_frames_lanes_nb`), the columns pose by
+        pose: the same bits."""
+        nb, n, B = JT.shape[0], JT.shape[1], JT.shape[3]
         K = n + 1
         P = Jd.shape[1]
         rows = Jd.shape[2]
-        F = np.empty((K, 12, P))
-        RX = np.empty((12, P))
+        F = np.empty((K, 12, B))
+        RX = np.empty((12, B))
         for r in range(3):
             for c in range(3):
                 F[0, 3 * r + c, :] = shapes[0, r, c]
             F[0, 9 + r, :] = shapes[0, r, 3]
-        for s in range(a, b):
-            _frames_lanes_nb(s, JT, shapes, ER, Et, F, RX)
-            for p in range(P):
-                x0, x1, x2 = RX[9, p], RX[10, p], RX[11, p]
+        for row in range(a, b):
+            s, blk = row // nb, row % nb
+            _frames_lanes_nb(s, JT[blk], shapes, ER, Et, F, RX)
+            for pl in range(min(B, P - blk * B)):
+                p = blk * B + pl
+                x0, x1, x2 = RX[9, pl], RX[10, pl], RX[11, pl]
                 for k in range(K):
-                    F0, F1, F2, F3 = F[k, 0, p], F[k, 1, p], F[k, 2, p], F[k, 3, p]
-                    F4, F5, F6, F7 = F[k, 4, p], F[k, 5, p], F[k, 6, p], F[k, 7, p]
-                    F8, F9, F10, F11 = F[k, 8, p], F[k, 9, p], F[k, 10, p], F[k, 11, p]
+                    F0, F1, F2, F3 = F[k, 0, pl], F[k, 1, pl], F[k, 2, pl], F[k, 3, pl]
+                    F4, F5, F6, F7 = F[k, 4, pl], F[k, 5, pl], F[k, 6, pl], F[k, 7, pl]
+                    F8, F9, F10, F11 = F[k, 8, pl], F[k, 9, pl], F[k, 10, pl], F[k, 11, pl]
                     e0, e1, e2 = Et[s, k, 0], Et[s, k, 1], Et[s, k, 2]
                     ux = x0 - F9 - (F0 * e0 + F1 * e1 + F2 * e2)
                     uy = x1 - F10 - (F3 * e0 + F4 * e1 + F5 * e2)
@@ -648,7 +670,8 @@ def _batched(model, q, deltas, *, pose, joint):
     axes = np.ascontiguousarray(model.axes)
     offsets = np.asarray(model.offsets, dtype=float)
     prismatic = np.asarray(model.prismatic, dtype=np.bool_)
-    if q3.shape[0] == 1:
+    lanes = q3.shape[0] == 1 and not joint and P >= LANES
+    if q3.shape[0] == 1 and not lanes:
         JS = np.empty((P, n, 12))
         _joint_shapes_nb(q3[0], shapes, axes, prismatic, offsets, JS)
     else:
@@ -657,10 +680,16 @@ def _batched(model, q, deltas, *, pose, joint):
     Jd = none if joint else np.empty((S, P, 6 if pose else 3, 6 * K))
     Jq = np.empty((S, P, 3, n)) if joint else none
     rows_kw = dict(min_rows=max(1, 2048 // max(P, 1)), max_rows=rows_per_call(POSES_CALL_WORK, P))
-    if q3.shape[0] == 1 and not joint and P >= LANES:
-        # shared poses: the frames with the poses side by side (same bits)
-        over_rows(_error_jacobian_lanes_nb, S, np.ascontiguousarray(np.moveaxis(JS, 0, 2)),
-                  shapes, ER, Et, AL, Jd, **rows_kw)
+    if lanes:
+        # shared poses: the frames with a block's poses side by side (same
+        # bits), blocks of at most POSE_BLOCK poses rows of their own
+        nb = -(-P // POSE_BLOCK)
+        B = -(-P // nb)
+        JT = np.empty((nb, n, 12, B))
+        over_rows(_joint_shapes_blocks_nb, nb, q3[0], shapes, axes, prismatic, offsets, JT,
+                  min_rows=max(1, 512 // B))
+        over_rows(_error_jacobian_lanes_nb, S * nb, JT, shapes, ER, Et, AL, Jd,
+                  min_rows=max(1, 2048 // B), max_rows=rows_per_call(POSES_CALL_WORK, B))
     else:
         over_rows(_error_jacobian_rows_nb, S, q3, JS, shapes, axes, prismatic, offsets,
                   ER, Et, AL, Jd, Jq, bool(joint), **rows_kw)

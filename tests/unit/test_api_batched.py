@@ -191,3 +191,16 @@ def test_poses_past_one_block_equal_numpy_and_the_tile_kernel(name):
                 np.testing.assert_array_equal(f(q[..., a:a + 10, :], dd, backend="numba"),
                                               fast[..., a:a + 10, :, :] if method == "tool_pose"
                                               else fast[..., a:a + 10, :])
+
+
+def test_error_jacobian_past_one_block_equals_the_identifications_chain():
+    """Shared poses past one block (chain.POSE_BLOCK): the pose-lane pass of
+    the error Jacobian, block by block, gives chain_with_jacobians' bits."""
+    from tolerance.chain import POSE_BLOCK, chain_with_jacobians, error_jacobians
+    model = MODELS["arm7"]()
+    rng = np.random.default_rng(27)
+    q = random_q(model, rng, 2 * POSE_BLOCK + 37)
+    d = random_deltas(model, rng, 2)
+    for pose in (False, True):
+        np.testing.assert_array_equal(error_jacobians(model, q, d, pose=pose),
+                                      chain_with_jacobians(model, q, d, pose=pose)[2])
