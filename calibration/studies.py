@@ -25,8 +25,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 from scipy.stats import spearmanr
 
+from tolerance.deflect_near import deflect_near
 from tolerance.distribution import distribution_summary
-from tolerance.jit import HAVE_NUMBA, in_pool, pool, stopping, threads
+from tolerance.near_chain import near_positions
+from tolerance.jit import in_pool, pool, stopping, threads
 from tolerance.propagate import robot_metric
 from tolerance.sampling import Stream, block_rng, draw_inputs, workspace_poses
 from tolerance.stats import quantile_estimate, wilson_interval, yield_judgement
@@ -37,6 +39,7 @@ from tolerance.tools import (from_tool_deltas, measured_prior, measured_tool, mo
 
 from .identify import _chain, identify, identify_population, tool_poses
 from .physical import compliance_model, encoder_resolutions, gravity_model
+from . import selection_cache
 from .poses import select_poses
 from .simulate import simulate_measurements
 
@@ -47,10 +50,6 @@ STUDY_VALIDATION = 200     # validation configurations per study point
 INSTRUMENT_ERROR = (1e-3, np.radians(0.05))   # σ of an unknown instrument pose [m, rad]
 ROBOT_BLOCK = 256          # robots simulated at once in Simulator.run (memory only)
 MIN_BLOCK = 16             # robots a block at least when a small run is split over threads
-# The robots' chains on one backend whatever the block's size (the automatic
-# choice goes by the number of robot-poses, and numpy and the compiled chain
-# agree to rounding only): robot r's figures then do not depend on its block.
-ROBOTS_BACKEND = "numba" if HAVE_NUMBA else "numpy"
 # Blocks run side by side on the kernels' thread pool: the simulator's kept
 # draws, deflections and torques are read and stored under this lock (module
 # level: a simulator is copied and pickled for Dask workers).
@@ -270,12 +269,22 @@ class Simulator:
         kw = self.compliance_arguments(case, cands)
         # O1 has a determinant-lemma update; the others need a spectrum per
         # candidate and swap, so their exchange phase gets fewer sweeps.
-        sel = select_poses(self.chain, cands, case.measurements, index=case.index,
-                           measure=case.measure, noise_position=case.noise_position,
-                           noise_orientation=case.noise_orientation,
-                           max_sweeps=10 if case.index == "O1" else 2,
-                           rng=block_rng(self.seed, Stream.CALIBRATION_POSES, 0), **kw)
-        return cands[sel.indices]
+        settings = dict(m=case.measurements, index=case.index, measure=case.measure,
+                        noise_position=case.noise_position,
+                        noise_orientation=case.noise_orientation,
+                        max_sweeps=10 if case.index == "O1" else 2,
+                        rng=(self.seed, int(Stream.CALIBRATION_POSES), 0))
+        key = selection_cache.selection_key(self.chain, cands, settings, kw)
+        idx = selection_cache.load(key, case.measurements, cands.shape[0])
+        if idx is None:
+            idx = select_poses(self.chain, cands, case.measurements, index=case.index,
+                               measure=case.measure, noise_position=case.noise_position,
+                               noise_orientation=case.noise_orientation,
+                               max_sweeps=settings["max_sweeps"],
+                               rng=block_rng(self.seed, Stream.CALIBRATION_POSES, 0),
+                               **kw).indices
+            selection_cache.store(key, idx)
+        return cands[idx]
 
     def _random_set(self, case, variant):
         rng = block_rng(self.seed, Stream.CALIBRATION_POSES, variant)
@@ -372,7 +381,7 @@ class Simulator:
             hit = self._deflections.get(key)
         # a copy of the simulator with other drives shares the dict: check whose it is
         if hit is None or hit[0] is not self.compliance:
-            d = self.compliance.deflect_robots(np.ascontiguousarray(q_motor), lm, pm)
+            d = deflect_near(self.compliance, q, e, lm, pm)
             hit = (self.compliance, d.q_link, d.tilt if np.any(d.tilt != 0.0) else None)
             # every block of a grown population, measured and validation sets,
             # for the design and a what-if model or two (~16 MB per block)
@@ -433,11 +442,12 @@ class Simulator:
         return T
 
     @staticmethod
-    def _mounted_positions(model, q_link, tilt, deltas):
+    def _mounted_positions(model, q_link, tilt, deltas, q_ref):
         """The tool positions (R, m, 3) of `_mounted`, without building the
-        4×4 poses: the bearing tilt Rx(t_x)·Ry(t_y) applied to the positions
-        component by component (the validation needs no rotations)."""
-        p = model.tool_position(q_link, deltas[:, None, :], backend=ROBOTS_BACKEND)
+        4×4 poses: the chain near the commanded q_ref (m, n) (`near_chain`),
+        the bearing tilt Rx(t_x)·Ry(t_y) applied to the positions component by
+        component (the validation needs no rotations)."""
+        p = near_positions(model, q_ref, q_link, deltas)
         if tilt is None:
             return p
         x, y, z = p[..., 0], p[..., 1], p[..., 2]
@@ -562,8 +572,7 @@ class Simulator:
         if pop.compliance is not None:
             tau = self._torques(validation)                                      # (V, k)
             q_val[..., self.drive_joints] -= pop.compliance[:, None, :] * tau[None]
-        return before, truth - model.tool_position(q_val, pop.delta[:, None, :],
-                                                   backend=ROBOTS_BACKEND)
+        return before, truth - near_positions(model, validation, q_val, pop.delta)
 
     def _first_order(self, case, validation, change, dc):
         """The change of the residuals at the validation poses (R, V, 3) that
@@ -636,7 +645,7 @@ class Simulator:
             else:
                 meas_R = true_R
         else:
-            p_true = self._mounted_positions(model, st.q_link, st.tilt, deltas) \
+            p_true = self._mounted_positions(model, st.q_link, st.tilt, deltas, q) \
                 @ T_true[:3, :3].T + T_true[:3, 3]
         meas_p = p_true + st.noise_position * sp if np.any(sp > 0.0) else p_true
         return meas_p, meas_R, self._validation_truth(case, deltas, a, b, validation)
@@ -645,7 +654,7 @@ class Simulator:
         if validation is None:
             return None
         st = self._state(case, "validation", validation, a, b)
-        return self._mounted_positions(self.chain, st.q_link, st.tilt, deltas)
+        return self._mounted_positions(self.chain, st.q_link, st.tilt, deltas, validation)
 
     def _measure_targets(self, case, q, deltas, a, b, st, T_true, sp):
         """The K targets' recorded positions (R, m, K, 3), instrument frame:
