@@ -356,7 +356,7 @@ class KinematicModel:
         q : (..., n) [rad, m]; deltas : (..., n_params) or None (δ = 0).
         Returns (..., 3, n_params) [m/rad | m/m]; with pose=True (..., 6, n_params):
         rows 3–5 are the base-frame rotation ω_k with ∂R/∂δ_k · Rᵀ = [ω_k]×.
-        backend as in `tool_pose` (compiled: `chain.chain_with_jacobians`).
+        backend as in `tool_pose` (compiled: `chain.error_jacobians`).
 
         With p = p_F + R_F (t + Rx Ry Rz r) and w = Rx Ry Rz r = R_Fᵀ(p − p_F) − t:
         ∂p/∂t = R_F, ∂p/∂α = R_F (e_x × w), ∂p/∂β = R_F Rx (e_y × Rxᵀ w),
@@ -364,9 +364,9 @@ class KinematicModel:
         """
         grid = self._compiled(self._check_q(q), self._check_deltas(deltas), backend)
         if grid is not None:
-            from .chain import chain_with_jacobians
+            from .chain import error_jacobians
             B, d2, qq = grid
-            Jd = chain_with_jacobians(self, qq, d2, pose=pose)[2]
+            Jd = error_jacobians(self, qq, d2, pose=pose)
             return Jd.reshape(B + Jd.shape[-2:])
         F, T, d, Rx, Ry = self._frames(q, deltas)
         p = T[..., :3, 3]
@@ -388,12 +388,21 @@ class KinematicModel:
                 Jac[..., 3:, j + 2] = RFxy[..., :, 2]
         return Jac
 
-    def joint_jacobian(self, q, deltas=None):
+    def joint_jacobian(self, q, deltas=None, *, backend=None):
         """∂p/∂q of the tool point, (..., 3, n) [m/rad | m/m], mounting frame:
         ``a_j × (p − o_j)`` for a revolute joint, ``a_j`` for a prismatic one
-        (a_j, o_j the joint's axis and origin in the mounting frame)."""
+        (a_j, o_j the joint's axis and origin in the mounting frame).
+        backend as in `tool_pose` (compiled: `chain.joint_jacobians`, equal
+        to this numpy reference to rounding, its running product formed in
+        another order)."""
         q = self._check_q(q)
         deltas = self._check_deltas(deltas)
+        grid = self._compiled(q, deltas, backend)
+        if grid is not None:
+            from .chain import joint_jacobians
+            B, d2, qq = grid
+            Jq = joint_jacobians(self, qq, d2)
+            return Jq.reshape(B + Jq.shape[-2:])
         M = self.link_transforms(deltas)
         J = self.joint_transforms(q)
         T = M[..., 0, :, :]
