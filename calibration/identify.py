@@ -86,7 +86,6 @@ from functools import cached_property, lru_cache
 from typing import Optional
 
 import numpy as np
-import pandas as pd
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
 from scipy.linalg.lapack import dposv
 
@@ -814,18 +813,21 @@ class IdentificationResult:
         V = self.identifiable_basis
         return ((V @ (V.T @ (self.column_scale * full))) / self.column_scale)[:theta.shape[-1]]
 
-    def to_frame(self) -> pd.DataFrame:
-        """One row per unknown: kind, unit, estimate and std in that unit
-        (lengths in mm, angles in deg, compliances in rad/(N·m)), kept flag."""
+    def table(self) -> dict:
+        """Per unknown (in `names` order): kind, unit, estimate and std in that
+        unit (lengths in mm, angles in deg, compliances in rad/(N·m)), kept flag."""
         kinds = [_kind_of(nm) for nm in self.names]
         conv = np.array([1e3 if k == "length" else 180.0 / np.pi if k == "angle" else 1.0
                          for k in kinds])
         unit = ["mm" if k == "length" else "deg" if k == "angle" else _unit_of(nm)
                 for k, nm in zip(kinds, self.names)]
-        return pd.DataFrame({"kind": kinds, "unit": unit, "estimate": self.theta * conv,
-                             "std": self.param_std * conv,
-                             "kept": [nm in self.kept for nm in self.names]},
-                            index=list(self.names))
+        return {"kind": kinds, "unit": unit, "estimate": self.theta * conv,
+                "std": self.param_std * conv, "kept": [nm in self.kept for nm in self.names]}
+
+    def to_frame(self) -> "pd.DataFrame":
+        """`table` as a pandas DataFrame indexed by the unknowns' names."""
+        import pandas as pd            # only here: a third of a second to import
+        return pd.DataFrame(self.table(), index=list(self.names))
 
 
 # ----------------------------------------------------------------------------

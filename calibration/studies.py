@@ -754,14 +754,15 @@ def identification_report(sim: Simulator, case: Case, q) -> dict:
                    tolerance_cov=sim.identify_cov(),
                    T_instrument_base=sim.cal.T_instrument_base, **kw)
     obs = res.observability()
-    frame = res.to_frame()
+    table = res.table()
     rms = lambda d: {k: (float(v) * (1e3 if k == "position" else 180 / np.pi))
                      for k, v in d.items() if v is not None}
     return {
-        "parameters": [{"name": name, "unit": row["unit"], "estimate": float(row["estimate"]),
-                        "std": float(row["std"]),
+        "parameters": [{"name": name, "unit": unit, "estimate": float(est), "std": float(std),
                         "true": None if true_value is None else float(true_value)}
-                       for (name, row), true_value in zip(frame.iterrows(), _true_of(sim, delta, frame))],
+                       for name, unit, est, std, true_value in zip(
+                           res.names, table["unit"], table["estimate"], table["std"],
+                           _true_of(sim, delta, res.names, table["unit"]))],
         "residual_rms_before": rms(res.residual_rms_before),
         "residual_rms_after": rms(res.residual_rms_after),
         "residual_units": {"position": "mm", "orientation": "deg"},
@@ -782,12 +783,12 @@ def identification_report(sim: Simulator, case: Case, q) -> dict:
     }
 
 
-def _true_of(sim, delta, frame):
-    """The simulated robot's true value of each unknown, in the frame's units."""
+def _true_of(sim, delta, names, units):
+    """The simulated robot's true value of each unknown, in its unit."""
     conv = {"mm": 1e3, "deg": 180.0 / np.pi}
     index = {p: i for i, p in enumerate(sim.model.param_names)}
     return [delta[index[name]] * conv.get(unit, 1.0) if name in index else None
-            for name, unit in zip(frame.index, frame["unit"])]
+            for name, unit in zip(names, units)]
 
 
 def _run_points(sim, points, robots, validation):
