@@ -126,12 +126,23 @@ def target_calibrated_robot(rep):
         again = best(lambda: sim.run(base, R, val, q_measured=q,
                                      scale=np.full(d.tolerances.n_inputs, 1.5)), 1)[0]
         Simulator(d).measurement_poses(base)          # compiled, warm
-        t0 = time.perf_counter()
-        sim2 = Simulator(d)
-        sim2.measurement_poses(base)
-        select = time.perf_counter() - t0
+        import tempfile
+        old = os.environ.get("TOLERANCE_CACHE_DIR")
+        with tempfile.TemporaryDirectory() as empty:
+            # the selection itself: no entry kept from an earlier run
+            os.environ["TOLERANCE_CACHE_DIR"] = empty
+            t0 = time.perf_counter()
+            Simulator(d).measurement_poses(base)
+            select = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            Simulator(d).measurement_poses(base)       # kept (where the checkout keeps them)
+            kept = time.perf_counter() - t0
+        if old is None:
+            os.environ.pop("TOLERANCE_CACHE_DIR")
+        else:
+            os.environ["TOLERANCE_CACHE_DIR"] = old
     return {"first_ms_per_robot": first / R * 1e3, "again_ms_per_robot": again / R * 1e3,
-            "pose_selection_s": select}
+            "pose_selection_s": select, "pose_selection_kept_s": kept}
 
 
 TARGETS = {"sobol": target_sobol, "api": target_api, "identify": target_identify,

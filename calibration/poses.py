@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tolerance.jit import HAVE_NUMBA, njit, over_rows
+from tolerance.jit import HAVE_NUMBA, njit
 
 from .identify import check_configurations, scaled_stack
 from .observability import INDEX_NAMES, DEFAULT_RANK_RTOL, observability_indices
@@ -279,9 +279,10 @@ def _logdet_without(C, G, b, Sinv):
     if not HAVE_NUMBA:
         return _logdet_without_np(C, G, b, Sinv)
     out = np.empty(C.shape[0])
-    # candidates spread over the kernels' pool (each scored by the same code)
-    over_rows(_logdet_without_nb, C.shape[0], C, np.ascontiguousarray(G), b,
-              np.ascontiguousarray(Sinv), out, min_rows=256)
+    # one thread: 2,000 candidates are ~1 ms, less than the pool's hand-offs cost
+    # on a loaded machine (measured 1.3–1.6 s against 1.0 s for a selection)
+    _logdet_without_nb(0, C.shape[0], C, np.ascontiguousarray(G), b,
+                       np.ascontiguousarray(Sinv), out)
     return out
 
 
