@@ -73,7 +73,7 @@ def ziggurat_tables(r: float = R, layers: int = 256, bits: int = 52):
 
 
 KI, WI, FI, V = ziggurat_tables()
-_KI_S = KI.astype(np.int64)     # values < 2^52: signed compares vectorise better
+KI_S = KI.astype(np.int64)     # values < 2^52: signed compares vectorise better
 
 
 def _mix(z: int) -> int:
@@ -126,7 +126,7 @@ def normals(key: int, start: int, stop: int, n: int, *, backend: str | None = No
     if out.size:
         flat = out.reshape(-1)
         if backend == "numba":
-            over_rows(_normals_nb, -(-flat.size // BLOCK), base, flat, _KI_S, WI, FI, min_rows=8)
+            over_rows(_normals_nb, -(-flat.size // BLOCK), base, flat, KI_S, WI, FI, min_rows=8)
         else:
             _normals_np(base, flat)
     return out
@@ -180,7 +180,7 @@ def _layer_np(w):
     sign <<= _S63
     xbits = x.view(np.uint64)
     xbits |= sign
-    return idx, x, rabs < _KI_S.take(idx)
+    return idx, x, rabs < KI_S.take(idx)
 
 
 def _next_np(s):
@@ -334,3 +334,15 @@ if HAVE_NUMBA:
             for f in range(lo, hi):
                 k = np.int64(_mix_nb(base + np.uint64(f + 1) * _G) >> _S12)
                 flat[f] = (np.float64(k) + 0.5) * _TWO_M52
+
+    @njit(cache=True, nogil=True)
+    def rows_nb(key, r0, n, normal, flat, ki, wi, fi):
+        """Elements of rows r0 … of the stream `key` (n per row) into flat,
+        normals (`normals`) or uniforms (`uniforms`), for a compiled caller
+        that draws a few rows where it uses them."""
+        base = key + np.uint64(r0) * np.uint64(n) * _G
+        blocks = -(-flat.size // BLOCK)
+        if normal:
+            _normals_nb(0, blocks, base, flat, ki, wi, fi)
+        else:
+            _uniforms_nb(0, blocks, base, flat)

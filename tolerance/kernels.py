@@ -23,6 +23,7 @@ import numpy as np
 from .jit import HAVE_NUMBA, njit, over_rows, prange, resolve_backend
 
 from .kernelgen import quantisation_errors, specialised_kernel
+from .sampling import RobotDraw
 from .transforms import rot_x
 
 GROUP = 256          # robots per partial sum; equals propagate.SUM_BLOCK
@@ -114,6 +115,17 @@ class ChainKernel:
         padded[:S] = deltas
         return _coefficients_np(padded, self.pre, self.post, n_tiles)
 
+    def drawn_coefficients(self, draw: RobotDraw, start: int, stop: int):
+        """`coefficients` of robots start … stop−1 of `draw` (numba backend),
+        the same bits as those of their δ from `draw_inputs` and `to_deltas`;
+        valid until the next call of this shape in this thread."""
+        S = stop - start
+        n_tiles = -(-S // TILE)
+        C = self._buffer("C", (n_tiles, self.n_joints + 1, 12, TILE))
+        over_rows(_drawn_coefficients_nb, n_tiles, int(start), S, self.pre, self.post, C,
+                  *draw.args, min_rows=64)
+        return C
+
     def evaluate(self, q, deltas, metric: str = "max", want_norms: bool = False, *,
                  effects=None, robot0: int = 0):
         """Reduce robots × poses; see `ChunkStats` for what comes back.
@@ -125,10 +137,19 @@ class ChainKernel:
         robot0 : global index of the first robot (keys the quantisation draws).
         """
         deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
-        S = deltas.shape[0]
+        return self._evaluate(q, self.coefficients(deltas), deltas.shape[0], metric, want_norms,
+                              effects, robot0)
+
+    def evaluate_drawn(self, q, draw: RobotDraw, start: int, stop: int, metric: str = "max",
+                       want_norms: bool = False, *, effects=None):
+        """`evaluate` of robots start … stop−1 of `draw` (numba backend): the
+        same figures as evaluate(q, their δ, robot0=start)."""
+        return self._evaluate(q, self.drawn_coefficients(draw, start, stop), stop - start,
+                              metric, want_norms, effects, start)
+
+    def _evaluate(self, q, C, S, metric, want_norms, effects, robot0):
         cs, sn, lin = self.pose_data(q)
         P = cs.shape[0]
-        C = self.coefficients(deltas)
         # The nominal positions go through the very same arithmetic as the
         # robots, so that zero errors give exactly zero; computed once per pose set.
         # With effects, the nominal goes through the robots' compiled variant
@@ -332,6 +353,8 @@ _SMALL = 1.0 / 64.0      # below it the Taylor series is exact to double precisi
 
 
 if HAVE_NUMBA:
+    from .sampling import robot_deltas_nb
+
     @njit(cache=True, nogil=True, inline="always")
     def _sin_series(a):
         a2 = a * a
@@ -360,47 +383,63 @@ if HAVE_NUMBA:
                 c[i] = np.cos(x[i])
 
     @njit(cache=True, nogil=True, fastmath={"contract"})
-    def _coefficients_nb(a, b, deltas, pre, post, C):
-        """M'_i = pre_i·E(δ_i)·post_i of the robots of tiles a … b−1; rows
-        past the last robot get δ = 0. sin/cos of the error angles as in
-        `_small_sincos_nb`, lane by lane so that the loop vectorises."""
-        S = deltas.shape[0]
+    def _tile_coefficients_nb(t, deltas, r0, valid, pre, post, C):
+        """M'_i = pre_i·E(δ_i)·post_i of tile t, its robots' δ in rows
+        r0 … r0+valid−1 of deltas; rows past them get δ = 0. sin/cos of the
+        error angles as in `_small_sincos_nb`, lane by lane so that the loop
+        vectorises."""
         n1 = pre.shape[0]
-        for t in range(a, b):
-            ang = np.zeros((3, TILE))
-            tr = np.zeros((3, TILE))
-            cs = np.empty((3, TILE))
-            sn = np.empty((3, TILE))
-            valid = min(TILE, S - t * TILE)
-            for i in range(n1):
-                for l in range(valid):
-                    for k in range(3):
-                        ang[k, l] = deltas[t * TILE + l, 6 * i + k]
-                        tr[k, l] = deltas[t * TILE + l, 6 * i + 3 + k]
+        ang = np.zeros((3, TILE))
+        tr = np.zeros((3, TILE))
+        cs = np.empty((3, TILE))
+        sn = np.empty((3, TILE))
+        for i in range(n1):
+            for l in range(valid):
                 for k in range(3):
-                    for l in range(TILE):
-                        sn[k, l] = _sin_series(ang[k, l])
-                        cs[k, l] = _cos_series(ang[k, l])
-                    for l in range(TILE):
-                        if abs(ang[k, l]) >= _SMALL:
-                            sn[k, l] = np.sin(ang[k, l])
-                            cs[k, l] = np.cos(ang[k, l])
+                    ang[k, l] = deltas[r0 + l, 6 * i + k]
+                    tr[k, l] = deltas[r0 + l, 6 * i + 3 + k]
+            for k in range(3):
                 for l in range(TILE):
-                    ca, cb, cg = cs[0, l], cs[1, l], cs[2, l]
-                    sa, sb, sg = sn[0, l], sn[1, l], sn[2, l]
-                    e00, e01, e02 = cb * cg, -cb * sg, sb
-                    e10, e11, e12 = sa * sb * cg + ca * sg, ca * cg - sa * sb * sg, -sa * cb
-                    e20, e21, e22 = -ca * sb * cg + sa * sg, sa * cg + ca * sb * sg, ca * cb
-                    for r in range(3):
-                        # row r of pre_R·E, then times post
-                        a0 = pre[i, r, 0] * e00 + pre[i, r, 1] * e10 + pre[i, r, 2] * e20
-                        a1 = pre[i, r, 0] * e01 + pre[i, r, 1] * e11 + pre[i, r, 2] * e21
-                        a2 = pre[i, r, 0] * e02 + pre[i, r, 1] * e12 + pre[i, r, 2] * e22
-                        for c in range(3):
-                            C[t, i, 3 * r + c, l] = a0 * post[i, 0, c] + a1 * post[i, 1, c] \
-                                + a2 * post[i, 2, c]
-                        C[t, i, 9 + r, l] = (pre[i, r, 0] * tr[0, l] + pre[i, r, 1] * tr[1, l]
-                                             + pre[i, r, 2] * tr[2, l]) + pre[i, r, 3]
+                    sn[k, l] = _sin_series(ang[k, l])
+                    cs[k, l] = _cos_series(ang[k, l])
+                for l in range(TILE):
+                    if abs(ang[k, l]) >= _SMALL:
+                        sn[k, l] = np.sin(ang[k, l])
+                        cs[k, l] = np.cos(ang[k, l])
+            for l in range(TILE):
+                ca, cb, cg = cs[0, l], cs[1, l], cs[2, l]
+                sa, sb, sg = sn[0, l], sn[1, l], sn[2, l]
+                e00, e01, e02 = cb * cg, -cb * sg, sb
+                e10, e11, e12 = sa * sb * cg + ca * sg, ca * cg - sa * sb * sg, -sa * cb
+                e20, e21, e22 = -ca * sb * cg + sa * sg, sa * cg + ca * sb * sg, ca * cb
+                for r in range(3):
+                    # row r of pre_R·E, then times post
+                    a0 = pre[i, r, 0] * e00 + pre[i, r, 1] * e10 + pre[i, r, 2] * e20
+                    a1 = pre[i, r, 0] * e01 + pre[i, r, 1] * e11 + pre[i, r, 2] * e21
+                    a2 = pre[i, r, 0] * e02 + pre[i, r, 1] * e12 + pre[i, r, 2] * e22
+                    for c in range(3):
+                        C[t, i, 3 * r + c, l] = a0 * post[i, 0, c] + a1 * post[i, 1, c] \
+                            + a2 * post[i, 2, c]
+                    C[t, i, 9 + r, l] = (pre[i, r, 0] * tr[0, l] + pre[i, r, 1] * tr[1, l]
+                                         + pre[i, r, 2] * tr[2, l]) + pre[i, r, 3]
+
+    @njit(cache=True, nogil=True)
+    def _coefficients_nb(a, b, deltas, pre, post, C):
+        """`_tile_coefficients_nb` of tiles a … b−1."""
+        S = deltas.shape[0]
+        for t in range(a, b):
+            _tile_coefficients_nb(t, deltas, t * TILE, min(TILE, S - t * TILE), pre, post, C)
+
+    @njit(cache=True, nogil=True)
+    def _drawn_coefficients_nb(a, b, start, S, pre, post, C, *draw):
+        """`_coefficients_nb` of robots start … start+S−1 drawn tile by tile
+        (`sampling.RobotDraw`): each robot's δ is made where it is used instead
+        of passing through three chunk-sized arrays."""
+        d = np.empty((TILE, 6 * pre.shape[0]))
+        for t in range(a, b):
+            valid = min(TILE, S - t * TILE)
+            robot_deltas_nb(start + t * TILE, valid, d, *draw)
+            _tile_coefficients_nb(t, d, 0, valid, pre, post, C)
 
     # 'contract' lets LLVM fuse a·b + c into one FMA (one rounding instead of
     # two): still exact float64 arithmetic, and every robot of a tile takes

@@ -17,7 +17,7 @@ import numpy as np
 from .jit import in_pool, pool, threads
 from .kernels import GROUP, ChainKernel, LinearisedKernel
 from .linear import LinearResult, linear_propagation
-from .sampling import ROBOT_RNG, Stream, draw_inputs
+from .sampling import ROBOT_RNG, RobotDraw, Stream, draw_inputs
 from .stats import Estimate, mean_estimate, quantile_estimate, robots_needed, wilson_interval
 
 METRICS = ("max", "rms", "p95")
@@ -154,9 +154,10 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
         chunks = _distributed_chunks(client, model, tolerances, poses, seed, samples, chunk,
                                      metric, effects, backend, starts)
     else:
+        draw = RobotDraw.of(tolerances, seed, Stream.ROBOTS)
         chunks = _local_chunks(lambda start: evaluate_chunk(
             model, tolerances, poses, seed, start, min(samples, start + chunk), metric, effects,
-            kernel=kernel), starts,
+            kernel=kernel, draw=draw), starts,
             pooled=isinstance(kernel, ChainKernel) and kernel.backend == "numba")
     analytic = None
     for start, st in zip(starts, chunks):
@@ -212,12 +213,18 @@ def _local_chunks(run, starts, *, pooled):
 
 
 def evaluate_chunk(model, tolerances, poses, seed, start, stop, metric, effects=None,
-                   backend=None, kernel=None):
+                   backend=None, kernel=None, draw=None):
     """Robots start … stop−1: draw, evaluate exactly, reduce (`kernels.ChunkStats`).
 
     A pure function of its arguments — what a worker of a cluster runs.
+    draw : `sampling.RobotDraw` of (tolerances, seed), made here if None.
     """
     kernel = kernel if kernel is not None else ChainKernel(model, backend=backend)
+    if isinstance(kernel, ChainKernel) and kernel.backend == "numba":
+        # each tile's robots drawn where their coefficients are made: the
+        # same δ as robot_deltas, without three chunk-sized passes
+        draw = draw if draw is not None else RobotDraw.of(tolerances, seed, Stream.ROBOTS)
+        return kernel.evaluate_drawn(poses, draw, start, stop, metric, effects=effects)
     return kernel.evaluate(poses, robot_deltas(tolerances, seed, start, stop), metric,
                            effects=effects, robot0=start)
 

@@ -8,12 +8,14 @@ generators keyed by (block, stream, seed) (`block_rng`).
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
 from scipy.stats import qmc
 
-from .deviates import normals, stream_key, uniforms
+from .deviates import FI, KI_S, WI, normals, stream_key, uniforms
+from .jit import HAVE_NUMBA, njit
 
 ROBOT_RNG = "counter-based: SplitMix64 word of (seed, stream, robot, input), 256-layer ziggurat"
 SAMPLINGS = ("random", "sobol", "grid")
@@ -62,6 +64,59 @@ def draw_inputs(tolerances, *, seed: int, start: int, stop: int,
     u = uniforms(stream_key(seed, int(stream) | UNIFORM_STREAM), start, stop, n) \
         if tolerances.has_uniform else None
     return tolerances.inputs_from_deviates(z, u)
+
+
+@dataclass(frozen=True)
+class RobotDraw:
+    """`draw_inputs` followed by `ToleranceSet.to_deltas`, as the arrays of
+    a compiled copy (`robot_deltas_nb`) that makes a few robots' δ where
+    they are used: the same roundings in the same order, so the same bits."""
+    args: tuple
+
+    @classmethod
+    def of(cls, tolerances, seed: int, stream: "Stream") -> "RobotDraw":
+        inputs = tolerances.inputs
+        uni = np.array([j for j, inp in enumerate(inputs) if inp.distribution == "uniform"],
+                       dtype=np.int64)
+        f = lambda v: np.array(v, dtype=float)      # noqa: E731
+        identity, ucols, uparams, tj, tp, tc = tolerances.delta_terms
+        return cls((np.uint64(stream_key(seed, int(stream))),
+                    np.uint64(stream_key(seed, int(stream) | UNIFORM_STREAM)), uni,
+                    tolerances.input_sigma, tolerances.input_mean,
+                    f([inp.low for inp in inputs]), f([inp.high - inp.low for inp in inputs]),
+                    bool(identity), ucols, uparams, tj, tp, tc, KI_S, WI, FI))
+
+
+if HAVE_NUMBA:
+    from .deviates import rows_nb
+
+    @njit(cache=True, nogil=True)
+    def robot_deltas_nb(r0, rows, d, kn, ku, uni, sigma, mean, low, width, identity,
+                        ucols, uparams, tj, tp, tc, ki, wi, fi):
+        """δ of robots r0 … r0+rows−1 into d[:rows] (RobotDraw.args after d).
+        No fastmath: x = z·σ + mean in two roundings, as numpy."""
+        n = sigma.size
+        x = np.empty((rows, n))
+        rows_nb(kn, r0, n, True, x.reshape(rows * n), ki, wi, fi)
+        u = np.empty((rows if uni.size else 0, n))
+        if uni.size:
+            rows_nb(ku, r0, n, False, u.reshape(u.size), ki, wi, fi)
+        for l in range(rows):
+            for j in range(n):
+                z = x[l, j] * sigma[j]
+                x[l, j] = z + mean[j]
+            for j in uni:
+                x[l, j] = low[j] + width[j] * u[l, j]
+            if identity:
+                for j in range(n):
+                    d[l, j] = x[l, j]
+                continue
+            for k in range(d.shape[1]):
+                d[l, k] = 0.0
+            for k in range(ucols.size):
+                d[l, uparams[k]] = x[l, ucols[k]]
+            for k in range(tj.size):
+                d[l, tp[k]] = d[l, tp[k]] + x[l, tj[k]] * tc[k]
 
 
 def grid_levels(n_poses: int, n_joints: int) -> int:

@@ -178,6 +178,20 @@ class ToleranceSet:
         return np.column_stack([inp.ppf(u[:, j]) for j, inp in enumerate(self.inputs)]) \
             if self.n_inputs else np.zeros((u.shape[0], 0))
 
+    @property
+    def delta_terms(self) -> tuple:
+        """`to_deltas` as arrays, for a compiled copy of it: (identity,
+        unit inputs, their parameters, then the added terms' inputs,
+        parameters and coefficients in the order they are added)."""
+        cols, params = self._unit_columns
+        identity = (len(cols) == self.n_inputs == self.n_params and np.array_equal(cols, params)
+                    and np.array_equal(cols, np.arange(self.n_params)))
+        terms = [(j, self._index[p], c) for j, inp in enumerate(self.inputs)
+                 if j not in self._unit_set for p, c in inp.coefficients.items()]
+        tj, tp, tc = (np.array(v, dtype=t) for v, t in
+                      zip(zip(*terms) if terms else ((), (), ()), (np.int64, np.int64, float)))
+        return identity, cols.astype(np.int64), params.astype(np.int64), tj, tp, tc
+
     def to_deltas(self, x: np.ndarray) -> np.ndarray:
         """Error vectors δ = x @ C, shape (n, n_params) [m, rad].
 

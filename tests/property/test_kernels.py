@@ -218,3 +218,36 @@ def test_a_poses_errors_do_not_depend_on_the_poses_beside_it(make, with_effects)
     assert np.array_equal(whole.s2, np.concatenate([a.s2 for a in alone], axis=1))
     ref = np.sqrt(np.mean(norms ** 2, axis=1))
     np.testing.assert_allclose(whole.metric, ref, rtol=1e-14, atol=0)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("make", [puma, odd_model])
+def test_robots_drawn_tile_by_tile_give_the_coefficients_of_their_deltas(make):
+    """The fused draw (δ made tile by tile inside the coefficient pass) against
+    δ from the numpy deviates, numpy's input map and to_deltas: a uniform input,
+    a feature on two parameters, a parameter without tolerance, an untiled start."""
+    from tolerance.deviates import normals, stream_key, uniforms
+    from tolerance.sampling import UNIFORM_STREAM, RobotDraw, Stream
+    from tolerance.tolerances import ToleranceInput
+    m = make()
+    p = m.param_names
+    feats = (ToleranceInput("feat", "angle", "normal", -1e-4, 3e-4,
+                            coefficients={p[1]: 1.0, p[7]: -0.5}, feature=True),
+             ToleranceInput("slot", "length", "uniform", -2e-5, 6e-5,
+                            coefficients={p[3]: 2.0}, feature=True))
+    tol = uniform_tolerances(m, length=2e-4, angle=2e-3, features=feats)
+    tol = type(tol)(tuple(i for i in tol.inputs if i.name != p[4]), tol.param_names)
+    tol = type(tol)(tuple(i if i.name != p[5] else type(i)(i.name, i.kind, "uniform", -1e-4, 2e-4,
+                                                           coefficients=i.coefficients)
+                          for i in tol.inputs), tol.param_names)
+    k = ChainKernel(m, backend="numba")
+    draw = RobotDraw.of(tol, 7, Stream.ROBOTS)
+    for start, stop in [(0, 70), (45, 301)]:
+        n = tol.n_inputs
+        z = normals(stream_key(7, int(Stream.ROBOTS)), start, stop, n, backend="numpy")
+        u = uniforms(stream_key(7, int(Stream.ROBOTS) | UNIFORM_STREAM), start, stop, n,
+                     backend="numpy")
+        d = tol.to_deltas(tol.inputs_from_deviates(z, u))
+        assert np.all(d[:, 4] == 0.0) and np.any(d[:, 5] > 1e-4)
+        np.testing.assert_array_equal(k.drawn_coefficients(draw, start, stop),
+                                      k.coefficients(d, reuse=False))
