@@ -20,7 +20,7 @@ from typing import Optional
 
 import numpy as np
 
-from .jit import HAVE_NUMBA, njit, over_rows, prange, resolve_backend
+from .jit import HAVE_NUMBA, in_pool, njit, over_rows, prange, resolve_backend
 
 from .kernelgen import quantisation_errors, specialised_kernel
 from .sampling import RobotDraw
@@ -31,6 +31,15 @@ TILE = 32            # robots per tile: one tile's coefficients stay in L1
 METRIC_CODES = {"max": 0, "rms": 1, "p95": 2, "none": 3}
 _ROWS_PER_TASK = 1 << 16   # robot-poses below which a range is not split off to a thread
 
+
+
+def _rows(kernel, n_rows, *args, min_rows):
+    """`jit.over_rows`; in a worker of the pool (a Monte-Carlo chunk) the
+    one range it would run there, called directly."""
+    if in_pool():
+        kernel(0, n_rows, *args)
+    else:
+        over_rows(kernel, n_rows, *args, min_rows=min_rows)
 
 
 def _z_to_axis(a):
@@ -72,7 +81,7 @@ class ChainKernel:
         # registers; the generic one is the fallback (and its cross-check).
         self.specialise = specialise
         self._buffers = {}
-        self._p0 = None          # (pose-set key, nominal positions)
+        self._p0 = None          # (poses, effects, `_pose_set` data) of the last pose set
         self.backend = resolve_backend(backend)
 
     # -- poses -----------------------------------------------------------------
@@ -122,8 +131,8 @@ class ChainKernel:
         S = stop - start
         n_tiles = -(-S // TILE)
         C = self._buffer("C", (n_tiles, self.n_joints + 1, 12, TILE))
-        over_rows(_drawn_coefficients_nb, n_tiles, int(start), S, self.pre, self.post, C,
-                  *draw.args, min_rows=64)
+        _rows(_drawn_coefficients_nb, n_tiles, int(start), S, self.pre, self.post, C,
+              *draw.args, min_rows=64)
         return C
 
     def evaluate(self, q, deltas, metric: str = "max", want_norms: bool = False, *,
@@ -148,33 +157,58 @@ class ChainKernel:
                               metric, want_norms, effects, start)
 
     def _evaluate(self, q, C, S, metric, want_norms, effects, robot0):
-        cs, sn, lin = self.pose_data(q)
-        P = cs.shape[0]
-        # The nominal positions go through the very same arithmetic as the
-        # robots, so that zero errors give exactly zero; computed once per pose set.
-        # With effects, the nominal goes through the robots' compiled variant
-        # with no tilt and no quantum (the same bits as the variant without
-        # them, tested): one chain kernel compiled, not two.
-        variant = None if effects is None else \
-            (effects.tilt is not None, effects.quantised_joints)
-        key = (np.ascontiguousarray(q, dtype=float).tobytes(), variant)
-        if self._p0 is None or self._p0[0] != key:
-            nominal = self._run(self.coefficients(np.zeros((1, self.n_params)), reuse=False),
-                                (cs, sn, lin), np.zeros((P, 3)), 1, "none", False, None, 0,
-                                variant=variant)
-            self._p0 = (key, np.ascontiguousarray(nominal.s1[0]))
-        p0 = self._p0[1]
-        actual = self.pose_data(effects.q_actual) if effects is not None else (cs, sn, lin)
-        out = self._run(C, actual, p0, S, metric, want_norms or metric == "p95", effects, robot0)
+        pose, actual, p0, RT, res, key = self._pose_set(q, effects)
+        out = self._run(C, actual, p0, S, metric, want_norms or metric == "p95", effects, robot0,
+                        prepared=(RT, res, key))
         if metric == "p95":
             out.metric[:] = np.percentile(out.norms, 95, axis=1)
         if not want_norms:
             out.norms = None
         return out
 
-    def _run(self, C, pose, p0, S, metric, store, effects, robot0, variant=None):
+    def _pose_set(self, q, effects):
+        """What the chunks of one pose set share, made once: the poses' and
+        the real robot's pose data, the nominal positions p0, the kernel's
+        tilt, quanta and key."""
+        qb = np.ascontiguousarray(q, dtype=float).tobytes()
+        cached = self._p0
+        if cached is not None and cached[0] == qb and cached[1] is effects:
+            return cached[2]
+        pose = self.pose_data(q)
+        P = pose[0].shape[0]
+        # The nominal positions go through the very same arithmetic as the
+        # robots, so that zero errors give exactly zero.
+        # With effects, the nominal goes through the robots' compiled variant
+        # with no tilt and no quantum (the same bits as the variant without
+        # them, tested): one chain kernel compiled, not two.
+        variant = None if effects is None else \
+            (effects.tilt is not None, effects.quantised_joints)
+        nominal = self._run(self.coefficients(np.zeros((1, self.n_params)), reuse=False),
+                            pose, np.zeros((P, 3)), 1, "none", False, None, 0, variant=variant)
+        p0 = np.ascontiguousarray(nominal.s1[0])
+        actual = self.pose_data(effects.q_actual) if effects is not None else pose
+        data = (pose, actual, p0) + self._kernel_inputs(P, effects)
+        self._p0 = (qb, effects, data)       # effects held: its identity stays its own
+        return data
+
+    def _kernel_inputs(self, P, effects, variant=None):
+        """RT (P or 1, 9), resolutions (n,) and the key of the generated kernel."""
+        tilt = effects is not None and effects.tilt is not None
+        quant = effects.quantised_joints if effects is not None else ()
+        if variant is not None:
+            tilt, quant = variant
+        if effects is not None and effects.tilt is not None:
+            RT = effects.tilt.reshape(P, 9)
+        else:
+            RT = np.tile(np.eye(3).reshape(1, 9), (P if tilt else 1, 1))
+        res = effects.resolution if effects is not None and quant else np.zeros(self.n_joints)
+        key = np.uint64(effects.key if effects is not None else 0)
+        return np.ascontiguousarray(RT), np.ascontiguousarray(res, dtype=float), key
+
+    def _run(self, C, pose, p0, S, metric, store, effects, robot0, variant=None, prepared=None):
         """variant : (tilt, quantised joints) of the compiled kernel to run
-        without effects (identity tilt, zero quanta), or None: the effects'."""
+        without effects (identity tilt, zero quanta), or None: the effects'.
+        prepared : `_kernel_inputs` of these effects, if made already."""
         cs, sn, lin = pose
         P = cs.shape[0]
         G = -(-S // GROUP)
@@ -190,17 +224,10 @@ class ChainKernel:
         if self.backend == "numba":
             fn = specialised_kernel(self.types, TILE, GROUP, tilt, quant) if self.specialise else None
             if fn is not None:
-                if effects is not None and effects.tilt is not None:
-                    RT = effects.tilt.reshape(P, 9)
-                else:
-                    RT = np.tile(np.eye(3).reshape(1, 9), (P if tilt else 1, 1))
-                res = effects.resolution if effects is not None and quant \
-                    else np.zeros(self.n_joints)
-                key = np.uint64(effects.key if effects is not None else 0)
-                over_rows(fn, G, C, cs, sn, lin, p0, code, S, store,
-                          out.metric, out.norms, out.s1, out.s2, out.s4, out.mx,
-                          np.ascontiguousarray(RT), np.ascontiguousarray(res, dtype=float), key,
-                          int(robot0), min_rows=max(1, _ROWS_PER_TASK // (GROUP * P)))
+                RT, res, key = prepared or self._kernel_inputs(P, effects, variant)
+                _rows(fn, G, C, cs, sn, lin, p0, code, S, store,
+                      out.metric, out.norms, out.s1, out.s2, out.s4, out.mx, RT, res, key,
+                      int(robot0), min_rows=max(1, _ROWS_PER_TASK // (GROUP * P)))
                 return out
             if effects is None:
                 _chain_stats_nb(C, cs, sn, lin, self.prismatic, p0, code, S, store,
@@ -353,7 +380,7 @@ _SMALL = 1.0 / 64.0      # below it the Taylor series is exact to double precisi
 
 
 if HAVE_NUMBA:
-    from .sampling import robot_deltas_nb
+    from .sampling import tile_deltas_nb
 
     @njit(cache=True, nogil=True, inline="always")
     def _sin_series(a):
@@ -383,29 +410,28 @@ if HAVE_NUMBA:
                 c[i] = np.cos(x[i])
 
     @njit(cache=True, nogil=True, fastmath={"contract"})
-    def _tile_coefficients_nb(t, deltas, r0, valid, pre, post, C):
-        """M'_i = pre_i·E(δ_i)·post_i of tile t, its robots' δ in rows
-        r0 … r0+valid−1 of deltas; rows past them get δ = 0. sin/cos of the
-        error angles as in `_small_sincos_nb`, lane by lane so that the loop
-        vectorises."""
+    def _tile_coefficients_nb(t, dT, pre, post, C):
+        """M'_i = pre_i·E(δ_i)·post_i of tile t from its robots' δ by
+        parameter, dT (n_params, TILE) (zeros past the last robot). sin/cos
+        of the error angles as in `_small_sincos_nb`, lane by lane so that
+        the loop vectorises."""
         n1 = pre.shape[0]
-        ang = np.zeros((3, TILE))
-        tr = np.zeros((3, TILE))
         cs = np.empty((3, TILE))
         sn = np.empty((3, TILE))
         for i in range(n1):
-            for l in range(valid):
-                for k in range(3):
-                    ang[k, l] = deltas[r0 + l, 6 * i + k]
-                    tr[k, l] = deltas[r0 + l, 6 * i + 3 + k]
+            ang = dT[6 * i:6 * i + 3]
+            tr = dT[6 * i + 3:6 * i + 6]
             for k in range(3):
+                big = False
                 for l in range(TILE):
                     sn[k, l] = _sin_series(ang[k, l])
                     cs[k, l] = _cos_series(ang[k, l])
-                for l in range(TILE):
-                    if abs(ang[k, l]) >= _SMALL:
-                        sn[k, l] = np.sin(ang[k, l])
-                        cs[k, l] = np.cos(ang[k, l])
+                    big |= abs(ang[k, l]) >= _SMALL
+                if big:         # rare: tolerances of a few arcmin at most
+                    for l in range(TILE):
+                        if abs(ang[k, l]) >= _SMALL:
+                            sn[k, l] = np.sin(ang[k, l])
+                            cs[k, l] = np.cos(ang[k, l])
             for l in range(TILE):
                 ca, cb, cg = cs[0, l], cs[1, l], cs[2, l]
                 sa, sb, sg = sn[0, l], sn[1, l], sn[2, l]
@@ -425,21 +451,28 @@ if HAVE_NUMBA:
 
     @njit(cache=True, nogil=True)
     def _coefficients_nb(a, b, deltas, pre, post, C):
-        """`_tile_coefficients_nb` of tiles a … b−1."""
-        S = deltas.shape[0]
+        """`_tile_coefficients_nb` of tiles a … b−1 of the robots' δ (S, n_params)."""
+        S, n_par = deltas.shape
+        dT = np.empty((n_par, TILE))
         for t in range(a, b):
-            _tile_coefficients_nb(t, deltas, t * TILE, min(TILE, S - t * TILE), pre, post, C)
+            valid = min(TILE, S - t * TILE)
+            dT[:, valid:] = 0.0
+            for l in range(valid):
+                for j in range(n_par):
+                    dT[j, l] = deltas[t * TILE + l, j]
+            _tile_coefficients_nb(t, dT, pre, post, C)
 
     @njit(cache=True, nogil=True)
     def _drawn_coefficients_nb(a, b, start, S, pre, post, C, *draw):
         """`_coefficients_nb` of robots start … start+S−1 drawn tile by tile
         (`sampling.RobotDraw`): each robot's δ is made where it is used instead
         of passing through three chunk-sized arrays."""
-        d = np.empty((TILE, 6 * pre.shape[0]))
+        dT = np.empty((6 * pre.shape[0], TILE))
         for t in range(a, b):
             valid = min(TILE, S - t * TILE)
-            robot_deltas_nb(start + t * TILE, valid, d, *draw)
-            _tile_coefficients_nb(t, d, 0, valid, pre, post, C)
+            dT[:, valid:] = 0.0
+            tile_deltas_nb(start + t * TILE, valid, dT, *draw)
+            _tile_coefficients_nb(t, dT, pre, post, C)
 
     # 'contract' lets LLVM fuse a·b + c into one FMA (one rounding instead of
     # two): still exact float64 arithmetic, and every robot of a tile takes

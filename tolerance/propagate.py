@@ -114,8 +114,8 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
               linear_rtol: float = 0.01, effects=None, client=None) -> PropagationResult:
     """Monte-Carlo accuracy of `samples` robots over `poses` (P, n).
 
-    chunk : robots per evaluation (rounded up to whole groups of SUM_BLOCK);
-        it bounds memory and does not change any result.
+    chunk : robots per evaluation at most (rounded up to whole groups of
+        SUM_BLOCK; `chunk_bounds`); it bounds memory and does not change any result.
     backend : "numba" (default where importable) or "numpy"; both exact float64.
     effects : `kernels.JointEffects` — drive deflection, bearing tilt and
         encoder quantisation of the real robot at each pose (None: geometry only).
@@ -147,25 +147,24 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
         raise ValueError(f"method must be 'exact' or 'linear', got {method!r}")
     metric_all = np.empty(samples)
     s1, s2, s4, mx = [], [], [], np.zeros(P)
-    starts = list(range(0, samples, chunk))
+    pooled = client is None and isinstance(kernel, ChainKernel) and kernel.backend == "numba"
+    bounds = chunk_bounds(samples, chunk, threads() if pooled else 1)
     if client is not None:
         if method == "linear":
             raise ValueError("method 'linear' runs locally only; drop the client or use 'exact'")
-        chunks = _distributed_chunks(client, model, tolerances, poses, seed, samples, chunk,
-                                     metric, effects, backend, starts)
+        chunks = _distributed_chunks(client, model, tolerances, poses, seed, chunk, metric,
+                                     effects, backend, bounds)
     else:
         draw = RobotDraw.of(tolerances, seed, Stream.ROBOTS)
-        chunks = _local_chunks(lambda start: evaluate_chunk(
-            model, tolerances, poses, seed, start, min(samples, start + chunk), metric, effects,
-            kernel=kernel, draw=draw), starts,
-            pooled=isinstance(kernel, ChainKernel) and kernel.backend == "numba")
+        chunks = _local_chunks(lambda b: evaluate_chunk(
+            model, tolerances, poses, seed, b[0], b[1], metric, effects,
+            kernel=kernel, draw=draw), bounds, pooled=pooled)
     analytic = None
-    for start, st in zip(starts, chunks):
+    for (start, stop), st in zip(bounds, chunks):
         if analytic is None:
             # the first-order model in this thread while the pool runs the
             # chunks queued after the first (it was a serial 5 % at the end)
             analytic = linear_propagation(model, tolerances, poses, effects=effects)
-        stop = min(samples, start + chunk)
         metric_all[start:stop] = st.metric
         s1.append(st.s1)
         s2.append(st.s2)
@@ -190,19 +189,31 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
         seed=int(seed), n_samples=int(samples), chunk=chunk, extras=checked)
 
 
-def _local_chunks(run, starts, *, pooled):
-    """run(start) for every chunk, in order. Pooled: whole chunks (draw,
+def chunk_bounds(samples: int, chunk: int, workers: int = 1) -> list:
+    """(start, stop) of the chunks: `chunk` robots each; with several
+    workers the last ones, about a chunk per worker, in quarters (whole
+    groups), so that the workers finish together rather than one running
+    the last chunk alone."""
+    tail = samples if workers < 2 else max(0, samples - workers * chunk)
+    cuts = list(range(0, tail, chunk))
+    small = max(SUM_BLOCK, chunk // 4 // SUM_BLOCK * SUM_BLOCK)
+    cuts += range(cuts[-1] + chunk if cuts else 0, samples, small)
+    return [(a, min(samples, b)) for a, b in zip(cuts, cuts[1:] + [samples])]
+
+
+def _local_chunks(run, bounds, *, pooled):
+    """run(bounds) for every chunk, in order. Pooled: whole chunks (draw,
     coefficients, kernel) on the threads of `jit.pool`, a few ahead of the
     one gathered, so that one join per chunk remains instead of one per
     stage, and a loaded core takes fewer chunks; each chunk's figures are
     those of a serial run, so nothing depends on which thread ran it."""
-    if not pooled or threads() < 2 or in_pool() or len(starts) < 2:
-        yield from (run(s) for s in starts)
+    if not pooled or threads() < 2 or in_pool() or len(bounds) < 2:
+        yield from (run(b) for b in bounds)
         return
     ex, ahead, futures = pool(), 2 * threads(), deque()
     try:
-        for s in starts:
-            futures.append(ex.submit(run, s))
+        for b in bounds:
+            futures.append(ex.submit(run, b))
             if len(futures) > ahead:
                 yield futures.popleft().result()
         while futures:
@@ -235,15 +246,15 @@ def robot_deltas(tolerances, seed, start, stop):
     return tolerances.to_deltas(x)
 
 
-def _distributed_chunks(client, model, tolerances, poses, seed, samples, chunk, metric,
-                        effects, backend, starts):
+def _distributed_chunks(client, model, tolerances, poses, seed, chunk, metric,
+                        effects, backend, bounds):
     """Chunks on a Dask cluster, yielded in order as they are gathered."""
     # keys of their own (hash=False): a second call scattering equal data would
     # share content-derived keys, and the first call's release could take them
     # from under the second's tasks ("lost dependencies")
     shared = client.scatter([model, tolerances, poses, effects], broadcast=True, hash=False)
-    futures = [client.submit(evaluate_chunk, *shared[:3], seed, s, min(samples, s + chunk),
-                             metric, shared[3], backend, pure=False) for s in starts]
+    futures = [client.submit(evaluate_chunk, *shared[:3], seed, a, b,
+                             metric, shared[3], backend, pure=False) for a, b in bounds]
     for f in futures:
         yield f.result()
 

@@ -69,7 +69,7 @@ def draw_inputs(tolerances, *, seed: int, start: int, stop: int,
 @dataclass(frozen=True)
 class RobotDraw:
     """`draw_inputs` followed by `ToleranceSet.to_deltas`, as the arrays of
-    a compiled copy (`robot_deltas_nb`) that makes a few robots' δ where
+    a compiled copy (`tile_deltas_nb`) that makes a few robots' δ where
     they are used: the same roundings in the same order, so the same bits."""
     args: tuple
 
@@ -91,10 +91,11 @@ if HAVE_NUMBA:
     from .deviates import rows_nb
 
     @njit(cache=True, nogil=True)
-    def robot_deltas_nb(r0, rows, d, kn, ku, uni, sigma, mean, low, width, identity,
-                        ucols, uparams, tj, tp, tc, ki, wi, fi):
-        """δ of robots r0 … r0+rows−1 into d[:rows] (RobotDraw.args after d).
-        No fastmath: x = z·σ + mean in two roundings, as numpy."""
+    def tile_deltas_nb(r0, rows, dT, kn, ku, uni, sigma, mean, low, width, identity,
+                       ucols, uparams, tj, tp, tc, ki, wi, fi):
+        """δ of robots r0 … r0+rows−1 by parameter into dT[:, :rows] (the
+        layout of a tile; RobotDraw.args after dT). No fastmath: x = z·σ +
+        mean in two roundings, as numpy."""
         n = sigma.size
         x = np.empty((rows, n))
         rows_nb(kn, r0, n, True, x.reshape(rows * n), ki, wi, fi)
@@ -109,14 +110,14 @@ if HAVE_NUMBA:
                 x[l, j] = low[j] + width[j] * u[l, j]
             if identity:
                 for j in range(n):
-                    d[l, j] = x[l, j]
+                    dT[j, l] = x[l, j]
                 continue
-            for k in range(d.shape[1]):
-                d[l, k] = 0.0
+            for k in range(dT.shape[0]):
+                dT[k, l] = 0.0
             for k in range(ucols.size):
-                d[l, uparams[k]] = x[l, ucols[k]]
+                dT[uparams[k], l] = x[l, ucols[k]]
             for k in range(tj.size):
-                d[l, tp[k]] = d[l, tp[k]] + x[l, tj[k]] * tc[k]
+                dT[tp[k], l] = dT[tp[k], l] + x[l, tj[k]] * tc[k]
 
 
 def grid_levels(n_poses: int, n_joints: int) -> int:
