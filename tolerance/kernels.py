@@ -30,6 +30,7 @@ GROUP = 256          # robots per partial sum; equals propagate.SUM_BLOCK
 TILE = 32            # robots per tile: one tile's coefficients stay in L1
 METRIC_CODES = {"max": 0, "rms": 1, "p95": 2, "none": 3}
 _ROWS_PER_TASK = 1 << 16   # robot-poses below which a range is not split off to a thread
+_SLICE_BYTES = 3 << 18     # coefficients per slice of `evaluate_drawn`: within L2 (1.25 MB here)
 
 
 
@@ -152,9 +153,28 @@ class ChainKernel:
     def evaluate_drawn(self, q, draw: RobotDraw, start: int, stop: int, metric: str = "max",
                        want_norms: bool = False, *, effects=None):
         """`evaluate` of robots start … stop−1 of `draw` (numba backend): the
-        same figures as evaluate(q, their δ, robot0=start)."""
-        return self._evaluate(q, self.drawn_coefficients(draw, start, stop), stop - start,
-                              metric, want_norms, effects, start)
+        same figures as evaluate(q, their δ, robot0=start).
+
+        Slice by slice of whole groups whose coefficients stay in L2 between
+        the pass that makes them and the chain kernel (1,280 robots per slice
+        against 5,120: 104 against 112 CPU-ms for 1e5 x 100 on the PUMA)."""
+        S = stop - start
+        pose, actual, p0, RT, res, key = self._pose_set(q, effects)
+        store = want_norms or metric == "p95"
+        out = _chunk_stats(S, pose[0].shape[0], store)
+        step = max(GROUP, _SLICE_BYTES // (96 * (self.n_joints + 1)) // GROUP * GROUP)
+        for a in range(0, S, step):
+            b = min(S, a + step)
+            g0, g1 = a // GROUP, -(-b // GROUP)
+            part = ChunkStats(out.metric[a:b], out.s1[g0:g1], out.s2[g0:g1], out.s4[g0:g1],
+                              out.mx[g0:g1], out.norms[a:b] if store else out.norms)
+            self._run(self.drawn_coefficients(draw, start + a, start + b), actual, p0, b - a,
+                      metric, store, effects, start + a, prepared=(RT, res, key), out=part)
+        if metric == "p95":
+            out.metric[:] = np.percentile(out.norms, 95, axis=1)
+        if not want_norms:
+            out.norms = None
+        return out
 
     def _evaluate(self, q, C, S, metric, want_norms, effects, robot0):
         pose, actual, p0, RT, res, key = self._pose_set(q, effects)
@@ -205,17 +225,16 @@ class ChainKernel:
         key = np.uint64(effects.key if effects is not None else 0)
         return np.ascontiguousarray(RT), np.ascontiguousarray(res, dtype=float), key
 
-    def _run(self, C, pose, p0, S, metric, store, effects, robot0, variant=None, prepared=None):
+    def _run(self, C, pose, p0, S, metric, store, effects, robot0, variant=None, prepared=None,
+             out=None):
         """variant : (tilt, quantised joints) of the compiled kernel to run
         without effects (identity tilt, zero quanta), or None: the effects'.
-        prepared : `_kernel_inputs` of these effects, if made already."""
+        prepared : `_kernel_inputs` of these effects, if made already.
+        out : the `_chunk_stats` to fill (new ones if None)."""
         cs, sn, lin = pose
         P = cs.shape[0]
         G = -(-S // GROUP)
-        out = ChunkStats(
-            metric=np.empty(S), s1=np.zeros((G, P, 3)), s2=np.zeros((G, P)),
-            s4=np.zeros((G, P)), mx=np.zeros((G, P)),
-            norms=np.empty((S, P)) if store else np.empty((1, 1)))
+        out = out if out is not None else _chunk_stats(S, P, store)
         code = METRIC_CODES[metric]
         tilt = effects is not None and effects.tilt is not None
         quant = effects.quantised_joints if effects is not None else ()
@@ -285,6 +304,13 @@ class ChainKernel:
         """Tool positions (S, P, 3) [m] through the kernel's factorisation."""
         deltas = np.atleast_2d(deltas)
         return self.positions_from(self.coefficients(deltas), *self.pose_data(q))[:deltas.shape[0]]
+
+
+def _chunk_stats(S, P, store):
+    G = -(-S // GROUP)
+    return ChunkStats(metric=np.empty(S), s1=np.zeros((G, P, 3)), s2=np.zeros((G, P)),
+                      s4=np.zeros((G, P)), mx=np.zeros((G, P)),
+                      norms=np.empty((S, P)) if store else np.empty((1, 1)))
 
 
 class ChunkStats:

@@ -251,3 +251,29 @@ def test_robots_drawn_tile_by_tile_give_the_coefficients_of_their_deltas(make):
         assert np.all(d[:, 4] == 0.0) and np.any(d[:, 5] > 1e-4)
         np.testing.assert_array_equal(k.drawn_coefficients(draw, start, stop),
                                       k.coefficients(d, reuse=False))
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("metric", ["max", "p95"])
+def test_a_drawn_chunk_in_slices_equals_the_chunk_evaluated_whole(metric):
+    """evaluate_drawn (robots drawn tile by tile, several cache-sized slices)
+    against evaluate on the same robots' δ from draw_inputs, with deflection,
+    tilt and encoder quantisation keyed by the global robot index."""
+    from tolerance.kernelgen import quantisation_key
+    from tolerance.kernels import JointEffects
+    from tolerance.sampling import RobotDraw, Stream
+    from tolerance.transforms import rot_x
+    m = puma()
+    tol = uniform_tolerances(m)
+    q = workspace_poses(m.limits, 9, "sobol", seed=1)
+    tilt = np.stack([rot_x(1e-4 * (i + 1)) for i in range(9)])
+    eff = JointEffects(q - 1e-4, tilt, np.full(6, 2 * np.pi / 250000), int(quantisation_key(1, 3)))
+    k = ChainKernel(m, backend="numba")
+    start, stop = 300, 2900                  # three slices, the last one partial
+    d = tol.to_deltas(draw_inputs(tol, seed=6, start=start, stop=stop))
+    a = k.evaluate_drawn(q, RobotDraw.of(tol, 6, Stream.ROBOTS), start, stop, metric,
+                         want_norms=True, effects=eff)
+    b = ChainKernel(m, backend="numba").evaluate(q, d, metric, want_norms=True, effects=eff,
+                                                 robot0=start)
+    for name in ("metric", "norms", "s1", "s2", "s4", "mx"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
