@@ -20,6 +20,7 @@ import pytest
 
 import tolerance
 from tolerance.compliance import HarmonicDriveStiffness, LinearStiffness
+from tolerance.kinematics import COMPILED_MIN
 from calibration.identify import _chain, tool_poses
 from calibration.poses import _score, _scores_added
 from calibration.studies import Simulator
@@ -79,7 +80,9 @@ def test_deflect_robots_is_each_robots_fixed_point(sim):
 
 def test_deflect_robots_is_bit_identical_to_one_robot_at_a_time(sim):
     """The batching contract: the same bits as `deflect` on each robot's own
-    model, whatever robots are computed together (linear drives too)."""
+    model, whatever robots are computed together (linear drives too); and
+    the numpy passes (`_deflect`, the fallback, libm's sines at every pass)
+    to rounding."""
     cm = dataclasses.replace(sim.compliance, drives={**sim.compliance.drives,
                                                      0: LinearStiffness(2e4)})
     _, _, lm, pm = sim.population(6)
@@ -89,9 +92,15 @@ def test_deflect_robots_is_bit_identical_to_one_robot_at_a_time(sim):
         links = tuple((m, c) for m, (_, c) in zip(lm[r], cm.gravity.links))
         g = dataclasses.replace(cm.gravity, links=links,
                                 payload=(pm[r], cm.gravity.payload[1]))
-        alone = dataclasses.replace(cm, gravity=g)._deflect(q[r])
+        own = dataclasses.replace(cm, gravity=g)
+        alone = own.deflect(q[r])
         for f in ("q_link", "tilt", "torques", "bearing_moments", "iterations", "residual"):
             assert np.array_equal(getattr(together, f)[r], getattr(alone, f)), f
+        ref = own._deflect(q[r])
+        np.testing.assert_allclose(alone.q_link, ref.q_link, rtol=0, atol=2e-15)
+        np.testing.assert_allclose(alone.tilt, ref.tilt, rtol=0, atol=1e-18)
+        np.testing.assert_allclose(alone.torques, ref.torques, rtol=1e-12, atol=1e-12)
+        assert np.array_equal(alone.iterations, ref.iterations)
         again = cm.deflect_robots(q[r:r + 1], lm[r:r + 1], pm[r:r + 1])
         assert np.array_equal(again.q_link[0], together.q_link[r])
 
@@ -133,6 +142,20 @@ def test_run_does_not_depend_on_the_robots_computed_with_it(sim):
         assert np.array_equal(d[r], delta)
         assert np.array_equal(lm[r], cm.gravity.masses)
     assert np.median(b.error_after) < 0.2 * np.median(b.error_before)
+
+
+def test_run_does_not_depend_on_the_block_across_the_backend_threshold(sim):
+    """64 robots × 80 poses in one block are past the size where the chain's
+    automatic backend turns compiled, 8 or 5 robots a block are not: the
+    simulator keeps one backend, so robot r's bits do not depend on it."""
+    case = sim.base_case()
+    q = workspace = sim.measurement_poses(dataclasses.replace(case, select="random"))
+    val = sim.validation_poses(20)
+    runs = [sim.run(case, 64, val, q_measured=q, block=b) for b in (64, 8, 5)]
+    for r in runs[1:]:
+        for k in ("error_before", "error_after", "deltas_hat", "compliance_hat"):
+            assert np.array_equal(getattr(r, k), getattr(runs[0], k)), k
+    assert workspace.shape[0] * 8 < COMPILED_MIN <= workspace.shape[0] * 64
 
 
 def test_o1_scores_follow_the_eigenvalues():
