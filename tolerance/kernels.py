@@ -444,6 +444,7 @@ if HAVE_NUMBA:
         n1 = pre.shape[0]
         cs = np.empty((3, TILE))
         sn = np.empty((3, TILE))
+        E = np.empty((9, TILE))
         for i in range(n1):
             ang = dT[6 * i:6 * i + 3]
             tr = dT[6 * i + 3:6 * i + 6]
@@ -461,19 +462,24 @@ if HAVE_NUMBA:
             for l in range(TILE):
                 ca, cb, cg = cs[0, l], cs[1, l], cs[2, l]
                 sa, sb, sg = sn[0, l], sn[1, l], sn[2, l]
-                e00, e01, e02 = cb * cg, -cb * sg, sb
-                e10, e11, e12 = sa * sb * cg + ca * sg, ca * cg - sa * sb * sg, -sa * cb
-                e20, e21, e22 = -ca * sb * cg + sa * sg, sa * cg + ca * sb * sg, ca * cb
-                for r in range(3):
-                    # row r of pre_R·E, then times post
-                    a0 = pre[i, r, 0] * e00 + pre[i, r, 1] * e10 + pre[i, r, 2] * e20
-                    a1 = pre[i, r, 0] * e01 + pre[i, r, 1] * e11 + pre[i, r, 2] * e21
-                    a2 = pre[i, r, 0] * e02 + pre[i, r, 1] * e12 + pre[i, r, 2] * e22
-                    for c in range(3):
-                        C[t, i, 3 * r + c, l] = a0 * post[i, 0, c] + a1 * post[i, 1, c] \
-                            + a2 * post[i, 2, c]
-                    C[t, i, 9 + r, l] = (pre[i, r, 0] * tr[0, l] + pre[i, r, 1] * tr[1, l]
-                                         + pre[i, r, 2] * tr[2, l]) + pre[i, r, 3]
+                E[0, l], E[1, l], E[2, l] = cb * cg, -cb * sg, sb
+                E[3, l], E[4, l], E[5, l] = sa * sb * cg + ca * sg, ca * cg - sa * sb * sg, -sa * cb
+                E[6, l], E[7, l], E[8, l] = -ca * sb * cg + sa * sg, sa * cg + ca * sb * sg, ca * cb
+            Ci = C[t, i]
+            o00, o01, o02 = post[i, 0, 0], post[i, 0, 1], post[i, 0, 2]
+            o10, o11, o12 = post[i, 1, 0], post[i, 1, 1], post[i, 1, 2]
+            o20, o21, o22 = post[i, 2, 0], post[i, 2, 1], post[i, 2, 2]
+            for r in range(3):
+                q0, q1, q2, q3 = pre[i, r, 0], pre[i, r, 1], pre[i, r, 2], pre[i, r, 3]
+                for l in range(TILE):
+                    Ci[9 + r, l] = (q0 * tr[0, l] + q1 * tr[1, l] + q2 * tr[2, l]) + q3
+                for l in range(TILE):
+                    a0 = q0 * E[0, l] + q1 * E[3, l] + q2 * E[6, l]
+                    a1 = q0 * E[1, l] + q1 * E[4, l] + q2 * E[7, l]
+                    a2 = q0 * E[2, l] + q1 * E[5, l] + q2 * E[8, l]
+                    Ci[3 * r, l] = a0 * o00 + a1 * o10 + a2 * o20
+                    Ci[3 * r + 1, l] = a0 * o01 + a1 * o11 + a2 * o21
+                    Ci[3 * r + 2, l] = a0 * o02 + a1 * o12 + a2 * o22
 
     @njit(cache=True, nogil=True)
     def _coefficients_nb(a, b, deltas, pre, post, C):
