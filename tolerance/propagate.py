@@ -22,7 +22,7 @@ from .stats import Estimate, mean_estimate, quantile_estimate, robots_needed, wi
 
 METRICS = ("max", "rms", "p95")
 SUM_BLOCK = GROUP        # robots per partial sum (chunks are whole groups)
-_CHUNK_SAMPLE_POSES = 1 << 19   # robots × poses per chunk: coefficients stay in L2
+_CHUNK_SAMPLE_POSES = 1 << 19   # robots × poses per chunk (a task of the pool)
 
 
 def robot_metric(norms: np.ndarray, metric: str) -> np.ndarray:
@@ -102,8 +102,9 @@ class PropagationResult:
 
 
 def default_chunk(n_poses: int) -> int:
-    """Robots per chunk: whole groups of SUM_BLOCK,
-    about 2^19 robot-poses (measured fastest: a chunk's coefficients stay in L2)."""
+    """Robots per chunk: whole groups of SUM_BLOCK, about 2^19 robot-poses
+    (a few milliseconds of a worker; `ChainKernel.evaluate_drawn` goes
+    through a chunk in slices whose coefficients stay in L2)."""
     return max(1, (_CHUNK_SAMPLE_POSES // max(1, n_poses)) // SUM_BLOCK) * SUM_BLOCK
 
 
