@@ -16,7 +16,8 @@ import numpy as np
 from .jit import HAVE_NUMBA, njit, over_rows
 from .transforms import rot_x, rot_y, rot_z
 
-__all__ = ["chain_with_jacobians", "joint_jacobian", "tool_poses"]
+__all__ = ["chain_with_jacobians", "error_jacobians", "joint_jacobian", "joint_jacobians",
+           "tool_poses"]
 
 
 def _cross(a, b):
@@ -261,6 +262,7 @@ if HAVE_NUMBA:
                                joint, Rout, pout, Jd, Jq, RF, pF, z, o)
 
     LANES = 8     # poses of one robot carried side by side (one AVX-512 register)
+    POSE_BLOCK = 256   # poses at most in one row of the error Jacobian's pose-lane pass
 
     @njit(cache=True, nogil=True)
     def _poses_rows_nb(a, b, q, shapes, axes, prismatic, offsets, ER, Et, Rout, pout):
@@ -356,6 +358,364 @@ if HAVE_NUMBA:
                         for c in range(3):
                             Rout[s, p0 + l, r, c] = R[3 * r + c, l]
                         pout[s, p0 + l, r] = t[r, l]
+
+
+    @njit(cache=True, nogil=True)
+    def _joint_shapes_pose_nb(qs, shapes, axes, prismatic, offsets, JS):
+        """J_i(q_i)·As_i+1 of one configuration qs (n,) into JS (n, 12):
+        rotation row-major, then translation; `_chain_pose_nb`'s products."""
+        n = axes.shape[0]
+        for i in range(n):
+            ax, ay, az = axes[i, 0], axes[i, 1], axes[i, 2]
+            th = qs[i] + offsets[i]
+            tjx, tjy, tjz = 0.0, 0.0, 0.0
+            if prismatic[i]:
+                J00, J01, J02, J10, J11, J12, J20, J21, J22 = \
+                    1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+                tjx, tjy, tjz = th * ax, th * ay, th * az
+            else:
+                cq, sq = np.cos(th), np.sin(th)
+                v = 1.0 - cq
+                J00 = cq + ax * ax * v
+                J01 = ax * ay * v - az * sq
+                J02 = ax * az * v + ay * sq
+                J10 = ay * ax * v + az * sq
+                J11 = cq + ay * ay * v
+                J12 = ay * az * v - ax * sq
+                J20 = az * ax * v - ay * sq
+                J21 = az * ay * v + ax * sq
+                J22 = cq + az * az * v
+            for c in range(3):
+                JS[i, c] = J00 * shapes[i + 1, 0, c] + J01 * shapes[i + 1, 1, c] \
+                    + J02 * shapes[i + 1, 2, c]
+                JS[i, 3 + c] = J10 * shapes[i + 1, 0, c] + J11 * shapes[i + 1, 1, c] \
+                    + J12 * shapes[i + 1, 2, c]
+                JS[i, 6 + c] = J20 * shapes[i + 1, 0, c] + J21 * shapes[i + 1, 1, c] \
+                    + J22 * shapes[i + 1, 2, c]
+            JS[i, 9] = (J00 * shapes[i + 1, 0, 3] + J01 * shapes[i + 1, 1, 3]
+                        + J02 * shapes[i + 1, 2, 3]) + tjx
+            JS[i, 10] = (J10 * shapes[i + 1, 0, 3] + J11 * shapes[i + 1, 1, 3]
+                         + J12 * shapes[i + 1, 2, 3]) + tjy
+            JS[i, 11] = (J20 * shapes[i + 1, 0, 3] + J21 * shapes[i + 1, 1, 3]
+                         + J22 * shapes[i + 1, 2, 3]) + tjz
+
+    @njit(cache=True, nogil=True)
+    def _joint_shapes_nb(q, shapes, axes, prismatic, offsets, JS):
+        """`_joint_shapes_pose_nb` of every configuration q (P, n) into JS (P, n, 12)."""
+        for p in range(q.shape[0]):
+            _joint_shapes_pose_nb(q[p], shapes, axes, prismatic, offsets, JS[p])
+
+    @njit(cache=True, nogil=True)
+    def _joint_shapes_blocks_nb(a, b, q, shapes, axes, prismatic, offsets, JT):
+        """`_joint_shapes_pose_nb` of the poses of blocks a … b−1 into JT
+        (nb, n, 12, B), pose blk·B + l at [blk, :, :, l]; zeros past the last."""
+        n, B = JT.shape[1], JT.shape[3]
+        JS = np.empty((n, 12))
+        for blk in range(a, b):
+            for l in range(B):
+                p = blk * B + l
+                if p < q.shape[0]:
+                    _joint_shapes_pose_nb(q[p], shapes, axes, prismatic, offsets, JS)
+                else:
+                    JS[:, :] = 0.0
+                for i in range(n):
+                    for m in range(12):
+                        JT[blk, i, m, l] = JS[i, m]
+
+    @njit(cache=True, nogil=True)
+    def _error_jacobian_rows_nb(a, b, q, JS_shared, shapes, axes, prismatic, offsets,
+                                ER, Et, AL, Jd, Jq, joint):
+        """∂p/∂δ (rows 3 of Jd) or ∂(p, ω)/∂δ (6) of robots a … b−1 at every
+        pose, written in place in Jd (S, P, rows, n_params), or with joint
+        ∂p/∂q in Jq (S, P, 3, n) instead: `_chain_pose_nb`'s products in its
+        order (so its bits) without the tool pose. The joints' J_i·As_i+1 come from
+        JS_shared (P, n, 12) when the robots share their poses (q (1, P, n)),
+        else are formed per robot and pose. The running product stays in
+        registers; the frames F_k wait in a (K, 12) scratch for the columns."""
+        n = axes.shape[0]
+        K = n + 1
+        P = Jq.shape[1] if joint else Jd.shape[1]
+        rows = Jd.shape[2]
+        shared = q.shape[0] == 1
+        ZO = np.empty((n, 6))           # joint axes and origins in the base frame
+        # arrays indexed in full, never sliced in the loops: a view there
+        # costs a reference count (atomic) per use
+        G = JS_shared if shared else np.empty((1, n, 12))
+        F = np.empty((K, 12))           # R_F row-major, then p_F
+        for r in range(3):
+            for c in range(3):
+                F[0, 3 * r + c] = shapes[0, r, c]
+            F[0, 9 + r] = shapes[0, r, 3]
+        for s in range(a, b):
+            # R, t = As_0·E_0 (per robot)
+            R00, R01, R02, R10, R11, R12, R20, R21, R22, t0, t1, t2 = \
+                _first_factor(shapes, ER, Et, s)
+            for p in range(P):
+                g = p
+                if not shared:
+                    _joint_shapes_pose_nb(q[s, p], shapes, axes, prismatic, offsets, G[0])
+                    g = 0
+                r00, r01, r02, r10, r11, r12 = R00, R01, R02, R10, R11, R12
+                r20, r21, r22, x0, x1, x2 = R20, R21, R22, t0, t1, t2
+                for i in range(n):
+                    if joint:
+                        ax, ay, az = axes[i, 0], axes[i, 1], axes[i, 2]
+                        ZO[i, 0] = r00 * ax + r01 * ay + r02 * az
+                        ZO[i, 1] = r10 * ax + r11 * ay + r12 * az
+                        ZO[i, 2] = r20 * ax + r21 * ay + r22 * az
+                        ZO[i, 3], ZO[i, 4], ZO[i, 5] = x0, x1, x2
+                    g0, g1, g2, g3 = G[g, i, 0], G[g, i, 1], G[g, i, 2], G[g, i, 3]
+                    g4, g5, g6, g7 = G[g, i, 4], G[g, i, 5], G[g, i, 6], G[g, i, 7]
+                    g8, g9, g10, g11 = G[g, i, 8], G[g, i, 9], G[g, i, 10], G[g, i, 11]
+                    f0 = r00 * g0 + r01 * g3 + r02 * g6
+                    f1 = r00 * g1 + r01 * g4 + r02 * g7
+                    f2 = r00 * g2 + r01 * g5 + r02 * g8
+                    f3 = r10 * g0 + r11 * g3 + r12 * g6
+                    f4 = r10 * g1 + r11 * g4 + r12 * g7
+                    f5 = r10 * g2 + r11 * g5 + r12 * g8
+                    f6 = r20 * g0 + r21 * g3 + r22 * g6
+                    f7 = r20 * g1 + r21 * g4 + r22 * g7
+                    f8 = r20 * g2 + r21 * g5 + r22 * g8
+                    f9 = r00 * g9 + r01 * g10 + r02 * g11 + x0
+                    f10 = r10 * g9 + r11 * g10 + r12 * g11 + x1
+                    f11 = r20 * g9 + r21 * g10 + r22 * g11 + x2
+                    F[i + 1, 0], F[i + 1, 1], F[i + 1, 2], F[i + 1, 3] = f0, f1, f2, f3
+                    F[i + 1, 4], F[i + 1, 5], F[i + 1, 6], F[i + 1, 7] = f4, f5, f6, f7
+                    F[i + 1, 8], F[i + 1, 9], F[i + 1, 10], F[i + 1, 11] = f8, f9, f10, f11
+                    e00, e01, e02 = ER[s, i + 1, 0, 0], ER[s, i + 1, 0, 1], ER[s, i + 1, 0, 2]
+                    e10, e11, e12 = ER[s, i + 1, 1, 0], ER[s, i + 1, 1, 1], ER[s, i + 1, 1, 2]
+                    e20, e21, e22 = ER[s, i + 1, 2, 0], ER[s, i + 1, 2, 1], ER[s, i + 1, 2, 2]
+                    u0, u1, u2 = Et[s, i + 1, 0], Et[s, i + 1, 1], Et[s, i + 1, 2]
+                    r00 = f0 * e00 + f1 * e10 + f2 * e20
+                    r01 = f0 * e01 + f1 * e11 + f2 * e21
+                    r02 = f0 * e02 + f1 * e12 + f2 * e22
+                    r10 = f3 * e00 + f4 * e10 + f5 * e20
+                    r11 = f3 * e01 + f4 * e11 + f5 * e21
+                    r12 = f3 * e02 + f4 * e12 + f5 * e22
+                    r20 = f6 * e00 + f7 * e10 + f8 * e20
+                    r21 = f6 * e01 + f7 * e11 + f8 * e21
+                    r22 = f6 * e02 + f7 * e12 + f8 * e22
+                    x0 = f0 * u0 + f1 * u1 + f2 * u2 + f9
+                    x1 = f3 * u0 + f4 * u1 + f5 * u2 + f10
+                    x2 = f6 * u0 + f7 * u1 + f8 * u2 + f11
+                if joint:
+                    for i in range(n):
+                        z0, z1, z2 = ZO[i, 0], ZO[i, 1], ZO[i, 2]
+                        if prismatic[i]:
+                            Jq[s, p, 0, i], Jq[s, p, 1, i], Jq[s, p, 2, i] = z0, z1, z2
+                        else:
+                            dx, dy, dz = x0 - ZO[i, 3], x1 - ZO[i, 4], x2 - ZO[i, 5]
+                            Jq[s, p, 0, i] = z1 * dz - z2 * dy
+                            Jq[s, p, 1, i] = z2 * dx - z0 * dz
+                            Jq[s, p, 2, i] = z0 * dy - z1 * dx
+                    continue
+                for k in range(K):
+                    e0, e1, e2 = Et[s, k, 0], Et[s, k, 1], Et[s, k, 2]
+                    ux = x0 - F[k, 9] - (F[k, 0] * e0 + F[k, 1] * e1 + F[k, 2] * e2)
+                    uy = x1 - F[k, 10] - (F[k, 3] * e0 + F[k, 4] * e1 + F[k, 5] * e2)
+                    uz = x2 - F[k, 11] - (F[k, 6] * e0 + F[k, 7] * e1 + F[k, 8] * e2)
+                    for j in range(3):
+                        a0, a1, a2 = AL[s, k, 0, j], AL[s, k, 1, j], AL[s, k, 2, j]
+                        bx = F[k, 0] * a0 + F[k, 1] * a1 + F[k, 2] * a2
+                        by = F[k, 3] * a0 + F[k, 4] * a1 + F[k, 5] * a2
+                        bz = F[k, 6] * a0 + F[k, 7] * a1 + F[k, 8] * a2
+                        Jd[s, p, 0, 6 * k + j] = by * uz - bz * uy
+                        Jd[s, p, 1, 6 * k + j] = bz * ux - bx * uz
+                        Jd[s, p, 2, 6 * k + j] = bx * uy - by * ux
+                        Jd[s, p, 0, 6 * k + 3 + j] = F[k, j]
+                        Jd[s, p, 1, 6 * k + 3 + j] = F[k, 3 + j]
+                        Jd[s, p, 2, 6 * k + 3 + j] = F[k, 6 + j]
+                        if rows == 6:
+                            Jd[s, p, 3, 6 * k + j] = bx
+                            Jd[s, p, 4, 6 * k + j] = by
+                            Jd[s, p, 5, 6 * k + j] = bz
+                            Jd[s, p, 3, 6 * k + 3 + j] = 0.0
+                            Jd[s, p, 4, 6 * k + 3 + j] = 0.0
+                            Jd[s, p, 5, 6 * k + 3 + j] = 0.0
+
+    @njit(cache=True, nogil=True)
+    def _dot3_lanes(o, a0, a1, a2, b0, b1, b2):
+        for p in range(o.size):
+            o[p] = a0[p] * b0[p] + a1[p] * b1[p] + a2[p] * b2[p]
+
+    @njit(cache=True, nogil=True)
+    def _dot3_lanes_add(o, a0, a1, a2, b0, b1, b2, c):
+        for p in range(o.size):
+            o[p] = a0[p] * b0[p] + a1[p] * b1[p] + a2[p] * b2[p] + c[p]
+
+    @njit(cache=True, nogil=True)
+    def _dot3s_lanes(o, a0, a1, a2, s0, s1, s2):
+        for p in range(o.size):
+            o[p] = a0[p] * s0 + a1[p] * s1 + a2[p] * s2
+
+    @njit(cache=True, nogil=True)
+    def _dot3s_lanes_add(o, a0, a1, a2, s0, s1, s2, c):
+        for p in range(o.size):
+            o[p] = a0[p] * s0 + a1[p] * s1 + a2[p] * s2 + c[p]
+
+    @njit(cache=True, nogil=True)
+    def _frames_lanes_nb(s, JT, shapes, ER, Et, F, RX):
+        """The frames F_k (K, 12, P) of robot s at the P shared poses, the
+        poses side by side (JT (n, 12, P): the joints' J_i·As_i+1), and the
+        final R, t in RX (12, P): `_error_jacobian_rows_nb`'s products in its
+        order. Each loop writes one row and reads a few others (so LLVM's
+        run-time alias checks suffice to vectorise it)."""
+        n = JT.shape[0]
+        f0 = _first_factor(shapes, ER, Et, s)
+        for m in range(12):
+            RX[m, :] = f0[m]
+        for i in range(n):
+            G, Fi = JT[i], F[i + 1]
+            for r in range(3):
+                for c in range(3):
+                    _dot3_lanes(Fi[3 * r + c], RX[3 * r], RX[3 * r + 1], RX[3 * r + 2],
+                                G[c], G[3 + c], G[6 + c])
+                _dot3_lanes_add(Fi[9 + r], RX[3 * r], RX[3 * r + 1], RX[3 * r + 2],
+                                G[9], G[10], G[11], RX[9 + r])
+            for r in range(3):
+                for c in range(3):
+                    _dot3s_lanes(RX[3 * r + c], Fi[3 * r], Fi[3 * r + 1], Fi[3 * r + 2],
+                                 ER[s, i + 1, 0, c], ER[s, i + 1, 1, c], ER[s, i + 1, 2, c])
+                _dot3s_lanes_add(RX[9 + r], Fi[3 * r], Fi[3 * r + 1], Fi[3 * r + 2],
+                                 Et[s, i + 1, 0], Et[s, i + 1, 1], Et[s, i + 1, 2], Fi[9 + r])
+
+    @njit(cache=True, nogil=True)
+    def _error_jacobian_lanes_nb(a, b, JT, shapes, ER, Et, AL, Jd):
+        """`_error_jacobian_rows_nb` (error Jacobian) at shared poses for rows
+        a … b−1, row r robot r // nb at its block r % nb of B poses (JT (nb,
+        n, 12, B), padded past the last pose): the frames formed with a
+        block's poses side by side (`_frames_lanes_nb`), the columns pose by
+        pose: the same bits."""
+        nb, n, B = JT.shape[0], JT.shape[1], JT.shape[3]
+        K = n + 1
+        P = Jd.shape[1]
+        rows = Jd.shape[2]
+        F = np.empty((K, 12, B))
+        RX = np.empty((12, B))
+        for r in range(3):
+            for c in range(3):
+                F[0, 3 * r + c, :] = shapes[0, r, c]
+            F[0, 9 + r, :] = shapes[0, r, 3]
+        for row in range(a, b):
+            s, blk = row // nb, row % nb
+            _frames_lanes_nb(s, JT[blk], shapes, ER, Et, F, RX)
+            for pl in range(min(B, P - blk * B)):
+                p = blk * B + pl
+                x0, x1, x2 = RX[9, pl], RX[10, pl], RX[11, pl]
+                for k in range(K):
+                    F0, F1, F2, F3 = F[k, 0, pl], F[k, 1, pl], F[k, 2, pl], F[k, 3, pl]
+                    F4, F5, F6, F7 = F[k, 4, pl], F[k, 5, pl], F[k, 6, pl], F[k, 7, pl]
+                    F8, F9, F10, F11 = F[k, 8, pl], F[k, 9, pl], F[k, 10, pl], F[k, 11, pl]
+                    e0, e1, e2 = Et[s, k, 0], Et[s, k, 1], Et[s, k, 2]
+                    ux = x0 - F9 - (F0 * e0 + F1 * e1 + F2 * e2)
+                    uy = x1 - F10 - (F3 * e0 + F4 * e1 + F5 * e2)
+                    uz = x2 - F11 - (F6 * e0 + F7 * e1 + F8 * e2)
+                    for j in range(3):
+                        a0, a1, a2 = AL[s, k, 0, j], AL[s, k, 1, j], AL[s, k, 2, j]
+                        bx = F0 * a0 + F1 * a1 + F2 * a2
+                        by = F3 * a0 + F4 * a1 + F5 * a2
+                        bz = F6 * a0 + F7 * a1 + F8 * a2
+                        Jd[s, p, 0, 6 * k + j] = by * uz - bz * uy
+                        Jd[s, p, 1, 6 * k + j] = bz * ux - bx * uz
+                        Jd[s, p, 2, 6 * k + j] = bx * uy - by * ux
+                        if rows == 6:
+                            Jd[s, p, 3, 6 * k + j] = bx
+                            Jd[s, p, 4, 6 * k + j] = by
+                            Jd[s, p, 5, 6 * k + j] = bz
+                    Jd[s, p, 0, 6 * k + 3], Jd[s, p, 0, 6 * k + 4] = F0, F1
+                    Jd[s, p, 0, 6 * k + 5], Jd[s, p, 1, 6 * k + 3] = F2, F3
+                    Jd[s, p, 1, 6 * k + 4], Jd[s, p, 1, 6 * k + 5] = F4, F5
+                    Jd[s, p, 2, 6 * k + 3], Jd[s, p, 2, 6 * k + 4] = F6, F7
+                    Jd[s, p, 2, 6 * k + 5] = F8
+                    if rows == 6:
+                        for r in range(3, 6):
+                            for j in range(3, 6):
+                                Jd[s, p, r, 6 * k + j] = 0.0
+
+    @njit(cache=True, nogil=True, inline="always")
+    def _first_factor(shapes, ER, Et, s):
+        """As_0·E_0 of robot s as 12 numbers (R row-major, t): `_chain_pose_nb`'s products."""
+        e = ER[s, 0]
+        R00 = shapes[0, 0, 0] * e[0, 0] + shapes[0, 0, 1] * e[1, 0] + shapes[0, 0, 2] * e[2, 0]
+        R01 = shapes[0, 0, 0] * e[0, 1] + shapes[0, 0, 1] * e[1, 1] + shapes[0, 0, 2] * e[2, 1]
+        R02 = shapes[0, 0, 0] * e[0, 2] + shapes[0, 0, 1] * e[1, 2] + shapes[0, 0, 2] * e[2, 2]
+        R10 = shapes[0, 1, 0] * e[0, 0] + shapes[0, 1, 1] * e[1, 0] + shapes[0, 1, 2] * e[2, 0]
+        R11 = shapes[0, 1, 0] * e[0, 1] + shapes[0, 1, 1] * e[1, 1] + shapes[0, 1, 2] * e[2, 1]
+        R12 = shapes[0, 1, 0] * e[0, 2] + shapes[0, 1, 1] * e[1, 2] + shapes[0, 1, 2] * e[2, 2]
+        R20 = shapes[0, 2, 0] * e[0, 0] + shapes[0, 2, 1] * e[1, 0] + shapes[0, 2, 2] * e[2, 0]
+        R21 = shapes[0, 2, 0] * e[0, 1] + shapes[0, 2, 1] * e[1, 1] + shapes[0, 2, 2] * e[2, 1]
+        R22 = shapes[0, 2, 0] * e[0, 2] + shapes[0, 2, 1] * e[1, 2] + shapes[0, 2, 2] * e[2, 2]
+        t0 = (shapes[0, 0, 0] * Et[s, 0, 0] + shapes[0, 0, 1] * Et[s, 0, 1]
+              + shapes[0, 0, 2] * Et[s, 0, 2] + shapes[0, 0, 3])
+        t1 = (shapes[0, 1, 0] * Et[s, 0, 0] + shapes[0, 1, 1] * Et[s, 0, 1]
+              + shapes[0, 1, 2] * Et[s, 0, 2] + shapes[0, 1, 3])
+        t2 = (shapes[0, 2, 0] * Et[s, 0, 0] + shapes[0, 2, 1] * Et[s, 0, 1]
+              + shapes[0, 2, 2] * Et[s, 0, 2] + shapes[0, 2, 3])
+        return R00, R01, R02, R10, R11, R12, R20, R21, R22, t0, t1, t2
+
+
+def _batched(model, q, deltas, *, pose, joint):
+    """The public Jacobians' compiled pass (see `error_jacobians`)."""
+    from .jit import POSES_CALL_WORK, rows_per_call
+    n, K = model.n_joints, model.n_joints + 1
+    deltas = np.ascontiguousarray(deltas, dtype=float)
+    S = deltas.shape[0]
+    q3 = np.ascontiguousarray(q if q.ndim == 3 else q[None], dtype=float)
+    P = q3.shape[1]
+    ER = np.empty((S, K, 3, 3))
+    AL = np.empty((S, K, 3, 3))
+    Et = np.ascontiguousarray(deltas.reshape(S, K, 6)[..., 3:])
+    _error_rotations_nb(deltas, ER, AL)
+    shapes = np.ascontiguousarray(model.shapes)
+    axes = np.ascontiguousarray(model.axes)
+    offsets = np.asarray(model.offsets, dtype=float)
+    prismatic = np.asarray(model.prismatic, dtype=np.bool_)
+    lanes = q3.shape[0] == 1 and not joint and P >= LANES
+    if q3.shape[0] == 1 and not lanes:
+        JS = np.empty((P, n, 12))
+        _joint_shapes_nb(q3[0], shapes, axes, prismatic, offsets, JS)
+    else:
+        JS = np.empty((1, n, 12))
+    none = np.empty((1, 1, 3, 1))                       # the output not asked for
+    Jd = none if joint else np.empty((S, P, 6 if pose else 3, 6 * K))
+    Jq = np.empty((S, P, 3, n)) if joint else none
+    rows_kw = dict(min_rows=max(1, 2048 // max(P, 1)), max_rows=rows_per_call(POSES_CALL_WORK, P))
+    if lanes:
+        # shared poses: the frames with a block's poses side by side (same
+        # bits), blocks of at most POSE_BLOCK poses rows of their own
+        nb = -(-P // POSE_BLOCK)
+        B = -(-P // nb)
+        JT = np.empty((nb, n, 12, B))
+        over_rows(_joint_shapes_blocks_nb, nb, q3[0], shapes, axes, prismatic, offsets, JT,
+                  min_rows=max(1, 512 // B))
+        over_rows(_error_jacobian_lanes_nb, S * nb, JT, shapes, ER, Et, AL, Jd,
+                  min_rows=max(1, 2048 // B), max_rows=rows_per_call(POSES_CALL_WORK, B))
+    else:
+        over_rows(_error_jacobian_rows_nb, S, q3, JS, shapes, axes, prismatic, offsets,
+                  ER, Et, AL, Jd, Jq, bool(joint), **rows_kw)
+    return Jq if joint else Jd
+
+
+def error_jacobians(model, q, deltas, *, pose=False):
+    """∂p/∂δ (S, P, 3, n_params), or with pose ∂(p, ω)/∂δ (S, P, 6, n_params),
+    of S robots at q (P, n) shared or (S, P, n) their own: the public
+    `KinematicModel.error_jacobian` on the compiled chain. The same numbers
+    as `chain_with_jacobians(...)[2]` (the identification's), in one pass
+    that writes only the Jacobian: robots' error rotations formed once, and
+    the joints' factors once for all robots when they share the poses."""
+    if not HAVE_NUMBA:
+        return _chain_numpy(model, q, deltas, pose=pose)[2]
+    return _batched(model, q, deltas, pose=pose, joint=False)
+
+
+def joint_jacobians(model, q, deltas):
+    """∂p/∂q (S, P, 3, n) of S robots at q (P, n) shared or (S, P, n) their
+    own: the public `KinematicModel.joint_jacobian` on the compiled chain,
+    the numbers of `chain_with_jacobians(..., joint=True)[3][..., :3, :]`
+    in the pass of `error_jacobians`."""
+    if not HAVE_NUMBA:
+        return _chain_numpy(model, q, deltas, pose=False, joint=True)[3][..., :3, :]
+    return _batched(model, q, deltas, pose=False, joint=True)
 
 
 def _chain_fast(model, q, deltas, *, pose, joint=False):

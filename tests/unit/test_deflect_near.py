@@ -1,9 +1,11 @@
-"""The drives' fixed point of many robots at shared commanded configurations
-(tolerance.deflect_near): started from the model arm's first-order
-prediction and iterated with its Newton matrix, it must land on each robot's
-own equilibrium. References: the fixed point of Pinocchio's
+"""Simulated robots near shared commanded configurations: the drives' fixed
+point (tolerance.deflect_near), started from the model arm's first-order
+prediction and iterated with its Newton matrix, must land on each robot's
+own equilibrium; the tool positions (tolerance.near_chain) must be the
+chain's. References: the fixed point of Pinocchio's
 computeGeneralizedGravity on the robot's own masses, iterated here to 1e-16
-rad (independent of the compiled statics), and the plain passes."""
+rad (independent of the compiled statics), the plain passes, and the numpy
+chain."""
 from __future__ import annotations
 
 import dataclasses
@@ -18,6 +20,8 @@ from test_batched_simulation import _pinocchio_fixed_point
 from tolerance.compliance import LinearStiffness
 from tolerance.deflect_near import deflect_near
 from tolerance.jit import HAVE_NUMBA
+from tolerance.near_chain import near_positions
+from model_zoo import MODELS, random_deltas, random_q
 
 ROOT = Path(__file__).resolve().parents[2]
 needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="the Newton passes are compiled")
@@ -36,15 +40,19 @@ def _robots(sim, R, P, seed, *, spread=1.0):
     return q, e, lm, pm
 
 
+def _by_pinocchio(cm, q, e, lm, pm):
+    """Each robot's (q_link, tilt) by `_pinocchio_fixed_point` on its own masses."""
+    com_payload = cm.gravity.payload[1]
+    return [_pinocchio_fixed_point(cm, tuple((m, c) for m, (_, c) in zip(lm[r], cm.gravity.links)),
+                                   (pm[r], com_payload), q + e[r]) for r in range(len(lm))]
+
+
 @needs_numba
 def test_each_robots_equilibrium_by_pinocchio(sim):
     cm = sim.compliance
     q, e, lm, pm = _robots(sim, 4, 17, 1)
     got = deflect_near(cm, q, e, lm, pm)
-    com_payload = cm.gravity.payload[1]
-    for r in range(4):
-        links = tuple((m, c) for m, (_, c) in zip(lm[r], cm.gravity.links))
-        ref_q, ref_t = _pinocchio_fixed_point(cm, links, (pm[r], com_payload), q + e[r])
+    for r, (ref_q, ref_t) in enumerate(_by_pinocchio(cm, q, e, lm, pm)):
         np.testing.assert_allclose(got.q_link[r], ref_q, rtol=0, atol=1e-14)
         np.testing.assert_allclose(got.tilt[r], ref_t, rtol=0, atol=1e-16)
     # fewer passes than the plain ones (4 from q + e), the same rule met
@@ -81,10 +89,7 @@ def test_linear_drives_without_bearing_and_robots_far_from_the_model(sim):
     q, e, lm, pm = _robots(sim, 3, 23, 3, spread=100.0)
     lm = lm * np.array([[1.4], [0.6], [1.0]])
     got = deflect_near(cm, q, e, lm, pm)
-    com_payload = cm.gravity.payload[1]
-    for r in range(3):
-        links = tuple((m, c) for m, (_, c) in zip(lm[r], cm.gravity.links))
-        ref_q, _ = _pinocchio_fixed_point(cm, links, (pm[r], com_payload), q + e[r])
+    for r, (ref_q, _) in enumerate(_by_pinocchio(cm, q, e, lm, pm)):
         np.testing.assert_allclose(got.q_link[r], ref_q, rtol=0, atol=1e-14)
         assert np.array_equal(got.q_link[r][:, 3:], (q + e[r])[:, 3:])
         assert np.all(got.tilt[r] == 0.0)
@@ -93,3 +98,52 @@ def test_linear_drives_without_bearing_and_robots_far_from_the_model(sim):
     # robot with the model's masses
     passes = got.iterations.mean(axis=1)
     assert passes[0] > passes[2] and passes[1] > passes[2]
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_near_positions_are_the_chains_positions(name):
+    """Tool positions near shared configurations (near_chain) against the
+    numpy chain (itself checked against Pinocchio), every model of the zoo:
+    robots 1e-3 rad off the shared poses, one of them 0.5 rad off (libm)."""
+    model = MODELS[name]()
+    rng = np.random.default_rng(11)
+    R, P = 5, 37
+    q_ref = random_q(model, rng, P)
+    q = q_ref[None] + rng.uniform(-1e-3, 1e-3, (R, P, model.n_joints))
+    q[1, 3] += 0.5
+    d = random_deltas(model, rng, R)
+    got = near_positions(model, q_ref, q, d)
+    ref = model.tool_position(q, d[:, None, :], backend="numpy")
+    np.testing.assert_allclose(got, ref, rtol=0, atol=2e-15)
+    assert np.array_equal(near_positions(model, q_ref, q[2:4], d[2:4]), got[2:4])
+
+
+@needs_numba
+@pytest.mark.parametrize("name", ["gantry", "mixed_chain"])
+def test_prismatic_and_unaligned_drives(name):
+    """Any chain: a gantry (drives on prismatic axes, unaligned revolute
+    wrist) and a mixed chain, linear and harmonic drives and a bearing,
+    robots with ±5 % masses and ±10 % payload: the equilibrium of the plain
+    passes (themselves checked against Pinocchio in test_batched_simulation)."""
+    from tolerance.compliance import ComplianceModel, HarmonicDriveStiffness
+    from tolerance.gravity import GravityModel
+    model = MODELS[name]()
+    n = model.n_joints
+    rng = np.random.default_rng(21)
+    links = [(float(rng.uniform(1, 8)), tuple(rng.uniform(-0.2, 0.2, 3))) for _ in range(n)]
+    g = GravityModel(model, links, payload=(3.0, tuple(model.shapes[-1][:3, 3])))
+    drives = {j: (LinearStiffness(2e5) if model.prismatic[j] else
+                  HarmonicDriveStiffness(10.0, 40.0, 2e4, 3.5e4, 4e4)) for j in range(n - 1)}
+    cm = ComplianceModel(g, drives, 5e6)
+    R, P = 4, 29
+    q = random_q(model, rng, P)
+    e = rng.uniform(-2e-5, 2e-5, (R, P, n))
+    lm = g.masses * (1 + rng.uniform(-0.05, 0.05, (R, n)))
+    pm = 3.0 * (1 + rng.uniform(-0.1, 0.1, R))
+    got = deflect_near(cm, q, e, lm, pm)
+    ref = cm.deflect_robots(np.ascontiguousarray(q[None] + e), lm, pm)
+    np.testing.assert_allclose(got.q_link, ref.q_link, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(got.tilt, ref.tilt, rtol=0, atol=1e-15)
+    assert np.all(got.residual < 1e-12)
+    assert np.max(np.abs(got.q_link - q - e)) > 1e-6                    # they do deflect
+    assert np.array_equal(got.q_link[..., n - 1], (q + e)[..., n - 1])   # the rigid last joint
