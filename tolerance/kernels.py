@@ -20,20 +20,31 @@ from typing import Optional
 
 import numpy as np
 
-from .jit import HAVE_NUMBA, njit, over_rows, prange, resolve_backend
+from .jit import HAVE_NUMBA, in_pool, njit, over_rows, prange, resolve_backend
 if HAVE_NUMBA:
     from .jit import fma
 
 from .kernelgen import quantisation_errors, specialised_kernel
+from .sampling import RobotDraw
 from .transforms import rot_x
 
 GROUP = 256          # robots per partial sum; equals propagate.SUM_BLOCK
 TILE = 32            # robots per tile: one tile's coefficients stay in L1
 METRIC_CODES = {"max": 0, "rms": 1, "p95": 2, "none": 3}
 _ROWS_PER_TASK = 1 << 16   # robot-poses below which a range is not split off to a thread
+_SLICE_BYTES = 3 << 18     # coefficients per slice of `evaluate_drawn`: within L2 (1.25 MB here)
 POSE_LANES = 16            # poses from which grid_poses carries a robot's poses side by side
 POSE_BLOCK = 256           # poses at most in one such row
 
+
+
+def _rows(kernel, n_rows, *args, min_rows):
+    """`jit.over_rows`; in a worker of the pool (a Monte-Carlo chunk) the
+    one range it would run there, called directly."""
+    if in_pool():
+        kernel(0, n_rows, *args)
+    else:
+        over_rows(kernel, n_rows, *args, min_rows=min_rows)
 
 
 def _z_to_axis(a):
@@ -75,7 +86,7 @@ class ChainKernel:
         # registers; the generic one is the fallback (and its cross-check).
         self.specialise = specialise
         self._buffers = {}
-        self._p0 = None          # (pose-set key, nominal positions)
+        self._p0 = None          # (poses, effects, `_pose_set` data) of the last pose set
         self.backend = resolve_backend(backend)
 
     # -- poses -----------------------------------------------------------------
@@ -118,6 +129,17 @@ class ChainKernel:
         padded[:S] = deltas
         return _coefficients_np(padded, self.pre, self.post, n_tiles)
 
+    def drawn_coefficients(self, draw: RobotDraw, start: int, stop: int):
+        """`coefficients` of robots start … stop−1 of `draw` (numba backend),
+        the same bits as those of their δ from `draw_inputs` and `to_deltas`;
+        valid until the next call of this shape in this thread."""
+        S = stop - start
+        n_tiles = -(-S // TILE)
+        C = self._buffer("C", (n_tiles, self.n_joints + 1, 12, TILE))
+        _rows(_drawn_coefficients_nb, n_tiles, int(start), S, self.pre, self.post, C,
+              *draw.args, min_rows=64)
+        return C
+
     def evaluate(self, q, deltas, metric: str = "max", want_norms: bool = False, *,
                  effects=None, robot0: int = 0):
         """Reduce robots × poses; see `ChunkStats` for what comes back.
@@ -129,42 +151,94 @@ class ChainKernel:
         robot0 : global index of the first robot (keys the quantisation draws).
         """
         deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
-        S = deltas.shape[0]
-        cs, sn, lin = self.pose_data(q)
-        P = cs.shape[0]
-        C = self.coefficients(deltas)
-        # The nominal positions go through the very same arithmetic as the
-        # robots, so that zero errors give exactly zero; computed once per pose set.
-        # With effects, the nominal goes through the robots' compiled variant
-        # with no tilt and no quantum (the same bits as the variant without
-        # them, tested): one chain kernel compiled, not two.
-        variant = None if effects is None else \
-            (effects.tilt is not None, effects.quantised_joints)
-        key = (np.ascontiguousarray(q, dtype=float).tobytes(), variant)
-        if self._p0 is None or self._p0[0] != key:
-            nominal = self._run(self.coefficients(np.zeros((1, self.n_params)), reuse=False),
-                                (cs, sn, lin), np.zeros((P, 3)), 1, "none", False, None, 0,
-                                variant=variant)
-            self._p0 = (key, np.ascontiguousarray(nominal.s1[0]))
-        p0 = self._p0[1]
-        actual = self.pose_data(effects.q_actual) if effects is not None else (cs, sn, lin)
-        out = self._run(C, actual, p0, S, metric, want_norms or metric == "p95", effects, robot0)
+        return self._evaluate(q, self.coefficients(deltas), deltas.shape[0], metric, want_norms,
+                              effects, robot0)
+
+    def evaluate_drawn(self, q, draw: RobotDraw, start: int, stop: int, metric: str = "max",
+                       want_norms: bool = False, *, effects=None):
+        """`evaluate` of robots start … stop−1 of `draw` (numba backend): the
+        same figures as evaluate(q, their δ, robot0=start).
+
+        Slice by slice of whole groups whose coefficients stay in L2 between
+        the pass that makes them and the chain kernel (1,280 robots per slice
+        against 5,120: 104 against 112 CPU-ms for 1e5 x 100 on the PUMA)."""
+        S = stop - start
+        pose, actual, p0, RT, res, key = self._pose_set(q, effects)
+        store = want_norms or metric == "p95"
+        out = _chunk_stats(S, pose[0].shape[0], store)
+        step = max(GROUP, _SLICE_BYTES // (96 * (self.n_joints + 1)) // GROUP * GROUP)
+        for a in range(0, S, step):
+            b = min(S, a + step)
+            g0, g1 = a // GROUP, -(-b // GROUP)
+            part = ChunkStats(out.metric[a:b], out.s1[g0:g1], out.s2[g0:g1], out.s4[g0:g1],
+                              out.mx[g0:g1], out.norms[a:b] if store else out.norms)
+            self._run(self.drawn_coefficients(draw, start + a, start + b), actual, p0, b - a,
+                      metric, store, effects, start + a, prepared=(RT, res, key), out=part)
         if metric == "p95":
             out.metric[:] = np.percentile(out.norms, 95, axis=1)
         if not want_norms:
             out.norms = None
         return out
 
-    def _run(self, C, pose, p0, S, metric, store, effects, robot0, variant=None):
+    def _evaluate(self, q, C, S, metric, want_norms, effects, robot0):
+        pose, actual, p0, RT, res, key = self._pose_set(q, effects)
+        out = self._run(C, actual, p0, S, metric, want_norms or metric == "p95", effects, robot0,
+                        prepared=(RT, res, key))
+        if metric == "p95":
+            out.metric[:] = np.percentile(out.norms, 95, axis=1)
+        if not want_norms:
+            out.norms = None
+        return out
+
+    def _pose_set(self, q, effects):
+        """What the chunks of one pose set share, made once: the poses' and
+        the real robot's pose data, the nominal positions p0, the kernel's
+        tilt, quanta and key."""
+        qb = np.ascontiguousarray(q, dtype=float).tobytes()
+        cached = self._p0
+        if cached is not None and cached[0] == qb and cached[1] is effects:
+            return cached[2]
+        pose = self.pose_data(q)
+        P = pose[0].shape[0]
+        # The nominal positions go through the very same arithmetic as the
+        # robots, so that zero errors give exactly zero.
+        # With effects, the nominal goes through the robots' compiled variant
+        # with no tilt and no quantum (the same bits as the variant without
+        # them, tested): one chain kernel compiled, not two.
+        variant = None if effects is None else \
+            (effects.tilt is not None, effects.quantised_joints)
+        nominal = self._run(self.coefficients(np.zeros((1, self.n_params)), reuse=False),
+                            pose, np.zeros((P, 3)), 1, "none", False, None, 0, variant=variant)
+        p0 = np.ascontiguousarray(nominal.s1[0])
+        actual = self.pose_data(effects.q_actual) if effects is not None else pose
+        data = (pose, actual, p0) + self._kernel_inputs(P, effects)
+        self._p0 = (qb, effects, data)       # effects held: its identity stays its own
+        return data
+
+    def _kernel_inputs(self, P, effects, variant=None):
+        """RT (P or 1, 9), resolutions (n,) and the key of the generated kernel."""
+        tilt = effects is not None and effects.tilt is not None
+        quant = effects.quantised_joints if effects is not None else ()
+        if variant is not None:
+            tilt, quant = variant
+        if effects is not None and effects.tilt is not None:
+            RT = effects.tilt.reshape(P, 9)
+        else:
+            RT = np.tile(np.eye(3).reshape(1, 9), (P if tilt else 1, 1))
+        res = effects.resolution if effects is not None and quant else np.zeros(self.n_joints)
+        key = np.uint64(effects.key if effects is not None else 0)
+        return np.ascontiguousarray(RT), np.ascontiguousarray(res, dtype=float), key
+
+    def _run(self, C, pose, p0, S, metric, store, effects, robot0, variant=None, prepared=None,
+             out=None):
         """variant : (tilt, quantised joints) of the compiled kernel to run
-        without effects (identity tilt, zero quanta), or None: the effects'."""
+        without effects (identity tilt, zero quanta), or None: the effects'.
+        prepared : `_kernel_inputs` of these effects, if made already.
+        out : the `_chunk_stats` to fill (new ones if None)."""
         cs, sn, lin = pose
         P = cs.shape[0]
         G = -(-S // GROUP)
-        out = ChunkStats(
-            metric=np.empty(S), s1=np.zeros((G, P, 3)), s2=np.zeros((G, P)),
-            s4=np.zeros((G, P)), mx=np.zeros((G, P)),
-            norms=np.empty((S, P)) if store else np.empty((1, 1)))
+        out = out if out is not None else _chunk_stats(S, P, store)
         code = METRIC_CODES[metric]
         tilt = effects is not None and effects.tilt is not None
         quant = effects.quantised_joints if effects is not None else ()
@@ -173,17 +247,10 @@ class ChainKernel:
         if self.backend == "numba":
             fn = specialised_kernel(self.types, TILE, GROUP, tilt, quant) if self.specialise else None
             if fn is not None:
-                if effects is not None and effects.tilt is not None:
-                    RT = effects.tilt.reshape(P, 9)
-                else:
-                    RT = np.tile(np.eye(3).reshape(1, 9), (P if tilt else 1, 1))
-                res = effects.resolution if effects is not None and quant \
-                    else np.zeros(self.n_joints)
-                key = np.uint64(effects.key if effects is not None else 0)
-                over_rows(fn, G, C, cs, sn, lin, p0, code, S, store,
-                          out.metric, out.norms, out.s1, out.s2, out.s4, out.mx,
-                          np.ascontiguousarray(RT), np.ascontiguousarray(res, dtype=float), key,
-                          int(robot0), min_rows=max(1, _ROWS_PER_TASK // (GROUP * P)))
+                RT, res, key = prepared or self._kernel_inputs(P, effects, variant)
+                _rows(fn, G, C, cs, sn, lin, p0, code, S, store,
+                      out.metric, out.norms, out.s1, out.s2, out.s4, out.mx, RT, res, key,
+                      int(robot0), min_rows=max(1, _ROWS_PER_TASK // (GROUP * P)))
                 return out
             if effects is None:
                 _chain_stats_nb(C, cs, sn, lin, self.prismatic, p0, code, S, store,
@@ -260,6 +327,13 @@ class ChainKernel:
         """Tool positions (S, P, 3) [m] through the kernel's factorisation."""
         deltas = np.atleast_2d(deltas)
         return self.positions_from(self.coefficients(deltas), *self.pose_data(q))[:deltas.shape[0]]
+
+
+def _chunk_stats(S, P, store):
+    G = -(-S // GROUP)
+    return ChunkStats(metric=np.empty(S), s1=np.zeros((G, P, 3)), s2=np.zeros((G, P)),
+                      s4=np.zeros((G, P)), mx=np.zeros((G, P)),
+                      norms=np.empty((S, P)) if store else np.empty((1, 1)))
 
 
 class ChunkStats:
@@ -355,6 +429,8 @@ _SMALL = 1.0 / 64.0      # below it the Taylor series is exact to double precisi
 
 
 if HAVE_NUMBA:
+    from .sampling import tile_deltas_nb
+
     @njit(cache=True, nogil=True, inline="always")
     def _sin_series(a):
         a2 = a * a
@@ -383,47 +459,78 @@ if HAVE_NUMBA:
                 c[i] = np.cos(x[i])
 
     @njit(cache=True, nogil=True, fastmath={"contract"})
-    def _coefficients_nb(a, b, deltas, pre, post, C):
-        """M'_i = pre_i·E(δ_i)·post_i of the robots of tiles a … b−1; rows
-        past the last robot get δ = 0. sin/cos of the error angles as in
-        `_small_sincos_nb`, lane by lane so that the loop vectorises."""
-        S = deltas.shape[0]
+    def _tile_coefficients_nb(t, dT, pre, post, C):
+        """M'_i = pre_i·E(δ_i)·post_i of tile t from its robots' δ by
+        parameter, dT (n_params, TILE) (zeros past the last robot). sin/cos
+        of the error angles as in `_small_sincos_nb`, lane by lane so that
+        the loop vectorises."""
         n1 = pre.shape[0]
-        for t in range(a, b):
-            ang = np.zeros((3, TILE))
-            tr = np.zeros((3, TILE))
-            cs = np.empty((3, TILE))
-            sn = np.empty((3, TILE))
-            valid = min(TILE, S - t * TILE)
-            for i in range(n1):
-                for l in range(valid):
-                    for k in range(3):
-                        ang[k, l] = deltas[t * TILE + l, 6 * i + k]
-                        tr[k, l] = deltas[t * TILE + l, 6 * i + 3 + k]
-                for k in range(3):
-                    for l in range(TILE):
-                        sn[k, l] = _sin_series(ang[k, l])
-                        cs[k, l] = _cos_series(ang[k, l])
+        cs = np.empty((3, TILE))
+        sn = np.empty((3, TILE))
+        E = np.empty((9, TILE))
+        for i in range(n1):
+            ang = dT[6 * i:6 * i + 3]
+            tr = dT[6 * i + 3:6 * i + 6]
+            for k in range(3):
+                big = False
+                for l in range(TILE):
+                    sn[k, l] = _sin_series(ang[k, l])
+                    cs[k, l] = _cos_series(ang[k, l])
+                    big |= abs(ang[k, l]) >= _SMALL
+                if big:         # rare: tolerances of a few arcmin at most
                     for l in range(TILE):
                         if abs(ang[k, l]) >= _SMALL:
                             sn[k, l] = np.sin(ang[k, l])
                             cs[k, l] = np.cos(ang[k, l])
+            for l in range(TILE):
+                ca, cb, cg = cs[0, l], cs[1, l], cs[2, l]
+                sa, sb, sg = sn[0, l], sn[1, l], sn[2, l]
+                E[0, l], E[1, l], E[2, l] = cb * cg, -cb * sg, sb
+                E[3, l], E[4, l], E[5, l] = sa * sb * cg + ca * sg, ca * cg - sa * sb * sg, -sa * cb
+                E[6, l], E[7, l], E[8, l] = -ca * sb * cg + sa * sg, sa * cg + ca * sb * sg, ca * cb
+            Ci = C[t, i]
+            o00, o01, o02 = post[i, 0, 0], post[i, 0, 1], post[i, 0, 2]
+            o10, o11, o12 = post[i, 1, 0], post[i, 1, 1], post[i, 1, 2]
+            o20, o21, o22 = post[i, 2, 0], post[i, 2, 1], post[i, 2, 2]
+            for r in range(3):
+                q0, q1, q2, q3 = pre[i, r, 0], pre[i, r, 1], pre[i, r, 2], pre[i, r, 3]
                 for l in range(TILE):
-                    ca, cb, cg = cs[0, l], cs[1, l], cs[2, l]
-                    sa, sb, sg = sn[0, l], sn[1, l], sn[2, l]
-                    e00, e01, e02 = cb * cg, -cb * sg, sb
-                    e10, e11, e12 = sa * sb * cg + ca * sg, ca * cg - sa * sb * sg, -sa * cb
-                    e20, e21, e22 = -ca * sb * cg + sa * sg, sa * cg + ca * sb * sg, ca * cb
-                    for r in range(3):
-                        # row r of pre_R·E, then times post
-                        a0 = pre[i, r, 0] * e00 + pre[i, r, 1] * e10 + pre[i, r, 2] * e20
-                        a1 = pre[i, r, 0] * e01 + pre[i, r, 1] * e11 + pre[i, r, 2] * e21
-                        a2 = pre[i, r, 0] * e02 + pre[i, r, 1] * e12 + pre[i, r, 2] * e22
-                        for c in range(3):
-                            C[t, i, 3 * r + c, l] = a0 * post[i, 0, c] + a1 * post[i, 1, c] \
-                                + a2 * post[i, 2, c]
-                        C[t, i, 9 + r, l] = (pre[i, r, 0] * tr[0, l] + pre[i, r, 1] * tr[1, l]
-                                             + pre[i, r, 2] * tr[2, l]) + pre[i, r, 3]
+                    Ci[9 + r, l] = (q0 * tr[0, l] + q1 * tr[1, l] + q2 * tr[2, l]) + q3
+                for l in range(TILE):
+                    a0 = q0 * E[0, l] + q1 * E[3, l] + q2 * E[6, l]
+                    a1 = q0 * E[1, l] + q1 * E[4, l] + q2 * E[7, l]
+                    a2 = q0 * E[2, l] + q1 * E[5, l] + q2 * E[8, l]
+                    Ci[3 * r, l] = a0 * o00 + a1 * o10 + a2 * o20
+                    Ci[3 * r + 1, l] = a0 * o01 + a1 * o11 + a2 * o21
+                    Ci[3 * r + 2, l] = a0 * o02 + a1 * o12 + a2 * o22
+
+    @njit(cache=True, nogil=True)
+    def _coefficients_nb(a, b, deltas, pre, post, C):
+        """`_tile_coefficients_nb` of tiles a … b−1 of the robots' δ (S, n_params)."""
+        S, n_par = deltas.shape
+        dT = np.empty((n_par, TILE))
+        for t in range(a, b):
+            valid = min(TILE, S - t * TILE)
+            dT[:, valid:] = 0.0
+            for l in range(valid):
+                for j in range(n_par):
+                    dT[j, l] = deltas[t * TILE + l, j]
+            _tile_coefficients_nb(t, dT, pre, post, C)
+
+    @njit(cache=True, nogil=True)
+    def _drawn_coefficients_nb(a, b, start, S, pre, post, C, *draw):
+        """`_coefficients_nb` of robots start … start+S−1 drawn tile by tile
+        (`sampling.RobotDraw`): each robot's δ is made where it is used instead
+        of passing through three chunk-sized arrays. Its on-disk cache holds
+        the compiled draws of sampling.py and deviates.py but is refreshed
+        only when this file changes (numba keys it on this file): after an
+        edit there, clear the cache (test_robots_drawn_tile_by_tile… fails)."""
+        dT = np.empty((6 * pre.shape[0], TILE))
+        for t in range(a, b):
+            valid = min(TILE, S - t * TILE)
+            dT[:, valid:] = 0.0
+            tile_deltas_nb(start + t * TILE, valid, dT, *draw)
+            _tile_coefficients_nb(t, dT, pre, post, C)
 
     # 'contract' lets LLVM fuse a·b + c into one FMA (one rounding instead of
     # two): still exact float64 arithmetic, and every robot of a tile takes

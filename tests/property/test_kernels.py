@@ -218,3 +218,62 @@ def test_a_poses_errors_do_not_depend_on_the_poses_beside_it(make, with_effects)
     assert np.array_equal(whole.s2, np.concatenate([a.s2 for a in alone], axis=1))
     ref = np.sqrt(np.mean(norms ** 2, axis=1))
     np.testing.assert_allclose(whole.metric, ref, rtol=1e-14, atol=0)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("make", [puma, odd_model])
+def test_robots_drawn_tile_by_tile_give_the_coefficients_of_their_deltas(make):
+    """The fused draw (δ made tile by tile inside the coefficient pass) against
+    δ from the numpy deviates, numpy's input map and to_deltas: a uniform input,
+    a feature on two parameters, a parameter without tolerance, an untiled start."""
+    from tolerance.deviates import normals, stream_key, uniforms
+    from tolerance.sampling import UNIFORM_STREAM, RobotDraw, Stream
+    from tolerance.tolerances import ToleranceInput
+    m = make()
+    p = m.param_names
+    feats = (ToleranceInput("feat", "angle", "normal", -1e-4, 3e-4,
+                            coefficients={p[1]: 1.0, p[7]: -0.5}, feature=True),
+             ToleranceInput("slot", "length", "uniform", -2e-5, 6e-5,
+                            coefficients={p[3]: 2.0}, feature=True))
+    tol = uniform_tolerances(m, length=2e-4, angle=2e-3, features=feats)
+    tol = type(tol)(tuple(i for i in tol.inputs if i.name != p[4]), tol.param_names)
+    tol = type(tol)(tuple(i if i.name != p[5] else type(i)(i.name, i.kind, "uniform", -1e-4, 2e-4,
+                                                           coefficients=i.coefficients)
+                          for i in tol.inputs), tol.param_names)
+    k = ChainKernel(m, backend="numba")
+    draw = RobotDraw.of(tol, 7, Stream.ROBOTS)
+    for start, stop in [(0, 70), (45, 301)]:
+        n = tol.n_inputs
+        z = normals(stream_key(7, int(Stream.ROBOTS)), start, stop, n, backend="numpy")
+        u = uniforms(stream_key(7, int(Stream.ROBOTS) | UNIFORM_STREAM), start, stop, n,
+                     backend="numpy")
+        d = tol.to_deltas(tol.inputs_from_deviates(z, u))
+        assert np.all(d[:, 4] == 0.0) and np.any(d[:, 5] > 1e-4)
+        np.testing.assert_array_equal(k.drawn_coefficients(draw, start, stop),
+                                      k.coefficients(d, reuse=False))
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("metric", ["max", "p95"])
+def test_a_drawn_chunk_in_slices_equals_the_chunk_evaluated_whole(metric):
+    """evaluate_drawn (robots drawn tile by tile, several cache-sized slices)
+    against evaluate on the same robots' δ from draw_inputs, with deflection,
+    tilt and encoder quantisation keyed by the global robot index."""
+    from tolerance.kernelgen import quantisation_key
+    from tolerance.kernels import JointEffects
+    from tolerance.sampling import RobotDraw, Stream
+    from tolerance.transforms import rot_x
+    m = puma()
+    tol = uniform_tolerances(m)
+    q = workspace_poses(m.limits, 9, "sobol", seed=1)
+    tilt = np.stack([rot_x(1e-4 * (i + 1)) for i in range(9)])
+    eff = JointEffects(q - 1e-4, tilt, np.full(6, 2 * np.pi / 250000), int(quantisation_key(1, 3)))
+    k = ChainKernel(m, backend="numba")
+    start, stop = 300, 2900                  # three slices, the last one partial
+    d = tol.to_deltas(draw_inputs(tol, seed=6, start=start, stop=stop))
+    a = k.evaluate_drawn(q, RobotDraw.of(tol, 6, Stream.ROBOTS), start, stop, metric,
+                         want_norms=True, effects=eff)
+    b = ChainKernel(m, backend="numba").evaluate(q, d, metric, want_norms=True, effects=eff,
+                                                 robot0=start)
+    for name in ("metric", "norms", "s1", "s2", "s4", "mx"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
