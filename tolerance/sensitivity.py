@@ -76,6 +76,7 @@ from typing import Callable, NamedTuple, Optional, Sequence, Union
 import numpy as np
 import pandas as pd
 
+from .jit import HAVE_NUMBA, njit
 from .linear import linear_propagation
 from .kernels import ChainKernel, JointEffects
 from .propagate import METRICS
@@ -390,6 +391,35 @@ def _analyze_sobol(problem, y, seed):
 
 _BOOTSTRAP_COLUMNS = 8      # inputs resampled at once: (N, resamples, 8) floats at a time
 
+if HAVE_NUMBA:
+    @njit(cache=True, nogil=True)
+    def _bootstrap_nb(A, B, AB, r, var, ok, s1r, st_r):
+        """SALib's first- and total-order estimators on the bootstrap rows r
+        (N, R) of every input at once: s1r, st_r (R, D); resample k's
+        variance var[k] (ok[k]: above eps, else 0 as SALib)."""
+        N, R = r.shape
+        D = AB.shape[1]
+        acc1 = np.empty(D)
+        acc2 = np.empty(D)
+        for k in range(R):
+            for j in range(D):
+                acc1[j] = 0.0
+                acc2[j] = 0.0
+            for i in range(N):
+                ii = r[i, k]
+                a, b = A[ii], B[ii]
+                for j in range(D):
+                    d = AB[ii, j] - a
+                    acc1[j] += b * d
+                    acc2[j] += d * d
+            for j in range(D):
+                if ok[k]:
+                    s1r[k, j] = (acc1[j] / N) / var[k]
+                    st_r[k, j] = 0.5 * (acc2[j] / N) / var[k]
+                else:
+                    s1r[k, j] = 0.0
+                    st_r[k, j] = 0.0
+
 
 def sobol_analysis(problem, y, *, seed: int, num_resamples: int = NUM_RESAMPLES,
                    conf_level: float = CONF_LEVEL):
@@ -433,6 +463,18 @@ def sobol_analysis(problem, y, *, seed: int, num_resamples: int = NUM_RESAMPLES,
     Ar, Br = A[r], B[r]                                                         # (N, R)
     spread = np.ptp(np.r_[Ar, Br]) != 0.0
     S1c, STc = np.zeros(D), np.zeros(D)
+    both = np.r_[Ar, Br]
+    if HAVE_NUMBA and np.ptp(both) > eps and np.all(np.isfinite(AB)):
+        # one pass over the resampled rows for all inputs (sums in row order,
+        # not numpy's pairwise ones: the same figures to ~1e-15)
+        var = np.var(both, axis=0)
+        s1r, str_ = np.empty((r.shape[1], D)), np.empty((r.shape[1], D))
+        _bootstrap_nb(np.ascontiguousarray(A), np.ascontiguousarray(B),
+                      np.ascontiguousarray(AB), np.ascontiguousarray(r), var, var > eps,
+                      s1r, str_)
+        if spread:
+            S1c, STc = Z * s1r.std(axis=0, ddof=1), Z * str_.std(axis=0, ddof=1)
+        return S1, S1c, ST, STc
     for j0 in range(0, D, _BOOTSTRAP_COLUMNS):
         cols = slice(j0, min(D, j0 + _BOOTSTRAP_COLUMNS))
         s1r, str_ = indices(Ar, Br, AB[:, cols][r])                               # (R, k)

@@ -173,10 +173,26 @@ class ToleranceSet:
                                   for inp, f in zip(self.inputs, scale)), self.param_names)
 
     def inputs_from_unit(self, u: np.ndarray) -> np.ndarray:
-        """Map unit-cube samples (n, n_inputs) through each input's inverse CDF."""
+        """Map unit-cube samples (n, n_inputs) through each input's inverse CDF
+        (`ToleranceInput.ppf`, its arithmetic element by element, on all the
+        uniform and all the normal columns at once)."""
         u = np.asarray(u, dtype=float)
-        return np.column_stack([inp.ppf(u[:, j]) for j, inp in enumerate(self.inputs)]) \
-            if self.n_inputs else np.zeros((u.shape[0], 0))
+        if not self.n_inputs:
+            return np.zeros((u.shape[0], 0))
+        if not hasattr(self, "_ppf_arrays"):
+            uni = np.array([inp.distribution == "uniform" for inp in self.inputs])
+            arr = lambda f: np.array([f(inp) for inp in self.inputs], dtype=float)
+            object.__setattr__(self, "_ppf_arrays", (
+                uni, arr(lambda i: i.low), arr(lambda i: i.high - i.low), arr(lambda i: i.mean),
+                arr(lambda i: i.sigma)))
+        uni, low, width, mean, sigma = self._ppf_arrays
+        out = np.empty(u.shape)
+        if uni.any():
+            out[:, uni] = low[uni] + u[:, uni] * width[uni]
+        if not uni.all():
+            nor = ~uni
+            out[:, nor] = mean[nor] + sigma[nor] * ndtri(np.clip(u[:, nor], _U_CLIP, 1.0 - _U_CLIP))
+        return out
 
     @property
     def delta_terms(self) -> tuple:
