@@ -22,7 +22,7 @@ from typing import Optional
 
 import numpy as np
 
-__all__ = ["selection_key", "load", "store"]
+__all__ = ["selection_key", "load", "store", "selected"]
 
 
 @lru_cache(maxsize=1)
@@ -91,3 +91,14 @@ def store(key: str, idx) -> None:
             raise
     except OSError:
         pass
+
+
+def selected(model, candidates, m: int, settings: dict, arrays: dict, select) -> np.ndarray:
+    """The indices select() (a PoseSelection's, m of the candidates) returns
+    for these inputs: kept from an earlier run, or computed and kept."""
+    key = selection_key(model, candidates, settings, arrays)
+    idx = load(key, m, len(candidates))
+    if idx is None:
+        idx = np.asarray(select().indices, dtype=int)
+        store(key, idx)
+    return idx

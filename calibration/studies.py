@@ -274,16 +274,13 @@ class Simulator:
                         noise_orientation=case.noise_orientation,
                         max_sweeps=10 if case.index == "O1" else 2,
                         rng=(self.seed, int(Stream.CALIBRATION_POSES), 0))
-        key = selection_cache.selection_key(self.chain, cands, settings, kw)
-        idx = selection_cache.load(key, case.measurements, cands.shape[0])
-        if idx is None:
-            idx = select_poses(self.chain, cands, case.measurements, index=case.index,
-                               measure=case.measure, noise_position=case.noise_position,
-                               noise_orientation=case.noise_orientation,
-                               max_sweeps=settings["max_sweeps"],
-                               rng=block_rng(self.seed, Stream.CALIBRATION_POSES, 0),
-                               **kw).indices
-            selection_cache.store(key, idx)
+        idx = selection_cache.selected(
+            self.chain, cands, case.measurements, settings, kw,
+            lambda: select_poses(self.chain, cands, case.measurements, index=case.index,
+                                 measure=case.measure, noise_position=case.noise_position,
+                                 noise_orientation=case.noise_orientation,
+                                 max_sweeps=settings["max_sweeps"],
+                                 rng=block_rng(self.seed, Stream.CALIBRATION_POSES, 0), **kw))
         return cands[idx]
 
     def _random_set(self, case, variant):

@@ -735,11 +735,17 @@ def _augmented_poses(sim, case, q):
     idx = [int(np.argmin(np.sum((cands - x) ** 2, axis=1))) for x in q]
     if not np.allclose(cands[idx], q, rtol=0, atol=1e-12):
         return sim.measurement_poses(case)        # not from these candidates: select afresh
-    sel = select_poses(sim.model, cands, case.measurements, index=case.index,
-                       measure=case.measure, noise_position=case.noise_position,
-                       noise_orientation=case.noise_orientation, start=idx, max_sweeps=0,
-                       **sim.compliance_arguments(case, cands))
-    return cands[sel.indices]
+    from calibration import selection_cache
+    kw = sim.compliance_arguments(case, cands)
+    settings = dict(m=case.measurements, index=case.index, measure=case.measure,
+                    noise_position=case.noise_position, noise_orientation=case.noise_orientation,
+                    max_sweeps=0, start=tuple(idx))
+    return cands[selection_cache.selected(
+        sim.model, cands, case.measurements, settings, kw,
+        lambda: select_poses(sim.model, cands, case.measurements, index=case.index,
+                             measure=case.measure, noise_position=case.noise_position,
+                             noise_orientation=case.noise_orientation, start=idx, max_sweeps=0,
+                             **kw))]
 
 
 def _variant_simulator(sim, scales):
