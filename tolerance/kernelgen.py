@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import os
+import threading
 import sys
 from pathlib import Path
 
@@ -270,6 +271,19 @@ def specialised_kernel(types: str, tile: int, group: int, tilt: bool = False,
     key = (types, tile, group, bool(tilt), tuple(quant))
     if key in _LOADED:
         return _LOADED[key]
+    # one thread writes and loads a kernel, the others wait for it: chunks
+    # asking at once on a cold cache raced for one temporary file, and the
+    # loser fell back to the generic kernel (another compile, other bits)
+    with _GENERATING:
+        if key not in _LOADED:
+            _LOADED[key] = _load(types, tile, group, tilt, quant)
+    return _LOADED[key]
+
+
+_GENERATING = threading.Lock()
+
+
+def _load(types, tile, group, tilt, quant):
     src = kernel_source(types, tile, group, tilt, tuple(quant))
     digest = hashlib.sha256((_VERSION + src).encode()).hexdigest()[:12]
     name = f"tolerance_chain_{types}_{digest}"
@@ -278,7 +292,7 @@ def specialised_kernel(types: str, tile: int, group: int, tilt: bool = False,
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / f"{name}.py"
         if not path.exists() or path.read_text() != src:
-            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
             tmp.write_text(src)
             os.replace(tmp, path)
         spec = importlib.util.spec_from_file_location(name, path)
@@ -286,9 +300,7 @@ def specialised_kernel(types: str, tile: int, group: int, tilt: bool = False,
         sys.modules[name] = mod
         spec.loader.exec_module(mod)
     except OSError:
-        _LOADED[key] = None
         return None
-    _LOADED[key] = mod.chain_stats
     return mod.chain_stats
 
 

@@ -82,3 +82,27 @@ def test_same_bits_whatever_the_threads(monkeypatch, threads):
     ref = ChainKernel(m, backend="numpy").evaluate(q, d, "rms", want_norms=True, effects=eff,
                                                    robot0=5)
     np.testing.assert_allclose(runs[0].norms, ref.norms, rtol=0, atol=1e-14)
+
+
+def test_chunks_asking_for_a_new_kernel_at_once_get_it(tmp_path, monkeypatch):
+    """On a cold cache the chunks of the first pose set ask for the
+    generated kernel from several threads at once: every one gets the
+    written-out kernel (none falls back to the generic one, which is another
+    compile and another rounding), and no temporary file is left."""
+    import threading
+    from tolerance import kernelgen
+    monkeypatch.setenv("TOLERANCE_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(kernelgen, "_LOADED", {})
+    got, start = [], threading.Barrier(8)
+
+    def ask():
+        start.wait()
+        got.append(kernelgen.specialised_kernel("RPRR", 8, 64, True, (0, 2)))
+    threads = [threading.Thread(target=ask) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(got) == 8 and got[0] is not None and all(g is got[0] for g in got)
+    files = sorted(p.name for p in tmp_path.rglob("*") if p.is_file())
+    assert len(files) == 1 and files[0].endswith(".py"), files
