@@ -291,15 +291,10 @@ class ComplianceModel:
         hit = self._memo.get(key)
         if hit is not None:
             return hit
-        if HAVE_NUMBA and not self.is_rigid and q_motor.size:
-            # the compiled fixed point of `deflect_robots`, one robot: the same bits
-            g = self.gravity
-            one = self.deflect_robots(q_motor.reshape(1, -1, self.n_joints), g.masses[None],
-                                      None if g.payload is None else [g.payload_mass])
-            out = self._pack(q_motor.shape, *(getattr(one, f.name)[0]
-                                              for f in dataclasses.fields(Deflection)))
-        else:
-            out = self._deflect(q_motor)
+        # the numpy passes over the compiled statics: the forward mode and one
+        # robot's simulation need no compiled fixed point (2.4 s of compiling);
+        # `deflect_robots` agrees with them to rounding
+        out = self._deflect(q_motor)
         # Shared with later calls (which do not modify them) and left
         # writeable: a read-only array is another type to the compiled
         # kernels it goes into, one more compile.
