@@ -81,6 +81,7 @@ have "no effect on the measured quantity".
 """
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 from typing import Optional
@@ -89,8 +90,8 @@ import numpy as np
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
 from scipy.linalg.lapack import dposv
 
-from tolerance.chain import (_chain, _chain_fast, _chain_numpy, _cross,  # noqa: F401 - re-exported
-                             _joint_shapes, joint_jacobian, tool_poses)
+from tolerance.chain import (SharedChain, _chain, _chain_fast, _chain_numpy,  # noqa: F401
+                             _cross, _joint_shapes, joint_jacobian, tool_poses)
 from tolerance.jit import HAVE_NUMBA
 from tolerance.transforms import PARAM_KINDS, rotation_log
 
@@ -314,6 +315,7 @@ class _Problem:
         self.uniform = bool(np.all(self.w == self.w[0]))     # one σ for every row
         self._w_rows = None
         self._positions = None
+        self._shared = None
         self.names = _names(model, joints, self.k_e)
 
     @property
@@ -369,15 +371,18 @@ class _Problem:
         r, blocks = self._evaluate(theta, meas_p, meas_R, jacobian=jacobian)
         if not jacobian:
             return r, None
+        return r, self.scaled(blocks, theta.shape[0])
+
+    def scaled(self, blocks, S):
+        """A (S, m·rows, n) from `_evaluate`'s column blocks."""
         # A = (J·w)/D column block by column block into one array: the same
         # products as on the concatenated J, without building it
-        S = theta.shape[0]
         A = np.empty((S, self.m, self.rows, self.n))
         wr = self.w[:, None]
         for a, J in blocks:
             np.multiply(J, wr, out=A[..., a:a + J.shape[-1]])
         A /= self.D
-        return r, A.reshape(S, self.m * self.rows, self.n)
+        return A.reshape(S, self.m * self.rows, self.n)
 
     def fit_basis(self, Vf):
         """Vf in θ (unscaled) coordinates, D⁻¹·Vf: the argument of `fitted`."""
@@ -433,22 +438,31 @@ class _Problem:
     def _evaluate(self, theta, meas_p, meas_R, *, jacobian):
         """r (S, m·rows) and, with jacobian, the unweighted, unscaled column
         blocks [(first column, J (S, m, rows, k))] of ∂(measurement)/∂θ."""
-        delta, c, e = self.split(theta)
-        S = theta.shape[0]
-        qe = self.q_eff(c)
+        return self.from_chain(theta, self.chain(theta, jacobian=jacobian), meas_p, meas_R)
+
+    def chain(self, theta, *, jacobian):
+        """The chain at θ (S, n): tool poses R (S, m, 3, 3), p (S, m, 3) and,
+        with jacobian, J_δ and (with compliance) J_q, else None."""
+        delta, c, _ = self.split(theta)
         pose = self.pose or self.targets is not None
+        if HAVE_NUMBA and not self.k_c:        # shared configurations: their factors once
+            if self._shared is None:
+                self._shared = SharedChain(self.model, self.q)
+            return self._shared(delta, (6 if pose else 3) if jacobian else 0) + (None,)
+        qe = self.q_eff(c)
         if jacobian or not HAVE_NUMBA:
-            Rt, pt, Jd, Jq = _chain(self.model, qe, delta, pose=pose, joint=self.k_c > 0)
-        else:
-            (Rt, pt), Jd, Jq = tool_poses(self.model, qe, delta), None, None
+            return _chain(self.model, qe, delta, pose=pose, joint=self.k_c > 0)
+        return tool_poses(self.model, qe, delta) + (None, None)
+
+    def from_chain(self, theta, chain, meas_p, meas_R):
+        """`_evaluate` from the chain at θ (`chain`)."""
+        Rt, pt, Jd, Jq = chain
+        delta, _, e = self.split(theta)
+        S = theta.shape[0]
+        jacobian = Jd is not None
         if self.targets is not None:
             return self._evaluate_targets(Rt, pt, Jd, Jq, meas_p)
-        res = np.empty((S, self.m, self.rows))
-        res[..., :3] = meas_p - pt
-        if self.pose:
-            res[..., 3:] = rotation_log(meas_R @ np.swapaxes(Rt, -1, -2))
-        res *= self.w
-        r = res.reshape(S, -1)
+        r = self.pose_residuals(Rt, pt, meas_p, meas_R)
         if self.k_e:
             X = np.stack([self._extra(delta[s]) for s in range(S)])          # (S, M, k_e)
             r = r - np.einsum("smk,sk->sm", X, e) * self.w_rows
@@ -461,6 +475,16 @@ class _Problem:
         if self.k_e:
             blocks.append((b, X.reshape(S, self.m, self.rows, self.k_e)))
         return r, blocks
+
+    def pose_residuals(self, Rt, pt, meas_p, meas_R):
+        """Whitened residuals (S, m·rows) of measurements against tool poses
+        (no targets, no extra columns)."""
+        res = np.empty(np.broadcast_shapes(meas_p.shape, pt.shape)[:2] + (self.rows,))
+        res[..., :3] = meas_p - pt
+        if self.pose:
+            res[..., 3:] = rotation_log(meas_R @ np.swapaxes(Rt, -1, -2))
+        res *= self.w
+        return res.reshape(res.shape[0], -1)
 
     def _evaluate_targets(self, Rt, pt, Jd, Jq, meas_p):
         """`_evaluate` with K targets t_k on the tool frame: p_k = p + R·t_k,
@@ -936,6 +960,106 @@ def _notes(prob, sub, s_vis, V_vis, A0):
 
 
 # ----------------------------------------------------------------------------
+# What an identification computes before it reads the measurements
+# ----------------------------------------------------------------------------
+class _Setup:
+    """The problem, the scaled nominal stack and its subspace analysis for
+    one (model, q, settings): none of them reads the measurements, so
+    identifications at the same configurations share them (`_setup`). The
+    arrays are read-only: results hand them out."""
+
+    def __init__(self, model, q, *, measure, noise_position, noise_orientation, scale_length,
+                 tau, joints, tolerance_cov, rank_rtol, extra_columns=None, extra_scale=None,
+                 targets=None):
+        # copies: the caller's arrays may change after the setup is kept
+        q = q.copy()
+        q.flags.writeable = False
+        prob = _Problem(model, q, measure=measure, noise_position=noise_position,
+                        noise_orientation=noise_orientation, scale_length=scale_length,
+                        tau=None if tau is None else tau.copy(), joints=joints.copy(),
+                        extra_columns=extra_columns, extra_scale=extra_scale,
+                        targets=None if targets is None else np.array(targets, dtype=float))
+        self.prob = prob
+        self.cov = _check_cov(tolerance_cov, prob)
+        if self.cov is not None:
+            self.cov = self.cov.copy()
+        self.rank_rtol = float(rank_rtol)
+        theta = np.zeros((1, prob.n))
+        chain = prob.chain(theta, jacobian=True)
+        self._poses0 = chain[:2]
+        shape = (1, prob.m) + ((len(prob.targets), 3) if prob.targets is not None else (3,))
+        dummy_R = np.broadcast_to(np.eye(3), (1, prob.m, 3, 3)) if prob.pose else None
+        blocks = prob.from_chain(theta, chain, np.zeros(shape), dummy_R)[1]
+        self._analyse(prob.scaled(blocks, 1)[0])
+
+    def _analyse(self, A0):
+        self.A0 = A0
+        self.sub = _subspace(self.prob, A0, self.cov, self.rank_rtol)
+        self.keep_order = tuple(_keep_order(self.prob.model, self.prob.n))
+        Vf = self.sub.fit
+        if Vf.shape[1]:
+            self.floor = self.prob.rounding_floor(float(self.sub.s_fit[-1]))
+            self.normal_eq = bool(self.sub.s_fit[0] / self.sub.s_fit[-1] < _NORMAL_EQ_COND)
+            self.B0 = A0 @ Vf
+            self.Vs = self.prob.fit_basis(Vf)
+        for a in (A0, self.sub.s, self.sub.V, self.sub.N, Vf, self.sub.s_fit, self.prob.D,
+                  getattr(self, "B0", None), getattr(self, "Vs", None)):
+            if a is not None:
+                a.flags.writeable = False
+
+    def nominal_residuals(self, meas_p, meas_R):
+        """r (1, m·rows) at θ = 0: the nominal tool poses' (kept) residuals."""
+        Rt, pt = self._poses0
+        if self.prob.k_e:            # the extra columns' term too (zero, as computed)
+            return self.prob.from_chain(np.zeros((1, self.prob.n)), self._poses0 + (None, None),
+                                        meas_p, meas_R)[0]
+        if self.prob.targets is not None:
+            return self.prob._evaluate_targets(Rt, pt, None, None, meas_p)[0]
+        return self.prob.pose_residuals(Rt, pt, meas_p, meas_R)
+
+    @cached_property
+    def population(self):
+        """The shared factorisation of the fixed-Jacobian phase: the
+        pseudo-inverse of B0 = A0·Vf and its rounding floor."""
+        Qb, Rb = np.linalg.qr(self.B0)
+        Pinv = np.linalg.solve(Rb, Qb.T)                      # (r_fit, M)
+        Pinv.flags.writeable = False
+        return Pinv, self.prob.rounding_floor(np.linalg.svd(Rb, compute_uv=False)[-1])
+
+
+_SETUPS: dict = {}
+_SETUPS_KEPT = 8
+_SETUPS_LOCK = threading.Lock()
+
+
+def _bytes(a):
+    return None if a is None else (np.shape(a), np.asarray(a, dtype=float).tobytes())
+
+
+def _setup(model, q, **kw):
+    """The `_Setup` of (model, q, settings), kept for the last few asked
+    (and built afresh with extra columns, which may read δ)."""
+    if kw.get("extra_columns") is not None:
+        return _Setup(model, q, **kw)
+    key = (id(model), model.shapes.tobytes(), model.axes.tobytes(),
+           np.asarray(model.offsets, dtype=float).tobytes(), model.prismatic.tobytes(),
+           tuple(model.joint_names), q.shape, q.tobytes(), kw["measure"], kw["noise_position"],
+           kw["noise_orientation"], kw["scale_length"], _bytes(kw["tau"]),
+           kw["joints"].tobytes(), _bytes(kw.get("targets")), _bytes(kw["tolerance_cov"]),
+           float(kw["rank_rtol"]))
+    with _SETUPS_LOCK:
+        hit = _SETUPS.get(key)
+    if hit is not None and hit.prob.model is model:
+        return hit
+    made = _Setup(model, q, **kw)
+    with _SETUPS_LOCK:
+        if len(_SETUPS) >= _SETUPS_KEPT:
+            _SETUPS.pop(next(iter(_SETUPS)))
+        _SETUPS[key] = made
+    return made
+
+
+# ----------------------------------------------------------------------------
 # identify
 # ----------------------------------------------------------------------------
 def identify(model, q, measured_positions, *, measured_rotations=None, noise_position=5e-5,
@@ -999,16 +1123,12 @@ def identify(model, q, measured_positions, *, measured_rotations=None, noise_pos
     q, meas_p, meas_R = _prepare(model, q, measured_positions, measured_rotations,
                                  T_instrument_base, batch=False)
     tau, joints = _compliance_spec(model, compliance_torques, compliance_joints, q.shape[0])
-    prob = _Problem(model, q, measure=measure, noise_position=noise_position,
-                    noise_orientation=noise_orientation, scale_length=scale_length,
-                    tau=tau, joints=joints, extra_columns=extra_columns,
-                    extra_scale=extra_scale)
-    cov = _check_cov(tolerance_cov, prob)
-
-    theta = np.zeros((1, prob.n))
-    r, A = prob.evaluate(theta, meas_p, meas_R, jacobian=True)
-    A0 = A[0]
-    sub = _subspace(prob, A0, cov, rank_rtol)
+    setup = _setup(model, q, measure=measure, noise_position=noise_position,
+                   noise_orientation=noise_orientation, scale_length=scale_length, tau=tau,
+                   joints=joints, tolerance_cov=tolerance_cov, rank_rtol=rank_rtol,
+                   extra_columns=extra_columns, extra_scale=extra_scale)
+    prob, sub, A0, cov = setup.prob, setup.sub, setup.A0, setup.cov
+    r = setup.nominal_residuals(meas_p, meas_R)
     rms_before = {k: float(v[0]) for k, v in prob.rms(r).items()}
     x = np.zeros(prob.n)
     success, it, step = False, 0, np.inf
@@ -1019,10 +1139,7 @@ def identify(model, q, measured_positions, *, measured_rotations=None, noise_pos
         success, message = True, "nothing identifiable to fit"
         floor, normal_eq = np.inf, False
     else:
-        floor = prob.rounding_floor(float(sub.s_fit[-1]))
-        normal_eq = sub.s_fit[0] / sub.s_fit[-1] < _NORMAL_EQ_COND
-        B = A0 @ Vf
-        Vs = prob.fit_basis(Vf)
+        floor, normal_eq, B, Vs = setup.floor, setup.normal_eq, setup.B0, setup.Vs
     for it in range(1, int(max_iter) + 1):
         if Vf.shape[1] == 0:
             it = 0
@@ -1062,7 +1179,7 @@ def identify(model, q, measured_positions, *, measured_rotations=None, noise_pos
         nominal_stack=A0, residual_rms_before=rms_before,
         residual_rms_after=rms_after, measure=measure,
         scale_length=prob.L, m=prob.m, rank_rtol=float(rank_rtol),
-        keep_order=tuple(_keep_order(model, prob.n)),
+        keep_order=setup.keep_order,
         _late=_Diagnostics(prob, sub, A0, theta_r, meas_p, meas_R, cov, float(rank_rtol)))
 
 
@@ -1196,10 +1313,11 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
                                      batch=True)
         q, meas_p = q0, meas_p.reshape(p.shape)
     tau, joints = _compliance_spec(model, compliance_torques, compliance_joints, q.shape[0])
-    prob = _Problem(model, q, measure=measure, noise_position=noise_position,
-                    noise_orientation=noise_orientation, scale_length=scale_length,
-                    tau=tau, joints=joints, targets=targets)
-    cov = _check_cov(tolerance_cov, prob)
+    setup = _setup(model, q, measure=measure, noise_position=noise_position,
+                   noise_orientation=noise_orientation, scale_length=scale_length, tau=tau,
+                   joints=joints, tolerance_cov=tolerance_cov, rank_rtol=rank_rtol,
+                   targets=targets)
+    prob, sub = setup.prob, setup.sub
     R_rob = meas_p.shape[0]
     chunk = int(chunk)
 
@@ -1211,10 +1329,6 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
                                               None if meas_R is None else meas_R[sl])
         return out
 
-    _, A0 = prob.evaluate(np.zeros((1, prob.n)), meas_p[:1],
-                          None if meas_R is None else meas_R[:1], jacobian=True)
-    A0 = A0[0]
-    sub = _subspace(prob, A0, cov, rank_rtol)
     Vf = sub.fit
     X = np.zeros((R_rob, prob.n))
     all_idx = np.arange(R_rob)
@@ -1223,10 +1337,7 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
     iterations = np.zeros(R_rob, int)
     conv = np.zeros(R_rob, bool)
     if Vf.shape[1]:
-        B0 = A0 @ Vf
-        Qb, Rb = np.linalg.qr(B0)
-        Pinv = np.linalg.solve(Rb, Qb.T)                      # (r_fit, M)
-        floor = prob.rounding_floor(np.linalg.svd(Rb, compute_uv=False)[-1])
+        Pinv, floor = setup.population
         active = all_idx.copy()
         ra = r
         for it in range(1, int(max_iter) + 1):
@@ -1244,7 +1355,7 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
             ra = residuals(X[active] / prob.D, active)
         last = np.zeros(R_rob)
         prev = np.zeros(R_rob)
-        Vs = prob.fit_basis(Vf)
+        Vs = setup.Vs
         for _ in range(int(gn_steps)):
             prev = last.copy()
             for a in range(0, R_rob, chunk):

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .jit import HAVE_NUMBA, njit, over_rows
+from .jit import HAVE_NUMBA, POSES_CALL_WORK, njit, over_rows, rows_per_call
 from .transforms import rot_x, rot_y, rot_z
 
-__all__ = ["chain_with_jacobians", "error_jacobians", "joint_jacobian", "joint_jacobians",
+__all__ = ["SharedChain", "chain_with_jacobians", "error_jacobians", "joint_jacobian", "joint_jacobians",
            "tool_poses"]
 
 
@@ -580,6 +580,54 @@ if HAVE_NUMBA:
                                  Et[s, i + 1, 0], Et[s, i + 1, 1], Et[s, i + 1, 2], Fi[9 + r])
 
     @njit(cache=True, nogil=True)
+    def _columns_lanes_nb(s, blk, F, RX, Et, AL, Jd):
+        """The error Jacobian's columns of robot s at the poses of block blk
+        from its frames F (K, 12, B) and tool pose RX (12, B)
+        (`_frames_lanes_nb`), pose by pose."""
+        K, B = F.shape[0], F.shape[2]
+        P = Jd.shape[1]
+        rows = Jd.shape[2]
+        for pl in range(min(B, P - blk * B)):
+            p = blk * B + pl
+            x0, x1, x2 = RX[9, pl], RX[10, pl], RX[11, pl]
+            for k in range(K):
+                F0, F1, F2, F3 = F[k, 0, pl], F[k, 1, pl], F[k, 2, pl], F[k, 3, pl]
+                F4, F5, F6, F7 = F[k, 4, pl], F[k, 5, pl], F[k, 6, pl], F[k, 7, pl]
+                F8, F9, F10, F11 = F[k, 8, pl], F[k, 9, pl], F[k, 10, pl], F[k, 11, pl]
+                e0, e1, e2 = Et[s, k, 0], Et[s, k, 1], Et[s, k, 2]
+                ux = x0 - F9 - (F0 * e0 + F1 * e1 + F2 * e2)
+                uy = x1 - F10 - (F3 * e0 + F4 * e1 + F5 * e2)
+                uz = x2 - F11 - (F6 * e0 + F7 * e1 + F8 * e2)
+                for j in range(3):
+                    a0, a1, a2 = AL[s, k, 0, j], AL[s, k, 1, j], AL[s, k, 2, j]
+                    bx = F0 * a0 + F1 * a1 + F2 * a2
+                    by = F3 * a0 + F4 * a1 + F5 * a2
+                    bz = F6 * a0 + F7 * a1 + F8 * a2
+                    Jd[s, p, 0, 6 * k + j] = by * uz - bz * uy
+                    Jd[s, p, 1, 6 * k + j] = bz * ux - bx * uz
+                    Jd[s, p, 2, 6 * k + j] = bx * uy - by * ux
+                    if rows == 6:
+                        Jd[s, p, 3, 6 * k + j] = bx
+                        Jd[s, p, 4, 6 * k + j] = by
+                        Jd[s, p, 5, 6 * k + j] = bz
+                Jd[s, p, 0, 6 * k + 3], Jd[s, p, 0, 6 * k + 4] = F0, F1
+                Jd[s, p, 0, 6 * k + 5], Jd[s, p, 1, 6 * k + 3] = F2, F3
+                Jd[s, p, 1, 6 * k + 4], Jd[s, p, 1, 6 * k + 5] = F4, F5
+                Jd[s, p, 2, 6 * k + 3], Jd[s, p, 2, 6 * k + 4] = F6, F7
+                Jd[s, p, 2, 6 * k + 5] = F8
+                if rows == 6:
+                    for r in range(3, 6):
+                        for j in range(3, 6):
+                            Jd[s, p, r, 6 * k + j] = 0.0
+
+    @njit(cache=True, nogil=True)
+    def _first_frame_lanes(shapes, F):
+        for r in range(3):
+            for c in range(3):
+                F[0, 3 * r + c, :] = shapes[0, r, c]
+            F[0, 9 + r, :] = shapes[0, r, 3]
+
+    @njit(cache=True, nogil=True)
     def _error_jacobian_lanes_nb(a, b, JT, shapes, ER, Et, AL, Jd):
         """`_error_jacobian_rows_nb` (error Jacobian) at shared poses for rows
         a … b−1, row r robot r // nb at its block r % nb of B poses (JT (nb,
@@ -587,50 +635,35 @@ if HAVE_NUMBA:
         block's poses side by side (`_frames_lanes_nb`), the columns pose by
         pose: the same bits."""
         nb, n, B = JT.shape[0], JT.shape[1], JT.shape[3]
-        K = n + 1
-        P = Jd.shape[1]
-        rows = Jd.shape[2]
-        F = np.empty((K, 12, B))
+        F = np.empty((n + 1, 12, B))
         RX = np.empty((12, B))
-        for r in range(3):
-            for c in range(3):
-                F[0, 3 * r + c, :] = shapes[0, r, c]
-            F[0, 9 + r, :] = shapes[0, r, 3]
+        _first_frame_lanes(shapes, F)
+        for row in range(a, b):
+            s, blk = row // nb, row % nb
+            _frames_lanes_nb(s, JT[blk], shapes, ER, Et, F, RX)
+            _columns_lanes_nb(s, blk, F, RX, Et, AL, Jd)
+
+    @njit(cache=True, nogil=True)
+    def _chain_lanes_nb(a, b, JT, shapes, ER, Et, AL, Rout, pout, Jd, columns):
+        """`_chain_nb_rows` at shared poses (JT as in `_error_jacobian_lanes_nb`):
+        the tool poses into Rout, pout and, with columns, the error Jacobian
+        into Jd; the same products in the same order, so the same bits."""
+        nb, n, B = JT.shape[0], JT.shape[1], JT.shape[3]
+        P = pout.shape[1]
+        F = np.empty((n + 1, 12, B))
+        RX = np.empty((12, B))
+        _first_frame_lanes(shapes, F)
         for row in range(a, b):
             s, blk = row // nb, row % nb
             _frames_lanes_nb(s, JT[blk], shapes, ER, Et, F, RX)
             for pl in range(min(B, P - blk * B)):
                 p = blk * B + pl
-                x0, x1, x2 = RX[9, pl], RX[10, pl], RX[11, pl]
-                for k in range(K):
-                    F0, F1, F2, F3 = F[k, 0, pl], F[k, 1, pl], F[k, 2, pl], F[k, 3, pl]
-                    F4, F5, F6, F7 = F[k, 4, pl], F[k, 5, pl], F[k, 6, pl], F[k, 7, pl]
-                    F8, F9, F10, F11 = F[k, 8, pl], F[k, 9, pl], F[k, 10, pl], F[k, 11, pl]
-                    e0, e1, e2 = Et[s, k, 0], Et[s, k, 1], Et[s, k, 2]
-                    ux = x0 - F9 - (F0 * e0 + F1 * e1 + F2 * e2)
-                    uy = x1 - F10 - (F3 * e0 + F4 * e1 + F5 * e2)
-                    uz = x2 - F11 - (F6 * e0 + F7 * e1 + F8 * e2)
-                    for j in range(3):
-                        a0, a1, a2 = AL[s, k, 0, j], AL[s, k, 1, j], AL[s, k, 2, j]
-                        bx = F0 * a0 + F1 * a1 + F2 * a2
-                        by = F3 * a0 + F4 * a1 + F5 * a2
-                        bz = F6 * a0 + F7 * a1 + F8 * a2
-                        Jd[s, p, 0, 6 * k + j] = by * uz - bz * uy
-                        Jd[s, p, 1, 6 * k + j] = bz * ux - bx * uz
-                        Jd[s, p, 2, 6 * k + j] = bx * uy - by * ux
-                        if rows == 6:
-                            Jd[s, p, 3, 6 * k + j] = bx
-                            Jd[s, p, 4, 6 * k + j] = by
-                            Jd[s, p, 5, 6 * k + j] = bz
-                    Jd[s, p, 0, 6 * k + 3], Jd[s, p, 0, 6 * k + 4] = F0, F1
-                    Jd[s, p, 0, 6 * k + 5], Jd[s, p, 1, 6 * k + 3] = F2, F3
-                    Jd[s, p, 1, 6 * k + 4], Jd[s, p, 1, 6 * k + 5] = F4, F5
-                    Jd[s, p, 2, 6 * k + 3], Jd[s, p, 2, 6 * k + 4] = F6, F7
-                    Jd[s, p, 2, 6 * k + 5] = F8
-                    if rows == 6:
-                        for r in range(3, 6):
-                            for j in range(3, 6):
-                                Jd[s, p, r, 6 * k + j] = 0.0
+                for r in range(3):
+                    for c in range(3):
+                        Rout[s, p, r, c] = RX[3 * r + c, pl]
+                    pout[s, p, r] = RX[9 + r, pl]
+            if columns:
+                _columns_lanes_nb(s, blk, F, RX, Et, AL, Jd)
 
     @njit(cache=True, nogil=True, inline="always")
     def _first_factor(shapes, ER, Et, s):
@@ -770,6 +803,44 @@ def tool_poses(model, q, deltas):
               np.asarray(model.offsets, dtype=float), ER, Et, Rout, pout,
               min_rows=max(1, 4096 // max(P, 1)), max_rows=rows_per_call(POSES_CALL_WORK, P))
     return Rout, pout
+
+
+class SharedChain:
+    """The exact chain of many robots at shared configurations q (P, n):
+    the joints' factors J_i(q_i)·As_i+1 formed once (they depend on q
+    alone), then per call each robot's tool poses and, if asked, its error
+    Jacobian — `_chain_fast`'s numbers (pose=…, joint=False) bit for bit,
+    without the per-pose sines and cosines. Needs numba."""
+
+    def __init__(self, model, q):
+        q = np.ascontiguousarray(q, dtype=float)
+        self.n, self.K = model.n_joints, model.n_joints + 1
+        self.P = q.shape[0]
+        self.nb = -(-self.P // POSE_BLOCK)
+        B = -(-self.P // self.nb)
+        self.shapes = np.ascontiguousarray(model.shapes)
+        self.JT = np.empty((self.nb, self.n, 12, B))
+        _joint_shapes_blocks_nb(0, self.nb, q, self.shapes, np.ascontiguousarray(model.axes),
+                                np.asarray(model.prismatic, dtype=np.bool_),
+                                np.asarray(model.offsets, dtype=float), self.JT)
+        self._none = np.empty((1, 1, 3, 1))
+        self._calls = {"min_rows": max(1, 2048 // B),
+                       "max_rows": rows_per_call(POSES_CALL_WORK, B)}
+
+    def __call__(self, deltas, rows):
+        """R (S, P, 3, 3), p (S, P, 3) [m] and, with rows 3 (∂p/∂δ) or 6
+        (∂(p, ω)/∂δ), J_δ (S, P, rows, n_params); rows 0: None."""
+        deltas = np.ascontiguousarray(deltas, dtype=float)
+        S, K, P = deltas.shape[0], self.K, self.P
+        ER = np.empty((S, K, 3, 3))
+        AL = np.empty((S, K, 3, 3))
+        _error_rotations_nb(deltas, ER, AL)
+        Et = np.ascontiguousarray(deltas.reshape(S, K, 6)[..., 3:])
+        Rout, pout = np.empty((S, P, 3, 3)), np.empty((S, P, 3))
+        Jd = np.empty((S, P, rows, 6 * K)) if rows else self._none
+        over_rows(_chain_lanes_nb, S * self.nb, self.JT, self.shapes, ER, Et, AL, Rout, pout,
+                  Jd, rows > 0, **self._calls)
+        return Rout, pout, (Jd if rows else None)
 
 
 def _chain(model, q, deltas, *, pose, joint=False):

@@ -23,6 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from calibration.exact_positions import SharedPositions
 from calibration.identify import identify, identify_population
+from tolerance.jit import HAVE_NUMBA
 
 RTOL = 1e-9
 RANK_RTOL = 1e-8
@@ -277,3 +278,70 @@ def test_shared_positions_have_the_bits_of_model_positions(name):
     q = random_q(m, rng, 23)
     d = random_deltas(m, rng, 37)
     assert np.array_equal(SharedPositions(m, q)(d), m.positions(q, d))
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="the shared chain is compiled")
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_shared_chain_has_the_bits_of_the_chain(name):
+    """SharedChain (the joints' factors once for shared poses) against the
+    identification's per-pose kernel bit for bit and the numpy chain to
+    1e-12, with a pose count past one lane block."""
+    from tolerance.chain import POSE_BLOCK, SharedChain, _chain_fast, _chain_numpy
+    m = MODELS[name]()
+    rng = np.random.default_rng(5)
+    d = random_deltas(m, rng, 5)
+    for P in (3, 41) + ((POSE_BLOCK + 9,) if name == "arm7" else ()):
+        q = random_q(m, rng, P)
+        chain = SharedChain(m, q)
+        for rows in (0, 3, 6):
+            R, p, J = chain(d, rows)
+            R0, p0, J0, _ = _chain_fast(m, q, d, pose=rows == 6)
+            assert np.array_equal(R, R0) and np.array_equal(p, p0)
+            assert J is None if rows == 0 else np.array_equal(J, J0)
+            Rn, pn, Jn, _ = _chain_numpy(m, q, d, pose=rows == 6)
+            assert np.max(np.abs(p - pn)) < 1e-12 and np.max(np.abs(R - Rn)) < 1e-12
+            if rows:
+                assert np.max(np.abs(J - Jn)) < 1e-12
+
+
+def _fresh(fn):
+    """fn() with nothing kept from earlier identifications."""
+    from calibration import identify as ident
+    with ident._SETUPS_LOCK:
+        ident._SETUPS.clear()
+    return fn()
+
+
+def test_kept_setup_gives_the_fresh_results_and_follows_the_inputs(puma_case):
+    """Identifications at the same configurations share their nominal
+    analysis: each result equals the one computed with nothing kept, the
+    shared arrays are read-only, and a caller changing its configurations
+    or prior in place gets the analysis of the new values."""
+    m, tol, q, d, rng = puma_case
+    p, _ = _measured(m, q, d, rng, 5e-5)
+    cov = tol.delta_cov * 0.05
+    q = q.copy()
+
+    def same(a, b):
+        assert np.array_equal(a.delta, b.delta) and a.iterations == b.iterations
+        assert np.array_equal(a.identifiable_basis, b.identifiable_basis)
+        assert np.array_equal(a.param_std, b.param_std) and a.notes == b.notes
+        assert a.residual_rms_after == b.residual_rms_after
+
+    first = _fresh(lambda: identify(m, q, p[0], tolerance_cov=cov))
+    same(identify(m, q, p[0], tolerance_cov=cov), first)
+    same(identify(m, q, p[1], tolerance_cov=cov),
+         _fresh(lambda: identify(m, q, p[1], tolerance_cov=cov)))
+    assert not first.nominal_stack.flags.writeable and not first.column_scale.flags.writeable
+    pop = identify_population(m, q, p, tolerance_cov=cov)
+    fresh = _fresh(lambda: identify_population(m, q, p, tolerance_cov=cov))
+    assert np.array_equal(pop.delta, fresh.delta)
+    assert np.array_equal(pop.converged, fresh.converged)
+    q0 = q.copy()
+    q[:, 1] += 0.3                        # the caller's arrays changed in place
+    cov[0, 0] *= 4.0
+    moved = identify(m, q, p[0], tolerance_cov=cov)
+    same(moved, _fresh(lambda: identify(m, q.copy(), p[0], tolerance_cov=cov.copy())))
+    assert not np.array_equal(moved.delta, first.delta)
+    cov[0, 0] /= 4.0
+    same(identify(m, q0, p[0], tolerance_cov=cov), first)
