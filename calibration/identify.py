@@ -92,7 +92,7 @@ from scipy.linalg.lapack import dposv
 
 from tolerance.chain import (SharedChain, _chain, _chain_fast, _chain_numpy,  # noqa: F401
                              _cross, _joint_shapes, joint_jacobian, tool_poses)
-from tolerance.jit import HAVE_NUMBA
+from tolerance.jit import HAVE_NUMBA, in_pool, pool, stopping, threads
 from tolerance.transforms import PARAM_KINDS, rotation_log
 
 from .exact_positions import SharedPositions
@@ -1261,6 +1261,22 @@ class PopulationIdentification:
     residual_rms_after: dict
 
 
+def _chunks(fn, n, chunk):
+    """fn(a, b) on the chunks of n robots, side by side on the kernels' pool
+    (their numpy and LAPACK work releases the GIL, and their compiled loops
+    then run inline); in this thread when called from the pool or with one
+    chunk. Each chunk writes its own rows, so no result depends on the order."""
+    spans = [(a, min(n, a + chunk)) for a in range(0, n, chunk)]
+    if len(spans) < 2 or threads() < 2 or in_pool():
+        for a, b in spans:
+            fn(a, b)
+        return
+    futures = [pool().submit(fn, a, b) for a, b in spans]
+    with stopping(futures):
+        for f in futures:
+            f.result()
+
+
 def identify_population(model, q, measured_positions, *, measured_rotations=None,
                         noise_position=5e-5, noise_orientation=None, tolerance_cov=None,
                         compliance_torques=None, compliance_joints=None,
@@ -1323,10 +1339,12 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
 
     def residuals(theta, idx):
         out = np.empty((idx.size, prob.m * prob.rows))
-        for a in range(0, idx.size, chunk):
-            sl = idx[a:a + chunk]
-            out[a:a + chunk] = prob.residuals(theta[a:a + chunk], meas_p[sl],
-                                              None if meas_R is None else meas_R[sl])
+
+        def part(a, b):
+            sl = idx[a:b]
+            out[a:b] = prob.residuals(theta[a:b], meas_p[sl],
+                                      None if meas_R is None else meas_R[sl])
+        _chunks(part, idx.size, chunk)
         return out
 
     Vf = sub.fit
@@ -1356,16 +1374,18 @@ def identify_population(model, q, measured_positions, *, measured_rotations=None
         last = np.zeros(R_rob)
         prev = np.zeros(R_rob)
         Vs = setup.Vs
+        def gauss_newton(a, b):
+            sl = slice(a, b)
+            _, Nrm, g = prob.normal_equations(X[sl] / prob.D, meas_p[sl],
+                                              None if meas_R is None else meas_R[sl], Vs)
+            y = np.linalg.solve(Nrm, g[..., None])[..., 0]
+            dX = np.einsum("sf,nf->sn", y, Vf)
+            X[sl] += dX
+            last[sl] = np.linalg.norm(dX, axis=1)
+
         for _ in range(int(gn_steps)):
             prev = last.copy()
-            for a in range(0, R_rob, chunk):
-                sl = slice(a, a + chunk)
-                _, Nrm, g = prob.normal_equations(X[sl] / prob.D, meas_p[sl],
-                                                  None if meas_R is None else meas_R[sl], Vs)
-                y = np.linalg.solve(Nrm, g[..., None])[..., 0]
-                dX = np.einsum("sf,nf->sn", y, Vf)
-                X[sl] += dX
-                last[sl] = np.linalg.norm(dX, axis=1)
+            _chunks(gauss_newton, R_rob, chunk)
         if gn_steps:
             # Distance left to Gauss–Newton's fixed point: with two or more
             # steps, the last step times the observed rate (last / previous);
