@@ -971,18 +971,12 @@ class _Setup:
     def __init__(self, model, q, *, measure, noise_position, noise_orientation, scale_length,
                  tau, joints, tolerance_cov, rank_rtol, extra_columns=None, extra_scale=None,
                  targets=None):
-        # copies: the caller's arrays may change after the setup is kept
-        q = q.copy()
-        q.flags.writeable = False
         prob = _Problem(model, q, measure=measure, noise_position=noise_position,
                         noise_orientation=noise_orientation, scale_length=scale_length,
-                        tau=None if tau is None else tau.copy(), joints=joints.copy(),
-                        extra_columns=extra_columns, extra_scale=extra_scale,
-                        targets=None if targets is None else np.array(targets, dtype=float))
+                        tau=tau, joints=joints, extra_columns=extra_columns,
+                        extra_scale=extra_scale, targets=targets)
         self.prob = prob
         self.cov = _check_cov(tolerance_cov, prob)
-        if self.cov is not None:
-            self.cov = self.cov.copy()
         self.rank_rtol = float(rank_rtol)
         theta = np.zeros((1, prob.n))
         chain = prob.chain(theta, jacobian=True)
@@ -991,6 +985,14 @@ class _Setup:
         dummy_R = np.broadcast_to(np.eye(3), (1, prob.m, 3, 3)) if prob.pose else None
         blocks = prob.from_chain(theta, chain, np.zeros(shape), dummy_R)[1]
         self._analyse(prob.scaled(blocks, 1)[0])
+        # computed from the caller's arrays as they are (a reduction's order,
+        # so its bits, follow their memory layout), kept as copies: the
+        # caller may change them once the setup is kept
+        prob.q = _frozen(prob.q)
+        prob.tau = None if prob.tau is None else _frozen(prob.tau)
+        prob.joints = _frozen(prob.joints)
+        prob.targets = None if prob.targets is None else _frozen(prob.targets)
+        self.cov = None if self.cov is None else _frozen(self.cov)
 
     def _analyse(self, A0):
         self.A0 = A0
@@ -1032,8 +1034,18 @@ _SETUPS_KEPT = 8
 _SETUPS_LOCK = threading.Lock()
 
 
+def _frozen(a):
+    a = a.copy(order="K")
+    a.flags.writeable = False
+    return a
+
+
 def _bytes(a):
-    return None if a is None else (np.shape(a), np.asarray(a, dtype=float).tobytes())
+    """What a kept setup's key holds of an array: values and memory layout."""
+    if a is None:
+        return None
+    a = np.asarray(a)
+    return a.shape, a.strides, a.dtype.str, a.tobytes()
 
 
 def _setup(model, q, **kw):
@@ -1043,9 +1055,9 @@ def _setup(model, q, **kw):
         return _Setup(model, q, **kw)
     key = (id(model), model.shapes.tobytes(), model.axes.tobytes(),
            np.asarray(model.offsets, dtype=float).tobytes(), model.prismatic.tobytes(),
-           tuple(model.joint_names), q.shape, q.tobytes(), kw["measure"], kw["noise_position"],
+           tuple(model.joint_names), _bytes(q), kw["measure"], kw["noise_position"],
            kw["noise_orientation"], kw["scale_length"], _bytes(kw["tau"]),
-           kw["joints"].tobytes(), _bytes(kw.get("targets")), _bytes(kw["tolerance_cov"]),
+           _bytes(kw["joints"]), _bytes(kw.get("targets")), _bytes(kw["tolerance_cov"]),
            float(kw["rank_rtol"]))
     with _SETUPS_LOCK:
         hit = _SETUPS.get(key)
