@@ -442,17 +442,22 @@ class _Problem:
 
     def chain(self, theta, *, jacobian):
         """The chain at θ (S, n): tool poses R (S, m, 3, 3), p (S, m, 3) and,
-        with jacobian, J_δ and (with compliance) J_q, else None."""
+        with jacobian, J_δ and (with compliance) J_q's columns of the
+        compliance joints (S, m, 6, k), else None."""
         delta, c, _ = self.split(theta)
         pose = self.pose or self.targets is not None
-        if HAVE_NUMBA and not self.k_c:        # shared configurations: their factors once
+        if HAVE_NUMBA:
+            # the shared configurations' factors once; a deflected robot's
+            # differ at the compliance joints only
             if self._shared is None:
                 self._shared = SharedChain(self.model, self.q)
-            return self._shared(delta, (6 if pose else 3) if jacobian else 0) + (None,)
-        qe = self.q_eff(c)
-        if jacobian or not HAVE_NUMBA:
-            return _chain(self.model, qe, delta, pose=pose, joint=self.k_c > 0)
-        return tool_poses(self.model, qe, delta) + (None, None)
+            rows = (6 if pose else 3) if jacobian else 0
+            if not self.k_c:
+                return self._shared(delta, rows)
+            return self._shared(delta, rows, moved=(self.q_eff(c), self.joints),
+                                joint=jacobian)
+        R, p, Jd, Jq = _chain(self.model, self.q_eff(c), delta, pose=pose, joint=self.k_c > 0)
+        return R, p, Jd, (Jq[..., self.joints] if self.k_c else None)
 
     def from_chain(self, theta, chain, meas_p, meas_R):
         """`_evaluate` from the chain at θ (`chain`)."""
@@ -471,7 +476,7 @@ class _Problem:
         blocks = [(0, Jd)]
         a, b = self.n_params, self.n_params + self.k_c
         if self.k_c:
-            blocks.append((a, Jq[:, :, :self.rows][..., self.joints] * -self.tau[None, :, None, :]))
+            blocks.append((a, Jq[:, :, :self.rows] * -self.tau[None, :, None, :]))
         if self.k_e:
             blocks.append((b, X.reshape(S, self.m, self.rows, self.k_e)))
         return r, blocks
@@ -503,7 +508,7 @@ class _Problem:
 
         blocks = [(0, at(Jd))]
         if self.k_c:
-            blocks.append((self.n_params, at(Jq[..., self.joints] * -self.tau[None, :, None, :])))
+            blocks.append((self.n_params, at(Jq * -self.tau[None, :, None, :])))
         return r, blocks
 
     def rms(self, r):

@@ -361,43 +361,48 @@ if HAVE_NUMBA:
 
 
     @njit(cache=True, nogil=True)
-    def _joint_shapes_pose_nb(qs, shapes, axes, prismatic, offsets, JS):
-        """J_i(q_i)·As_i+1 of one configuration qs (n,) into JS (n, 12):
+    def _joint_factor_nb(q, i, shapes, axes, prismatic, offsets, JS, row):
+        """J_i(q)·As_i+1 of joint i at its value q into JS[row] (12,):
         rotation row-major, then translation; `_chain_pose_nb`'s products."""
-        n = axes.shape[0]
-        for i in range(n):
-            ax, ay, az = axes[i, 0], axes[i, 1], axes[i, 2]
-            th = qs[i] + offsets[i]
-            tjx, tjy, tjz = 0.0, 0.0, 0.0
-            if prismatic[i]:
-                J00, J01, J02, J10, J11, J12, J20, J21, J22 = \
-                    1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
-                tjx, tjy, tjz = th * ax, th * ay, th * az
-            else:
-                cq, sq = np.cos(th), np.sin(th)
-                v = 1.0 - cq
-                J00 = cq + ax * ax * v
-                J01 = ax * ay * v - az * sq
-                J02 = ax * az * v + ay * sq
-                J10 = ay * ax * v + az * sq
-                J11 = cq + ay * ay * v
-                J12 = ay * az * v - ax * sq
-                J20 = az * ax * v - ay * sq
-                J21 = az * ay * v + ax * sq
-                J22 = cq + az * az * v
-            for c in range(3):
-                JS[i, c] = J00 * shapes[i + 1, 0, c] + J01 * shapes[i + 1, 1, c] \
-                    + J02 * shapes[i + 1, 2, c]
-                JS[i, 3 + c] = J10 * shapes[i + 1, 0, c] + J11 * shapes[i + 1, 1, c] \
-                    + J12 * shapes[i + 1, 2, c]
-                JS[i, 6 + c] = J20 * shapes[i + 1, 0, c] + J21 * shapes[i + 1, 1, c] \
-                    + J22 * shapes[i + 1, 2, c]
-            JS[i, 9] = (J00 * shapes[i + 1, 0, 3] + J01 * shapes[i + 1, 1, 3]
-                        + J02 * shapes[i + 1, 2, 3]) + tjx
-            JS[i, 10] = (J10 * shapes[i + 1, 0, 3] + J11 * shapes[i + 1, 1, 3]
-                         + J12 * shapes[i + 1, 2, 3]) + tjy
-            JS[i, 11] = (J20 * shapes[i + 1, 0, 3] + J21 * shapes[i + 1, 1, 3]
-                         + J22 * shapes[i + 1, 2, 3]) + tjz
+        ax, ay, az = axes[i, 0], axes[i, 1], axes[i, 2]
+        th = q + offsets[i]
+        tjx, tjy, tjz = 0.0, 0.0, 0.0
+        if prismatic[i]:
+            J00, J01, J02, J10, J11, J12, J20, J21, J22 = \
+                1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+            tjx, tjy, tjz = th * ax, th * ay, th * az
+        else:
+            cq, sq = np.cos(th), np.sin(th)
+            v = 1.0 - cq
+            J00 = cq + ax * ax * v
+            J01 = ax * ay * v - az * sq
+            J02 = ax * az * v + ay * sq
+            J10 = ay * ax * v + az * sq
+            J11 = cq + ay * ay * v
+            J12 = ay * az * v - ax * sq
+            J20 = az * ax * v - ay * sq
+            J21 = az * ay * v + ax * sq
+            J22 = cq + az * az * v
+        for c in range(3):
+            JS[row, c] = J00 * shapes[i + 1, 0, c] + J01 * shapes[i + 1, 1, c] \
+                + J02 * shapes[i + 1, 2, c]
+            JS[row, 3 + c] = J10 * shapes[i + 1, 0, c] + J11 * shapes[i + 1, 1, c] \
+                + J12 * shapes[i + 1, 2, c]
+            JS[row, 6 + c] = J20 * shapes[i + 1, 0, c] + J21 * shapes[i + 1, 1, c] \
+                + J22 * shapes[i + 1, 2, c]
+        JS[row, 9] = (J00 * shapes[i + 1, 0, 3] + J01 * shapes[i + 1, 1, 3]
+                      + J02 * shapes[i + 1, 2, 3]) + tjx
+        JS[row, 10] = (J10 * shapes[i + 1, 0, 3] + J11 * shapes[i + 1, 1, 3]
+                       + J12 * shapes[i + 1, 2, 3]) + tjy
+        JS[row, 11] = (J20 * shapes[i + 1, 0, 3] + J21 * shapes[i + 1, 1, 3]
+                       + J22 * shapes[i + 1, 2, 3]) + tjz
+
+    @njit(cache=True, nogil=True)
+    def _joint_shapes_pose_nb(qs, shapes, axes, prismatic, offsets, JS):
+        """J_i(q_i)·As_i+1 of one configuration qs (n,) into JS (n, 12)
+        (`_joint_factor_nb` joint by joint)."""
+        for i in range(axes.shape[0]):
+            _joint_factor_nb(qs[i], i, shapes, axes, prismatic, offsets, JS, i)
 
     @njit(cache=True, nogil=True)
     def _joint_shapes_nb(q, shapes, axes, prismatic, offsets, JS):
@@ -665,6 +670,70 @@ if HAVE_NUMBA:
             if columns:
                 _columns_lanes_nb(s, blk, F, RX, Et, AL, Jd)
 
+    @njit(cache=True, nogil=True)
+    def _chain_moved_lanes_nb(a, b, JT, qe, joints, shapes, axes, prismatic, offsets, ER, Et,
+                              AL, Rout, pout, Jd, Jq, columns, joint):
+        """`_chain_lanes_nb` with each robot's own configurations qe (S, P, n)
+        that differ from the shared ones (JT's) at `joints` only (a drive's
+        deflection): those joints' factors formed per robot and pose, the
+        others' taken from JT, so the numbers are `_chain_nb_rows`' at qe.
+        Jq (S, P, 6, k): the joint Jacobian's columns of `joints`, rows
+        [∂p/∂q; axis] (`_chain_pose_nb`'s z, o and products)."""
+        nb, n, B = JT.shape[0], JT.shape[1], JT.shape[3]
+        P = pout.shape[1]
+        k = joints.size
+        F = np.empty((n + 1, 12, B))
+        RX = np.empty((12, B))
+        G = np.empty((n, 12, B))
+        one = np.empty((1, 12))
+        z = np.empty(3)
+        o = np.empty(3)
+        _first_frame_lanes(shapes, F)
+        for row in range(a, b):
+            s, blk = row // nb, row % nb
+            w = min(B, P - blk * B)
+            G[:, :, :] = JT[blk]
+            for kk in range(k):
+                j = joints[kk]
+                for pl in range(w):
+                    _joint_factor_nb(qe[s, blk * B + pl, j], j, shapes, axes, prismatic, offsets,
+                                     one, 0)
+                    for m in range(12):
+                        G[j, m, pl] = one[0, m]
+            _frames_lanes_nb(s, G, shapes, ER, Et, F, RX)
+            for pl in range(w):
+                p = blk * B + pl
+                for r in range(3):
+                    for c in range(3):
+                        Rout[s, p, r, c] = RX[3 * r + c, pl]
+                    pout[s, p, r] = RX[9 + r, pl]
+                x0, x1, x2 = RX[9, pl], RX[10, pl], RX[11, pl]
+                for kk in range(k if joint else 0):
+                    # z, o of joint j: the running product F_j·E_j before its factor
+                    j = joints[kk]
+                    ax, ay, az = axes[j, 0], axes[j, 1], axes[j, 2]
+                    for r in range(3):
+                        f0, f1, f2 = F[j, 3 * r, pl], F[j, 3 * r + 1, pl], F[j, 3 * r + 2, pl]
+                        R0 = f0 * ER[s, j, 0, 0] + f1 * ER[s, j, 1, 0] + f2 * ER[s, j, 2, 0]
+                        R1 = f0 * ER[s, j, 0, 1] + f1 * ER[s, j, 1, 1] + f2 * ER[s, j, 2, 1]
+                        R2 = f0 * ER[s, j, 0, 2] + f1 * ER[s, j, 1, 2] + f2 * ER[s, j, 2, 2]
+                        z[r] = R0 * ax + R1 * ay + R2 * az
+                        o[r] = f0 * Et[s, j, 0] + f1 * Et[s, j, 1] + f2 * Et[s, j, 2] \
+                            + F[j, 9 + r, pl]
+                    if prismatic[j]:
+                        for r in range(3):
+                            Jq[s, p, r, kk] = z[r]
+                            Jq[s, p, 3 + r, kk] = 0.0
+                    else:
+                        dx, dy, dz = x0 - o[0], x1 - o[1], x2 - o[2]
+                        Jq[s, p, 0, kk] = z[1] * dz - z[2] * dy
+                        Jq[s, p, 1, kk] = z[2] * dx - z[0] * dz
+                        Jq[s, p, 2, kk] = z[0] * dy - z[1] * dx
+                        for r in range(3):
+                            Jq[s, p, 3 + r, kk] = z[r]
+            if columns:
+                _columns_lanes_nb(s, blk, F, RX, Et, AL, Jd)
+
     @njit(cache=True, nogil=True, inline="always")
     def _first_factor(shapes, ER, Et, s):
         """As_0·E_0 of robot s as 12 numbers (R row-major, t): `_chain_pose_nb`'s products."""
@@ -819,17 +888,25 @@ class SharedChain:
         self.nb = -(-self.P // POSE_BLOCK)
         B = -(-self.P // self.nb)
         self.shapes = np.ascontiguousarray(model.shapes)
+        self.axes = np.ascontiguousarray(model.axes, dtype=float)
+        self.prismatic = np.asarray(model.prismatic, dtype=np.bool_)
+        self.offsets = np.asarray(model.offsets, dtype=float)
         self.JT = np.empty((self.nb, self.n, 12, B))
-        _joint_shapes_blocks_nb(0, self.nb, q, self.shapes, np.ascontiguousarray(model.axes),
-                                np.asarray(model.prismatic, dtype=np.bool_),
-                                np.asarray(model.offsets, dtype=float), self.JT)
+        _joint_shapes_blocks_nb(0, self.nb, q, self.shapes, self.axes, self.prismatic,
+                                self.offsets, self.JT)
         self._none = np.empty((1, 1, 3, 1))
         self._calls = {"min_rows": max(1, 2048 // B),
                        "max_rows": rows_per_call(POSES_CALL_WORK, B)}
 
-    def __call__(self, deltas, rows):
-        """R (S, P, 3, 3), p (S, P, 3) [m] and, with rows 3 (∂p/∂δ) or 6
-        (∂(p, ω)/∂δ), J_δ (S, P, rows, n_params); rows 0: None."""
+    def __call__(self, deltas, rows, moved=None, joint=False):
+        """R (S, P, 3, 3), p (S, P, 3) [m], with rows 3 (∂p/∂δ) or 6
+        (∂(p, ω)/∂δ) J_δ (S, P, rows, n_params) (rows 0: None), and J_q.
+
+        moved : (qe (S, P, n), joints (k,)): each robot at its own
+            configurations qe, equal to the shared ones but at `joints` (a
+            drive's deflection): `_chain_fast(model, qe, …)`'s numbers; with
+            joint, also J_q (S, P, 6, k), its joint Jacobian's columns of
+            `joints` (else None)."""
         deltas = np.ascontiguousarray(deltas, dtype=float)
         S, K, P = deltas.shape[0], self.K, self.P
         ER = np.empty((S, K, 3, 3))
@@ -838,9 +915,20 @@ class SharedChain:
         Et = np.ascontiguousarray(deltas.reshape(S, K, 6)[..., 3:])
         Rout, pout = np.empty((S, P, 3, 3)), np.empty((S, P, 3))
         Jd = np.empty((S, P, rows, 6 * K)) if rows else self._none
-        over_rows(_chain_lanes_nb, S * self.nb, self.JT, self.shapes, ER, Et, AL, Rout, pout,
-                  Jd, rows > 0, **self._calls)
-        return Rout, pout, (Jd if rows else None)
+        Jq = None
+        if moved is None:
+            over_rows(_chain_lanes_nb, S * self.nb, self.JT, self.shapes, ER, Et, AL, Rout,
+                      pout, Jd, rows > 0, **self._calls)
+        else:
+            qe, joints = moved
+            joints = np.ascontiguousarray(joints, dtype=np.int64)
+            Jq = np.empty((S, P, 6, joints.size)) if joint else np.empty((1, 1, 6, 1))
+            over_rows(_chain_moved_lanes_nb, S * self.nb, self.JT,
+                      np.ascontiguousarray(qe, dtype=float), joints, self.shapes, self.axes,
+                      self.prismatic, self.offsets, ER, Et, AL, Rout, pout, Jd, Jq, rows > 0,
+                      bool(joint), **self._calls)
+            Jq = Jq if joint else None
+        return Rout, pout, (Jd if rows else None), Jq
 
 
 def _chain(model, q, deltas, *, pose, joint=False):
