@@ -176,7 +176,7 @@ class FactorStudy:
         self.deltas_u = sim.measured_deltas(self.deltas, 0, self.R)   # what is measured
         self.tools = tuple(getattr(design, "tools", ()) or ())
         self.keys = [None] + [t.name for t in self.tools]
-        self._sides, self._est = {}, {}
+        self._sides, self._est, self._stacks, self._predicted = {}, {}, {}, {}
         self._validation()
 
     @property
@@ -402,24 +402,29 @@ class FactorStudy:
             P = np.concatenate([P, pt.P_c], axis=-1)
         return P, const
 
+    def _sources(self, pt) -> list:
+        """[(name, displacement (R, V, 3))] of a point's sources, in `_at`'s order."""
+        return ([("tolerances", pt.tolerances)]
+                + [(f"drive:{j}", pt.drives[..., i]) for i, j in enumerate(self.drives)]
+                + [("encoder", pt.encoder), ("bearing", pt.bearing),
+                   ("instrument", pt.instrument)])
+
+    @staticmethod
+    def _coefficient(name, scales, only=None) -> float:
+        """A source's factor under a variant's scales (only: that source alone)."""
+        if only is not None and name != only:
+            return 0.0
+        return 1.0 if name in ("tolerances", "instrument") else scales.get(name, 1.0)
+
     def _at(self, key, theta, estimator, scales, *, only=None):
         """After-calibration error vectors (R, V, 3) at a point of the
         first-order robots whose estimates are theta."""
         pt = self.points[key]
         v = np.zeros_like(pt.sim)
-
-        def add(name, valid, a=1.0):
-            nonlocal v
-            if only is not None and name != only or a == 0.0:
-                return
-            v += a * valid
-
-        add("tolerances", pt.tolerances)
-        for i, j in enumerate(self.drives):
-            add(f"drive:{j}", pt.drives[..., i], scales.get(f"drive:{j}", 1.0))
-        add("encoder", pt.encoder, scales.get("encoder", 1.0))
-        add("bearing", pt.bearing, scales.get("bearing", 1.0))
-        add("instrument", pt.instrument)
+        for name, valid in self._sources(pt):
+            a = self._coefficient(name, scales, only)
+            if a != 0.0:
+                v += a * valid
         P, const = self._prediction(key, estimator)
         if const is not None and only in (None, "tolerances"):
             v = v - const
@@ -436,6 +441,31 @@ class FactorStudy:
         """`_after` at every point, {key: (R, V, 3)} (one estimate per robot)."""
         theta = self._theta(estimator, side, scales, only=only, noise=noise)
         return {k: self._at(k, theta, estimator, scales, only=only) for k in self.keys}
+
+    def _norms_all(self, estimator, side, scales, *, noise=None) -> dict:
+        """|`_after_all` + what the linearisation misses| at every point,
+        {key: (R, V)}: one compiled pass per point (`tolerance.recombine`)."""
+        from .recombine import after_norms
+        theta = self._theta(estimator, side, scales, noise=noise)
+        out = {}
+        for k in self.keys:
+            pt = self.points[k]
+            if pt.taught is not None:        # the taught point's projection: numpy
+                out[k] = np.linalg.norm(self._at(k, theta, estimator, scales) + pt.rest,
+                                        axis=-1)
+                continue
+            names, S = self._stacked(k)
+            P, const = self._prediction(k, estimator)
+            coef = np.array([self._coefficient(n, scales) for n in names])
+            out[k] = after_norms(S, coef, const, theta, P, pt.rest)
+        return out
+
+    def _stacked(self, key):
+        """(names, sources (R, V, 3, n_s)) of a point, stacked once."""
+        if key not in self._stacks:
+            src = self._sources(self.points[key])
+            self._stacks[key] = ([n for n, _ in src], np.stack([v for _, v in src], axis=-1))
+        return self._stacks[key]
 
     def transfer_at(self, key) -> tuple:
         """(T (V, 3, n_params), M (V, 3, 6) or None): the first-order map from
@@ -676,7 +706,11 @@ class FactorStudy:
         return self._sides[key]
 
     def predict_all(self, var: Variant) -> dict:
-        """|after| (R, V) at every point of the first-order robots under a variant [m]."""
+        """|after| (R, V) at every point of the first-order robots under a variant [m]
+        (kept: the confirmed variants ask again)."""
+        hit = self._predicted.get(id(var))            # a variant holds a dict: not hashable
+        if hit is not None and hit[0] is var:
+            return hit[1]
         case = self._case(var)
         if var.targets is not None:
             est, side = self._target_estimator(var.targets), self._target_side(var.targets)
@@ -688,8 +722,9 @@ class FactorStudy:
             est = self._estimator((case.measure, case.noise_position, so, ident, q.tobytes()))
             side = self._side(q)
             noise = (case.noise_position, case.noise_orientation or 0.0)
-        errs = self._after_all(est, side, var.scales, noise=noise)
-        return {k: np.linalg.norm(e + self.points[k].rest, axis=-1) for k, e in errs.items()}
+        out = self._norms_all(est, side, var.scales, noise=noise)
+        self._predicted[id(var)] = (var, out)
+        return out
 
     def predict(self, var: Variant) -> np.ndarray:
         """|after| (R, V) at the measured point under a variant [m]."""
