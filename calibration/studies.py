@@ -415,6 +415,15 @@ class Simulator:
                                pm if cm_on else None, cm_on)
         return TrueState(np.zeros((b - a,) + q.shape) if e is None else e, ql, tilt, n_pos, n_rot)
 
+    def drives_inert(self, case: Case) -> bool:
+        """True when switching `case`'s compliance and encoder quantisation
+        off changes nothing simulated: no compliant drive or bearing deflects
+        and no encoder quantises (`_state` then draws and computes the same)."""
+        cm = self.compliance
+        still = not case.compliance or cm is None or cm.is_rigid
+        exact = not case.encoder or self.resolution is None or not np.any(self.resolution > 0)
+        return still and exact
+
     def true_state(self, case: Case, q, robots: int, *, role: str = "validation") -> "TrueState":
         """`_state` of robots 0 … robots−1 (what-if studies that take the
         simulated robots apart: the same draws and deflections as `run`)."""

@@ -447,10 +447,14 @@ class _Study:
         # a split of mean squares, not a verdict: the design's population
         # (robots 0 … R−1 of a grown one) estimates it to well under 1 %
         R = min(p.robots, int(self.design.calibration.robots))
-        self.say("rigid robots with exact encoders")
-        rigid = p.sim.run(dataclasses.replace(p.case, compliance=False, encoder=False),
-                          R, p.validation, q_measured=p.q)
-        rigid_ms = float(np.mean(rigid.error_after ** 2))
+        if p.sim.drives_inert(p.case):
+            # no compliant drive, bearing or encoder: the design's robots are the rigid ones
+            rigid_after = p.main.error_after[:R]
+        else:
+            self.say("rigid robots with exact encoders")
+            rigid_after = p.sim.run(dataclasses.replace(p.case, compliance=False, encoder=False),
+                                    R, p.validation, q_measured=p.q).error_after
+        rigid_ms = float(np.mean(rigid_after ** 2))
         noise = float(np.mean(self.transfer.noise_ms))
         first = float(sum(e.ms_after for e in self.effects))
         rigid_rest = max(rigid_ms - first, 0.0)

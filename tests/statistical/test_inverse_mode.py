@@ -169,3 +169,25 @@ def test_allocation_without_an_after_calibration_promise(tmp_path):
     fig = inv.to_dict()["loosen_check"]["after_mm"]
     assert al["target_mm"] == pytest.approx(1.1 * fig, rel=1e-9)
     assert al["simulated_after_mm"] <= al["target_mm"]
+
+
+def test_a_design_without_drives_is_its_own_rigid_population(precise):
+    """The split's rigid robots with exact encoders are the design's robots
+    when nothing deflects or quantises: simulated with both switched off they
+    come out the same, bit for bit, and the drives' share is zero."""
+    import dataclasses
+    from calibration.studies import prepare_calibration
+    d, (cal, inv) = precise
+    prep = prepare_calibration(d)
+    assert prep.sim.drives_inert(prep.case)
+    rigid = prep.sim.run(dataclasses.replace(prep.case, compliance=False, encoder=False),
+                         prep.robots, prep.validation, q_measured=prep.q)
+    assert np.array_equal(rigid.error_after, prep.main.error_after)
+    c = inv.contributors
+    assert c["drives"] == 0.0
+    assert c["total"] == pytest.approx(float(np.mean(prep.main.error_after ** 2)), rel=1e-15)
+    # the PUMA example's drives and encoders are not inert
+    puma = tolerance.load_design(ROOT / "examples/puma560.yaml")
+    sim = Simulator(puma)
+    assert not sim.drives_inert(sim.base_case())
+    assert sim.drives_inert(dataclasses.replace(sim.base_case(), compliance=False, encoder=False))
