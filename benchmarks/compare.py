@@ -159,6 +159,8 @@ def targets_table(befores, *, quick=False, cold=False, cli=True, only=None):
                  "error_jacobian_x_pinocchio"),
                 ("error_jacobian, × Pinocchio's frame-Jacobian loop", "api",
                  "error_jacobian_x_pinocchio_jacobian"),
+                ("error_jacobian's bound: writing its output once, × Pinocchio loop", "api",
+                 "error_jacobian_write_bound_x_pinocchio"),
                 ("one identification [ms] (goal: half of before)", "identify", "one_ms"),
                 ("1,000 identifications [s] (goal: half of before)", "identify", "thousand_s"),
                 ("Monte Carlo 1e5 × 100 end to end [sample-poses/s]", "mc", "per_s"),

@@ -71,6 +71,12 @@ def target_api(rep):
     out["error_jacobian_per_s"] = dj.shape[0] * q.shape[0] / ej
     out["error_jacobian_x_pinocchio"] = out["error_jacobian_per_s"] / ref
     out["error_jacobian_per_pose_us"] = ej / (dj.shape[0] * q.shape[0]) * 1e6
+    # the bound: only writing an output of that size once (first touch of new
+    # pages, as the method's own output), no arithmetic
+    shape = (dj.shape[0], q.shape[0], 3, m.n_params)
+    w = best(lambda: np.ones(shape), rep)[0]
+    out["error_jacobian_output_mb"] = np.prod(shape) * 8 / 1e6
+    out["error_jacobian_write_bound_x_pinocchio"] = dj.shape[0] * q.shape[0] / w / ref
     jref = 10 * q.shape[0] / best(lambda: pinocchio_jacobian_loop(m, q, dj[:10]), 3)[0]
     out["error_jacobian_x_pinocchio_jacobian"] = out["error_jacobian_per_s"] / jref
     return out
