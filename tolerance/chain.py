@@ -689,10 +689,13 @@ if HAVE_NUMBA:
         z = np.empty(3)
         o = np.empty(3)
         _first_frame_lanes(shapes, F)
+        held = -1                       # the block whose shared factors G holds
         for row in range(a, b):
             s, blk = row // nb, row % nb
             w = min(B, P - blk * B)
-            G[:, :, :] = JT[blk]
+            if blk != held:             # the moved joints' rows are overwritten below
+                G[:, :, :] = JT[blk]
+                held = blk
             for kk in range(k):
                 j = joints[kk]
                 for pl in range(w):
