@@ -88,7 +88,7 @@ from typing import Optional
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
-from scipy.linalg.lapack import dposv
+from scipy.linalg.lapack import dposv, dpotrf, dpotrs
 
 from tolerance.chain import (SharedChain, _chain, _chain_fast, _chain_numpy,  # noqa: F401
                              _cross, _joint_shapes, joint_jacobian, tool_poses)
@@ -484,7 +484,7 @@ class _Problem:
     def pose_residuals(self, Rt, pt, meas_p, meas_R):
         """Whitened residuals (S, m·rows) of measurements against tool poses
         (no targets, no extra columns)."""
-        res = np.empty(np.broadcast_shapes(meas_p.shape, pt.shape)[:2] + (self.rows,))
+        res = np.empty((max(meas_p.shape[0], pt.shape[0]), self.m, self.rows))
         res[..., :3] = meas_p - pt
         if self.pose:
             res[..., 3:] = rotation_log(meas_R @ np.swapaxes(Rt, -1, -2))
@@ -513,13 +513,18 @@ class _Problem:
 
     def rms(self, r):
         """RMS position [m] (and orientation [rad]) error per robot from whitened r."""
+        # np.add.reduce and a division: np.mean's and np.sum's arithmetic
+        # without their Python layers (one robot's identification asks twice)
         if self.targets is not None:
             res = r.reshape(r.shape[0], -1, 3) / self.w[:3]
-            return {"position": np.sqrt(np.mean(np.sum(res ** 2, -1), -1))}
+            sq = np.add.reduce(res * res, -1)
+            return {"position": np.sqrt(np.add.reduce(sq, -1) / sq.shape[-1])}
         res = r.reshape(r.shape[0], self.m, self.rows) / self.w
-        out = {"position": np.sqrt(np.mean(np.sum(res[..., :3] ** 2, -1), -1))}
+        res = res * res
+        out = {"position": np.sqrt(np.add.reduce(np.add.reduce(res[..., :3], -1), -1) / self.m)}
         if self.pose:
-            out["orientation"] = np.sqrt(np.mean(np.sum(res[..., 3:] ** 2, -1), -1))
+            out["orientation"] = np.sqrt(np.add.reduce(np.add.reduce(res[..., 3:], -1), -1)
+                                         / self.m)
         return out
 
     def rounding_floor(self, s_min):
@@ -657,6 +662,11 @@ def unidentifiable_combinations(A, names, column_scale, *, order=None, rank_rtol
     for k in zero:
         lines.append(f"{names[k]}: no effect on the measured quantity ({measured})")
     return kept, dep, zero, lines
+
+
+def _norm(v):
+    """np.linalg.norm of a vector (its arithmetic: √(v·v)) without its checks."""
+    return float(np.sqrt(v.dot(v)))
 
 
 def _lsq(B, r, normal_eq):
@@ -1004,6 +1014,7 @@ class _Setup:
         self.sub = _subspace(self.prob, A0, self.cov, self.rank_rtol)
         self.keep_order = tuple(_keep_order(self.prob.model, self.prob.n))
         Vf = self.sub.fit
+        self._factor = None
         if Vf.shape[1]:
             self.floor = self.prob.rounding_floor(float(self.sub.s_fit[-1]))
             self.normal_eq = bool(self.sub.s_fit[0] / self.sub.s_fit[-1] < _NORMAL_EQ_COND)
@@ -1023,6 +1034,20 @@ class _Setup:
         if self.prob.targets is not None:
             return self.prob._evaluate_targets(Rt, pt, None, None, meas_p)[0]
         return self.prob.pose_residuals(Rt, pt, meas_p, meas_R)
+
+    def first_step(self, r):
+        """`_lsq(B0, r, normal_eq)` with B0's normal matrix and its Cholesky
+        factor kept (dposv is dpotrf then dpotrs: the same bits)."""
+        if not self.normal_eq:
+            return _lsq(self.B0, r, False)
+        if self._factor is None:
+            c, info = dpotrf(self.B0.T @ self.B0, lower=0, clean=0)
+            self._factor = (c, info)
+        c, info = self._factor
+        if info != 0:
+            return _lsq(self.B0, r, True)          # raises LinAlgError with a reason
+        y, info = dpotrs(c, self.B0.T @ r, lower=0)
+        return y
 
     @cached_property
     def population(self):
@@ -1161,14 +1186,14 @@ def identify(model, q, measured_positions, *, measured_rotations=None, noise_pos
         if Vf.shape[1] == 0:
             it = 0
             break
-        dx = Vf @ _lsq(B, r[0], normal_eq)
+        dx = Vf @ (setup.first_step(r[0]) if it == 1 else _lsq(B, r[0], normal_eq))
         x = x + dx
-        step = float(np.linalg.norm(dx))
+        step = _norm(dx)
         if not np.all(np.isfinite(x)):
             message = f"non-finite estimate at iteration {it}"
             break
         theta_r = (x / prob.D)[None]
-        if step <= tol * np.linalg.norm(x) or step <= floor:
+        if step <= tol * _norm(x) or step <= floor:
             # the last residuals need no Jacobian (the diagnostics take it when asked)
             r = prob.residuals(theta_r, meas_p, meas_R, chain=True)
             success = True
