@@ -6,7 +6,9 @@ chain here; the same formulas as `KinematicModel.tool_pose`, `error_jacobian`
 and `joint_jacobian` (the numpy reference, tested against Pinocchio and
 finite differences), written for S robots × P configurations. Two backends:
 numba kernels (robots spread over threads) and a numpy twin used without
-numba. This module belongs to the model layer and imports nothing from
+numba. `SharedChain` keeps the joints' factors of configurations that many
+calls share (the identification's, and a deflected robot's but at its
+compliance joints) and gives the same bits without their sines and cosines. This module belongs to the model layer and imports nothing from
 `calibration/`.
 """
 from __future__ import annotations
