@@ -254,12 +254,38 @@ if HAVE_NUMBA:
         Y = np.empty((r, r))
         K = np.empty((r, r))
         for k in range(k0, k1):
-            for i in range(r):
-                for j in range(r):
-                    acc = 0.0
+            # position (3 rows) and pose (6): a row's sums side by side in
+            # registers, each still in the order of l (the same bits) — one
+            # sum at a time waits on every add
+            if r == 3:
+                for i in range(3):
+                    a0 = a1 = a2 = 0.0
                     for l in range(L):
-                        acc += C[k, i, l] * b[j, l]
-                    X[i, j] = acc
+                        c = C[k, i, l]
+                        a0 += c * b[0, l]
+                        a1 += c * b[1, l]
+                        a2 += c * b[2, l]
+                    X[i, 0], X[i, 1], X[i, 2] = a0, a1, a2
+            elif r == 6:
+                for i in range(6):
+                    a0 = a1 = a2 = a3 = a4 = a5 = 0.0
+                    for l in range(L):
+                        c = C[k, i, l]
+                        a0 += c * b[0, l]
+                        a1 += c * b[1, l]
+                        a2 += c * b[2, l]
+                        a3 += c * b[3, l]
+                        a4 += c * b[4, l]
+                        a5 += c * b[5, l]
+                    X[i, 0], X[i, 1], X[i, 2] = a0, a1, a2
+                    X[i, 3], X[i, 4], X[i, 5] = a3, a4, a5
+            else:
+                for i in range(r):
+                    for j in range(r):
+                        acc = 0.0
+                        for l in range(L):
+                            acc += C[k, i, l] * b[j, l]
+                        X[i, j] = acc
             for i in range(r):
                 for j in range(r):
                     acc = 0.0

@@ -192,12 +192,14 @@ def test_a_copy_with_other_drives_does_not_reuse_the_deflections(sim):
     assert not np.allclose(a.error_before, b.error_before, rtol=1e-3, atol=0)
 
 
-def test_o1_exchange_scores_follow_the_eigenvalues():
+@pytest.mark.parametrize("rows", [3, 6, 9])       # position, pose, three targets
+def test_o1_exchange_scores_follow_the_eigenvalues(rows):
     """The exchange phase's Woodbury update of the set without one member
-    against the eigenvalues of (M − b_jᵀb_j) + B_kᵀB_k, formed directly."""
-    from calibration.poses import _O1Exchange
+    against the eigenvalues of (M − b_jᵀb_j) + B_kᵀB_k, formed directly; the
+    compiled log-determinants against numpy's LU ones."""
+    from calibration.poses import _O1Exchange, _logdet_without, _logdet_without_np
     rng = np.random.default_rng(7)
-    L, N, rows, m = 6, 30, 3, 4
+    L, N, m = {3: 6, 6: 10, 9: 12}[rows], 30, 4      # the set without one member keeps rank L
     B = rng.normal(size=(N, rows, L))
     info = np.swapaxes(B, -1, -2) @ B
     members = [0, 3, 5, 8]
@@ -208,6 +210,10 @@ def test_o1_exchange_scores_follow_the_eigenvalues():
         lam = np.linalg.eigvalsh(M - info[j] + info)
         ref = np.exp(np.mean(np.log(np.sqrt(lam)), axis=-1)) / np.sqrt(m)
         np.testing.assert_allclose(got, ref, rtol=1e-9)
+        b = np.ascontiguousarray(B[j])
+        Sinv = np.linalg.inv(np.eye(rows) - ex.C[j] @ b.T)
+        np.testing.assert_allclose(_logdet_without(ex.C, ex.G, b, Sinv),
+                                   _logdet_without_np(ex.C, ex.G, b, Sinv), rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("variant", ["position", "pose", "unknown_instrument"])
