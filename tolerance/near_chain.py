@@ -25,9 +25,10 @@ if HAVE_NUMBA:
     from .compliance import _cos_sin_near
 
     @njit(cache=True, nogil=True)
-    def _near_positions_nb(a, b, q, th0, c0, s0, M, axes, prismatic, offsets, out):
+    def _near_positions_nb(a, b, q, th0, c0, s0, M, axes, prismatic, on_z, offsets, out):
         """Robots a … b−1 at q (R, P, n); references th0, c0, s0 (P, n);
-        link maps M (R, n + 1, 3, 4); out (R, P, 3)."""
+        link maps M (R, n + 1, 3, 4); on_z (n,) joints about the local ±z;
+        out (R, P, 3)."""
         n = axes.shape[0]
         P = q.shape[1]
         for s in range(a, b):
@@ -38,6 +39,13 @@ if HAVE_NUMBA:
                     th = q[s, p, i] + offsets[i]
                     if prismatic[i]:
                         v0, v1, v2 = v0 + x0 * th, v1 + x1 * th, v2 + x2 * th
+                    elif on_z[i]:
+                        # Rodrigues about (0, 0, ±1) without its zero terms: each
+                        # left-out product is ±0, so the same bits
+                        c, sn = _cos_sin_near(th, th0[p, i], c0[p, i], s0[p, i])
+                        d = (x2 * v2) * (1.0 - c)
+                        w0, w1 = -(x2 * v1), x2 * v0
+                        v0, v1, v2 = c * v0 + sn * w0, c * v1 + sn * w1, c * v2 + d * x2
                     else:
                         c, sn = _cos_sin_near(th, th0[p, i], c0[p, i], s0[p, i])
                         d = (x0 * v0 + x1 * v1 + x2 * v2) * (1.0 - c)
@@ -66,9 +74,10 @@ def near_positions(model, q_ref, q, deltas) -> np.ndarray:
     R, P, n = q.shape
     th0 = np.asarray(q_ref, dtype=float) + model.offsets
     M = np.ascontiguousarray(model.link_transforms(deltas)[..., :3, :])      # (R, n+1, 3, 4)
+    axes = np.ascontiguousarray(model.axes, dtype=float)
     out = np.empty((R, P, 3))
     over_rows(_near_positions_nb, R, q, np.ascontiguousarray(th0), np.cos(th0), np.sin(th0), M,
-              np.ascontiguousarray(model.axes), model.prismatic,
+              axes, model.prismatic, (axes[:, 0] == 0.0) & (axes[:, 1] == 0.0),
               np.asarray(model.offsets, dtype=float), out, min_rows=max(1, 4096 // max(P, 1)),
               max_rows=rows_per_call(POSES_CALL_WORK, P))
     return out
