@@ -116,6 +116,16 @@ def test_near_positions_are_the_chains_positions(name):
     ref = model.tool_position(q, d[:, None, :], backend="numpy")
     np.testing.assert_allclose(got, ref, rtol=0, atol=2e-15)
     assert np.array_equal(near_positions(model, q_ref, q[2:4], d[2:4]), got[2:4])
+    if HAVE_NUMBA:
+        # the ±z joints' short Rodrigues gives the general formula's bits
+        from tolerance.near_chain import _near_positions_nb
+        th0 = q_ref + model.offsets
+        M = np.ascontiguousarray(model.link_transforms(d)[..., :3, :])
+        axes = np.ascontiguousarray(model.axes, dtype=float)
+        general = np.empty_like(got)
+        _near_positions_nb(0, R, q, th0, np.cos(th0), np.sin(th0), M, axes, model.prismatic,
+                           np.zeros(model.n_joints, dtype=bool), model.offsets, general)
+        assert np.array_equal(general, got)
 
 
 @needs_numba
