@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .jit import HAVE_NUMBA, POSES_CALL_WORK, njit, over_rows, rows_per_call
+from .jit import HAVE_NUMBA, njit, over_rows, rows_per_call
 from .transforms import rot_x, rot_y, rot_z
 
 __all__ = ["SharedChain", "chain_with_jacobians", "error_jacobians", "joint_jacobian", "joint_jacobians",
@@ -900,8 +900,7 @@ class SharedChain:
         _joint_shapes_blocks_nb(0, self.nb, q, self.shapes, self.axes, self.prismatic,
                                 self.offsets, self.JT)
         self._none = np.empty((1, 1, 3, 1))
-        self._calls = {"min_rows": max(1, 2048 // B),
-                       "max_rows": rows_per_call(POSES_CALL_WORK, B)}
+        self.B = B
 
     def __call__(self, deltas, rows, moved=None, joint=False):
         """R (S, P, 3, 3), p (S, P, 3) [m], with rows 3 (∂p/∂δ) or 6
@@ -921,9 +920,12 @@ class SharedChain:
         Rout, pout = np.empty((S, P, 3, 3)), np.empty((S, P, 3))
         Jd = np.empty((S, P, rows, 6 * K)) if rows else self._none
         Jq = None
+        from . import jit              # the budget as it is now (tests change it)
+        calls = {"min_rows": max(1, 2048 // self.B),
+                 "max_rows": rows_per_call(jit.POSES_CALL_WORK, self.B)}
         if moved is None:
             over_rows(_chain_lanes_nb, S * self.nb, self.JT, self.shapes, ER, Et, AL, Rout,
-                      pout, Jd, rows > 0, **self._calls)
+                      pout, Jd, rows > 0, **calls)
         else:
             qe, joints = moved
             joints = np.ascontiguousarray(joints, dtype=np.int64)
@@ -931,7 +933,7 @@ class SharedChain:
             over_rows(_chain_moved_lanes_nb, S * self.nb, self.JT,
                       np.ascontiguousarray(qe, dtype=float), joints, self.shapes, self.axes,
                       self.prismatic, self.offsets, ER, Et, AL, Rout, pout, Jd, Jq, rows > 0,
-                      bool(joint), **self._calls)
+                      bool(joint), **calls)
             Jq = Jq if joint else None
         return Rout, pout, (Jd if rows else None), Jq
 

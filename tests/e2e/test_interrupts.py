@@ -25,7 +25,8 @@ needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="the row kernels are num
 def test_calibration_kernels_run_in_calls_within_the_row_budget(monkeypatch):
     """The PUMA example's simulated calibration (its 80 measurement and 1,000
     validation poses) on 40 robots: every call of the drives' fixed point, of
-    the tool-pose chain and of the chain with its Jacobians covers at most
+    the tool-pose chain and of the chain with its Jacobians (the
+    identification's at its shared configurations among them) covers at most
     budget // poses robots; and the
     figures are bit-identical to one call per dispatch (the budget unbounded)."""
     import tolerance.chain as ci
@@ -36,14 +37,19 @@ def test_calibration_kernels_run_in_calls_within_the_row_budget(monkeypatch):
     d = tolerance.load_design(EXAMPLES / "puma560.yaml")
     calls = []
 
-    def counted(name, kernel):
+    def counted(name, kernel, poses=lambda q: q.shape[-2]):
         def k(a, b, q, *args):
-            calls.append((name, a, b, q.shape[-2]))
+            calls.append((name, a, b, poses(q)))
             kernel(a, b, q, *args)
         return k
     monkeypatch.setattr(dn, "_deflect_near_nb", counted("deflect", dn._deflect_near_nb))
     monkeypatch.setattr(ci, "_poses_rows_nb", counted("poses", ci._poses_rows_nb))
     monkeypatch.setattr(ci, "_chain_nb_rows", counted("jacobians", ci._chain_nb_rows))
+    # the identification's chain at its shared configurations: a row is one
+    # robot's block of JT.shape[-1] poses
+    for kernel in ("_chain_lanes_nb", "_chain_moved_lanes_nb"):
+        monkeypatch.setattr(ci, kernel, counted("lanes", getattr(ci, kernel),
+                                                lambda JT: JT.shape[-1]))
 
     sim = Simulator(d)
     case = dataclasses.replace(sim.base_case(), select="random")   # no pose optimisation
@@ -56,12 +62,12 @@ def test_calibration_kernels_run_in_calls_within_the_row_budget(monkeypatch):
 
     chunked = simulate()
     budget = {"deflect": jit.DEFLECT_CALL_WORK, "poses": jit.POSES_CALL_WORK,
-              "jacobians": jit.POSES_CALL_WORK}
+              "jacobians": jit.POSES_CALL_WORK, "lanes": jit.POSES_CALL_WORK}
     for name, a, b, P in calls:
         assert b - a <= max(1, budget[name] // P), (name, a, b, P)
     # the drives' fixed point at the validation poses: 40 robots in calls of 4
     assert sum(1 for n, a, b, P in calls if n == "deflect" and P == 1000 and b - a < 40) > 1
-    assert any(n == "poses" for n, *_ in calls) and any(n == "jacobians" for n, *_ in calls)
+    assert any(n == "lanes" for n, *_ in calls)
     n_chunked = len(calls)
 
     calls.clear()
