@@ -495,7 +495,7 @@ class Simulator:
                           cat("residual"))
 
     def rerun(self, base: CaseResult, validation, *, scale, tolerance_cov=None,
-              block: Optional[int] = None) -> CaseResult:
+              block: Optional[int] = None, gain=None) -> CaseResult:
         """`run` of base's robots (0 … R−1) with bands ×scale, the same draws:
         measured and identified exactly; validated to first order in the
         change — residual' = residual + J_v·((δ'−δ) − (δ̂'−δ̂)) + J_q·(ĉ'−ĉ)·τ,
@@ -506,23 +506,55 @@ class Simulator:
         the PUMA's bands ×3 to ×10. Each validation FK is replaced by a
         product with one (V·3, n_params) matrix, so a re-simulation costs the
         measurements and identifications. `error_before` stays base's (the
-        uncalibrated robots are the forward Monte Carlo's business)."""
+        uncalibrated robots are the forward Monte Carlo's business).
+
+        gain : (n_unknowns, n_params), optional — the linearised
+            identification's response of the estimate to the measured chain's
+            errors, G = E·A_δ (`calibration.transfer.linear_estimator`). With
+            it the identification is carried to first order too — Δθ̂ = G·Δδ,
+            the measurements moved by the nominal stack — for a prior that
+            fits the same directions as base's (then E, and G, are the same):
+            an error of the same order as the validation's, the robot's
+            distance from the nominal chain times the change, and no
+            measurement or identification at all."""
         if base.residual_after is None:
             raise ValueError("rerun needs the base run's residual vectors")
         validation = np.asarray(validation, dtype=float)
         self._check_scale(scale)
         R = base.deltas_true.shape[0]
         parts = self._blocks(_rerun_block, 0, R, block,
-                             (base.case, base.q_measured, validation, scale, tolerance_cov),
+                             (base.case, base.q_measured, validation, scale, tolerance_cov,
+                              gain),
                              per_block=lambda a, b: (
                                  base.deltas_true[a:b], base.deltas_hat[a:b],
                                  None if base.compliance_hat is None else base.compliance_hat[a:b],
-                                 base.residual_after[a:b]))
+                                 base.residual_after[a:b], base.converged[a:b]))
         cat = lambda k: None if parts[0][k] is None else np.concatenate([p[k] for p in parts])
         residual = cat("residual")
         return CaseResult(base.case, base.q_measured, base.observability, base.error_before,
                           np.linalg.norm(residual, axis=-1), cat("converged"), cat("deltas"),
                           cat("delta_hat"), cat("compliance"), residual)
+
+    def rerun_gain(self, case: Case, q, tolerance_cov):
+        """`rerun`'s gain G = E·A_δ (the measured chain's linearised
+        identification at the measurement configurations q) when the prior
+        tolerance_cov fits the same directions as the design's — then both
+        priors give the same E — else None (and for flange targets, which the
+        linearisation does not know)."""
+        if case.targets is not None:
+            return None
+        from .transfer import linear_estimator
+        pose = case.measure == "pose"
+        kw = self.compliance_arguments(case, q)
+        est = [linear_estimator(self.chain, q, measure=case.measure,
+                                noise_position=case.noise_position,
+                                noise_orientation=case.noise_orientation if pose else None,
+                                tolerance_cov=self.identify_cov(cov), **kw)
+               for cov in (None, tolerance_cov)]
+        if not np.array_equal(est[0].E, est[1].E):
+            return None
+        k = est[1].n_params
+        return est[1].E @ (est[1].A[:, :k] * est[1].D[:k])
 
     def _blocks(self, fn, start, stop, block, shared, per_block=None):
         """fn(sim, *shared, a, b, *per_block(a, b)) for the blocks of robots
@@ -719,20 +751,27 @@ def _run_block(sim, case, q, validation, scale, tolerance_cov, a, b) -> dict:
             "compliance": pop.compliance, "residual": residual}
 
 
-def _rerun_block(sim, case, q, validation, scale, tolerance_cov, a, b, deltas0, hat0,
-                 compliance0, residual0) -> dict:
+def _rerun_block(sim, case, q, validation, scale, tolerance_cov, gain, a, b, deltas0, hat0,
+                 compliance0, residual0, converged0) -> dict:
     """Robots a … b−1 of `Simulator.rerun` (their base rows given)."""
     deltas = sim._deltas(a, b, scale)
     d_u = sim.measured_deltas(deltas, a, b)
-    meas_p, meas_R, _ = sim._measure(case, q, d_u, a, b, validation=None)
-    pop = sim._identify(case, q, meas_p, meas_R, tolerance_cov)
-    dc = None if pop.compliance is None else pop.compliance - compliance0
     if sim.measured is not None:     # the change on the measured chain, where J_v is
         deltas0, hat0 = sim.measured_deltas(deltas0, a, b), tool_deltas(hat0, sim.measured)
+    if gain is None:
+        meas_p, meas_R, _ = sim._measure(case, q, d_u, a, b, validation=None)
+        pop = sim._identify(case, q, meas_p, meas_R, tolerance_cov)
+        delta_hat, compliance, converged = pop.delta, pop.compliance, pop.converged
+    else:
+        k = d_u.shape[1]
+        step = (d_u - deltas0) @ gain.T                              # Δθ̂ (b − a, n_unknowns)
+        delta_hat, converged = hat0 + step[:, :k], converged0
+        compliance = None if compliance0 is None else compliance0 + step[:, k:]
+    dc = None if compliance is None else compliance - compliance0
     residual = residual0 + sim._first_order(case, validation, (d_u - deltas0)
-                                            - (pop.delta - hat0), dc)
-    return {"converged": pop.converged, "deltas": deltas, "delta_hat": sim.chain_deltas(pop.delta),
-            "compliance": pop.compliance, "residual": residual}
+                                            - (delta_hat - hat0), dc)
+    return {"converged": converged, "deltas": deltas, "delta_hat": sim.chain_deltas(delta_hat),
+            "compliance": compliance, "residual": residual}
 
 
 def _on_worker(fn, sim, shared, a, b, extra):

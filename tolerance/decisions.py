@@ -715,25 +715,31 @@ FIRST_ORDER_MARGIN = 10.0    # robots this many confirmed deviations from the li
 def simulate_rescaled(prepared, scale, tolerance_cov, confirm: int, limit=None,
                       metric: str = "max"):
     """The prepared robots with bands ×scale, calibrated with the looser
-    prior: (CaseResult, how it was simulated). Every robot is measured and
-    identified again; its validation is carried to first order in the change
-    (`Simulator.rerun`) and confirmed by the exact simulation of the first
-    `confirm` robots, whose largest deviation is reported. When any robot's
-    first-order figure lies within FIRST_ORDER_MARGIN deviations of the limit
-    (its verdict could turn), or the run has no residual vectors, all robots
-    are simulated exactly."""
+    prior: (CaseResult, how it was simulated). Each robot's calibration is
+    carried to first order in the change (`Simulator.rerun`): when the looser
+    prior fits the same directions, its estimate moves by the linearised
+    identification's response and its validation errors by the nominal
+    Jacobians (no new measurement or identification); otherwise it is
+    measured and identified again and only the validation is carried. The
+    first `confirm` robots are simulated exactly and the largest deviation is
+    reported. When any robot's first-order figure lies within
+    FIRST_ORDER_MARGIN deviations of the limit (its verdict could turn), or
+    the run has no residual vectors, all robots are simulated exactly."""
     p = prepared
     exact = lambda stop: p.sim.run(p.case, stop, p.validation, q_measured=p.q, scale=scale,
                                    tolerance_cov=tolerance_cov)
     if p.main.residual_after is None or p.robots <= confirm:
         return exact(p.robots), None
-    fo = p.sim.rerun(p.main, p.validation, scale=scale, tolerance_cov=tolerance_cov)
+    gain = p.sim.rerun_gain(p.case, p.q, tolerance_cov)
+    fo = p.sim.rerun(p.main, p.validation, scale=scale, tolerance_cov=tolerance_cov, gain=gain)
     sure = exact(confirm)
     dev = float(np.max(np.abs(fo.error_after[:confirm] - sure.error_after)))
     how = {"robots": p.robots, "confirmed_exactly": confirm, "max_deviation_mm": dev * 1e3,
-           "method": "measured and identified again; validation errors carried to first "
-                     "order in the change (nominal Jacobians), the first robots simulated "
-                     "exactly"}
+           "method": ("estimates moved by the linearised identification's response to the "
+                      "change (the looser prior fits the same directions)" if gain is not None
+                      else "measured and identified again") +
+                     "; validation errors carried to first order in the change (nominal "
+                     "Jacobians), the first robots simulated exactly"}
     if limit is not None:
         from .propagate import robot_metric
         near = np.abs(robot_metric(fo.error_after, metric) - limit) <= FIRST_ORDER_MARGIN * dev

@@ -225,7 +225,8 @@ def test_rerun_carries_the_validation_to_first_order_in_the_change(sim, variant)
     the tool's movement times the robots' distance from the nominal chain
     (deflections ~7e-4 rad, an unknown instrument ~1e-3 rad). Its deviation
     must stay within 2e-3 of how far the bands move the uncalibrated tool; and
-    with nothing changed it is the base run exactly."""
+    with nothing changed it is the base run exactly. With the identification
+    carried by its linearised response as well (`rerun_gain`), the same bound."""
     case = dataclasses.replace(sim.base_case(), select="random")
     if variant == "pose":
         case = dataclasses.replace(case, measure="pose", noise_orientation=np.radians(0.002))
@@ -250,3 +251,16 @@ def test_rerun_carries_the_validation_to_first_order_in_the_change(sim, variant)
                                np.linalg.norm(first.residual_after, axis=-1), rtol=1e-15)
     same = sim.rerun(base, val, scale=np.ones(n))
     np.testing.assert_allclose(same.residual_after, base.residual_after, rtol=0, atol=1e-15)
+    # the identification carried to first order too (the looser prior fits the
+    # same directions here): the same order of deviation from the exact run,
+    # the estimates within the change's second order of the exact ones
+    gain = sim.rerun_gain(case, q, cov)
+    assert gain is not None
+    carried = sim.rerun(base, val, scale=scale, tolerance_cov=cov, gain=gain)
+    dev_c = np.max(np.abs(carried.residual_after - exact.residual_after))
+    assert dev_c < 2e-3 * moved, (dev_c, moved)
+    step = np.max(np.abs(exact.deltas_hat - base.deltas_hat))
+    assert np.max(np.abs(carried.deltas_hat - exact.deltas_hat)) < 1e-2 * step
+    np.testing.assert_allclose(carried.error_after,
+                               np.linalg.norm(carried.residual_after, axis=-1), rtol=1e-15)
+    assert np.array_equal(carried.converged, base.converged)
