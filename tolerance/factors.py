@@ -347,7 +347,8 @@ class FactorStudy:
                                noise_orientation=so, tolerance_cov=self.cov_u, **kw)
         k = est.n_params
         out = (est.E, est.A[:, :k] * est.D[:k], est.problem.w, ident,
-               self._completion(measurement_stack(self.chain, q, measure)))
+               self._completion(measurement_stack(self.chain, q, measure))
+               if self.tools else None)                 # the stack only for used tools
         self._est[settings] = out
         return out
 
