@@ -768,7 +768,13 @@ def _augmented_poses(sim, case, q):
     # the candidates `Simulator.measurement_poses` selects from
     cands = workspace_poses(case.region, case.candidates, "random", seed=sim.seed,
                             stream=Stream.CANDIDATE_POSES)
-    idx = [int(np.argmin(np.sum((cands - x) ** 2, axis=1))) for x in q]
+    # the design's poses are candidate rows, bit for bit: look them up (the
+    # nearest row, as before, only for one that is not)
+    rows = {}
+    for i, c in enumerate(cands):
+        rows.setdefault(c.tobytes(), i)
+    idx = [rows[x.tobytes()] if x.tobytes() in rows else
+           int(np.argmin(np.sum((cands - x) ** 2, axis=1))) for x in np.asarray(q, dtype=float)]
     if not np.allclose(cands[idx], q, rtol=0, atol=1e-12):
         return sim.measurement_poses(case)        # not from these candidates: select afresh
     from calibration import selection_cache
