@@ -521,7 +521,8 @@ if HAVE_NUMBA:
     def _drawn_coefficients_nb(a, b, start, S, pre, post, C, *draw):
         """`_coefficients_nb` of robots start … start+S−1 drawn tile by tile
         (`sampling.RobotDraw`): each robot's δ is made where it is used instead
-        of passing through three chunk-sized arrays. Its on-disk cache holds
+        of passing through three chunk-sized arrays (input by input across
+        the tile, `sampling.tile_deltas_nb`). Its on-disk cache holds
         the compiled draws of sampling.py and deviates.py but is refreshed
         only when this file changes (numba keys it on this file): after an
         edit there, clear the cache (test_robots_drawn_tile_by_tile… fails)."""

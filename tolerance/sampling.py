@@ -88,36 +88,68 @@ class RobotDraw:
 
 
 if HAVE_NUMBA:
-    from .deviates import rows_nb
+    from .deviates import (_FF, _G, _MANT, _ONE, _S8, _S9, _S12, _TWO_M52, _mix_nb,
+                            _rejected_nb)
 
     @njit(cache=True, nogil=True)
     def tile_deltas_nb(r0, rows, dT, kn, ku, uni, sigma, mean, low, width, identity,
                        ucols, uparams, tj, tp, tc, ki, wi, fi):
         """δ of robots r0 … r0+rows−1 by parameter into dT[:, :rows] (the
         layout of a tile; RobotDraw.args after dT). No fastmath: x = z·σ +
-        mean in two roundings, as numpy."""
+        mean in two roundings, as numpy.
+
+        Input by input across the tile's robots, each deviate from its own
+        word (`deviates`: element (r, j) is word r·n + j of its stream), so
+        each column draws only its kind: the words and their mantissas for
+        all the tile's robots in one loop that vectorises, then the
+        ziggurat's table look-ups (no gathers on this CPU: scalar), the
+        rare rejections on numpy's path. The same bits as `draw_inputs`
+        (rows of all-normal and all-uniform deviates, then the input map),
+        1.4× faster."""
         n = sigma.size
-        x = np.empty((rows, n))
-        rows_nb(kn, r0, n, True, x.reshape(rows * n), ki, wi, fi)
-        u = np.empty((rows if uni.size else 0, n))
-        if uni.size:
-            rows_nb(ku, r0, n, False, u.reshape(u.size), ki, wi, fi)
-        for l in range(rows):
-            for j in range(n):
-                z = x[l, j] * sigma[j]
-                x[l, j] = z + mean[j]
-            for j in uni:
-                x[l, j] = low[j] + width[j] * u[l, j]
-            if identity:
-                for j in range(n):
-                    dT[j, l] = x[l, j]
+        T = dT.shape[1]
+        step = np.uint64(n) * _G
+        words = np.empty(T, dtype=np.uint64)
+        mant = np.empty(T)
+        is_uniform = np.zeros(n, dtype=np.bool_)
+        for j in uni:
+            is_uniform[j] = True
+        x = dT if identity else np.empty((n, T))
+        for j in range(n):
+            if is_uniform[j]:
+                c = ku + (np.uint64(r0) * np.uint64(n) + np.uint64(j + 1)) * _G
+                lo, wd = low[j], width[j]
+                for l in range(rows):
+                    k = np.int64(_mix_nb(c + np.uint64(l) * step) >> _S12)
+                    x[j, l] = lo + wd * ((np.float64(k) + 0.5) * _TWO_M52)
                 continue
-            for k in range(dT.shape[0]):
+            c = kn + (np.uint64(r0) * np.uint64(n) + np.uint64(j + 1)) * _G
+            for l in range(T):
+                w = _mix_nb(c + np.uint64(l) * step)
+                words[l] = w
+                m = np.float64(np.int64((w >> _S9) & _MANT))
+                mant[l] = -m if (w >> _S8) & _ONE else m     # (−m)·wᵢ = −(m·wᵢ) exactly
+            s, mu = sigma[j], mean[j]
+            for l in range(rows):
+                w = words[l]
+                idx = np.intp(w & _FF)
+                if np.int64((w >> _S9) & _MANT) < ki[idx]:
+                    z = mant[l] * wi[idx]
+                else:
+                    z = _rejected_nb(w, ki, wi, fi)
+                z = z * s
+                x[j, l] = z + mu
+        if identity:
+            return
+        for k in range(dT.shape[0]):
+            for l in range(rows):
                 dT[k, l] = 0.0
-            for k in range(ucols.size):
-                dT[uparams[k], l] = x[l, ucols[k]]
-            for k in range(tj.size):
-                dT[tp[k], l] = dT[tp[k], l] + x[l, tj[k]] * tc[k]
+        for k in range(ucols.size):
+            for l in range(rows):
+                dT[uparams[k], l] = x[ucols[k], l]
+        for k in range(tj.size):
+            for l in range(rows):
+                dT[tp[k], l] = dT[tp[k], l] + x[tj[k], l] * tc[k]
 
 
 def grid_levels(n_poses: int, n_joints: int) -> int:
