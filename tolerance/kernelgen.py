@@ -118,22 +118,40 @@ def kernel_source(types: str, tile: int, group: int, tilt: bool = False,
     w(f"                for j in range(min({K}, P - pk)):")
     w("                    p = pk + j")
     w("                    b = 4 * j")
-    w("                    if code == 0:")
-    w("                        for l in range(TILE):")
-    w("                            acc[l] = max(acc[l], buf[b + 3, l])")
-    w("                    elif code == 1:")
-    w("                        for l in range(TILE):")
-    w("                            acc[l] += buf[b + 3, l]")
     # Per-pose sums over robots: one accumulator per (pose, lane), added
     # element-wise (vectorised, no dependency chain); the lanes are summed
     # in a fixed order once per group, so the result does not depend on chunks.
-    w("                    for l in range(TILE):")
-    w("                        w2 = buf[b + 3, l] * wl[l]")
-    w("                        ps[p, 0, l] = fma(buf[b, l], wl[l], ps[p, 0, l])")
-    w("                        ps[p, 1, l] = fma(buf[b + 1, l], wl[l], ps[p, 1, l])")
-    w("                        ps[p, 2, l] = fma(buf[b + 2, l], wl[l], ps[p, 2, l])")
-    w("                        ps[p, 3, l] += w2; ps[p, 4, l] = fma(w2, w2, ps[p, 4, l])")
-    w("                        ps[p, 5, l] = max(ps[p, 5, l], w2)")
+    # A full tile (all but a population's last) adds without the lanes'
+    # weights, in the loop of the metric: fma(x, 1, s) is x + s, rounded
+    # once, so the same bits for 5 % less time.
+    plain = ["ps[p, 0, l] += buf[b, l]", "ps[p, 1, l] += buf[b + 1, l]",
+             "ps[p, 2, l] += buf[b + 2, l]",
+             "ps[p, 3, l] += w2; ps[p, 4, l] = fma(w2, w2, ps[p, 4, l])",
+             "ps[p, 5, l] = max(ps[p, 5, l], w2)"]
+    w("                    if valid == TILE:")
+    for c, metric in (("if code == 0:", "acc[l] = max(acc[l], w2)"),
+                      ("elif code == 1:", "acc[l] += w2"), ("else:", None)):
+        w(f"                        {c}")
+        w("                            for l in range(TILE):")
+        w("                                w2 = buf[b + 3, l]")
+        if metric:
+            w(f"                                {metric}")
+        for line in plain:
+            w(f"                                {line}")
+    w("                    else:")
+    w("                        if code == 0:")
+    w("                            for l in range(TILE):")
+    w("                                acc[l] = max(acc[l], buf[b + 3, l])")
+    w("                        elif code == 1:")
+    w("                            for l in range(TILE):")
+    w("                                acc[l] += buf[b + 3, l]")
+    w("                        for l in range(TILE):")
+    w("                            w2 = buf[b + 3, l] * wl[l]")
+    w("                            ps[p, 0, l] = fma(buf[b, l], wl[l], ps[p, 0, l])")
+    w("                            ps[p, 1, l] = fma(buf[b + 1, l], wl[l], ps[p, 1, l])")
+    w("                            ps[p, 2, l] = fma(buf[b + 2, l], wl[l], ps[p, 2, l])")
+    w("                            ps[p, 3, l] += w2; ps[p, 4, l] = fma(w2, w2, ps[p, 4, l])")
+    w("                            ps[p, 5, l] = max(ps[p, 5, l], w2)")
     w("                    if store:")
     w("                        for l in range(valid):")
     w("                            norms[t * TILE + l, p] = np.sqrt(buf[b + 3, l])")
