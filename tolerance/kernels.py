@@ -165,11 +165,25 @@ class ChainKernel:
         S = stop - start
         pose, actual, p0, RT, res, key = self._pose_set(q, effects)
         store = want_norms or metric == "p95"
-        out = _chunk_stats(S, pose[0].shape[0], store)
+        P = pose[0].shape[0]
+        out = _chunk_stats(S, P, store)
         step = max(GROUP, _SLICE_BYTES // (96 * (self.n_joints + 1)) // GROUP * GROUP)
+        fn = self._generated(effects) if in_pool() else None
         for a in range(0, S, step):
             b = min(S, a + step)
             g0, g1 = a // GROUP, -(-b // GROUP)
+            if fn is not None:
+                # in a worker of the pool: the two compiled passes called
+                # directly (what `_rows` and `_run` would call), without
+                # their per-call checks — a few µs a slice, ~100 slices a run
+                n_tiles = -(-(b - a) // TILE)
+                C = self._buffer("C", (n_tiles, self.n_joints + 1, 12, TILE))
+                _drawn_coefficients_nb(0, n_tiles, int(start + a), b - a, self.pre, self.post, C,
+                                       *draw.args)
+                fn(0, g1 - g0, C, *actual, p0, METRIC_CODES[metric], b - a, store,
+                   out.metric[a:b], out.norms[a:b] if store else out.norms, out.s1[g0:g1],
+                   out.s2[g0:g1], out.s4[g0:g1], out.mx[g0:g1], RT, res, key, int(start + a))
+                continue
             part = ChunkStats(out.metric[a:b], out.s1[g0:g1], out.s2[g0:g1], out.s4[g0:g1],
                               out.mx[g0:g1], out.norms[a:b] if store else out.norms)
             self._run(self.drawn_coefficients(draw, start + a, start + b), actual, p0, b - a,
@@ -228,6 +242,15 @@ class ChainKernel:
         res = effects.resolution if effects is not None and quant else np.zeros(self.n_joints)
         key = np.uint64(effects.key if effects is not None else 0)
         return np.ascontiguousarray(RT), np.ascontiguousarray(res, dtype=float), key
+
+    def _generated(self, effects):
+        """The generated kernel `_run` runs for these effects (None if there
+        is none: the numpy backend, specialise=False, no cache folder)."""
+        if self.backend != "numba" or not self.specialise:
+            return None
+        tilt = effects is not None and effects.tilt is not None
+        quant = effects.quantised_joints if effects is not None else ()
+        return specialised_kernel(self.types, TILE, GROUP, tilt, quant)
 
     def _run(self, C, pose, p0, S, metric, store, effects, robot0, variant=None, prepared=None,
              out=None):

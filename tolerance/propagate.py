@@ -18,7 +18,8 @@ from .jit import in_pool, pool, threads
 from .kernels import GROUP, ChainKernel, LinearisedKernel
 from .linear import LinearResult, linear_propagation
 from .sampling import ROBOT_RNG, RobotDraw, Stream, draw_inputs
-from .stats import Estimate, mean_estimate, quantile_estimate, robots_needed, wilson_interval
+from .stats import (Estimate, mean_estimate, quantile_estimate, quantile_ranks, robots_needed,
+                    wilson_interval)
 
 METRICS = ("max", "rms", "p95")
 SUM_BLOCK = GROUP        # robots per partial sum (chunks are whole groups)
@@ -163,9 +164,11 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
     analytic = None
     for (start, stop), st in zip(bounds, chunks):
         if analytic is None:
-            # the first-order model in this thread while the pool runs the
-            # chunks queued after the first (it was a serial 5 % at the end)
+            # the first-order model and the quantiles' ranks in this thread
+            # while the pool runs the chunks queued after the first (they
+            # were a serial 5 % at the end)
             analytic = linear_propagation(model, tolerances, poses, effects=effects)
+            ranks = {f: quantile_ranks(samples, f) for f in (0.95, 0.9973)}
         metric_all[start:stop] = st.metric
         s1.append(st.s1)
         s2.append(st.s2)
@@ -181,8 +184,10 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
     ranked = np.sort(metric_all)
     return PropagationResult(
         metric=metric, metric_per_robot=metric_all,
-        mean=mean_estimate(metric_all), p95=quantile_estimate(ranked, 0.95, assume_sorted=True),
-        p99_73=quantile_estimate(ranked, 0.9973, assume_sorted=True), max=float(ranked[-1]),
+        mean=mean_estimate(metric_all),
+        p95=quantile_estimate(ranked, 0.95, assume_sorted=True, ranks=ranks[0.95]),
+        p99_73=quantile_estimate(ranked, 0.9973, assume_sorted=True, ranks=ranks[0.9973]),
+        max=float(ranked[-1]),
         accuracy_spec=float(accuracy), yield_required=float(yield_required),
         yield_fraction=wilson_interval(k, samples),
         pose_map=PoseMap(poses, mean_err, ms, se, mx),

@@ -23,12 +23,21 @@ def mean_estimate(x) -> Estimate:
     return Estimate(m, m - half, m + half)
 
 
-def quantile_estimate(x, q: float, *, assume_sorted: bool = False) -> Estimate:
+def quantile_ranks(n: int, q: float) -> tuple:
+    """Ranks of `quantile_estimate`'s interval for a sample of n: the
+    binomial(n, q) 2.5 % and 97.5 % points (the sample is not needed, so a
+    caller can have them while the sample is still being made)."""
+    return int(binom.ppf(0.025, n, q)), int(binom.ppf(0.975, n, q))
+
+
+def quantile_estimate(x, q: float, *, assume_sorted: bool = False,
+                      ranks: Optional[tuple] = None) -> Estimate:
     """Quantile q with a distribution-free 95 % interval from order statistics.
 
     The interval is [x_(l), x_(u)] with l, u the binomial(n, q) 2.5 % and
     97.5 % points; where they fall outside the sample the bound is NaN
     (a sample too small to bound that quantile).
+    ranks : `quantile_ranks(x.size, q)`, if made already.
 
     >>> quantile_estimate(np.arange(1, 1001), 0.5).value
     500.5
@@ -41,8 +50,7 @@ def quantile_estimate(x, q: float, *, assume_sorted: bool = False) -> Estimate:
     h = (n - 1) * q
     lo_i = int(np.floor(h))
     value = float(x[lo_i] + (h - lo_i) * (x[min(lo_i + 1, n - 1)] - x[lo_i]))
-    lo_rank = int(binom.ppf(0.025, n, q))          # 0-based index of the lower bound
-    hi_rank = int(binom.ppf(0.975, n, q))
+    lo_rank, hi_rank = ranks if ranks is not None else quantile_ranks(n, q)   # 0-based
     low = float(x[lo_rank - 1]) if lo_rank >= 1 else np.nan
     high = float(x[hi_rank]) if hi_rank < n else np.nan
     return Estimate(value, low, high)

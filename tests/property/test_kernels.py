@@ -277,3 +277,30 @@ def test_a_drawn_chunk_in_slices_equals_the_chunk_evaluated_whole(metric):
                                                  robot0=start)
     for name in ("metric", "norms", "s1", "s2", "s4", "mx"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("metric", ["max", "rms", "p95"])
+def test_a_drawn_chunk_in_a_worker_equals_the_chunk_evaluated_here(metric):
+    """evaluate_drawn in a worker of the pool (the compiled passes called
+    directly, as propagate's chunks run) against the same call in this
+    thread (through `_run`), with and without deflection, tilt and encoder
+    quantisation, a partial last tile."""
+    from tolerance.jit import pool
+    from tolerance.kernelgen import quantisation_key
+    from tolerance.kernels import JointEffects
+    from tolerance.sampling import RobotDraw, Stream
+    from tolerance.transforms import rot_x
+    m = puma()
+    tol = uniform_tolerances(m)
+    q = workspace_poses(m.limits, 7, "sobol", seed=2)
+    tilt = np.stack([rot_x(1e-4 * (i + 1)) for i in range(7)])
+    eff = JointEffects(q - 1e-4, tilt, np.full(6, 2 * np.pi / 250000), int(quantisation_key(1, 3)))
+    draw = RobotDraw.of(tol, 4, Stream.ROBOTS)
+    for effects in (None, eff):
+        k = ChainKernel(m, backend="numba")
+        here = k.evaluate_drawn(q, draw, 512, 3001, metric, want_norms=True, effects=effects)
+        there = pool().submit(k.evaluate_drawn, q, draw, 512, 3001, metric, want_norms=True,
+                              effects=effects).result()
+        for name in ("metric", "norms", "s1", "s2", "s4", "mx"):
+            np.testing.assert_array_equal(getattr(there, name), getattr(here, name))
