@@ -176,15 +176,20 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
         np.maximum(mx, st.mx.max(axis=0), out=mx)
         if progress is not None:
             progress(stop, samples)
+    # the robots sorted on a thread of the pool (numpy's sort lets go of the
+    # GIL) while this one forms the sums: the serial tail after the last chunk
+    sort = pool().submit(np.sort, metric_all) if pooled and threads() > 1 and not in_pool() \
+        else None
     mean_err = np.concatenate(s1).sum(axis=0) / samples
     ms = np.concatenate(s2).sum(axis=0) / samples
     m4 = np.concatenate(s4).sum(axis=0) / samples
     se = np.sqrt(np.maximum(m4 - ms**2, 0.0) / max(samples - 1, 1))
     k = int(np.count_nonzero(metric_all <= accuracy))
-    ranked = np.sort(metric_all)
+    mean = mean_estimate(metric_all)
+    ranked = sort.result() if sort is not None else np.sort(metric_all)
     return PropagationResult(
         metric=metric, metric_per_robot=metric_all,
-        mean=mean_estimate(metric_all),
+        mean=mean,
         p95=quantile_estimate(ranked, 0.95, assume_sorted=True, ranks=ranks[0.95]),
         p99_73=quantile_estimate(ranked, 0.9973, assume_sorted=True, ranks=ranks[0.9973]),
         max=float(ranked[-1]),
