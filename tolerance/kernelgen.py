@@ -66,11 +66,13 @@ def kernel_source(types: str, tile: int, group: int, tilt: bool = False,
     w(f"    tpg = {group // tile}")
     w("    n_tiles = C.shape[0]")
     w("    P = cs.shape[0]")
-    w("    for g in range(g0, g1):")
     # One buffer for the results of a tile: with a single output array LLVM
     # needs one runtime alias check against C and vectorises the chain loop.
-    w(f"        buf = np.empty(({4 * K}, TILE)); acc = np.empty(TILE); wl = np.empty(TILE)")
-    w("        ps = np.zeros((P, 6, TILE))")
+    # The per-pose sums are zeroed once here, then by the pass that reads
+    # them at the end of each group (no memset of their 150 kB per group).
+    w(f"    buf = np.empty(({4 * K}, TILE)); acc = np.empty(TILE); wl = np.empty(TILE)")
+    w("    ps = np.zeros((P, 6, TILE))")
+    w("    for g in range(g0, g1):")
     w("        for t in range(g * tpg, min(n_tiles, (g + 1) * tpg)):")
     w("            valid = min(TILE, S - t * TILE)")
     w("            acc[:] = 0.0")
@@ -165,6 +167,7 @@ def kernel_source(types: str, tile: int, group: int, tilt: bool = False,
     w("            for l in range(TILE):")
     w("                a0 += ps[p, 0, l]; a1 += ps[p, 1, l]; a2 += ps[p, 2, l]")
     w("                b2 += ps[p, 3, l]; b4 += ps[p, 4, l]; m = max(m, ps[p, 5, l])")
+    w("            ps[p] = 0.0")
     w("            s1[g, p, 0] = a0; s1[g, p, 1] = a1; s1[g, p, 2] = a2")
     w("            s2[g, p] = b2; s4[g, p] = b4; mx[g, p] = np.sqrt(m)")
     return "\n".join(L) + "\n"
