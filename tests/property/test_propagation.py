@@ -73,3 +73,25 @@ def test_yield_counts_robots_within_spec():
     assert 0 < within < 400                                 # the accuracy cuts the population
     assert r.yield_fraction.value == within / 400
     assert r.spec_met == (within / 400 >= 0.9973)
+
+
+def test_population_figures_equal_numpy_and_scipy_on_the_robots_metric():
+    """mean, P95, P99.73 with their intervals, max and yield of a pooled run
+    (several chunks, the sort on the pool, the ranks made while it runs)
+    against numpy's mean, std and quantile and scipy's binomial ranks on
+    metric_per_robot."""
+    from scipy.stats import binom
+    tol = uniform_tolerances(MODEL)
+    r = propagate(MODEL, tol, POSES, samples=3000, seed=4, accuracy=2.5e-4, chunk=256)
+    m = r.metric_per_robot
+    n = m.size
+    half = 1.959963984540054 * np.std(m, ddof=1) / np.sqrt(n)
+    np.testing.assert_allclose(r.mean, (m.mean(), m.mean() - half, m.mean() + half),
+                               rtol=1e-12)
+    s = np.sort(m)
+    for est, q in ((r.p95, 0.95), (r.p99_73, 0.9973)):
+        lo, hi = int(binom.ppf(0.025, n, q)), int(binom.ppf(0.975, n, q))
+        assert est.value == pytest.approx(np.quantile(m, q), rel=1e-14)
+        assert est.low == s[lo - 1] and (est.high == s[hi] if hi < n else np.isnan(est.high))
+    assert r.max == m.max()
+    assert r.yield_fraction.value == np.count_nonzero(m <= 2.5e-4) / n
