@@ -334,15 +334,3 @@ if HAVE_NUMBA:
             for f in range(lo, hi):
                 k = np.int64(_mix_nb(base + np.uint64(f + 1) * _G) >> _S12)
                 flat[f] = (np.float64(k) + 0.5) * _TWO_M52
-
-    @njit(cache=True, nogil=True)
-    def rows_nb(key, r0, n, normal, flat, ki, wi, fi):
-        """Elements of rows r0 … of the stream `key` (n per row) into flat,
-        normals (`normals`) or uniforms (`uniforms`), for a compiled caller
-        that draws a few rows where it uses them."""
-        base = key + np.uint64(r0) * np.uint64(n) * _G
-        blocks = -(-flat.size // BLOCK)
-        if normal:
-            _normals_nb(0, blocks, base, flat, ki, wi, fi)
-        else:
-            _uniforms_nb(0, blocks, base, flat)
