@@ -129,7 +129,7 @@ def reference(cm, q) -> Reference:
 
 if HAVE_NUMBA:
     from .compliance import MAX_PASSES, PASS_TOL, _cos_sin_near, _phi_nb, _store_nb
-    from .gravity import _gravity_cs_nb
+    from .gravity import _statics
 
     @njit(cache=True, nogil=True)
     def _deflect_near_nb(a, b, q, e, dm, shapes, axes, prismatic, masses, coms, gvec, offsets,
@@ -137,7 +137,9 @@ if HAVE_NUMBA:
                          resid):
         """Robots a … b−1 at configurations q (P, n), motors at q + e[s]
         (R, P, n), masses Δm = dm[s] (R, n + 1) off the model's (lumped:
-        masses, coms (R, n, ·)); the module docstring's passes."""
+        masses, coms (R, n, ·)); the module docstring's passes. The statics
+        are inlined (`gravity._statics`): a call with its dozen arrays cost a
+        third of it."""
         n = axes.shape[0]
         P = q.shape[0]
         N = n + 2
@@ -172,8 +174,8 @@ if HAVE_NUMBA:
                             CQ[j], SQ[j] = _cos_sin_near(TH[j], th0[p, j], c0[p, j], s0[p, j])
                     cx, sx = _cos_sin_near(X[n], 0.0, 1.0, 0.0)
                     cy, sy = _cos_sin_near(X[n + 1], 0.0, 1.0, 0.0)
-                    _gravity_cs_nb(cx, sx, cy, sy, TH, CQ, SQ, shapes, axes, prismatic, ms, cs,
-                                   gvec, G, AX, ORG, FIRST)
+                    _statics(cx, sx, cy, sy, TH, CQ, SQ, shapes, axes, prismatic, ms, cs, gvec,
+                             G, AX, ORG, FIRST)
                     for j in range(n):
                         Y[j] = (q[p, j] + e[s, p, j]) - _phi_nb(G[2 + j], kind[j], hd[j])
                     if bearing:
