@@ -139,7 +139,9 @@ if HAVE_NUMBA:
         (R, P, n), masses Δm = dm[s] (R, n + 1) off the model's (lumped:
         masses, coms (R, n, ·)); the module docstring's passes. The statics
         are inlined (`gravity._statics`): a call with its dozen arrays cost a
-        third of it."""
+        third of it. The products with P_e, P_m and K − I go four rows at a
+        time, each row's sum in the order of the single-row loop (what this
+        kernel did before, bit for bit: tests/unit/test_drive_kernels_bits.py)."""
         n = axes.shape[0]
         P = q.shape[0]
         N = n + 2
@@ -150,13 +152,33 @@ if HAVE_NUMBA:
         X = np.empty(N)
         Y = np.empty(N)
         D = np.empty(N)
+        Z = np.empty(N)
         TH = np.empty(n)
         CQ, SQ = np.empty(n), np.empty(n)
         bearing = kb[0] > 0.0
         for s in range(a, b):
             ms, cs = masses[s], coms[s]
             for p in range(P):
-                for i in range(N):
+                # four rows at a time: four independent sums (each in its own
+                # order, so the same bits) for the processor to overlap
+                i0 = 0
+                while i0 + 3 < N:
+                    a0, a1, a2, a3 = X0[p, i0], X0[p, i0 + 1], X0[p, i0 + 2], X0[p, i0 + 3]
+                    for j in range(n):
+                        ej = e[s, p, j]
+                        a0 += Pe[p, i0, j] * ej
+                        a1 += Pe[p, i0 + 1, j] * ej
+                        a2 += Pe[p, i0 + 2, j] * ej
+                        a3 += Pe[p, i0 + 3, j] * ej
+                    for k in range(n + 1):
+                        dk = dm[s, k]
+                        a0 += Pm[p, i0, k] * dk
+                        a1 += Pm[p, i0 + 1, k] * dk
+                        a2 += Pm[p, i0 + 2, k] * dk
+                        a3 += Pm[p, i0 + 3, k] * dk
+                    X[i0], X[i0 + 1], X[i0 + 2], X[i0 + 3] = a0, a1, a2, a3
+                    i0 += 4
+                for i in range(i0, N):
                     acc = X0[p, i]
                     for j in range(n):
                         acc += Pe[p, i, j] * e[s, p, j]
@@ -184,13 +206,26 @@ if HAVE_NUMBA:
                         Y[n], Y[n + 1] = 0.0, 0.0
                     for i in range(N):
                         D[i] = X[i] - Y[i]
-                    change = 0.0
-                    for i in range(N):
+                    i0 = 0
+                    while i0 + 3 < N:
+                        a0, a1, a2, a3 = Y[i0], Y[i0 + 1], Y[i0 + 2], Y[i0 + 3]
+                        for k in range(N):
+                            dk = D[k]
+                            a0 -= Kc[p, i0, k] * dk
+                            a1 -= Kc[p, i0 + 1, k] * dk
+                            a2 -= Kc[p, i0 + 2, k] * dk
+                            a3 -= Kc[p, i0 + 3, k] * dk
+                        Z[i0], Z[i0 + 1], Z[i0 + 2], Z[i0 + 3] = a0, a1, a2, a3
+                        i0 += 4
+                    for i in range(i0, N):
                         acc = Y[i]
                         for k in range(N):
                             acc -= Kc[p, i, k] * D[k]
-                        change = max(change, abs(acc - X[i]))
-                        X[i] = acc
+                        Z[i] = acc
+                    change = 0.0
+                    for i in range(N):
+                        change = max(change, abs(Z[i] - X[i]))
+                        X[i] = Z[i]
                     if change < PASS_TOL:
                         break
                 _store_nb(s, p, it, change, G, X, X[n], X[n + 1], q_link, tilt, gen, iters, resid)
