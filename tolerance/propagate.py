@@ -18,7 +18,8 @@ from .jit import in_pool, pool, threads
 from .kernels import GROUP, ChainKernel, LinearisedKernel
 from .linear import LinearResult, linear_propagation
 from .sampling import ROBOT_RNG, RobotDraw, Stream, draw_inputs
-from .stats import Estimate, mean_estimate, quantile_estimate, robots_needed, wilson_interval
+from .stats import (Estimate, mean_estimate, quantile_estimate, quantile_ranks, robots_needed,
+                    wilson_interval)
 
 METRICS = ("max", "rms", "p95")
 SUM_BLOCK = GROUP        # robots per partial sum (chunks are whole groups)
@@ -163,9 +164,11 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
     analytic = None
     for (start, stop), st in zip(bounds, chunks):
         if analytic is None:
-            # the first-order model in this thread while the pool runs the
-            # chunks queued after the first (it was a serial 5 % at the end)
+            # the first-order model and the quantiles' ranks in this thread
+            # while the pool runs the chunks queued after the first (they
+            # were a serial 5 % at the end)
             analytic = linear_propagation(model, tolerances, poses, effects=effects)
+            ranks = {f: quantile_ranks(samples, f) for f in (0.95, 0.9973)}
         metric_all[start:stop] = st.metric
         s1.append(st.s1)
         s2.append(st.s2)
@@ -173,16 +176,23 @@ def propagate(model, tolerances, poses, *, samples: int, seed: int, metric: str 
         np.maximum(mx, st.mx.max(axis=0), out=mx)
         if progress is not None:
             progress(stop, samples)
+    # the robots sorted on a thread of the pool (numpy's sort lets go of the
+    # GIL) while this one forms the sums: the serial tail after the last chunk
+    sort = pool().submit(np.sort, metric_all) if pooled and threads() > 1 and not in_pool() \
+        else None
     mean_err = np.concatenate(s1).sum(axis=0) / samples
     ms = np.concatenate(s2).sum(axis=0) / samples
     m4 = np.concatenate(s4).sum(axis=0) / samples
     se = np.sqrt(np.maximum(m4 - ms**2, 0.0) / max(samples - 1, 1))
     k = int(np.count_nonzero(metric_all <= accuracy))
-    ranked = np.sort(metric_all)
+    mean = mean_estimate(metric_all)
+    ranked = sort.result() if sort is not None else np.sort(metric_all)
     return PropagationResult(
         metric=metric, metric_per_robot=metric_all,
-        mean=mean_estimate(metric_all), p95=quantile_estimate(ranked, 0.95, assume_sorted=True),
-        p99_73=quantile_estimate(ranked, 0.9973, assume_sorted=True), max=float(ranked[-1]),
+        mean=mean,
+        p95=quantile_estimate(ranked, 0.95, assume_sorted=True, ranks=ranks[0.95]),
+        p99_73=quantile_estimate(ranked, 0.9973, assume_sorted=True, ranks=ranks[0.9973]),
+        max=float(ranked[-1]),
         accuracy_spec=float(accuracy), yield_required=float(yield_required),
         yield_fraction=wilson_interval(k, samples),
         pose_map=PoseMap(poses, mean_err, ms, se, mx),
