@@ -41,7 +41,7 @@ MAX_PASSES = 10                        # fixed-point passes of ComplianceModel.d
 PASS_TOL = 1e-12                       # [rad] stop when the largest update is below this
 
 if HAVE_NUMBA:
-    from .gravity import _statics
+    from .gravity import _gravity_cs_nb
     from .kernels import _SMALL, _cos_series, _sin_series
 
     @njit(cache=True, nogil=True, inline="always")
@@ -120,8 +120,8 @@ if HAVE_NUMBA:
                         CQ[j], SQ[j] = _cos_sin_near(TH[j], TH0[j], C0[j], S0[j])
                     cx, sx = _cos_sin_near(T0, 0.0, 1.0, 0.0)
                     cy, sy = _cos_sin_near(T1, 0.0, 1.0, 0.0)
-                    _statics(cx, sx, cy, sy, TH, CQ, SQ, shapes, axes, prismatic, ms, cs, gvec,
-                             G, AX, ORG, FIRST)
+                    _gravity_cs_nb(cx, sx, cy, sy, TH, CQ, SQ, shapes, axes, prismatic, ms, cs,
+                                   gvec, G, AX, ORG, FIRST)
                     change = 0.0
                     for j in range(n):
                         new = q_motor[s, p, j] - _phi_nb(G[2 + j], kind[j], hd[j])

@@ -63,107 +63,20 @@ if HAVE_NUMBA:
     @njit(cache=True, nogil=True)
     def _gravity_one_nb(tx, ty, qq, shapes, axes, prismatic, masses, coms, gvec, G, AX, ORG,
                         FIRST, CQ, SQ):
-        """`_statics` at bearing tilt (tx, ty) and link values with their
+        """`_gravity_cs_nb` at bearing tilt (tx, ty) and link values with their
         offsets qq (n,), the sines and cosines from libm (CQ, SQ (n,) scratch)."""
         for i in range(qq.shape[0]):
             CQ[i], SQ[i] = np.cos(qq[i]), np.sin(qq[i])
-        _statics(np.cos(tx), np.sin(tx), np.cos(ty), np.sin(ty), qq, CQ, SQ, shapes, axes,
-                 prismatic, masses, coms, gvec, G, AX, ORG, FIRST)
+        _gravity_cs_nb(np.cos(tx), np.sin(tx), np.cos(ty), np.sin(ty), qq, CQ, SQ, shapes, axes,
+                       prismatic, masses, coms, gvec, G, AX, ORG, FIRST)
 
-    # The helpers below take and return scalars only: an array handed to an
-    # inlined function costs a reference count each call (atomic), which in
-    # the loop over the joints costs more than the joint itself.
-    @njit(cache=True, nogil=True, inline="always")
-    def _joint_frame(F, S, B, prism, th, cq, sq, m_i, c0, c1, c2):
-        """The frame F = (R00 … R22, t0, t1, t2) carried through a joint of
-        shape S (3 × 4, row by row), axis B, value th with its cosine and sine
-        cq, sq; its axis a, origin o and first moment m_i·(centre) as well."""
-        R00, R01, R02, R10, R11, R12, R20, R21, R22, t0, t1, t2 = F
-        S00, S01, S02, S03, S10, S11, S12, S13, S20, S21, S22, S23 = S
-        b0, b1, b2 = B
-        N00 = R00 * S00 + R01 * S10 + R02 * S20
-        N01 = R00 * S01 + R01 * S11 + R02 * S21
-        N02 = R00 * S02 + R01 * S12 + R02 * S22
-        o0 = t0 + R00 * S03 + R01 * S13 + R02 * S23
-        N10 = R10 * S00 + R11 * S10 + R12 * S20
-        N11 = R10 * S01 + R11 * S11 + R12 * S21
-        N12 = R10 * S02 + R11 * S12 + R12 * S22
-        o1 = t1 + R10 * S03 + R11 * S13 + R12 * S23
-        N20 = R20 * S00 + R21 * S10 + R22 * S20
-        N21 = R20 * S01 + R21 * S11 + R22 * S21
-        N22 = R20 * S02 + R21 * S12 + R22 * S22
-        o2 = t2 + R20 * S03 + R21 * S13 + R22 * S23
-        a0 = N00 * b0 + N01 * b1 + N02 * b2
-        a1 = N10 * b0 + N11 * b1 + N12 * b2
-        a2 = N20 * b0 + N21 * b1 + N22 * b2
-        if prism:
-            t0, t1, t2 = o0 + a0 * th, o1 + a1 * th, o2 + a2 * th
-            R00, R01, R02 = N00, N01, N02
-            R10, R11, R12 = N10, N11, N12
-            R20, R21, R22 = N20, N21, N22
-        elif b0 == 0.0 and b1 == 0.0:
-            # about the local ±z (every DH joint): J·N = N·Rz(±θ), two columns mix
-            sz = sq * b2
-            R00, R01, R02 = N00 * cq + N01 * sz, N01 * cq - N00 * sz, N02
-            R10, R11, R12 = N10 * cq + N11 * sz, N11 * cq - N10 * sz, N12
-            R20, R21, R22 = N20 * cq + N21 * sz, N21 * cq - N20 * sz, N22
-            t0, t1, t2 = o0, o1, o2
-        elif b1 == 0.0 and b2 == 0.0:
-            sx_ = sq * b0                                          # local ±x
-            R00, R01, R02 = N00, N01 * cq + N02 * sx_, N02 * cq - N01 * sx_
-            R10, R11, R12 = N10, N11 * cq + N12 * sx_, N12 * cq - N11 * sx_
-            R20, R21, R22 = N20, N21 * cq + N22 * sx_, N22 * cq - N21 * sx_
-            t0, t1, t2 = o0, o1, o2
-        elif b0 == 0.0 and b2 == 0.0:
-            sy_ = sq * b1                                          # local ±y
-            R00, R01, R02 = N00 * cq - N02 * sy_, N01, N00 * sy_ + N02 * cq
-            R10, R11, R12 = N10 * cq - N12 * sy_, N11, N10 * sy_ + N12 * cq
-            R20, R21, R22 = N20 * cq - N22 * sy_, N21, N20 * sy_ + N22 * cq
-            t0, t1, t2 = o0, o1, o2
-        else:
-            v = 1.0 - cq
-            J00, J01, J02 = cq + a0 * a0 * v, a0 * a1 * v - a2 * sq, a0 * a2 * v + a1 * sq
-            J10, J11, J12 = a1 * a0 * v + a2 * sq, cq + a1 * a1 * v, a1 * a2 * v - a0 * sq
-            J20, J21, J22 = a2 * a0 * v - a1 * sq, a2 * a1 * v + a0 * sq, cq + a2 * a2 * v
-            R00 = J00 * N00 + J01 * N10 + J02 * N20
-            R10 = J10 * N00 + J11 * N10 + J12 * N20
-            R20 = J20 * N00 + J21 * N10 + J22 * N20
-            R01 = J00 * N01 + J01 * N11 + J02 * N21
-            R11 = J10 * N01 + J11 * N11 + J12 * N21
-            R21 = J20 * N01 + J21 * N11 + J22 * N21
-            R02 = J00 * N02 + J01 * N12 + J02 * N22
-            R12 = J10 * N02 + J11 * N12 + J12 * N22
-            R22 = J20 * N02 + J21 * N12 + J22 * N22
-            t0, t1, t2 = o0, o1, o2
-        f = (m_i * (t0 + R00 * c0 + R01 * c1 + R02 * c2),
-             m_i * (t1 + R10 * c0 + R11 * c1 + R12 * c2),
-             m_i * (t2 + R20 * c0 + R21 * c1 + R22 * c2))
-        return (R00, R01, R02, R10, R11, R12, R20, R21, R22, t0, t1, t2), (a0, a1, a2), \
-            (o0, o1, o2), f
-
-    @njit(cache=True, nogil=True, inline="always")
-    def _joint_load(A, link, prism, f, m, a, o, g):
-        """One step of the backward sweep: A = (S_x, S_y, S_z, M) of the masses
-        beyond the joint of axis a and origin o gains its link's first moment f
-        and mass m (`link`: a chain joint, not a bearing one); that joint's
-        torque (or moment) under gravity g as well."""
-        Sx, Sy, Sz, Mb = A
-        if link:
-            Sx += f[0]
-            Sy += f[1]
-            Sz += f[2]
-            Mb += m
-        if prism:
-            tq = 0.0 - Mb * (a[0] * g[0] + a[1] * g[1] + a[2] * g[2])
-        else:
-            lx = Sx - Mb * o[0]
-            ly = Sy - Mb * o[1]
-            lz = Sz - Mb * o[2]
-            cx_ = a[1] * lz - a[2] * ly
-            cy_ = a[2] * lx - a[0] * lz
-            cz_ = a[0] * ly - a[1] * lx
-            tq = 0.0 - (cx_ * g[0] + cy_ * g[1] + cz_ * g[2])
-        return (Sx, Sy, Sz, Mb), tq
+    @njit(cache=True, nogil=True)
+    def _gravity_cs_nb(cx, sx, cy, sy, qq, CQ, SQ, shapes, axes, prismatic, masses, coms, gvec,
+                       G, AX, ORG, FIRST):
+        """`_statics` as a function: one compiled copy for the callers whose
+        statics are not their hot loop (each inlined copy costs compiling)."""
+        _statics(cx, sx, cy, sy, qq, CQ, SQ, shapes, axes, prismatic, masses, coms, gvec,
+                 G, AX, ORG, FIRST)
 
     @njit(cache=True, nogil=True, inline="always")
     def _statics(cx, sx, cy, sy, qq, CQ, SQ, shapes, axes, prismatic, masses, coms, gvec,
@@ -180,35 +93,108 @@ if HAVE_NUMBA:
         in scalars (no stores per joint but the axes, origins and first moments
         the backward sweep needs: AX, ORG (3·(n + 2),), FIRST (3·n,) scratch),
         so one configuration costs a few hundred ns; every caller runs these
-        same products in the same order, so the same bits. Inlined into its
-        callers (a call with its dozen arrays cost a third of it)."""
+        same products in the same order, so the same bits. Inlined into the
+        drives' passes (a call with its dozen arrays cost a third of them)."""
         n = axes.shape[0]
+        R00, R01, R02 = cy, 0.0, sy
+        R10, R11, R12 = sx * sy, cx, -sx * cy
+        R20, R21, R22 = -cx * sy, sx, cx * cy
+        t0, t1, t2 = 0.0, 0.0, 0.0
         AX[0], AX[1], AX[2] = 1.0, 0.0, 0.0
         AX[3], AX[4], AX[5] = 0.0, cx, sx
         for k in range(6):
             ORG[k] = 0.0
-        F = (cy, 0.0, sy, sx * sy, cx, -sx * cy, -cx * sy, sx, cx * cy, 0.0, 0.0, 0.0)
         for i in range(n):
-            S = (shapes[i, 0, 0], shapes[i, 0, 1], shapes[i, 0, 2], shapes[i, 0, 3],
-                 shapes[i, 1, 0], shapes[i, 1, 1], shapes[i, 1, 2], shapes[i, 1, 3],
-                 shapes[i, 2, 0], shapes[i, 2, 1], shapes[i, 2, 2], shapes[i, 2, 3])
-            B = (axes[i, 0], axes[i, 1], axes[i, 2])
-            F, a, o, f = _joint_frame(F, S, B, prismatic[i], qq[i], CQ[i], SQ[i], masses[i],
-                                      coms[i, 0], coms[i, 1], coms[i, 2])
+            S00, S01, S02, S03 = shapes[i, 0, 0], shapes[i, 0, 1], shapes[i, 0, 2], shapes[i, 0, 3]
+            S10, S11, S12, S13 = shapes[i, 1, 0], shapes[i, 1, 1], shapes[i, 1, 2], shapes[i, 1, 3]
+            S20, S21, S22, S23 = shapes[i, 2, 0], shapes[i, 2, 1], shapes[i, 2, 2], shapes[i, 2, 3]
+            b0, b1, b2 = axes[i, 0], axes[i, 1], axes[i, 2]
+            th = qq[i]
+            N00 = R00 * S00 + R01 * S10 + R02 * S20
+            N01 = R00 * S01 + R01 * S11 + R02 * S21
+            N02 = R00 * S02 + R01 * S12 + R02 * S22
+            o0 = t0 + R00 * S03 + R01 * S13 + R02 * S23
+            N10 = R10 * S00 + R11 * S10 + R12 * S20
+            N11 = R10 * S01 + R11 * S11 + R12 * S21
+            N12 = R10 * S02 + R11 * S12 + R12 * S22
+            o1 = t1 + R10 * S03 + R11 * S13 + R12 * S23
+            N20 = R20 * S00 + R21 * S10 + R22 * S20
+            N21 = R20 * S01 + R21 * S11 + R22 * S21
+            N22 = R20 * S02 + R21 * S12 + R22 * S22
+            o2 = t2 + R20 * S03 + R21 * S13 + R22 * S23
+            a0 = N00 * b0 + N01 * b1 + N02 * b2
+            a1 = N10 * b0 + N11 * b1 + N12 * b2
+            a2 = N20 * b0 + N21 * b1 + N22 * b2
             k = 3 * (i + 2)
-            AX[k], AX[k + 1], AX[k + 2] = a
-            ORG[k], ORG[k + 1], ORG[k + 2] = o
-            FIRST[3 * i], FIRST[3 * i + 1], FIRST[3 * i + 2] = f
-        g = (gvec[0], gvec[1], gvec[2])
-        A = (0.0, 0.0, 0.0, 0.0)
+            AX[k], AX[k + 1], AX[k + 2] = a0, a1, a2
+            ORG[k], ORG[k + 1], ORG[k + 2] = o0, o1, o2
+            if prismatic[i]:
+                t0, t1, t2 = o0 + a0 * th, o1 + a1 * th, o2 + a2 * th
+                R00, R01, R02 = N00, N01, N02
+                R10, R11, R12 = N10, N11, N12
+                R20, R21, R22 = N20, N21, N22
+            elif b0 == 0.0 and b1 == 0.0:
+                # about the local ±z (every DH joint): J·N = N·Rz(±θ), two columns mix
+                sz = SQ[i] * b2
+                cq = CQ[i]
+                R00, R01, R02 = N00 * cq + N01 * sz, N01 * cq - N00 * sz, N02
+                R10, R11, R12 = N10 * cq + N11 * sz, N11 * cq - N10 * sz, N12
+                R20, R21, R22 = N20 * cq + N21 * sz, N21 * cq - N20 * sz, N22
+                t0, t1, t2 = o0, o1, o2
+            elif b1 == 0.0 and b2 == 0.0:
+                sx_ = SQ[i] * b0                                   # local ±x
+                cq = CQ[i]
+                R00, R01, R02 = N00, N01 * cq + N02 * sx_, N02 * cq - N01 * sx_
+                R10, R11, R12 = N10, N11 * cq + N12 * sx_, N12 * cq - N11 * sx_
+                R20, R21, R22 = N20, N21 * cq + N22 * sx_, N22 * cq - N21 * sx_
+                t0, t1, t2 = o0, o1, o2
+            elif b0 == 0.0 and b2 == 0.0:
+                sy_ = SQ[i] * b1                                   # local ±y
+                cq = CQ[i]
+                R00, R01, R02 = N00 * cq - N02 * sy_, N01, N00 * sy_ + N02 * cq
+                R10, R11, R12 = N10 * cq - N12 * sy_, N11, N10 * sy_ + N12 * cq
+                R20, R21, R22 = N20 * cq - N22 * sy_, N21, N20 * sy_ + N22 * cq
+                t0, t1, t2 = o0, o1, o2
+            else:
+                cq, sq = CQ[i], SQ[i]
+                v = 1.0 - cq
+                J00, J01, J02 = cq + a0 * a0 * v, a0 * a1 * v - a2 * sq, a0 * a2 * v + a1 * sq
+                J10, J11, J12 = a1 * a0 * v + a2 * sq, cq + a1 * a1 * v, a1 * a2 * v - a0 * sq
+                J20, J21, J22 = a2 * a0 * v - a1 * sq, a2 * a1 * v + a0 * sq, cq + a2 * a2 * v
+                R00 = J00 * N00 + J01 * N10 + J02 * N20
+                R10 = J10 * N00 + J11 * N10 + J12 * N20
+                R20 = J20 * N00 + J21 * N10 + J22 * N20
+                R01 = J00 * N01 + J01 * N11 + J02 * N21
+                R11 = J10 * N01 + J11 * N11 + J12 * N21
+                R21 = J20 * N01 + J21 * N11 + J22 * N21
+                R02 = J00 * N02 + J01 * N12 + J02 * N22
+                R12 = J10 * N02 + J11 * N12 + J12 * N22
+                R22 = J20 * N02 + J21 * N12 + J22 * N22
+                t0, t1, t2 = o0, o1, o2
+            m_i = masses[i]
+            c0, c1, c2 = coms[i, 0], coms[i, 1], coms[i, 2]
+            FIRST[3 * i] = m_i * (t0 + R00 * c0 + R01 * c1 + R02 * c2)
+            FIRST[3 * i + 1] = m_i * (t1 + R10 * c0 + R11 * c1 + R12 * c2)
+            FIRST[3 * i + 2] = m_i * (t2 + R20 * c0 + R21 * c1 + R22 * c2)
+        g0, g1, g2 = gvec[0], gvec[1], gvec[2]
+        Sx, Sy, Sz, Mb = 0.0, 0.0, 0.0, 0.0
         for j in range(n + 1, -1, -1):
             k = 3 * j
-            link = j >= 2
-            i = j - 2 if link else 0
-            A, G[j] = _joint_load(A, link, link and prismatic[i],
-                                  (FIRST[3 * i], FIRST[3 * i + 1], FIRST[3 * i + 2]),
-                                  masses[i], (AX[k], AX[k + 1], AX[k + 2]),
-                                  (ORG[k], ORG[k + 1], ORG[k + 2]), g)
+            if j >= 2:
+                Sx += FIRST[k - 6]
+                Sy += FIRST[k - 5]
+                Sz += FIRST[k - 4]
+                Mb += masses[j - 2]
+            if j >= 2 and prismatic[j - 2]:
+                G[j] = 0.0 - Mb * (AX[k] * g0 + AX[k + 1] * g1 + AX[k + 2] * g2)
+            else:
+                lx = Sx - Mb * ORG[k]
+                ly = Sy - Mb * ORG[k + 1]
+                lz = Sz - Mb * ORG[k + 2]
+                cx_ = AX[k + 1] * lz - AX[k + 2] * ly
+                cy_ = AX[k + 2] * lx - AX[k] * lz
+                cz_ = AX[k] * ly - AX[k + 1] * lx
+                G[j] = 0.0 - (cx_ * g0 + cy_ * g1 + cz_ * g2)
 
     @njit(cache=True, nogil=True)
     def _gravity_nb(qq, chain, gvec, out):
