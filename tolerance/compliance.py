@@ -57,7 +57,7 @@ if HAVE_NUMBA:
             return c0 * cd - s0 * sd, s0 * cd + c0 * sd
         return np.cos(th), np.sin(th)
 
-    @njit(cache=True, nogil=True)
+    @njit(cache=True, nogil=True, inline="always")
     def _phi_nb(tau, kind, hd):
         """A drive's deflection at torque tau: kind 1 linear (hd[0] = k),
         kind 2 the harmonic drive's three segments (hd: T1, T2, K1, K2, K3

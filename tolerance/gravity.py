@@ -73,6 +73,14 @@ if HAVE_NUMBA:
     @njit(cache=True, nogil=True)
     def _gravity_cs_nb(cx, sx, cy, sy, qq, CQ, SQ, shapes, axes, prismatic, masses, coms, gvec,
                        G, AX, ORG, FIRST):
+        """`_statics` as a function: one compiled copy for the callers whose
+        statics are not their hot loop (each inlined copy costs compiling)."""
+        _statics(cx, sx, cy, sy, qq, CQ, SQ, shapes, axes, prismatic, masses, coms, gvec,
+                 G, AX, ORG, FIRST)
+
+    @njit(cache=True, nogil=True, inline="always")
+    def _statics(cx, sx, cy, sy, qq, CQ, SQ, shapes, axes, prismatic, masses, coms, gvec,
+                 G, AX, ORG, FIRST):
         """Point-mass statics of one configuration: bearing tilt (tx, ty) by its
         cosines and sines (cx, sx, cy, sy), link values with their offsets qq
         (n,) and their cosines and sines CQ, SQ (revolute joints); G (n + 2,)
@@ -85,7 +93,8 @@ if HAVE_NUMBA:
         in scalars (no stores per joint but the axes, origins and first moments
         the backward sweep needs: AX, ORG (3·(n + 2),), FIRST (3·n,) scratch),
         so one configuration costs a few hundred ns; every caller runs these
-        same products in the same order, so the same bits."""
+        same products in the same order, so the same bits. Inlined into the
+        drives' passes (a call with its dozen arrays cost a third of them)."""
         n = axes.shape[0]
         R00, R01, R02 = cy, 0.0, sy
         R10, R11, R12 = sx * sy, cx, -sx * cy
