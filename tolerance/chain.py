@@ -928,7 +928,9 @@ class SharedChain:
                       pout, Jd, rows > 0, **calls)
         else:
             qe, joints = moved
-            joints = np.ascontiguousarray(joints, dtype=np.int64)
+            # a fresh, writable copy: a kept setup's read-only index array is
+            # another type to numba (a second compile of this kernel, ~6 s)
+            joints = np.array(joints, dtype=np.int64)
             Jq = np.empty((S, P, 6, joints.size)) if joint else np.empty((1, 1, 6, 1))
             over_rows(_chain_moved_lanes_nb, S * self.nb, self.JT,
                       np.ascontiguousarray(qe, dtype=float), joints, self.shapes, self.axes,
