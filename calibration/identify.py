@@ -446,16 +446,14 @@ class _Problem:
         compliance joints (S, m, 6, k), else None."""
         delta, c, _ = self.split(theta)
         pose = self.pose or self.targets is not None
-        if HAVE_NUMBA:
-            # the shared configurations' factors once; a deflected robot's
-            # differ at the compliance joints only
+        if HAVE_NUMBA and not self.k_c:
+            # the shared configurations' factors once. A deflected robot's
+            # differ at the compliance joints only (SharedChain(moved=…)), but
+            # that kernel's first compile (~9 s) cost more than its gain
+            # (~0.1 ms a robot's identification): _chain_fast's bits below
             if self._shared is None:
                 self._shared = SharedChain(self.model, self.q)
-            rows = (6 if pose else 3) if jacobian else 0
-            if not self.k_c:
-                return self._shared(delta, rows)
-            return self._shared(delta, rows, moved=(self.q_eff(c), self.joints),
-                                joint=jacobian)
+            return self._shared(delta, (6 if pose else 3) if jacobian else 0)
         R, p, Jd, Jq = _chain(self.model, self.q_eff(c), delta, pose=pose, joint=self.k_c > 0)
         return R, p, Jd, (Jq[..., self.joints] if self.k_c else None)
 

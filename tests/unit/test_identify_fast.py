@@ -358,23 +358,25 @@ def test_kept_setup_gives_the_fresh_results_and_follows_the_inputs(puma_case):
 
 
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba's compiled signatures")
-def test_a_kept_setup_compiles_the_deflected_chain_once():
-    """The second identification of the same plan runs on the kept setup,
-    whose arrays are read-only: the deflected chain's kernel gets the types of
-    the first call, never a second compile for a read-only argument (~6 s)."""
-    from tolerance.chain import _chain_moved_lanes_nb
+def test_a_read_only_joint_index_does_not_compile_the_deflected_chain_again():
+    """Kept setups hand out read-only arrays: the deflected chain's kernel
+    gets the same types for a read-only index array as for a writable one,
+    never a second compile (~9 s)."""
+    from numba import types
+    from tolerance.chain import SharedChain, _chain_moved_lanes_nb
     from tolerance.sampling import workspace_poses
     m = puma()
-    tol = uniform_tolerances(m)
     q = workspace_poses(m.limits, 30, "random", seed=1)
     rng = np.random.default_rng(0)
-    kw = {"noise_position": 5e-5, "compliance_torques": rng.normal(0, 40.0, (30, 2)),
-          "compliance_joints": np.array([1, 2]), "tolerance_cov": tol.delta_cov * 0.05}
-    p = m.tool_position(q) + rng.normal(0, 5e-5, (3, 30, 3))
-    first = identify_population(m, q, p, **kw)
-    again = identify_population(m, q, p, **kw)
-    assert np.array_equal(again.delta, first.delta)
+    d = rng.normal(0, 1e-4, (2, m.n_params))
+    qe = np.repeat(q[None], 2, axis=0)
+    qe[:, :, [1, 2]] += rng.normal(0, 1e-4, (2, 30, 2))
+    chain = SharedChain(m, q)
+    joints = np.array([1, 2])
+    first = chain(d, 3, moved=(qe, joints), joint=True)
+    joints.setflags(write=False)
+    again = chain(d, 3, moved=(qe, joints), joint=True)
+    assert all(np.array_equal(a, b) for a, b in zip(first, again))
     sigs = _chain_moved_lanes_nb.signatures
-    from numba import types
     assert sigs and not any(isinstance(t, types.Array) and not t.mutable
                             for sig in sigs for t in sig)
