@@ -448,9 +448,9 @@ class _Problem:
         pose = self.pose or self.targets is not None
         if HAVE_NUMBA and not self.k_c:
             # the shared configurations' factors once. A deflected robot's
-            # differ at the compliance joints only (SharedChain(moved=…)), but
-            # that kernel's first compile (~9 s) cost more than its gain
-            # (~0.1 ms a robot's identification): _chain_fast's bits below
+            # configurations are its own: _chain_fast below (a kernel forming
+            # only the compliance joints' factors again took ~9 s to compile
+            # for ~0.1 ms a robot's identification)
             if self._shared is None:
                 self._shared = SharedChain(self.model, self.q)
             return self._shared(delta, (6 if pose else 3) if jacobian else 0)

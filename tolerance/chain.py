@@ -672,73 +672,6 @@ if HAVE_NUMBA:
             if columns:
                 _columns_lanes_nb(s, blk, F, RX, Et, AL, Jd)
 
-    @njit(cache=True, nogil=True)
-    def _chain_moved_lanes_nb(a, b, JT, qe, joints, shapes, axes, prismatic, offsets, ER, Et,
-                              AL, Rout, pout, Jd, Jq, columns, joint):
-        """`_chain_lanes_nb` with each robot's own configurations qe (S, P, n)
-        that differ from the shared ones (JT's) at `joints` only (a drive's
-        deflection): those joints' factors formed per robot and pose, the
-        others' taken from JT, so the numbers are `_chain_nb_rows`' at qe.
-        Jq (S, P, 6, k): the joint Jacobian's columns of `joints`, rows
-        [∂p/∂q; axis] (`_chain_pose_nb`'s z, o and products)."""
-        nb, n, B = JT.shape[0], JT.shape[1], JT.shape[3]
-        P = pout.shape[1]
-        k = joints.size
-        F = np.empty((n + 1, 12, B))
-        RX = np.empty((12, B))
-        G = np.empty((n, 12, B))
-        one = np.empty((1, 12))
-        z = np.empty(3)
-        o = np.empty(3)
-        _first_frame_lanes(shapes, F)
-        held = -1                       # the block whose shared factors G holds
-        for row in range(a, b):
-            s, blk = row // nb, row % nb
-            w = min(B, P - blk * B)
-            if blk != held:             # the moved joints' rows are overwritten below
-                G[:, :, :] = JT[blk]
-                held = blk
-            for kk in range(k):
-                j = joints[kk]
-                for pl in range(w):
-                    _joint_factor_nb(qe[s, blk * B + pl, j], j, shapes, axes, prismatic, offsets,
-                                     one, 0)
-                    for m in range(12):
-                        G[j, m, pl] = one[0, m]
-            _frames_lanes_nb(s, G, shapes, ER, Et, F, RX)
-            for pl in range(w):
-                p = blk * B + pl
-                for r in range(3):
-                    for c in range(3):
-                        Rout[s, p, r, c] = RX[3 * r + c, pl]
-                    pout[s, p, r] = RX[9 + r, pl]
-                x0, x1, x2 = RX[9, pl], RX[10, pl], RX[11, pl]
-                for kk in range(k if joint else 0):
-                    # z, o of joint j: the running product F_j·E_j before its factor
-                    j = joints[kk]
-                    ax, ay, az = axes[j, 0], axes[j, 1], axes[j, 2]
-                    for r in range(3):
-                        f0, f1, f2 = F[j, 3 * r, pl], F[j, 3 * r + 1, pl], F[j, 3 * r + 2, pl]
-                        R0 = f0 * ER[s, j, 0, 0] + f1 * ER[s, j, 1, 0] + f2 * ER[s, j, 2, 0]
-                        R1 = f0 * ER[s, j, 0, 1] + f1 * ER[s, j, 1, 1] + f2 * ER[s, j, 2, 1]
-                        R2 = f0 * ER[s, j, 0, 2] + f1 * ER[s, j, 1, 2] + f2 * ER[s, j, 2, 2]
-                        z[r] = R0 * ax + R1 * ay + R2 * az
-                        o[r] = f0 * Et[s, j, 0] + f1 * Et[s, j, 1] + f2 * Et[s, j, 2] \
-                            + F[j, 9 + r, pl]
-                    if prismatic[j]:
-                        for r in range(3):
-                            Jq[s, p, r, kk] = z[r]
-                            Jq[s, p, 3 + r, kk] = 0.0
-                    else:
-                        dx, dy, dz = x0 - o[0], x1 - o[1], x2 - o[2]
-                        Jq[s, p, 0, kk] = z[1] * dz - z[2] * dy
-                        Jq[s, p, 1, kk] = z[2] * dx - z[0] * dz
-                        Jq[s, p, 2, kk] = z[0] * dy - z[1] * dx
-                        for r in range(3):
-                            Jq[s, p, 3 + r, kk] = z[r]
-            if columns:
-                _columns_lanes_nb(s, blk, F, RX, Et, AL, Jd)
-
     @njit(cache=True, nogil=True, inline="always")
     def _first_factor(shapes, ER, Et, s):
         """As_0·E_0 of robot s as 12 numbers (R row-major, t): `_chain_pose_nb`'s products."""
@@ -902,15 +835,11 @@ class SharedChain:
         self._none = np.empty((1, 1, 3, 1))
         self.B = B
 
-    def __call__(self, deltas, rows, moved=None, joint=False):
+    def __call__(self, deltas, rows):
         """R (S, P, 3, 3), p (S, P, 3) [m], with rows 3 (∂p/∂δ) or 6
-        (∂(p, ω)/∂δ) J_δ (S, P, rows, n_params) (rows 0: None), and J_q.
-
-        moved : (qe (S, P, n), joints (k,)): each robot at its own
-            configurations qe, equal to the shared ones but at `joints` (a
-            drive's deflection): `_chain_fast(model, qe, …)`'s numbers; with
-            joint, also J_q (S, P, 6, k), its joint Jacobian's columns of
-            `joints` (else None)."""
+        (∂(p, ω)/∂δ) J_δ (S, P, rows, n_params) (rows 0: None), and None (no
+        joint Jacobian: a deflected robot's configurations are not the
+        shared ones, `_chain_fast` evaluates those)."""
         deltas = np.ascontiguousarray(deltas, dtype=float)
         S, K, P = deltas.shape[0], self.K, self.P
         ER = np.empty((S, K, 3, 3))
@@ -919,25 +848,11 @@ class SharedChain:
         Et = np.ascontiguousarray(deltas.reshape(S, K, 6)[..., 3:])
         Rout, pout = np.empty((S, P, 3, 3)), np.empty((S, P, 3))
         Jd = np.empty((S, P, rows, 6 * K)) if rows else self._none
-        Jq = None
         from . import jit              # the budget as it is now (tests change it)
-        calls = {"min_rows": max(1, 2048 // self.B),
-                 "max_rows": rows_per_call(jit.POSES_CALL_WORK, self.B)}
-        if moved is None:
-            over_rows(_chain_lanes_nb, S * self.nb, self.JT, self.shapes, ER, Et, AL, Rout,
-                      pout, Jd, rows > 0, **calls)
-        else:
-            qe, joints = moved
-            # a fresh, writable copy: a kept setup's read-only index array is
-            # another type to numba (a second compile of this kernel, ~6 s)
-            joints = np.array(joints, dtype=np.int64)
-            Jq = np.empty((S, P, 6, joints.size)) if joint else np.empty((1, 1, 6, 1))
-            over_rows(_chain_moved_lanes_nb, S * self.nb, self.JT,
-                      np.ascontiguousarray(qe, dtype=float), joints, self.shapes, self.axes,
-                      self.prismatic, self.offsets, ER, Et, AL, Rout, pout, Jd, Jq, rows > 0,
-                      bool(joint), **calls)
-            Jq = Jq if joint else None
-        return Rout, pout, (Jd if rows else None), Jq
+        over_rows(_chain_lanes_nb, S * self.nb, self.JT, self.shapes, ER, Et, AL, Rout,
+                  pout, Jd, rows > 0, min_rows=max(1, 2048 // self.B),
+                  max_rows=rows_per_call(jit.POSES_CALL_WORK, self.B))
+        return Rout, pout, (Jd if rows else None), None
 
 
 def _chain(model, q, deltas, *, pose, joint=False):

@@ -47,9 +47,8 @@ def test_calibration_kernels_run_in_calls_within_the_row_budget(monkeypatch):
     monkeypatch.setattr(ci, "_chain_nb_rows", counted("jacobians", ci._chain_nb_rows))
     # the identification's chain at its shared configurations: a row is one
     # robot's block of JT.shape[-1] poses
-    for kernel in ("_chain_lanes_nb", "_chain_moved_lanes_nb"):
-        monkeypatch.setattr(ci, kernel, counted("lanes", getattr(ci, kernel),
-                                                lambda JT: JT.shape[-1]))
+    monkeypatch.setattr(ci, "_chain_lanes_nb", counted("lanes", ci._chain_lanes_nb,
+                                                       lambda JT: JT.shape[-1]))
 
     sim = Simulator(d)
     case = dataclasses.replace(sim.base_case(), select="random")   # no pose optimisation

@@ -283,8 +283,7 @@ def test_shared_positions_have_the_bits_of_model_positions(name):
 @pytest.mark.skipif(not HAVE_NUMBA, reason="the shared chain is compiled")
 @pytest.mark.parametrize("name", sorted(MODELS))
 def test_shared_chain_has_the_bits_of_the_chain(name):
-    """SharedChain (the joints' factors once for shared poses; a deflected
-    robot's formed again at the moved joints only) against the
+    """SharedChain (the joints' factors once for shared poses) against the
     identification's per-pose kernel at the same configurations bit for bit,
     and the numpy chain to 1e-12, with a pose count past one lane block."""
     from tolerance.chain import POSE_BLOCK, SharedChain, _chain_fast, _chain_numpy
@@ -292,26 +291,18 @@ def test_shared_chain_has_the_bits_of_the_chain(name):
     rng = np.random.default_rng(5)
     S = 5
     d = random_deltas(m, rng, S)
-    moved = np.array([0, m.n_joints - 1]) if m.n_joints > 2 else np.array([1])
     for P in (3, 41) + ((POSE_BLOCK + 9,) if name == "arm7" else ()):
         q = random_q(m, rng, P)
-        qe = np.broadcast_to(q, (S,) + q.shape).copy()
-        qe[:, :, moved] -= rng.normal(0, 1e-3, (S, P, moved.size))
         chain = SharedChain(m, q)
         for rows in (0, 3, 6):
-            for at, kw in ((q, {}), (qe, {"moved": (qe, moved), "joint": rows > 0})):
-                R, p, J, Jq = chain(d, rows, **kw)
-                R0, p0, J0, Jq0 = _chain_fast(m, at, d, pose=rows == 6, joint=True)
-                assert np.array_equal(R, R0) and np.array_equal(p, p0)
-                assert J is None if rows == 0 else np.array_equal(J, J0)
-                assert Jq is None if not kw.get("joint") else \
-                    np.array_equal(Jq, Jq0[..., moved])
-                Rn, pn, Jn, Jqn = _chain_numpy(m, at, d, pose=rows == 6, joint=True)
-                assert np.max(np.abs(p - pn)) < 1e-12 and np.max(np.abs(R - Rn)) < 1e-12
-                if rows:
-                    assert np.max(np.abs(J - Jn)) < 1e-12
-                if Jq is not None:
-                    assert np.max(np.abs(Jq - Jqn[..., moved])) < 1e-12
+            R, p, J, Jq = chain(d, rows)
+            R0, p0, J0, _ = _chain_fast(m, q, d, pose=rows == 6)
+            assert np.array_equal(R, R0) and np.array_equal(p, p0) and Jq is None
+            assert J is None if rows == 0 else np.array_equal(J, J0)
+            Rn, pn, Jn, _ = _chain_numpy(m, q, d, pose=rows == 6)
+            assert np.max(np.abs(p - pn)) < 1e-12 and np.max(np.abs(R - Rn)) < 1e-12
+            if rows:
+                assert np.max(np.abs(J - Jn)) < 1e-12
 
 
 def _fresh(fn):
@@ -355,28 +346,3 @@ def test_kept_setup_gives_the_fresh_results_and_follows_the_inputs(puma_case):
     assert not np.array_equal(moved.delta, first.delta)
     cov[0, 0] /= 4.0
     same(identify(m, q0, p[0], tolerance_cov=cov), first)
-
-
-@pytest.mark.skipif(not HAVE_NUMBA, reason="numba's compiled signatures")
-def test_a_read_only_joint_index_does_not_compile_the_deflected_chain_again():
-    """Kept setups hand out read-only arrays: the deflected chain's kernel
-    gets the same types for a read-only index array as for a writable one,
-    never a second compile (~9 s)."""
-    from numba import types
-    from tolerance.chain import SharedChain, _chain_moved_lanes_nb
-    from tolerance.sampling import workspace_poses
-    m = puma()
-    q = workspace_poses(m.limits, 30, "random", seed=1)
-    rng = np.random.default_rng(0)
-    d = rng.normal(0, 1e-4, (2, m.n_params))
-    qe = np.repeat(q[None], 2, axis=0)
-    qe[:, :, [1, 2]] += rng.normal(0, 1e-4, (2, 30, 2))
-    chain = SharedChain(m, q)
-    joints = np.array([1, 2])
-    first = chain(d, 3, moved=(qe, joints), joint=True)
-    joints.setflags(write=False)
-    again = chain(d, 3, moved=(qe, joints), joint=True)
-    assert all(np.array_equal(a, b) for a, b in zip(first, again))
-    sigs = _chain_moved_lanes_nb.signatures
-    assert sigs and not any(isinstance(t, types.Array) and not t.mutable
-                            for sig in sigs for t in sig)
